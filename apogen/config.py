@@ -88,6 +88,45 @@ class EllipticLQConfig:
 
 
 @dataclass(frozen=True)
+class GuidanceConfig:
+    """Generation-time parameters of the APF / AAPF guidance of one model (Tables 5-1, 5-2, 6-1,
+    6-2, 8-1, 8-2). Runtime: states, goal, obstacle positions and rates, the control period, P
+    (APF), n or omega_t, T and theta0 (AAPF init). Units: q is the position-like coordinate
+    (m for cwh, rad for saa), s the time."""
+
+    #: number of obstacles (Gaussian repulsive potentials), fixed at generation
+    n_obstacles: int
+    #: gain k of (5-3) and (6-5), s^-1 as a velocity per unit gradient
+    k: float
+    #: obstacle height psi_i (potential units) and width sigma_i (q^2), the same for every obstacle
+    psi: float
+    sigma: float
+    #: obstacle shape matrix N_i (symmetric positive definite, 1/q^2 scaled by sigma)
+    shape: tuple[tuple[float, float, float], ...]
+    #: actuator bound: cwh ||dv||_2 <= bound (m/s); saa |tau_i| <= bound (N m)
+    bound: float
+    #: projection (6-4) box of theta = [rho11 rho12 rho13 rho22 rho23 rho33], s^-1 (diagonal > 0)
+    theta_min: tuple[float, ...]
+    theta_max: tuple[float, ...]
+    #: RK4 steps per control period for theta (with the coasting state predicted alongside)
+    substeps: int
+    #: AAPF hand-over: ||x - x_f|| at or below this (q), or (Y+Z)(Y+Z)' with
+    #: det <= rank_tol (trace/3)^3, returns APO_HANDOVER
+    handover_radius: float
+    rank_tol: float
+
+
+DEFAULT_GUIDANCE = {
+    # Tables 5-1, 6-1, 8-1; the projection box and the hand-over radius are our choices
+    "cwh": GuidanceConfig(14, 0.002, 1.5e5, 1.0e4, ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), 1.0,
+                          (1e-4, -0.05, -0.05, 1e-4, -0.05, 1e-4), (0.1, 0.05, 0.05, 0.1, 0.05, 0.1), 4, 1.0, 1e-12),
+    # Tables 5-2, 6-2, 8-2 (no obstacles); box and hand-over radius are our choices
+    "saa": GuidanceConfig(0, 2.0, 1.0, 1.0, ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), 20.0,
+                          (1e-3, -2.0, -2.0, 1e-3, -2.0, 1e-3), (2.0, 2.0, 2.0, 2.0, 2.0, 2.0), 4, 1e-4, 1e-12),
+}
+
+
+@dataclass(frozen=True)
 class Config:
     precision: str = "double"
     saa: SaaConfig = field(default_factory=SaaConfig)
@@ -95,6 +134,7 @@ class Config:
     lq: tuple[LtiLQConfig, ...] = DEFAULT_LTI_LQ
     series: SeriesConfig = field(default_factory=SeriesConfig)
     lq_elliptic: EllipticLQConfig = field(default_factory=EllipticLQConfig)
+    guidance: dict = field(default_factory=lambda: dict(DEFAULT_GUIDANCE))
 
     @property
     def singular_tol(self) -> float:
@@ -141,7 +181,8 @@ def _table(key: str, value: object, allowed: set[str]) -> dict:
 
 def from_dict(data: dict) -> Config:
     """Validate a parsed TOML document."""
-    top = _table("config", data, {"precision", "saa", "tpbvp", "lq", "lq_series", "lq_elliptic"})
+    top = _table("config", data, {"precision", "saa", "tpbvp", "lq", "lq_series", "lq_elliptic",
+                                        "guidance"})
     precision = _check_precision("precision", top.get("precision", "double"))
     saa_t = _table("saa", top.get("saa", {}), {"inertia", "omega_t"})
     saa = SaaConfig()
@@ -204,8 +245,49 @@ def from_dict(data: dict) -> Config:
             raise ConfigError(f"lq_elliptic.e: must be in [0, 1), got {ell.e!r}")
         if not ell.thetaf_deg > ell.theta0_deg:
             raise ConfigError("lq_elliptic.thetaf_deg: must be greater than theta0_deg")
+    guidance = dict(DEFAULT_GUIDANCE)
+    if "guidance" in top:
+        gt = _table("guidance", top["guidance"], set(DEFAULT_GUIDANCE))
+        for model, body in gt.items():
+            guidance[model] = _guidance(model, body, DEFAULT_GUIDANCE[model])
     return Config(precision=precision, saa=saa, tpbvp=TpbvpConfig(singular_tol=tol), lq=lq, series=series,
-                  lq_elliptic=ell)
+                  lq_elliptic=ell, guidance=guidance)
+
+
+def _guidance(model: str, body: object, base: GuidanceConfig) -> GuidanceConfig:
+    key = f"guidance.{model}"
+    t = _table(key, body, {f.name for f in dataclasses.fields(GuidanceConfig)})
+    vals: dict = {}
+    for k, v in t.items():
+        kk = f"{key}.{k}"
+        if k in ("n_obstacles", "substeps"):
+            lo, hi = (0, 64) if k == "n_obstacles" else (1, 64)
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise ConfigError(f"{kk}: must be an integer in [{lo}, {hi}], got {v!r}")
+            vals[k] = v
+        elif k == "shape":
+            if not isinstance(v, list) or len(v) != 3:
+                raise ConfigError(f"{kk}: must be a 3x3 list of lists, got {v!r}")
+            vals[k] = tuple(_vector(f"{kk}[{i}]", r, 3) for i, r in enumerate(v))
+            N = np.array(vals[k])
+            if not np.allclose(N, N.T, rtol=0.0, atol=1e-12 * max(np.abs(N).max(), 1e-300)) or np.linalg.eigvalsh(N).min() <= 0:
+                raise ConfigError(f"{kk}: must be symmetric positive definite")
+        elif k in ("theta_min", "theta_max"):
+            vals[k] = _vector(kk, v, 6)
+        else:
+            vals[k] = _number(kk, v)
+            if vals[k] <= 0 and k != "psi":
+                raise ConfigError(f"{kk}: must be > 0, got {v!r}")
+    g = dataclasses.replace(base, **vals)
+    for i in range(6):
+        if not g.theta_min[i] < g.theta_max[i]:
+            raise ConfigError(f"{key}.theta_min[{i}]: must be below theta_max[{i}]")
+    for i in (0, 3, 5):
+        if not g.theta_min[i] > 0:
+            raise ConfigError(f"{key}.theta_min[{i}]: a diagonal of R must stay > 0 (P = R'R positive definite)")
+    if not g.rank_tol < 1:
+        raise ConfigError(f"{key}.rank_tol: must be in (0, 1)")
+    return g
 
 
 def _lti_lq(name: str, body: object) -> LtiLQConfig:

@@ -42,9 +42,26 @@ def _ctype(precision: str) -> str:
     return "double" if precision == "double" else "float"
 
 
+def c_state_type(kernel: Kernel) -> str:
+    return f"{PREFIX}{kernel.state.type_name}"
+
+
+def c_struct(state, precision: str) -> str:
+    """The typedef of a state struct; every member comment gives its units."""
+    real = _ctype(precision)
+    lines = [f"/* {state.doc} */", "typedef struct {"]
+    for m in state.members:
+        dim = f"[{m.size}]" if m.shape else ""
+        lines.append(f"    {real} {m.name}{dim}; /* [{m.units}] {m.doc} */")
+    lines.append(f"}} {PREFIX}{state.type_name};")
+    return "\n".join(lines)
+
+
 def c_signature(kernel: Kernel, precision: str) -> str:
     real = _ctype(precision)
     parts = []
+    if kernel.state is not None:
+        parts.append(f"{c_state_type(kernel)} *state")
     for a in kernel.inputs:
         parts.append(f"{real} {a.name}" if not a.shape else f"const {real} {a.name}[{a.size}]")
     for a in kernel.outputs:
@@ -55,7 +72,7 @@ def c_signature(kernel: Kernel, precision: str) -> str:
 def _live_steps(kernel: Kernel) -> list:
     """Drop Let entries nothing downstream uses (keeps the C free of unused variables)."""
     needed: set[sp.Symbol] = set()
-    for m in kernel.results.values():
+    for m in list(kernel.results.values()) + list(kernel.state_results.values()):
         for e in m:
             needed |= e.free_symbols
     out = []
@@ -87,11 +104,16 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
     for a in kernel.inputs:
         for i, s in enumerate(a.symbols()):
             names[s] = a.name if not a.shape else f"{a.name}[{i}]"
+    members = list(kernel.state.members) if kernel.state is not None else []
+    if kernel.state_reads:
+        for m in members:
+            for i, s in enumerate(m.symbols()):
+                names[s] = f"state->{m.name}" if not m.shape else f"state->{m.name}[{i}]"
     pr = ApoCPrinter(precision, names)
     ops: Counter = Counter()
     temps = sp.numbered_symbols("tmp", real=True)
     body: list[str] = []
-    statuses = ["OK", "ERR_NONFINITE"]
+    statuses = ["OK"]
 
     # every early return zeroes the outputs first (the success path does not pay for it)
     zero = [f"    apo_fill_zero({a.name}, {a.size});" for a in kernel.outputs]
@@ -101,14 +123,17 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
         body.append(f"    return APO_{status};")
 
     checks = []
-    for a in kernel.inputs:
+    read = [dataclasses.replace(m, name=f"state->{m.name}") for m in members] if kernel.state_reads else []
+    for a in read + list(kernel.inputs):
         if a.shape:
             checks.append(f"apo_all_finite({a.name}, {a.size})")
         else:
             checks.append(f"isfinite({a.name})")
-    body.append(f"if (!({' && '.join(checks)})) {{")
-    fail("ERR_NONFINITE")
-    body.append("}")
+    if checks:
+        statuses.append("ERR_NONFINITE")
+        body.append(f"if (!({' && '.join(checks)})) {{")
+        fail("ERR_NONFINITE")
+        body.append("}")
 
     def emit_unit(pairs: list[tuple[str, sp.Expr]], decl: bool, doc: str,
                   decls: list[str] = ()) -> list[tuple[str, sp.Expr]]:
@@ -173,7 +198,15 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
     for a in kernel.outputs:
         for i, e in enumerate(kernel.results[a.name]):
             pairs.append((f"{a.name}[{i}]", e))
-    written = emit_unit(pairs, False, "outputs")
+    # the new state goes to locals first: it is stored only once everything is known finite
+    nxt = []
+    for m in members:
+        if m.name in kernel.state_results:
+            for i, e in enumerate(kernel.state_results[m.name]):
+                pairs.append((f"next_{m.name}_{i}", e))
+                nxt.append((f"state->{m.name}" + (f"[{i}]" if m.shape else ""), f"next_{m.name}_{i}"))
+    decls = [f"{real} {lhs};" for lhs, _ in pairs if lhs.startswith("next_")]
+    written = emit_unit(pairs, False, "outputs" + (" and the new state" if nxt else ""), decls=decls)
     computed = [lhs for lhs, e in written if not e.is_Number]  # literals are finite by construction
     if computed:
         # x - x is 0 for finite x and NaN otherwise: one isfinite on a balanced sum of them
@@ -187,8 +220,11 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
         body.append("}")
         ops["add"] += 2 * len(computed) - 1
         ops["other"] += 1
+        statuses.append("ERR_RESULT")
+    if nxt:
+        body.append("/* commit the new state */")
+        body.extend(f"{dst} = {src};" for dst, src in nxt)
     body.append("return APO_OK;")
-    statuses.append("ERR_RESULT")
     return CFunction(
         kernel=kernel,
         name=PREFIX + kernel.name,
@@ -291,7 +327,10 @@ def manifest_entry(f: CFunction, precision: str) -> dict:
         "arguments": [_arg_entry(a, "in", precision) for a in k.inputs]
         + [_arg_entry(a, "out", precision) for a in k.outputs],
         "returns": {"c_type": "int", "statuses": [PREFIX.upper() + s for s in f.statuses]},
-        "on_failure": "all outputs set to zero",
+        "on_failure": "all outputs set to zero" + ("; the state is left unchanged" if k.state is not None else ""),
+        **({"state": {"c_type": c_state_type(k), "reads": k.state_reads,
+                      "writes": [m.name for m in k.state.members if m.name in k.state_results]}}
+           if k.state is not None else {}),
         "equations": list(k.equations),
         "ops": f.ops,
         "precision": precision,
@@ -333,7 +372,12 @@ def render(config: Config, kernels: list[Kernel]) -> dict[str, str]:
         helpers = {}
         for f in fs:
             helpers.update(f.helpers)
+        structs = {}
+        for f in fs:
+            if f.kernel.state is not None:
+                structs.setdefault(f.kernel.state.type_name, c_struct(f.kernel.state, precision))
         fctx = dict(ctx, family=fam, functions=fs, guard=f"{PREFIX.upper()}{fam.upper()}_H",
+                    structs=list(structs.values()),
                     helpers=[helpers[k] for k in sorted(helpers)],
                     need_all_finite=any("apo_all_finite(" in line for f in fs for line in f.body))
         files[f"{PREFIX}{fam}.h"] = env.get_template("family.h.j2").render(**fctx)
@@ -355,6 +399,12 @@ def render(config: Config, kernels: list[Kernel]) -> dict[str, str]:
             "returns": "int status, 0 on success",
         },
         "statuses": {PREFIX.upper() + n: {"value": i, "doc": d} for i, (n, d) in enumerate(STATUS)},
+        "types": {PREFIX + k.state.type_name: {
+            "header": f"{PREFIX}{k.family}.h",
+            "c_declaration": c_struct(k.state, precision),
+            "doc": k.state.doc,
+            "members": [_arg_entry(m, "state", precision) for m in k.state.members],
+        } for k in kernels if k.state is not None},
         "configuration": config_summary(config),
         "functions": [manifest_entry(f, precision) for f in funcs],
     }
@@ -371,6 +421,7 @@ def config_summary(config: Config) -> dict:
         "lq": [dataclasses.asdict(i) for i in config.lq],
         "lq_series": dataclasses.asdict(config.series),
         "lq_elliptic": dataclasses.asdict(config.lq_elliptic),
+        "guidance": {k: dataclasses.asdict(v) for k, v in sorted(config.guidance.items())},
     }
 
 

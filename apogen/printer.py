@@ -68,6 +68,15 @@ class ApoCPrinter(C99CodePrinter):
     def _print_Symbol(self, expr):
         return self.names.get(expr, expr.name)
 
+    def _print_Piecewise(self, expr):
+        """One-line nested conditionals; the last branch must be the catch-all (True)."""
+        if expr.args[-1].cond != True:  # noqa: E712 (SymPy boolean)
+            raise ValueError("a Piecewise needs a final (expr, True) branch to print as C")
+        out = self._print(expr.args[-1].expr)
+        for e, c in reversed(expr.args[:-1]):
+            out = f"(({self._print(c)}) ? ({self._print(e)}) : ({out}))"
+        return out
+
     # -- powers -----------------------------------------------------------------------------
     def _print_Pow(self, expr):
         base, exp = expr.args
@@ -143,6 +152,10 @@ def count_ops(expr: sp.Basic) -> Counter:
             return
         elif isinstance(e, TRIG):
             c["trig"] += 1
+        elif isinstance(e, (sp.Min, sp.Max)):
+            c["other"] += len(e.args) - 1  # fmin / fmax
+        elif isinstance(e, sp.Piecewise):
+            c["other"] += len(e.args) - 1  # conditional selects
         elif isinstance(e, (sp.Function, sp.Abs)):
             c["other"] += 1
         elif isinstance(e, sp.Rel):

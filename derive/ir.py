@@ -19,6 +19,8 @@ STATUS = (
     ("ERR_DOMAIN", "a parameter is outside its domain (e.g. n <= 0, e outside [0, 1))"),
     ("ERR_SINGULAR", "a matrix to invert is singular or too ill-conditioned (e.g. Phi12(T))"),
     ("ERR_RESULT", "the result is not finite (overflow for the given arguments)"),
+    ("ERR_PERIOD", "the control period is not positive"),
+    ("HANDOVER", "outside the law's region (AAPF: (Y+Z) near rank loss close to the goal); hand over"),
 )
 STATUS_CODES = {name: i for i, (name, _) in enumerate(STATUS)}
 
@@ -94,6 +96,21 @@ class Solve:
 Step = Let | Guard | Solve
 
 
+@dataclass(frozen=True)
+class State:
+    """What persists between calls of a method: a struct type and its members (with units)."""
+
+    type_name: str  # without the prefix, e.g. "cwh_aapf_state"
+    doc: str
+    members: tuple[Arg, ...]
+
+    def symbol_map(self) -> dict[sp.Symbol, tuple[Arg, int]]:
+        return {s: (m, i) for m in self.members for i, s in enumerate(m.symbols())}
+
+    def matrix(self, name: str) -> sp.Matrix:
+        return next(m for m in self.members if m.name == name).matrix()
+
+
 def solve(name: str, a: sp.Matrix, b: sp.Matrix, tol: float, doc: str) -> tuple[Solve, sp.Matrix]:
     """A :class:`Solve` step and the matrix of its result symbols ``name_i_j``."""
     syms = [sp.Symbol(f"{name}_{i}_{j}", real=True) for i in range(b.rows) for j in range(b.cols)]
@@ -114,9 +131,22 @@ class Kernel:
     equations: Sequence[str]  # dissertation / SPEC references
     generation_parameters: dict[str, object] = field(default_factory=dict)
     notes: Sequence[str] = ()
+    #: persistent state (a C struct passed by pointer as the first argument), or None
+    state: "State | None" = None
+    #: whether the kernel reads the state (a step) or only writes it (an init)
+    state_reads: bool = False
+    #: member name -> new values, written only when the kernel succeeds
+    state_results: dict[str, sp.Matrix] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         names = [a.name for a in list(self.inputs) + list(self.outputs)]
+        if self.state is not None:
+            members = {m.name: m for m in self.state.members}
+            for k, v in self.state_results.items():
+                if k not in members or len(v) != members[k].size:
+                    raise ValueError(f"{self.name}: bad state result {k}")
+            if not self.state_reads and set(self.state_results) != set(members):
+                raise ValueError(f"{self.name}: a kernel that does not read the state must set all of it")
         if len(set(names)) != len(names):
             raise ValueError(f"{self.name}: duplicate argument names {names}")
         for out in self.outputs:
@@ -125,7 +155,7 @@ class Kernel:
             if len(self.results[out.name]) != out.size:
                 raise ValueError(f"{self.name}: result {out.name} has the wrong size")
         for step in self.steps:
-            if isinstance(step, Guard) and step.status not in STATUS_CODES:
+            if isinstance(step, (Guard, Solve)) and step.status not in STATUS_CODES:
                 raise ValueError(f"{self.name}: unknown status {step.status}")
 
 

@@ -55,12 +55,7 @@ int apo_ell_stm(double e, double theta0, double theta, double phi[36])
     const double jsde = sin((0.5)*jde);
     const double jsb = sin((0.25)*jde + (0.5)*je0);
     /* dE - 2 sin(dE/2) */
-    const double jf = ((fabs(jde) < 0.5) ? (
-   -1.076457782186949e-08*pow(jde, 9.0) + (3.1001984126984127e-06)*pow(jde, 7.0) - 0.0005208333333333333*pow(jde, 5.0) + (0.041666666666666664)*(jde*jde*jde)
-)
-: (
-   jde - 2.0*jsde
-));
+    const double jf = ((fabs(jde) < 0.5) ? (-1.076457782186949e-08*pow(jde, 9.0) + (3.1001984126984127e-06)*pow(jde, 7.0) - 0.0005208333333333333*pow(jde, 5.0) + (0.041666666666666664)*(jde*jde*jde)) : (jde - 2.0*jsde));
     /* mean anomaly increment */
     const double jdm = jf + 2.0*jsde*(2.0*e*(jsb*jsb) - e + 1.0);
     /* J = dM / (1 - e^2)^(3/2) */
@@ -262,12 +257,7 @@ int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], co
     const double jsde = sin((0.5)*jde);
     const double jsb = sin((0.25)*jde + (0.5)*je0);
     /* dE - 2 sin(dE/2) */
-    const double jf = ((fabs(jde) < 0.5) ? (
-   -1.076457782186949e-08*pow(jde, 9.0) + (3.1001984126984127e-06)*pow(jde, 7.0) - 0.0005208333333333333*pow(jde, 5.0) + (0.041666666666666664)*(jde*jde*jde)
-)
-: (
-   jde - 2.0*jsde
-));
+    const double jf = ((fabs(jde) < 0.5) ? (-1.076457782186949e-08*pow(jde, 9.0) + (3.1001984126984127e-06)*pow(jde, 7.0) - 0.0005208333333333333*pow(jde, 5.0) + (0.041666666666666664)*(jde*jde*jde)) : (jde - 2.0*jsde));
     /* mean anomaly increment */
     const double jdm = jf + 2.0*jsde*(2.0*e*(jsb*jsb) - e + 1.0);
     /* J = dM / (1 - e^2)^(3/2) */
@@ -484,12 +474,7 @@ int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0
     const double jsde = sin((0.5)*jde);
     const double jsb = sin((0.25)*jde + (0.5)*je0);
     /* dE - 2 sin(dE/2) */
-    const double jf = ((fabs(jde) < 0.5) ? (
-   -1.076457782186949e-08*pow(jde, 9.0) + (3.1001984126984127e-06)*pow(jde, 7.0) - 0.0005208333333333333*pow(jde, 5.0) + (0.041666666666666664)*(jde*jde*jde)
-)
-: (
-   jde - 2.0*jsde
-));
+    const double jf = ((fabs(jde) < 0.5) ? (-1.076457782186949e-08*pow(jde, 9.0) + (3.1001984126984127e-06)*pow(jde, 7.0) - 0.0005208333333333333*pow(jde, 5.0) + (0.041666666666666664)*(jde*jde*jde)) : (jde - 2.0*jsde));
     /* mean anomaly increment */
     const double jdm = jf + 2.0*jsde*(2.0*e*(jsb*jsb) - e + 1.0);
     /* J = dM / (1 - e^2)^(3/2) */
@@ -703,12 +688,7 @@ int apo_ell_vprofile(double e, double theta, double thetaf, const double r[3], c
     const double jsde = sin((0.5)*jde);
     const double jsb = sin((0.25)*jde + (0.5)*je0);
     /* dE - 2 sin(dE/2) */
-    const double jf = ((fabs(jde) < 0.5) ? (
-   -1.076457782186949e-08*pow(jde, 9.0) + (3.1001984126984127e-06)*pow(jde, 7.0) - 0.0005208333333333333*pow(jde, 5.0) + (0.041666666666666664)*(jde*jde*jde)
-)
-: (
-   jde - 2.0*jsde
-));
+    const double jf = ((fabs(jde) < 0.5) ? (-1.076457782186949e-08*pow(jde, 9.0) + (3.1001984126984127e-06)*pow(jde, 7.0) - 0.0005208333333333333*pow(jde, 5.0) + (0.041666666666666664)*(jde*jde*jde)) : (jde - 2.0*jsde));
     /* mean anomaly increment */
     const double jdm = jf + 2.0*jsde*(2.0*e*(jsb*jsb) - e + 1.0);
     /* J = dM / (1 - e^2)^(3/2) */

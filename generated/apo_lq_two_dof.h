@@ -119,7 +119,7 @@ int apo_lq_two_dof_pi_k7(double t, double tf, double S[4], double K[2]);
  *   in  tf [s]: end of the horizon
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE
  *
  *   Equations: 7-8; 7-9; Appendix C
  */

@@ -8,5 +8,7 @@
 #define APO_ERR_DOMAIN 2 /* a parameter is outside its domain (e.g. n <= 0, e outside [0, 1)) */
 #define APO_ERR_SINGULAR 3 /* a matrix to invert is singular or too ill-conditioned (e.g. Phi12(T)) */
 #define APO_ERR_RESULT 4 /* the result is not finite (overflow for the given arguments) */
+#define APO_ERR_PERIOD 5 /* the control period is not positive */
+#define APO_HANDOVER 6 /* outside the law's region (AAPF: (Y+Z) near rank loss close to the goal); hand over */
 
 #endif /* APO_STATUS_H */

@@ -62,6 +62,7 @@ def _digest(gen_dir: Path, opt: str) -> str:
 
 def _cdef(manifest: dict) -> str:
     lines = [f"#define {name} {info['value']}" for name, info in manifest["statuses"].items()]
+    lines += [t["c_declaration"] for t in manifest.get("types", {}).values()]
     lines += [f["c_signature"] for f in manifest["functions"]]
     return "\n".join(lines)
 
@@ -109,13 +110,22 @@ class Function:
     entry: dict
     dtype: type
 
+    def new_state(self):
+        """A zeroed state struct for a function with state (pass it as the first input)."""
+        return self.ffi.new(self.entry["state"]["c_type"] + " *")
+
     def __call__(self, *inputs):
         ins = [a for a in self.entry["arguments"] if a["direction"] == "in"]
         outs = [a for a in self.entry["arguments"] if a["direction"] == "out"]
+        cargs, keep = [], []
+        if "state" in self.entry:
+            if not inputs or not isinstance(inputs[0], self.ffi.CData):
+                raise TypeError(f"{self.entry['name']}: the first argument is the state (see new_state())")
+            cargs.append(inputs[0])
+            inputs = inputs[1:]
         if len(inputs) != len(ins):
             raise TypeError(f"{self.entry['name']} takes {len(ins)} inputs, got {len(inputs)}")
         ctype = "double" if self.dtype is np.float64 else "float"
-        cargs, keep = [], []
         for a, v in zip(ins, inputs):
             if a["shape"]:
                 arr = np.ascontiguousarray(np.asarray(v, dtype=self.dtype).reshape(-1))
