@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from derive import kernels, lq_kernels, models
+from derive import guidance, kernels, lq_kernels, models
 from derive.ir import Kernel
 
 
@@ -27,6 +27,10 @@ REGISTRY: dict[str, Callable] = {
     "lq_cwh": lambda cfg: [lq_kernels.lti_gain_kernel(inst, LQ_TOL[cfg.precision]) for inst in cfg.lq],
     "lq_two_dof": lambda cfg: lq_kernels.two_dof_kernels(cfg.series, LQ_TOL[cfg.precision]),
     "lq_ell_final": lambda cfg: lq_kernels.elliptic_final_approach_kernels(cfg.lq_elliptic, LQ_TOL[cfg.precision]),
+    "guid_cwh": lambda cfg: guidance.apf_kernels("cwh", cfg.guidance["cwh"])
+    + guidance.aapf_kernels("cwh", cfg.guidance["cwh"], cfg.singular_tol),
+    "guid_saa": lambda cfg: guidance.apf_kernels("saa", cfg.guidance["saa"], cfg.saa.inertia)
+    + guidance.aapf_kernels("saa", cfg.guidance["saa"], cfg.singular_tol, cfg.saa.inertia),
 }
 
 

@@ -36,19 +36,26 @@ def system_matrices(inertia: tuple, omega_t: tuple) -> tuple[sp.ImmutableMatrix,
     """
     J = _exact(inertia)
     w = _exact(omega_t)
+    A21, A22, B2 = linearised_blocks(J, w)
+    c = -skew(w) * J * w
+    A = sp.Matrix(sp.BlockMatrix([[sp.zeros(3), sp.eye(3)], [A21, A22]]))
+    B = sp.zeros(3).col_join(B2)
+    return sp.ImmutableMatrix(A), sp.ImmutableMatrix(B), sp.ImmutableMatrix(c)
+
+
+def linearised_blocks(J: sp.Matrix, w: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+    """(A21, A22, B2) of alpha_dd = A21 alpha + A22 alpha_d + B2 u, for any J and omega_t
+    (numbers or symbols): the Jacobians of (A-11) at alpha = alpha_d = 0."""
     al = sp.Matrix(sp.symbols("a1:4", real=True))
     ald = sp.Matrix(sp.symbols("ad1:4", real=True))
     tau = sp.Matrix(sp.symbols("tau1:4", real=True))
     wc = ald + (sp.eye(3) - skew(al)) * w
     add = J.inv() * (tau + J * skew(ald) * w - skew(wc) * J * wc)  # (A-11) solved for alpha_dd
     zero = {s: 0 for s in list(al) + list(ald) + list(tau)}
-    A21 = add.jacobian(al).subs(zero)
-    A22 = add.jacobian(ald).subs(zero)
-    B2 = add.jacobian(tau)
-    c = -skew(w) * J * w
-    A = sp.Matrix(sp.BlockMatrix([[sp.zeros(3), sp.eye(3)], [A21, A22]]))
-    B = sp.zeros(3).col_join(B2)
-    return sp.ImmutableMatrix(A), sp.ImmutableMatrix(B), sp.ImmutableMatrix(c)
+    A21 = add.jacobian(al).subs(zero).applyfunc(sp.expand)
+    A22 = add.jacobian(ald).subs(zero).applyfunc(sp.expand)
+    B2 = add.jacobian(tau).subs(zero)
+    return A21, A22, B2
 
 
 @functools.lru_cache(maxsize=None)

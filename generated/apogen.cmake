@@ -4,6 +4,8 @@ set(APOGEN_DIR "${CMAKE_CURRENT_LIST_DIR}")
 add_library(apogen STATIC
     "${APOGEN_DIR}/apo_cwh.c"
     "${APOGEN_DIR}/apo_ell.c"
+    "${APOGEN_DIR}/apo_guid_cwh.c"
+    "${APOGEN_DIR}/apo_guid_saa.c"
     "${APOGEN_DIR}/apo_lq_cwh.c"
     "${APOGEN_DIR}/apo_lq_ell_final.c"
     "${APOGEN_DIR}/apo_lq_two_dof.c"
