@@ -201,6 +201,26 @@ def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_d
                     if log:
                         log("validating the LQ kernels")
                     rows.extend(lq_rows(lib))
+                    if log:
+                        log("validating the guidance steps")
+                    rows.extend(guidance_rows(lib, seed))
+    return rows
+
+
+def guidance_rows(lib: Library, seed: int, cases: int = 40) -> list[Row]:
+    """APF/AAPF steps (double) against the NumPy truth model, per step (target 1e-12; 1e-9 for
+    the estimates of steps that reach the projection box)."""
+    from harness import guidance_check as G
+
+    rows = []
+    for model, method in G.LAWS:
+        r = G.compare(lib, model, method, np.random.default_rng(seed), cases=cases)
+        bad = r["status_mismatch"] > 0
+        rows.append(Row(f"{model}_{method}_step", "double", "numpy", r["steps"],
+                        np.inf if bad else max(r["outputs"], r["state"]), G.TARGET))
+        if method == "aapf" and r["on_box"]:
+            rows.append(Row(f"{model}_{method}_step", "double", "numpy, box", r["on_box"], r["state_on_box"],
+                            G.TARGET_ON_BOX))
     return rows
 
 
