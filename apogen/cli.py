@@ -88,6 +88,10 @@ def cmd_validate(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    if args.suite == "guidance":
+        from harness import bench_guidance
+
+        return bench_guidance.main(args)
     if args.suite == "lq":
         from harness import bench_lq
 
@@ -102,6 +106,10 @@ def cmd_report(args) -> int:
         from harness import lq_report
 
         return lq_report.main(args)
+    if args.what == "guidance":
+        from harness import guidance_report
+
+        return guidance_report.main(args)
     raise ConfigError(f"report: unknown report {args.what!r}")
 
 
@@ -134,14 +142,22 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="ns per call against CasADi-generated C and plain sympy.ccode")
     b.add_argument("--calls", type=int, default=200000, help="calls per function and variant")
     b.add_argument("--only", help="comma-separated function names (without apo_)")
-    b.add_argument("--suite", choices=("kernels", "lq"), default="kernels",
-                   help="kernels: STM/TPBVP against CasADi and sympy.ccode; lq: Riccati kernels against DRE integration")
+    b.add_argument("--suite", choices=("kernels", "lq", "guidance"), default="kernels",
+                   help="kernels: STM/TPBVP against CasADi and sympy.ccode; lq: Riccati kernels against DRE "
+                   "integration; guidance: APF/AAPF steps (ns/step, op counts) and campaign throughput")
+    b.add_argument("--samples", type=int, default=200, help="guidance: samples per throughput measurement")
     b.set_defaults(func=cmd_bench)
     r = sub.add_parser("report", help="reproduce the dissertation's tables from the generated C")
-    r.add_argument("what", choices=("lq",), help="lq: chapter 7 (Tables 7-2 to 7-6 and 7-3)")
+    r.add_argument("what", choices=("lq", "guidance"),
+                   help="lq: chapter 7 (Tables 7-2 to 7-6 and 7-3); guidance: chapters 5, 6 and 8.1 "
+                   "(Tables 5-1, 5-2, 6-1, 6-2, the Monte Carlo campaigns of Tables 8-1, 8-2)")
     r.add_argument("--gen", help="generated folder (default: generated/)")
     r.add_argument("--json", help="write the tables as JSON to this file")
     r.add_argument("--plots", help="write PNG figures into this folder")
+    r.add_argument("--samples", type=int, default=1000, help="guidance: Monte Carlo samples per campaign")
+    r.add_argument("--workers", type=int, default=None, help="guidance: worker processes (default: all cores)")
+    r.add_argument("--seed", type=int, default=2011, help="guidance: campaign seed")
+    r.add_argument("--quiet", action="store_true", help="guidance: no progress bars")
     r.set_defaults(func=cmd_report)
     return p
 

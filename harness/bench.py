@@ -222,6 +222,9 @@ def to_casadi(exprs: list[sp.Expr], syms: dict, ca) -> list:
             r = ca.atan2(conv(e.args[0]), conv(e.args[1]))
         elif type(e) in rel:
             r = rel[type(e)](conv(e.args[0]), conv(e.args[1]))
+        elif isinstance(e, (sp.Min, sp.Max)):
+            op = ca.fmin if isinstance(e, sp.Min) else ca.fmax
+            r = reduce(op, [conv(a) for a in e.args])
         elif isinstance(e, sp.Piecewise):
             r = conv(e.args[-1].expr)
             if e.args[-1].cond is not sp.true:

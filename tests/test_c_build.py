@@ -15,6 +15,13 @@ REQUIRED = {
     "apo_saa_stm": "int apo_saa_stm(double t, double phi[36]);",
     "apo_cwh_tpbvp": "int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], "
                      "const double rf[3], double dv_i[3], double dv_f[3]);",
+    "apo_cwh_aapf_init": "int apo_cwh_aapf_init(apo_cwh_aapf_state *state, double n, double T, const double theta0[6]);",
+    "apo_cwh_aapf_step": "int apo_cwh_aapf_step(apo_cwh_aapf_state *state, double dt, const double r[3], "
+                         "const double v[3], const double rf[3], const double vf[3], const double obs[42], "
+                         "const double obs_v[42], double dv[3]);",
+    "apo_saa_apf_step": "int apo_saa_apf_step(apo_saa_apf_state *state, double dt, const double alpha[3], "
+                        "const double rate[3], const double alphaf[3], const double ratef[3], const double P[9], "
+                        "double dw[3], double tau[3]);",
 }
 
 
@@ -37,7 +44,16 @@ def test_required_signatures_and_manifest_fields():
         assert f["equations"] and f["precision"] == "double"
         for a in f["arguments"]:
             assert a["units"] and a["role"] and a["doc"] and isinstance(a["shape"], list)
-        assert "APO_ERR_NONFINITE" in f["returns"]["statuses"]
+        reads = [a for a in f["arguments"] if a["direction"] == "in"] or f.get("state", {}).get("reads")
+        assert ("APO_ERR_NONFINITE" in f["returns"]["statuses"]) == bool(reads), f["name"]
+    # every state struct is declared in its family header, every member with units
+    for tname, t in man["types"].items():
+        assert t["c_declaration"] in (GENERATED / t["header"]).read_text()
+        assert all(m["units"] and m["doc"] for m in t["members"])
+    for f in man["functions"]:
+        if "state" in f:
+            assert f["state"]["c_type"] in man["types"] and f["c_signature"].startswith(
+                f"int {f['name']}({f['state']['c_type']} *state")
     saa = by_name["apo_saa_stm"]["generation_parameters"]
     assert saa["inertia"] == [[300.0, 20.0, 10.0], [20.0, 100.0, 0.0], [10.0, 0.0, 200.0]]
     assert by_name["apo_cwh_tpbvp"]["generation_parameters"]["singular_tol"] == 1e-9
@@ -69,6 +85,19 @@ def test_example_builds_through_the_make_fragment_and_runs(tmp_path):
     assert "T=3141.6 status=3" in lines[2] and "dv_i=[0.000000 0.000000 0.000000]" in lines[2]
     assert "SAA T=20 status=0" in lines[4]
     assert not list(GENERATED.glob("*.o"))
+    # the pure-C closed loop of Table 6-1 equals the harness's (Python loop, cffi, scipy STM)
+    import numpy as np
+
+    from harness.campaign import OBSTACLES_14
+    from harness.closed_loop import Scenario, scenario_stm, simulate
+    from harness.guidance_laws import make_law
+
+    m = re.fullmatch(r"AAPF Table 6-1 settle=(\S+) effort=(\S+)", lines[5])
+    sc = Scenario("cwh", "aapf", [750.0, 0.0, -500.0], [0.5, 2.0, 0.0], dt=1.0, t_max=8000.0, n=0.0012, T=1000.0,
+                  theta0=0.002 * np.array([1, 0, 0, 1, 0, 1.0]), obstacles=OBSTACLES_14, stop_at_settle=True)
+    res = simulate(lambda model, method: make_law(model, method), sc, scenario_stm(sc))
+    assert res.settle_time == float(m.group(1)) > 0
+    assert abs(res.cost_at_settle - float(m.group(2))) <= 1e-5
 
 
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
