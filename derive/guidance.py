@@ -17,6 +17,8 @@ Nothing here knows about C: the kernels are straight-line IR over SymPy expressi
 """
 from __future__ import annotations
 
+import dataclasses
+
 import sympy as sp
 
 from derive import apf, cwh, saa
@@ -130,9 +132,7 @@ def _model_member(mdl: _Model) -> Arg:
 
 
 def _gen_params(mdl: _Model, method: str) -> dict:
-    import dataclasses
-
-    gp = {k: v for k, v in dataclasses.asdict(mdl.cfg).items()}
+    gp = dataclasses.asdict(mdl.cfg)
     if method == "apf":
         for k in ("theta_min", "theta_max", "substeps", "handover_radius", "rank_tol"):
             gp.pop(k)
@@ -141,6 +141,25 @@ def _gen_params(mdl: _Model, method: str) -> dict:
     gp["runtime"] = (["state", "rate", "goal", "goal rate", "obstacle positions and rates", "control period"]
                      + (["P"] if method == "apf" else ["n or omega_t, T, theta0 (init)"]))
     return gp
+
+
+def _firing(phi: sp.Expr, s: apf.ApfSymbols, explicit: sp.Expr, doc: str, eq: str) -> tuple[list, sp.Matrix, sp.Symbol]:
+    """Steps for grad phi, phi_dot (chaser, goal and obstacles moving, plus ``explicit``) and the
+    firing flag phi_dot >= 0. Each obstacle's exponential is named once and shared by both."""
+    grad = apf.gradient(phi, s.x)
+    rate = (grad.T * s.xd)[0] + (apf.gradient(phi, s.xf).T * s.xfd)[0] + explicit
+    for o, od in zip(s.obs, s.obsd):
+        rate += (apf.gradient(phi, o).T * od)[0]
+    exps = sorted(phi.atoms(sp.exp), key=sp.default_sort_key)
+    names = {e: sp.Symbol(f"gauss{i}", real=True) for i, e in enumerate(exps)}
+    steps = [let(list((v, k) for k, v in names.items()), "obstacle Gaussians exp(-(x - x_i)' N (x - x_i) / sigma)")] if exps else []
+    gsyms = [sp.Symbol(f"grad_{i}_0", real=True) for i in range(3)]
+    phidot, fire = sp.Symbol("phidot", real=True), sp.Symbol("fire", real=True)
+    # one step, so that the common subexpressions of the gradient and the rate are shared
+    steps += [let(list(zip(gsyms, grad.xreplace(names))) + [(phidot, rate.xreplace(names))],
+                  f"{doc}; phi_dot along the motion of chaser, goal and obstacles"),
+              let([(fire, sp.Piecewise((1, phidot >= 0), (0, True)))], f"fire when phi_dot >= 0 ({eq})")]
+    return steps, sp.Matrix(gsyms), fire
 
 
 # -- APF ------------------------------------------------------------------------------------
@@ -167,14 +186,8 @@ def apf_kernels(model: str, cfg, inertia=None) -> list[Kernel]:
                        "P positive definite (leading minors)"))
     s = _apf_symbols(mdl, X, XD, XF, XFD, obs_args)
     phi = apf.potential(s, P=Ps)  # (5-1), (5-2)
-    sg, grad = let_matrix("grad", apf.gradient(phi, X), "grad phi (by differentiation of 5-1, 5-2)")
-    phidot = sp.Symbol("phidot", real=True)
-    fire = sp.Symbol("fire", real=True)
-    rate_expr = (grad.T * XD)[0] + (apf.gradient(phi, XF).T * XFD)[0]
-    for o, od in zip(s.obs, s.obsd):
-        rate_expr += (apf.gradient(phi, o).T * od)[0]
-    steps += [sg, let([(phidot, rate_expr)], "phi_dot along the motion of chaser, goal and obstacles"),
-              let([(fire, sp.Piecewise((1, phidot >= 0), (0, True)))], "fire when phi_dot >= 0 (5-3)")]
+    fsteps, grad, fire = _firing(phi, s, sp.Integer(0), "grad phi (by differentiation of 5-1, 5-2)", "5-3")
+    steps += fsteps
     sd, D = let_matrix("d", -s.k * grad - (XD - XFD), "desired change -k grad phi - (x_d - x_f_d) (5-3)")
     steps.append(sd)
     w = state.matrix("omega_t") if model == "saa" else None
@@ -205,13 +218,14 @@ def apf_kernels(model: str, cfg, inertia=None) -> list[Kernel]:
 # -- AAPF -----------------------------------------------------------------------------------
 def _wm(tag: str, theta: sp.Matrix, eps: sp.Matrix) -> tuple:
     """W = Y + Z (the Jacobian of d/dt(R'R) eps in theta_dot) and W' = Q U by modified
-    Gram-Schmidt (Q 6x3 orthonormal, U 3x3 upper triangular): W W' = U'U is never formed, so
-    the pseudo-inverse of (6-3) costs cond(W), not cond(W)^2, in rounding."""
+    Gram-Schmidt (Q 6x3 orthonormal, U 3x3 upper triangular, and the reciprocals of U's
+    diagonal): W W' = U'U is never formed, so the pseudo-inverse of (6-3) costs cond(W), not
+    cond(W)^2, in rounding."""
     td = sp.Matrix(sp.symbols("thd_0:6", real=True))
     sw, W = let_matrix(f"{tag}w", apf.linear_parameterisation(theta, td, eps), "Y + Z")
     steps = [sw]
     cols = [W[i, :].T for i in range(3)]
-    q, U = [], {}
+    q, U, Uinv = [], {}, {}
     for j in range(3):
         a = cols[j]
         for i in range(j):
@@ -220,20 +234,22 @@ def _wm(tag: str, theta: sp.Matrix, eps: sp.Matrix) -> tuple:
             U[i, j] = u
             st, a = let_matrix(f"{tag}a{j}{i}", a - u * q[i])
             steps.append(st)
-        u = sp.Symbol(f"{tag}u{j}{j}", real=True)
+        u, ui = sp.Symbol(f"{tag}u{j}{j}", real=True), sp.Symbol(f"{tag}ui{j}", real=True)
         steps.append(let([(u, sp.sqrt(sum(v**2 for v in a)))], "modified Gram-Schmidt on the rows of Y + Z"
                          if j == 0 else ""))
+        steps.append(let([(ui, 1 / u)]))
         U[j, j] = u
-        st, qj = let_matrix(f"{tag}q{j}", a / u)
+        Uinv[j] = ui
+        st, qj = let_matrix(f"{tag}q{j}", a * ui)
         steps.append(st)
         q.append(qj)
-    return steps, W, q, U
+    return steps, W, q, U, Uinv
 
 
 def _theta_dot(tag: str, wm, theta, x, xd, xf, xfd, Kd, Kf) -> tuple[list, sp.Matrix]:
     """Update law (6-3): theta_dot = -(Y+Z)^# [Kd x_d + Kf x_f_d + R'R (x_d - x_f_d) + e],
     (Y+Z)^# = W'(W W')^-1 = Q U'^-1: forward substitution, then a combination of the q_i."""
-    _, W, q, U = wm
+    _, W, q, U, Uinv = wm
     eps = x - xf
     e = apf.adaptive_error(Kd * x + Kf * xf, theta, eps)  # (6-2)
     R = apf.cholesky_factor(theta)
@@ -243,7 +259,7 @@ def _theta_dot(tag: str, wm, theta, x, xd, xf, xfd, Kd, Kf) -> tuple[list, sp.Ma
     steps = [sr]
     for j in range(3):
         yj = sp.Symbol(f"{tag}y{j}", real=True)
-        steps.append(let([(yj, (rhs[j] - sum(U[i, j] * y[i] for i in range(j))) / U[j, j])],
+        steps.append(let([(yj, (rhs[j] - sum(U[i, j] * y[i] for i in range(j))) * Uinv[j])],
                          "U' y = [...]" if j == 0 else ""))
         y.append(yj)
     st, thd = let_matrix(f"{tag}thd", -(q[0] * y[0] + q[1] * y[1] + q[2] * y[2]), "theta_dot (6-3)")
@@ -375,14 +391,10 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
     steps.append(sP)
     s = _apf_symbols(mdl, X, XD, XF, XFD, obs_args, psi_scale=c.k)
     phi = apf.potential(s, P=Pa)
-    sg, grad = let_matrix("grad", apf.gradient(phi, X), "grad (phi_a + k phi_r)")
     W0 = wm0[1]
-    phidot, fire = sp.Symbol("phidot", real=True), sp.Symbol("fire", real=True)
-    rate_expr = (grad.T * XD)[0] + (apf.gradient(phi, XF).T * XFD)[0] + (eps.T * W0 * td0)[0] / 2
-    for o, od in zip(s.obs, s.obsd):
-        rate_expr += (apf.gradient(phi, o).T * od)[0]
-    steps += [sg, let([(phidot, rate_expr)], "phi_dot, with d phi_a / dt = 1/2 eps' (Y+Z) theta_dot"),
-              let([(fire, sp.Piecewise((1, phidot >= 0), (0, True)))], "fire when phi_dot >= 0 (6-5)")]
+    # d phi_a / dt = 1/2 eps' (Y+Z) theta_dot: the explicit time dependence through theta
+    fsteps, grad, fire = _firing(phi, s, (eps.T * W0 * td0)[0] / 2, "grad (phi_a + k phi_r)", "6-5")
+    steps += fsteps
     sd, D = let_matrix("d", -grad - (XD - XFD), "desired change -R'R eps - k grad phi_r - (x_d - x_f_d) (6-5)")
     steps.append(sd)
     imp_steps, outs, deff = _impulse(mdl, D, fire, dts, pm if model == "saa" else None)
@@ -420,7 +432,7 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
         comb = [sum((w * k[i] for w, k in zip((1, 2, 2, 1), ks)), sp.zeros(3 if i < 2 else 6, 1)) for i in range(3)]
         sq, z_q = let_matrix(f"z{j}q", z_q + h / 6 * comb[0], f"RK4 step {j + 1} of {c.substeps}")
         sv, z_v = let_matrix(f"z{j}v", z_v + h / 6 * comb[1])
-        stt, z_t = let_matrix(f"z{j}t", (z_t + h / 6 * comb[2]).applyfunc(lambda v: v),
+        stt, z_t = let_matrix(f"z{j}t", z_t + h / 6 * comb[2],
                               "theta, then the projection (6-4) on [theta_min, theta_max]")
         scl, z_t = let_matrix(f"z{j}p", sp.Matrix([_clip(z_t[i], lo[i], hi[i]) for i in range(6)]))
         steps += [sq, sv, stt, scl]

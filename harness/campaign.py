@@ -249,12 +249,29 @@ def _map_chunk(fn, chunk):
     return [fn(x) for x in chunk]
 
 
+def single_thread_blas() -> None:
+    """Limit BLAS/OpenMP to one thread in this process (for the rest of its life).
+
+    A campaign runs many tiny matrix operations in each process; a multi-threaded BLAS then only
+    spins its helper threads, which on a machine with as many processes as cores halves the
+    throughput (measured: 100 CWH samples 2.7 s serial with one BLAS thread, 3.7 s without). A
+    Dask user passes this as a worker setup function (``client.run(single_thread_blas)``)."""
+    from threadpoolctl import threadpool_limits
+
+    global _BLAS_LIMIT
+    _BLAS_LIMIT = threadpool_limits(limits=1)
+
+
+_BLAS_LIMIT = None
+
+
 def local_executor(workers: int | None = None) -> cf.ProcessPoolExecutor:
     """A ProcessPoolExecutor with the 'fork' start method where available (cheap start-up; the
-    workers inherit imported modules and built cffi libraries). workers default os.cpu_count()."""
+    workers inherit imported modules and built cffi libraries) and one BLAS thread per worker.
+    workers default os.cpu_count()."""
     workers = workers or os.cpu_count() or 1
     ctx = multiprocessing.get_context("fork") if "fork" in multiprocessing.get_all_start_methods() else None
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=single_thread_blas)
 
 
 class ProgressBar:
@@ -336,9 +353,12 @@ def run_campaign(fn, items, executor=None, chunk_size: int | None = None, progre
     out: list = [None] * len(chunks)
     try:
         if executor is None:
-            for j, ch in enumerate(chunks):
-                out[j] = _map_chunk(fn, ch)
-                bar.update(len(ch))
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(limits=1):  # see single_thread_blas
+                for j, ch in enumerate(chunks):
+                    out[j] = _map_chunk(fn, ch)
+                    bar.update(len(ch))
         else:
             futures = [executor.submit(_map_chunk, fn, ch) for ch in chunks]
             if futures and all(isinstance(f, cf.Future) for f in futures):

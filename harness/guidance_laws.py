@@ -1,7 +1,7 @@
 """The generated guidance step functions as "law" objects for the closed loop (through cffi).
 
 A law has ``init(**params) -> status``, ``step(dt, x, xd, xf, xfd, obs, obs_v, P) ->
-(status, dv, tau)`` and ``state`` (a dict copy of the C struct). The NumPy truth model
+(status, dv, tau)`` and ``state`` (a read-only mapping of the C struct). The NumPy truth model
 (:class:`harness.guidance_ref.NumpyLaw`) has the same interface, so the closed loop, the
 validation and the campaigns run either.
 """

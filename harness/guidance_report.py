@@ -45,8 +45,7 @@ T_AAPF = {"cwh": 1000.0, "saa": 5.0}
 #: run length of the examples and of the control-period sweep
 T_MAX_EXAMPLE = {"cwh": 8000.0, "saa": 100.0}
 SWEEP_DT = {"cwh": (0.5, 1.0, 2.0, 5.0, 10.0, 20.0), "saa": (0.02, 0.05, 0.1, 0.2, 0.5)}
-#: an impulse is a control instant with ||dv|| above this (the SAA step returns rounding-level
-#: rate changes, ~1e-19 rad/s, on coasting instants; see notes)
+#: an impulse is a control instant with ||dv|| above this (coasting steps return exact zeros)
 IMPULSE_TOL = 1e-12
 #: unsettled AAPF campaign runs re-run per campaign for the diagnosis in the notes
 MAX_DIAG = 400
@@ -610,9 +609,10 @@ def notes(report: dict) -> list[str]:
             d0 = float(np.min(np.linalg.norm(x0[:, None, :] - C.OBSTACLES_14[None], axis=2)))
             s += f"; the closest initial distance of the samples is {_g(d0)} m (the sampling keeps 50 m)"
         out.append(s + ".")
-    out.append(f"Impulse counts are control instants with ||dv|| > {IMPULSE_TOL:g}: the generated SAA steps return "
-               "rounding-level rate changes (~1e-19 rad/s) instead of exact zeros on coasting instants, so "
-               "Result.n_impulses counts every SAA instant.")
+    out.append("APF settling times are longer than the dissertation's (CWH example and campaign, SAA campaign): "
+               "the law commands only when d phi/dt >= 0, and after a bounded impulse the chaser coasts as long as "
+               "it moves downhill, however slowly (the period sweep shows the SAA APF at dt = 0.02 s stalling this "
+               "way); the efforts are of the dissertation's order and the ranking AAPF < APF holds.")
     return out
 
 
