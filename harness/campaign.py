@@ -191,7 +191,7 @@ class McTask:
     t_floor: float = 0.0
 
     def __call__(self, i: int) -> dict:
-        from harness.closed_loop import coast_matrix, coast_stm, simulate
+        from harness.closed_loop import coast_matrix, generated_stm, simulate
 
         smp = sample(self.model, self.seed, i)
         sc = table_scenario(self.model, self.method, smp, dt=self.dt, t_max=self.t_max,
@@ -201,7 +201,8 @@ class McTask:
         out = {"i": int(i), "model": self.model, "method": self.method,
                **{k: np.asarray(v).tolist() for k, v in smp.items() if k != "i"}}
         try:
-            res = simulate(self.law_factory, sc, coast_stm(A, sc.dt))
+            phi, _ = generated_stm(self.model, sc.dt, n=sc.n, omega_t=sc.omega_t, J=self.J)
+            res = simulate(self.law_factory, sc, phi)
         except RuntimeError as exc:
             if not self.catch_errors:
                 raise

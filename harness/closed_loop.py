@@ -161,6 +161,28 @@ def coast_stm(A, dt: float) -> np.ndarray:
     return expm(np.asarray(A, float) * float(dt))
 
 
+def generated_stm(model: str, dt: float, *, n=None, omega_t=None, J=None, lib=None) -> tuple[np.ndarray, str]:
+    """The coasting STM over one period from the generated kernels: apo_cwh_stm(n, dt), or
+    apo_saa_stm(dt) when omega_t and J are the ones it was generated for; otherwise (an SAA
+    sample with its own omega_t) scipy expm of the same linear model. Returns (phi, source)."""
+    from harness.guidance_laws import library
+
+    lib = lib or library()
+    if model == "cwh":
+        st, phi = lib.functions["cwh_stm"](float(n), float(dt))
+        if st == 0:
+            return phi, "apo_cwh_stm"
+    else:
+        gp = lib.functions["saa_stm"].entry["generation_parameters"]
+        Jg = np.array(gp["inertia"], float)
+        Jc = Jg if J is None else np.asarray(J, float)
+        if np.array_equal(np.asarray(omega_t, float), np.array(gp["omega_t"], float)) and np.array_equal(Jc, Jg):
+            st, phi = lib.functions["saa_stm"](float(dt))
+            if st == 0:
+                return phi, "apo_saa_stm"
+    return coast_stm(coast_matrix(model, n=n, omega_t=omega_t, J=J), dt), "scipy expm"
+
+
 def scenario_stm(scenario: Scenario, J=None) -> np.ndarray:
     """The STM over one control period of the scenario's coasting model (scipy expm)."""
     A = coast_matrix(scenario.model, n=scenario.n, omega_t=scenario.omega_t, J=J)

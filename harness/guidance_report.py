@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from harness import campaign as C
-from harness.closed_loop import SETTLE_RADIUS, Scenario, coast_matrix, coast_stm, simulate
+from harness.closed_loop import SETTLE_RADIUS, Scenario, coast_matrix, generated_stm, simulate
 
 MODELS = ("cwh", "saa")
 #: (method, horizon) of every reported configuration
@@ -115,7 +115,7 @@ class ExampleRun:
     def __call__(self, item):
         model, method, horizon, dt, stop = item
         sc = example_scenario(model, method, horizon, dt, stop_at_settle=stop)
-        phi = coast_stm(coast_matrix(model, n=sc.n, omega_t=sc.omega_t, J=self.J), sc.dt)
+        phi, _ = generated_stm(model, sc.dt, n=sc.n, omega_t=sc.omega_t, J=self.J)
         k = None if self.k_gain is None else self.k_gain[model]
         try:
             res = simulate(self.law_factory, sc, phi, k_gain=k)
@@ -150,7 +150,7 @@ class UnsettledDiag:
         smp = C.sample(model, self.seed, i)
         tf = FLOOR_FRACTION * C.TABLE_8[model]["T"] if horizon == "time_to_go" else 0.0
         sc = C.table_scenario(model, "aapf", smp, stop_at_settle=False, horizon=horizon, t_floor=tf)
-        phi = coast_stm(coast_matrix(model, n=sc.n, omega_t=sc.omega_t, J=self.J), sc.dt)
+        phi, _ = generated_stm(model, sc.dt, n=sc.n, omega_t=sc.omega_t, J=self.J)
         try:
             r = simulate(self.law_factory, sc, phi)
         except RuntimeError as exc:

@@ -125,3 +125,18 @@ def test_saa_profile_gains_reach_the_goal(lib, rng):
         A = saa_matrices(np.array(CFG.saa.inertia), w)[0]
         end = expm(A * T) @ np.concatenate([x, v])
         assert np.abs(end[:3] - xf).max() <= 1e-11 * np.abs(x).max()
+
+
+def test_closed_loop_coasts_with_the_generated_stms(lib):
+    """The campaigns and examples propagate with apo_cwh_stm / apo_saa_stm (expm only for an SAA
+    omega_t the library was not generated for); both equal scipy's expm of the model."""
+    from harness.closed_loop import coast_matrix, coast_stm, generated_stm
+
+    phi, src = generated_stm("cwh", 1.0, n=0.0012, lib=lib)
+    assert src == "apo_cwh_stm"
+    assert np.allclose(phi, coast_stm(coast_matrix("cwh", n=0.0012), 1.0), rtol=0, atol=1e-13)
+    w = np.array(CFG.saa.omega_t)
+    phi, src = generated_stm("saa", 0.1, omega_t=w, lib=lib)
+    assert src == "apo_saa_stm"
+    assert np.allclose(phi, coast_stm(coast_matrix("saa", omega_t=w), 0.1), rtol=0, atol=1e-13)
+    assert generated_stm("saa", 0.1, omega_t=w * 0.5, lib=lib)[1] == "scipy expm"
