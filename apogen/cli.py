@@ -113,6 +113,12 @@ def cmd_report(args) -> int:
     raise ConfigError(f"report: unknown report {args.what!r}")
 
 
+def cmd_simulate(args) -> int:
+    from harness import plant_sim
+
+    return plant_sim.main(args)
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="apogen", description="Symbolic-to-C generator for proximity-operations guidance.")
     p.add_argument("--version", action="version", version=f"apogen {__version__}")
@@ -159,6 +165,14 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=2011, help="guidance: campaign seed")
     r.add_argument("--quiet", action="store_true", help="guidance: no progress bars")
     r.set_defaults(func=cmd_report)
+
+    s = sub.add_parser("simulate", help="fly a chapter 8.2 scenario in the high-fidelity plant with the generated C")
+    s.add_argument("scenario", help="apf, aapf, apf_obstacle, aapf_obstacle, final_approach or all")
+    s.add_argument("--out", default="sim_out", help="folder for the time histories (NPZ) and figures (PNG)")
+    s.add_argument("--ideal", action="store_true", help="ideal thrusters and wheels (for comparison)")
+    s.add_argument("--t-end", dest="t_end", type=float, default=None, help="end time, s (default: the scenario's)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_simulate)
     return p
 
 

@@ -1,0 +1,143 @@
+"""The closed-loop plant runner (harness.plant_sim): relative states, CWH validation of the
+two-body plant, force tracking of one impulse, and a short APF run with the generated C."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from harness import plant_sim as ps
+from harness.plant_env import MU_EARTH, PlantConfig, quat_from_axis_angle, quat_to_dcm
+
+R0 = 7.0e6
+RT = np.array([R0, 0.0, 0.0])
+VT = np.array([0.0, math.sqrt(MU_EARTH / R0), 0.0])
+N0 = math.sqrt(MU_EARTH / R0**3)
+
+
+def test_relative_lvlh_round_trip():
+    rng = np.random.default_rng(5)
+    sc = ps.SCENARIOS["apf"]
+    yt = np.concatenate([np.array(sc.target_r) * 1e3, np.array(sc.target_v) * 1e3])
+    for _ in range(5):
+        r, v = rng.normal(0, 500, 3), rng.normal(0, 1, 3)
+        rc, vc = ps.lvlh_to_eci(yt, r, v)
+        r2, v2 = ps.relative_lvlh(yt, np.concatenate([rc, vc]))
+        assert np.allclose(r2, r, atol=1e-8) and np.allclose(v2, v, atol=1e-11)
+        dr, dv = ps.lvlh_to_eci_diff(yt, r, v)
+        r3, v3 = ps.relative_lvlh_diff(yt, dr, dv)
+        assert np.allclose(r3, r, atol=1e-9) and np.allclose(v3, v, atol=1e-12)
+    # a chaser on the same circular orbit a little ahead sits on +y with zero LVLH rate
+    th = 1e-4
+    rc = R0 * np.array([math.cos(th), math.sin(th), 0.0])
+    vc = VT[1] * np.array([-math.sin(th), math.cos(th), 0.0])
+    r, v = ps.relative_lvlh(np.concatenate([RT, VT]), np.concatenate([rc, vc]))
+    assert r[1] == pytest.approx(R0 * math.sin(th), rel=1e-12)
+    assert r[0] == pytest.approx(R0 * (math.cos(th) - 1.0), rel=1e-6)  # the circle's sag
+    assert np.abs(v).max() < 1e-9
+
+
+def test_dcm_to_quat_inverts_quat_to_dcm():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q = quat_from_axis_angle(rng.normal(size=3), rng.uniform(0, 2 * math.pi))
+        q2 = ps.dcm_to_quat(quat_to_dcm(q))
+        assert np.allclose(q2, q if q[3] >= 0 else -q, atol=1e-12)
+
+
+def test_two_body_relative_motion_matches_cwh_stm():
+    """Undisturbed plant, no control, circular target: after 600 s the LVLH relative state
+    matches phi_CWH(n, 600) x0 to the linearisation error, which is quadratic in separation."""
+    from harness.guidance_laws import library
+
+    st, phi = library().functions["cwh_stm"](N0, 600.0)
+    assert st == 0
+    d0 = np.array([0.3, -0.8, 0.5]) / np.linalg.norm([0.3, -0.8, 0.5])
+    u0 = np.array([0.2, 0.5, -0.4])
+    errs = []
+    for d in (10.0, 100.0, 1000.0):
+        sc = ps.coast_scenario(RT, VT, d * d0, d * N0 * u0, 600.0, rtol=1e-12, atol_scale=1e-3)
+        pl = ps.Plant(sc, ideal=True, cfg=PlantConfig.undisturbed())
+        x0 = np.concatenate(pl.rel())
+        pl.advance(600.0)
+        x = np.concatenate(pl.rel())
+        err = np.abs(x - phi @ x0)
+        errs.append(err[:3].max())
+        assert err[:3].max() < 5e-8 * d * d  # ~3.2e-8 d^2 m measured
+        assert err[3:].max() < 2e-10 * d * d
+    for a, b in zip(errs, errs[1:]):
+        assert 80.0 < b / a < 120.0  # ~100 per decade of separation
+
+
+def test_one_impulse_force_tracking_ideal():
+    """Ideal thrusters: F = m dv/dt over one period changes the LVLH relative velocity by dv
+    (to first order: the coast difference is O(n dv dt))."""
+    sc = ps.coast_scenario(RT, VT, [100.0, -200.0, 50.0], [0.1, 0.0, -0.05], 10.0)
+    cfg = PlantConfig.undisturbed()
+    dv = np.array([0.2, -0.1, 0.05])
+    dt = 1.0
+    coast = ps.Plant(sc, ideal=True, cfg=cfg)
+    fired = ps.Plant(sc, ideal=True, cfg=cfg)
+    fired.command_force_lvlh(fired.m * dv / dt)
+    coast.advance(dt)
+    fired.advance(dt)
+    fired.command_force_lvlh(np.zeros(3))
+    got = fired.rel()[1] - coast.rel()[1]
+    assert np.abs(got - dv).max() < 2e-3 * np.linalg.norm(dv)
+    # the position moved by about dv dt / 2 (constant acceleration over the period)
+    assert np.allclose(fired.rel()[0] - coast.rel()[0], dv * dt / 2, atol=2e-3)
+    # the delivered delta-v is the 1-norm of the command in the thruster (body) axes
+    from harness.reference import lvlh
+
+    C_l, _ = lvlh(RT, VT)
+    dv_body = quat_to_dcm(sc.q_chaser) @ (C_l.T @ dv)
+    assert fired.y[fired.i_e] == pytest.approx(np.abs(dv_body).sum(), rel=1e-3)
+
+
+def test_short_apf_run_with_generated_c():
+    seen = []
+    res = ps.run("apf", progress=False, t_end=200.0, on_step=lambda k, t, pl, st: seen.append(st))
+    assert seen and all(s == ps.OK for s in seen)
+    assert res.statuses == {"0": 200}
+    fmax = ps.ThrusterConfig(mass=100.0).f_max_newton
+    # the lag output of a shaped command stays in [0, f_max] up to the integrator's atol (1e-7 N)
+    assert res.thrust_jets.min() >= -1e-6 and res.thrust_jets.max() <= fmax + 1e-6
+    assert np.all(np.linalg.norm(res.thrust_cmd, axis=1) <= 100.0 * 1.0 + 1e-9)  # ||dv|| <= 1 m/s
+    r = np.linalg.norm(res.r, axis=1)
+    assert r[0] == pytest.approx(np.linalg.norm([0.619937, -0.456790, 0.396259]) * 1e3, rel=2e-3)
+    assert r[-1] < r[0]  # approaching
+    assert res.effort > 0.0 and np.isfinite(res.effort)
+    assert res.att_err.max() < 1e-2  # deg: the hold keeps the thrust directions
+    assert res.min_obstacle_distance is None
+
+
+def test_fast_attitude_and_wheel_paths_match_the_reference_forms():
+    """Plant.attitude_torque (float quaternion product) equals the eigenaxis law on the DCM-based
+    error; Plant._wheels equals ReactionWheels.derivative / body_torque with omega supplied."""
+    rng = np.random.default_rng(3)
+    for ideal in (False, True):
+        pl = ps.Plant(ps.SCENARIOS["apf"], ideal=ideal)
+        J = pl.body.J
+        for _ in range(10):
+            q = quat_from_axis_angle(rng.normal(size=3), rng.uniform(0, 2 * math.pi))
+            w = rng.normal(0, 0.05, 3)
+            qe = ps.attitude_error(q, pl.C_ref)
+            ref = -ps.K_EIG * J @ qe[:3] - ps.C_EIG * J @ w + np.cross(w, J @ w)
+            assert np.allclose(pl.attitude_torque(q, w), ref, rtol=1e-12, atol=1e-12)
+            Om, tau = rng.normal(0, 50, 3), rng.normal(0, 5, 3)
+            dOm, tb = pl._wheels(Om, tau, w)
+            assert np.allclose(dOm, pl.wheels.derivative(Om, tau, w), rtol=1e-12, atol=1e-12)
+            assert np.allclose(tb, pl.wheels.body_torque(Om, tau, w), rtol=1e-12, atol=1e-12)
+
+
+def test_simulate_command_writes_histories_and_figures(tmp_path):
+    from conftest import run_cli
+
+    res = run_cli("simulate", "final_approach", "--t-end", "3", "--quiet", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "final range" in res.stdout
+    data = np.load(tmp_path / "final_approach.npz")
+    assert data["t"][-1] >= 3.0 - 1e-9
+    pngs = list(tmp_path.glob("final_approach_*.png"))
+    assert len(pngs) == 3 and all(p.stat().st_size > 10000 for p in pngs)
