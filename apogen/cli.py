@@ -88,6 +88,11 @@ def cmd_validate(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    if args.suite == "plant":
+        from harness import plant_sim
+
+        plant_sim._bench()
+        return 0
     if args.suite == "guidance":
         from harness import bench_guidance
 
@@ -148,9 +153,10 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="ns per call against CasADi-generated C and plain sympy.ccode")
     b.add_argument("--calls", type=int, default=200000, help="calls per function and variant")
     b.add_argument("--only", help="comma-separated function names (without apo_)")
-    b.add_argument("--suite", choices=("kernels", "lq", "guidance"), default="kernels",
+    b.add_argument("--suite", choices=("kernels", "lq", "guidance", "plant"), default="kernels",
                    help="kernels: STM/TPBVP against CasADi and sympy.ccode; lq: Riccati kernels against DRE "
-                   "integration; guidance: APF/AAPF steps (ns/step, op counts) and campaign throughput")
+                   "integration; guidance: APF/AAPF steps (ns/step, op counts) and campaign throughput; "
+                   "plant: simulated seconds per wall-clock second per scenario and a profile")
     b.add_argument("--samples", type=int, default=200, help="guidance: samples per throughput measurement")
     b.set_defaults(func=cmd_bench)
     r = sub.add_parser("report", help="reproduce the dissertation's tables from the generated C")

@@ -141,3 +141,39 @@ def test_simulate_command_writes_histories_and_figures(tmp_path):
     assert data["t"][-1] >= 3.0 - 1e-9
     pngs = list(tmp_path.glob("final_approach_*.png"))
     assert len(pngs) == 3 and all(p.stat().st_size > 10000 for p in pngs)
+
+
+def test_two_body_relative_motion_matches_the_elliptic_stm():
+    """Undisturbed plant, no control, target on an e = 0.1 orbit: over 1 rad of true anomaly the
+    LVLH relative state, with rates per radian, matches the generated apo_ell_stm to the
+    linearisation error, quadratic in the separation."""
+    from harness.guidance_laws import library
+    from harness.reference import kepler_state, time_of_flight
+
+    a, e, th0, th1 = 7.0e6, 0.1, 0.3, 1.3
+    rt, vt = kepler_state(a, e, th0, mu=MU_EARTH)
+    st, phi = library().functions["ell_stm"](e, th0, th1)
+    assert st == 0
+    T = time_of_flight(a, e, th0, th1, mu=MU_EARTH)
+
+    def theta_rate(r, v):
+        return np.linalg.norm(np.cross(r, v)) / (r @ r)
+
+    d0 = np.array([0.3, -0.8, 0.5]) / np.linalg.norm([0.3, -0.8, 0.5])
+    u0 = np.array([0.2, 0.5, -0.4])
+    errs = []
+    for d in (10.0, 100.0, 1000.0):
+        w0 = theta_rate(rt, vt)
+        sc = ps.coast_scenario(rt, vt, d * d0, d * w0 * u0, T, rtol=1e-12, atol_scale=1e-3)
+        pl = ps.Plant(sc, ideal=True, cfg=PlantConfig.undisturbed())
+        r0, v0 = pl.rel()
+        pl.advance(T)
+        r1, v1 = pl.rel()
+        yt = pl.y[:6]
+        x0 = np.concatenate([r0, v0 / w0])
+        x1 = np.concatenate([r1, v1 / theta_rate(yt[:3], yt[3:6])])
+        err = np.abs(x1 - phi @ x0)
+        errs.append(err[:3].max())
+    for a_, b_ in zip(errs, errs[1:]):
+        assert 70.0 < b_ / a_ < 130.0, errs  # ~100 per decade of separation
+    assert errs[0] < 1e-5  # 10 m apart: micrometres
