@@ -13,16 +13,17 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / "generated"
 
 
-def _derive(cfg, progress: bool = True):
+def _derive(cfg, progress: bool = True, only: list[str] | None = None):
     from derive.registry import REGISTRY
 
+    entries = REGISTRY if only is None else {n: REGISTRY[n] for n in only}
     progress = progress and sys.stderr.isatty()
     kernels = []
     try:
-        for i, (name, build) in enumerate(REGISTRY.items()):
+        for i, (name, build) in enumerate(entries.items()):
             if progress:
-                bar = "#" * (i * 20 // len(REGISTRY))
-                print(f"\r[{bar:<20}] {i}/{len(REGISTRY)} deriving {name:<12}", end="", file=sys.stderr, flush=True)
+                bar = "#" * (i * 20 // len(entries))
+                print(f"\r[{bar:<20}] {i}/{len(entries)} deriving {name:<12}", end="", file=sys.stderr, flush=True)
             kernels.extend(build(cfg))
     finally:
         if progress:
@@ -69,7 +70,15 @@ def cmd_list(args) -> int:
     from apogen import emit
 
     cfg = load(args.config).with_precision(args.precision)
-    kernels = _derive(cfg)
+    only = None
+    if getattr(args, "only", None):
+        only = [x.strip() for x in args.only.split(",") if x.strip()]
+        unknown = [x for x in only if x not in REGISTRY]
+        if unknown:
+            print(f"apogen: list --only: unknown registry entr{'y' if len(unknown) == 1 else 'ies'} "
+                  f"{', '.join(unknown)}; one of {', '.join(REGISTRY)}", file=sys.stderr)
+            return 2
+    kernels = _derive(cfg, only=only)
     kinds = ("add", "mul", "div", "sqrt", "trig", "other")
     funcs = [emit.lower(k, cfg.precision) for k in kernels]
     w = max(len(f.name) for f in funcs) + 2
@@ -77,7 +86,7 @@ def cmd_list(args) -> int:
     print(f"{'function':<{w}}{'family':<{wf}}" + "".join(f"{k:>7}" for k in kinds))
     for k, f in zip(kernels, funcs):
         print(f"{f.name:<{w}}{k.family:<{wf}}" + "".join(f"{f.ops[x]:>7}" for x in kinds))
-    print(f"{len(kernels)} functions in {len(REGISTRY)} registry entries")
+    print(f"{len(kernels)} functions in {len(only or REGISTRY)} registry entries")
     return 0
 
 
@@ -140,6 +149,7 @@ def parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("list", help="the registered kernels with op counts")
     ls.add_argument("--config")
     ls.add_argument("--precision", choices=("double", "float"))
+    ls.add_argument("--only", help="comma-separated registry entries (e.g. cwh,guid_cwh; default: all)")
     ls.set_defaults(func=cmd_list)
 
     v = sub.add_parser("validate", help="compare the generated C with independent numerics")

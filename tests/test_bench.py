@@ -5,8 +5,8 @@ from harness import bench
 
 
 def test_bench_variants_agree_and_run():
-    result = bench.run(calls=2000, only=["cwh_stm", "ell_stm"])
-    assert [r.name for r in result.rows] == ["cwh_stm", "ell_stm"]
+    result = bench.run(calls=2000, only=["cwh_stm", "saa_stm"])
+    assert [r.name for r in result.rows] == ["cwh_stm", "saa_stm"]
     for row in result.rows:
         assert row.rejected == 0
         assert set(row.ns) == set(bench.VARIANTS)
@@ -15,4 +15,4 @@ def test_bench_variants_agree_and_run():
         assert row.rel_max <= bench.AGREE_RTOL, (row.name, row.rel_max)
         assert row.ops["apogen"] > 0 and row.ops["casadi"] > 0 and row.ops["sympy"] > 0
     table = bench.format_table(result)
-    assert "cwh_stm" in table and "ell_stm" in table
+    assert "cwh_stm" in table and "saa_stm" in table

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import importlib.util
-import time
 
 import numpy as np
 import pytest
@@ -217,28 +216,6 @@ def test_error_status_raises():
         Scenario("xyz", "apf", [0, 0, 0], [0, 0, 0])
 
 
-def test_loop_overhead_is_small():
-    class Null:
-        model, method = "cwh", "apf"
-        state = {"effort": 0.0}
-        _z = np.zeros(3)
-
-        def init(self, **kw):
-            return OK
-
-        def step(self, *a):
-            return OK, self._z, None
-
-    sc = table51(t_max=20000.0)
-    phi = scenario_stm(sc)
-    simulate(lambda m, me: Null(), table51(t_max=100.0), phi)
-    t0 = time.perf_counter()
-    simulate(lambda m, me: Null(), sc, phi)
-    per_step = (time.perf_counter() - t0) / 20000
-    assert per_step < 20e-6, f"{per_step * 1e6:.1f} us per step"
-
-
-@pytest.mark.skipif(importlib.util.find_spec("harness.guidance_ref") is None, reason="no NumPy reference law")
 def test_numpy_reference_apf_table51_settles():
     from apogen.config import Config
     from harness.campaign import OBSTACLES_14

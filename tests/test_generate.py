@@ -9,27 +9,18 @@ import pytest
 from conftest import GENERATED, ROOT, run_cli
 
 
-def _generate(out, seed):
-    import os
-    env = dict(os.environ, PYTHONHASHSEED=str(seed))
-    return subprocess.Popen([sys.executable, "-m", "apogen.cli", "generate", "--quiet", "--out", str(out)],
-                            env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def test_two_generations_are_byte_identical_and_equal_the_committed_tree(tmp_path):
-    procs = [_generate(tmp_path / f"g{i}", seed) for i, seed in enumerate((1, 987654))]
-    for p in procs:
-        _, err = p.communicate(timeout=300)
-        assert p.returncode == 0, err
-    a, b = tmp_path / "g0", tmp_path / "g1"
-    names = sorted(x.name for x in a.iterdir())
-    assert names == sorted(x.name for x in b.iterdir()) == sorted(x.name for x in GENERATED.iterdir())
+def test_a_generation_is_byte_identical_to_the_committed_tree(fresh_tree):
+    # fresh_tree ran under PYTHONHASHSEED=987654; the committed tree came from another process
+    # (another hash seed), so this also catches output that depends on set or dict order.
+    names = sorted(x.name for x in fresh_tree.iterdir())
+    assert names == sorted(x.name for x in GENERATED.iterdir())
     for name in names:
-        assert (a / name).read_bytes() == (b / name).read_bytes(), name
-        assert (a / name).read_bytes() == (GENERATED / name).read_bytes(), f"generated/{name} is stale"
+        assert (fresh_tree / name).read_bytes() == (GENERATED / name).read_bytes(), f"generated/{name} is stale"
 
 
-def test_check_reports_a_stale_tree(tmp_path):
+def test_check_reports_a_stale_tree(tmp_path, fresh_tree):
+    from apogen.emit import diff_tree
+
     stale = tmp_path / "gen"
     shutil.copytree(GENERATED, stale)
     src = stale / "apo_cwh.c"
@@ -38,8 +29,10 @@ def test_check_reports_a_stale_tree(tmp_path):
     res = run_cli("generate", "--check", "--quiet", "--out", str(stale))
     assert res.returncode == 1
     assert "differs: apo_cwh.c" in res.stderr and "not generated (stale file): extra.c" in res.stderr
-    ok = run_cli("generate", "--check", "--quiet")
-    assert ok.returncode == 0, ok.stderr
+    # the comparison --check makes, on what a generation wrote and the committed tree
+    files = {p.name: p.read_text(encoding="utf-8") for p in fresh_tree.iterdir()}
+    assert diff_tree(files, GENERATED) == []
+    assert diff_tree(files, stale)[0].startswith("differs: apo_cwh.c")
 
 
 @pytest.mark.parametrize("text,key", [
@@ -91,21 +84,32 @@ def test_interrupted_write_leaves_the_previous_tree(tmp_path, monkeypatch):
 
 
 def test_config_file_changes_the_saa_kernels(tmp_path):
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("[saa]\ninertia = [[300, 0, 0], [0, 100, 0], [0, 0, 200]]\nomega_t = [0.1, 0.1, 0.1]\n")
-    out = tmp_path / "gen"
-    res = run_cli("generate", "--quiet", "--config", str(cfg), "--out", str(out))
-    assert res.returncode == 0, res.stderr
-    man = json.loads((out / "manifest.json").read_text())
-    gp = next(f for f in man["functions"] if f["name"] == "apo_saa_stm")["generation_parameters"]
-    assert gp["omega_t"] == [0.1, 0.1, 0.1]
-    assert (out / "apo_cwh.c").read_bytes() == (GENERATED / "apo_cwh.c").read_bytes()
+    """The [saa] table reaches the SAA derivation and leaves the other families alone (in process,
+    on the registry entries involved: a whole generation is tested above)."""
+    from apogen import emit
+    from apogen.config import Config, load
+    from derive.registry import REGISTRY
+
+    cfg_file = tmp_path / "c.toml"
+    cfg_file.write_text("[saa]\ninertia = [[300, 0, 0], [0, 100, 0], [0, 0, 200]]\nomega_t = [0.1, 0.1, 0.1]\n")
+    cfg, base = load(str(cfg_file)), Config()
+    saa = {emit.lower(k, cfg.precision).name: k for k in REGISTRY["saa"](cfg)}
+    assert saa["apo_saa_stm"].generation_parameters["omega_t"] == [0.1, 0.1, 0.1]
+    saa0 = {emit.lower(k, base.precision).name: k for k in REGISTRY["saa"](base)}
+    assert saa0["apo_saa_stm"].generation_parameters["omega_t"] != [0.1, 0.1, 0.1]
+    body = lambda c: [emit.lower(k, c.precision).body for k in REGISTRY["cwh"](c)]
+    assert body(cfg) == body(base)
 
 
 def test_list_prints_every_kernel_with_op_counts():
-    res = run_cli("list")
+    # two registry entries (--only); that every kernel's counts equal the manifest's is the
+    # byte-identical test above (manifest.json holds them)
+    res = run_cli("list", "--only", "cwh,guid_cwh")
     assert res.returncode == 0, res.stderr
     man = json.loads((GENERATED / "manifest.json").read_text())
-    for f in man["functions"]:
+    funcs = [f for f in man["functions"] if f["header"] in ("apo_cwh.h", "apo_guid_cwh.h")]
+    assert len(funcs) >= 9
+    assert len([x for x in res.stdout.splitlines() if x.startswith("apo_")]) == len(funcs)
+    for f in funcs:
         line = next(x for x in res.stdout.splitlines() if x.startswith(f["name"] + " "))
         assert [int(v) for v in line.split()[2:]] == [f["ops"][k] for k in ("add", "mul", "div", "sqrt", "trig", "other")]
