@@ -31,13 +31,14 @@ def _derive(cfg, progress: bool = True, only: list[str] | None = None):
     return kernels
 
 
-def render(cfg, progress: bool = True) -> dict[str, str]:
-    """Derive every registered kernel and render the generated tree (nothing is written)."""
+def render(cfg, progress: bool = True, only: list[str] | None = None) -> dict[str, str]:
+    """Derive every registered kernel (or the registry entries ``only``) and render the
+    generated tree (nothing is written)."""
     from apogen import emit
     from derive.saa import DerivationError
 
     try:
-        kernels = _derive(cfg, progress)
+        kernels = _derive(cfg, progress, only)
     except DerivationError as exc:
         raise ConfigError(str(exc)) from None
     return emit.render(cfg, kernels)
@@ -186,6 +187,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help="apf, aapf, apf_obstacle, aapf_obstacle, final_approach or all")
     s.add_argument("--out", default="sim_out", help="folder for the time histories (NPZ) and figures (PNG)")
     s.add_argument("--ideal", action="store_true", help="ideal thrusters and wheels (for comparison)")
+    s.add_argument("--undisturbed", action="store_true",
+                   help="two-body gravity only: no J2-J6, drag, solar pressure, Sun or Moon (for comparison)")
+    s.add_argument("--json", help="write each scenario's summary (final range, effort, ...) to this file")
     s.add_argument("--t-end", dest="t_end", type=float, default=None, help="end time, s (default: the scenario's)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_simulate)

@@ -51,11 +51,13 @@ Choices (the seed leaves them open; each scenario repeats the relevant ones in `
   The lag pole (100 s^-1) bounds DOP853's step to a few hundredths of a second; see
   ``_bench`` for the measured cost and the LSODA/Radau comparison.
 
-The CWH laws' k, psi, sigma and N are generation-time parameters (the committed generated/ has
-Tables 5-1/8-1's: k = 0.002, psi = 1.5e5, sigma = 1e4 m^2). The obstacle scenarios need Tables
-8-8/8-9's (psi = 2.5e6, sigma = 2.5e3 m^2, k = 0.004 APF / 0.001 AAPF): ``guidance_dir`` makes
-that generation once into a cache folder ($APOGEN_SIM_CACHE, default ~/.cache/apogen-sim) and
-the run loads it; ``Scenario.gen_dir`` points at an existing one instead.
+The CWH laws' k, psi, sigma, N and impulse bound are generation-time parameters (the committed
+generated/ has Tables 5-1/8-1's: k = 0.002, psi = 1.5e5, sigma = 1e4 m^2, ||dv|| <= 1 m/s). The
+chapter 8.2 runs need the bound of the Table 8-4 thrusters over one period (``BOUND_82``) and the
+obstacle runs Tables 8-8/8-9's potential (psi = 2.5e6, sigma = 2.5e3 m^2, k = 0.004 APF / 0.001
+AAPF): ``guidance_dir`` generates the guid_cwh family with those values once into a cache folder
+($APOGEN_SIM_CACHE, default ~/.cache/apogen-sim; ~20 s each, three in all) and the run loads it;
+``Scenario.gen_dir`` points at an existing one instead.
 """
 from __future__ import annotations
 
@@ -198,35 +200,45 @@ _COMMON_NOTES = (
     "q_c(t0) by the continuous eigenaxis law through the wheels. Environment: every plant_env model "
     "on (J2-J6, drag, SRP, Sun, Moon; epoch 2011-01-01 12:00 UTC, C_D 2.2, C_R 1.3). "
 )
+#: the impulse bound of the chapter 8.2 runs: what the thrusters of Table 8-4 deliver in one
+#: control period, f_max dt = sqrt(3) m/s^2 x 1 s (a 2-norm bound of f_max keeps every body-axis
+#: component within a jet's f_max). Chapter 5's 1 m/s (Table 5-1) caps the first impulse of
+#: the 866 m scenarios at 58 % of k |r0| = 1.73 m/s and measurably slows them (apf: 294 m
+#: instead of 159 m at 1000 s; apf_obstacle: 201 m instead of 26 m; ideal actuators).
+BOUND_82 = ThrusterConfig().f_max * 1.0  # x the scenarios' 1 s control period
+_BOUND_NOTES = ("Impulse bound ||dv|| <= f_max dt = sqrt(3) m/s (Table 8-4 thrusters over the 1 s period; "
+                "a generation-time parameter, so the run uses a cached generation of the guid_cwh family). ")
 _OBS_NOTES = (
     "Obstacle: the Table 8-7 spacecraft (uncontrolled), passed to the guidance in slot 0 every step. "
     "The obstacle potential (psi 2.5e6, sigma 2.5e3 m^2, N = I) and k are generation-time parameters "
     "of the CWH laws, so the run uses a generation with [guidance.cwh] of Table 8-8/8-9, made once "
-    "into a cache folder (apogen generate, ~30 s, + build ~10 s). "
+    "into a cache folder (the guid_cwh family only, ~20 s, + build ~10 s). "
 )
 SCENARIOS = {
     "apf": Scenario(
-        name="apf", kind="apf", **_T83, **_T84,
-        notes=_COMMON_NOTES + "Table 8-5: rf = 0, P = I, k = 0.002 (the generation's k).",
-        dissertation={"final_range": "decreasing with every maneuver (Fig. 8-11, no number)"}),
+        name="apf", kind="apf", **_T83, **_T84, guidance_params={"bound": BOUND_82},
+        notes=_COMMON_NOTES + _BOUND_NOTES + "Table 8-5: rf = 0, P = I, k = 0.002 (the generation's k).",
+        dissertation={"final_range": "decreasing with every maneuver (Fig. 8-11A, no number)"}),
     "aapf": Scenario(
-        name="aapf", kind="aapf", **_T83, **_T84,
-        notes=_COMMON_NOTES + "Table 8-6: rf = 0, theta0 = 0.002 [1 0 0 1 0 1], T = 200 s; n from the "
+        name="aapf", kind="aapf", **_T83, **_T84, guidance_params={"bound": BOUND_82},
+        notes=_COMMON_NOTES + _BOUND_NOTES + "Table 8-6: rf = 0, theta0 = 0.002 [1 0 0 1 0 1], T = 200 s; n from the "
               "target's osculating semi-major axis at t0; hand-over to APF with P = R'R/k.",
-        dissertation={"final_range": "decreasing, a maneuver about every 200 s (Fig. 8-12)"}),
+        dissertation={"final_range": "decreasing (Fig. 8-12A)", "impulses": "about every 200 s (Fig. 8-12A)"}),
     "apf_obstacle": Scenario(
         name="apf_obstacle", kind="apf", **_T83, **_T84, **_T87,
-        guidance_params={"k": 0.004, "psi": 2.5e6, "sigma": 2.5e3},
-        notes=_COMMON_NOTES + _OBS_NOTES + "Table 8-8: rf = 0, P = I, k = 0.004.",
-        dissertation={"final_range": "within 8 m after 1000 s", "min_obstacle_distance": "> 100 m (constraint)",
-                      "other": "avoidance maneuver at ~150 s"}),
+        guidance_params={"k": 0.004, "psi": 2.5e6, "sigma": 2.5e3, "bound": BOUND_82},
+        notes=_COMMON_NOTES + _BOUND_NOTES + _OBS_NOTES + "Table 8-8: rf = 0, P = I, k = 0.004.",
+        dissertation={"final_range": "within 8 m after 1000 s (Fig. 8-16A)",
+                      "min_obstacle_distance": "clear of the obstacle (Fig. 8-15; 100 m is 8.2.7's path constraint)",
+                      "impulses": "obstacle met after ~250 s (Fig. 8-15A), avoidance at ~150 s (Fig. 8-16C)"}),
     "aapf_obstacle": Scenario(
         name="aapf_obstacle", kind="aapf", **_T83, **_T84, **_T87,
-        guidance_params={"k": 0.001, "psi": 2.5e6, "sigma": 2.5e3},
-        notes=_COMMON_NOTES + _OBS_NOTES + "Table 8-9: rf = 0, theta0 = 0.002 [1 0 0 1 0 1], T = 200 s, "
+        guidance_params={"k": 0.001, "psi": 2.5e6, "sigma": 2.5e3, "bound": BOUND_82},
+        notes=_COMMON_NOTES + _BOUND_NOTES + _OBS_NOTES + "Table 8-9: rf = 0, theta0 = 0.002 [1 0 0 1 0 1], T = 200 s, "
               "k = 0.001 (on the repulsive gradient only).",
-        dissertation={"final_range": "faster than APF (Fig. 8-18)", "min_obstacle_distance": "> 100 m (constraint)",
-                      "other": "avoidance maneuver at ~100 s"}),
+        dissertation={"final_range": "approaches faster than the APF (Fig. 8-18A)",
+                      "min_obstacle_distance": "clear of the obstacle (Fig. 8-17; 100 m is 8.2.7's path constraint)",
+                      "impulses": "obstacle sensed sooner than with the APF (Fig. 8-17)"}),
     "final_approach": Scenario(
         name="final_approach", kind="lq",
         target_r=(-1005.448303, 5813.480084, 3725.077734), target_v=(0.697715, -3.976259, 6.387082),
@@ -242,10 +254,26 @@ SCENARIOS = {
 }
 
 
+def _source_digest() -> str:
+    """A digest of what a generation depends on (derive/, templates/, apogen/), so a cached
+    generation is remade when the generator changes."""
+    import hashlib
+
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for sub in ("derive", "templates", "apogen"):
+        for f in sorted((root / sub).rglob("*")):
+            if f.is_file() and f.suffix in (".py", ".j2", ".toml"):
+                h.update(str(f.relative_to(root)).encode())
+                h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def guidance_dir(sc: Scenario, quiet: bool = False) -> str | None:
     """The generated folder a scenario flies: ``sc.gen_dir``; else, with ``guidance_params``,
-    a generation with those [guidance.cwh] values cached under $APOGEN_SIM_CACHE (default
-    ~/.cache/apogen-sim), made on first use; else None (the committed generated/)."""
+    the CWH guidance family (registry entry guid_cwh only) generated with those [guidance.cwh]
+    values, cached under $APOGEN_SIM_CACHE (default ~/.cache/apogen-sim) by parameters and
+    generator sources, made on first use; else None (the committed generated/)."""
     if sc.gen_dir or not sc.guidance_params:
         return sc.gen_dir
     import hashlib
@@ -258,7 +286,7 @@ def guidance_dir(sc: Scenario, quiet: bool = False) -> str | None:
     base = DEFAULT_GUIDANCE["cwh"]
     if all(getattr(base, k) == v for k, v in params.items()):
         return None
-    key = hashlib.sha256(json.dumps(params).encode()).hexdigest()[:12]
+    key = hashlib.sha256(json.dumps([params, _source_digest()]).encode()).hexdigest()[:12]
     root = Path(os.environ.get("APOGEN_SIM_CACHE", Path.home() / ".cache" / "apogen-sim"))
     out = root / f"guidance_{key}"
     if not (out / "manifest.json").is_file():
@@ -270,10 +298,10 @@ def guidance_dir(sc: Scenario, quiet: bool = False) -> str | None:
         toml = root / f"guidance_{key}.toml"
         toml.write_text("[guidance.cwh]\n" + "".join(f"{k} = {v!r}\n" for k, v in params.items()))
         if not quiet:
-            print(f"{sc.name}: generating the guidance with {params} into {out} (once, ~30 s)",
+            print(f"{sc.name}: generating the CWH guidance with {params} into {out} (once, ~20 s)",
                   file=sys.stderr)
         tmp = root / f".guidance_{key}.tmp-{os.getpid()}"
-        write_tree(render(load(str(toml)), progress=False), tmp)
+        write_tree(render(load(str(toml)), progress=False, only=["guid_cwh"]), tmp)
         try:
             os.rename(tmp, out)
         except OSError:  # made concurrently
@@ -283,13 +311,23 @@ def guidance_dir(sc: Scenario, quiet: bool = False) -> str | None:
     return str(out)
 
 
-def coast_scenario(target_r_m, target_v_ms, dr_lvlh, dv_lvlh, t_end, **kw) -> Scenario:
-    """A guidance-free scenario from an ECI target state (m, m/s) and an LVLH relative state."""
+def relative_scenario(target_r_m, target_v_ms, dr_lvlh, dv_lvlh, t_end, *, kind="coast", name=None,
+                      obstacle=None, **kw) -> Scenario:
+    """A scenario from an ECI target state (m, m/s), the chaser's LVLH relative state (m, m/s)
+    and optionally the obstacle's, ``obstacle=(dr_lvlh, dv_lvlh)``. kind "coast": no guidance."""
     yt = np.concatenate([target_r_m, target_v_ms])
     rc, vc = lvlh_to_eci(yt, dr_lvlh, dv_lvlh)
-    return Scenario(name="coast", kind="coast", target_r=tuple(np.asarray(target_r_m) / KM),
+    if obstacle is not None:
+        ro, vo = lvlh_to_eci(yt, *obstacle)
+        kw.update(obstacle_r=tuple(ro / KM), obstacle_v=tuple(vo / KM))
+    return Scenario(name=name or kind, kind=kind, target_r=tuple(np.asarray(target_r_m) / KM),
                     target_v=tuple(np.asarray(target_v_ms) / KM), chaser_r=tuple(rc / KM),
                     chaser_v=tuple(vc / KM), t_end=t_end, **kw)
+
+
+def coast_scenario(target_r_m, target_v_ms, dr_lvlh, dv_lvlh, t_end, **kw) -> Scenario:
+    """A guidance-free scenario from an ECI target state (m, m/s) and an LVLH relative state."""
+    return relative_scenario(target_r_m, target_v_ms, dr_lvlh, dv_lvlh, t_end, **kw)
 
 
 # --------------------------------------------------------------------------------------------
@@ -477,12 +515,17 @@ class SimResult:
     wall: float  # s
     nfev: int
     ideal: bool
+    disturbed: bool = True  # False: PlantConfig.undisturbed() (two-body gravity only)
     notes: str = ""
     dissertation: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
-        return {"final_range": self.final_range, "min_obstacle_distance": self.min_obstacle_distance,
-                "effort": self.effort, "settle_time": self.settle_time, "wall": self.wall,
+        return {"name": self.name, "ideal": self.ideal, "disturbed": self.disturbed, "t_end": float(self.t[-1]),
+                "final_range": self.final_range, "min_obstacle_distance": self.min_obstacle_distance,
+                "effort": self.effort, "settle_time": self.settle_time, "handover_time": self.handover_time,
+                "statuses": self.statuses, "dissertation": self.dissertation, "wall": self.wall,
+                "maneuvers": maneuvers(self) if self.kind in ("apf", "aapf") else None,
+                "impulses": int(np.count_nonzero(np.linalg.norm(self.thrust_cmd[:-1], axis=1) > 0.0)),
                 "sim_per_wall": (self.t[-1] / self.wall) if self.wall > 0 else float("nan")}
 
     def write(self, out_dir) -> list[Path]:
@@ -561,11 +604,46 @@ class SimResult:
         files.append(out / f"{self.name}_trajectory.png")
         fig.savefig(files[-1], dpi=110)
         plt.close(fig)
+        if self.obs_r is not None:
+            files.append(self._snapshots(out, plt))
         return files
+
+    def _snapshots(self, out: Path, plt) -> Path:
+        """Figures 8-15 / 8-17: the trajectories up to four instants, the obstacle's 100 m
+        keep-out sphere at its position then."""
+        t = self.t
+        fig = plt.figure(figsize=(12, 10))
+        u, w = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
+        sphere = 100.0 * np.array([np.cos(u) * np.sin(w), np.sin(u) * np.sin(w), np.cos(w)])
+        lo = np.minimum(self.r.min(axis=0), self.obs_r.min(axis=0)) - 100.0
+        hi = np.maximum(self.r.max(axis=0), self.obs_r.max(axis=0)) + 100.0
+        for j, frac in enumerate((0.25, 0.5, 0.75, 1.0)):
+            k = int(round(frac * (len(t) - 1)))
+            a = fig.add_subplot(2, 2, j + 1, projection="3d")
+            a.plot(*self.r[:k + 1].T, label="chaser")
+            a.plot(*self.obs_r[:k + 1].T, "r--", label="obstacle")
+            a.plot_wireframe(*(sphere + self.obs_r[k][:, None, None]), color="r", alpha=0.15, linewidth=0.5)
+            a.scatter([0], [0], [0], marker="*", s=80, c="k", label="target")
+            a.scatter(*self.r[k], c="C0", s=20)
+            a.set_xlim(lo[0], hi[0]), a.set_ylim(lo[1], hi[1]), a.set_zlim(lo[2], hi[2])
+            a.set_xlabel("r_x (m)"), a.set_ylabel("r_y (m)"), a.set_zlabel("r_z (m)")
+            a.set_title(f"{'ABCD'[j]}  t = {t[k]:g} s, distance to obstacle {self.obs_dist[k]:.0f} m")
+            if j == 0:
+                a.legend(fontsize=8)
+        fig.suptitle(f"{self.name}: trajectories (LVLH) with the obstacle's 100 m keep-out sphere")
+        fig.tight_layout()
+        path = out / f"{self.name}_snapshots.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        return path
 
 
 # --------------------------------------------------------------------------------------------
 # the runner
+def _undisturbed(cfg: PlantConfig) -> bool:
+    return cfg == PlantConfig.undisturbed()
+
+
 def mean_motion(r, v, mu) -> float:
     """sqrt(mu / a^3) of the osculating orbit (vis-viva)."""
     r, v = np.asarray(r, float), np.asarray(v, float)
@@ -688,7 +766,8 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         min_obstacle_distance=None if dist is None else float(dist.min()),
         effort=float(EF[-1, 0]), settle_time=settle_time, settle_radius=sc.settle_radius,
         statuses={str(s): c for s, c in statuses.items()}, handover_time=handover_time, wall=wall,
-        nfev=plant.nfev, ideal=ideal, notes=sc.notes, dissertation=dict(sc.dissertation))
+        nfev=plant.nfev, ideal=ideal, disturbed=not _undisturbed(plant.cfg), notes=sc.notes,
+        dissertation=dict(sc.dissertation))
 
 
 # --------------------------------------------------------------------------------------------
@@ -697,6 +776,13 @@ def _fmt(x, unit="", spec=".3g"):
     if x is None:
         return "-"
     return f"{x:{spec}}{unit}"
+
+
+def maneuvers(res: SimResult) -> list[float]:
+    """Start times of the maneuvers: runs of impulses on consecutive control instants count
+    as one (the AAPF fires a few periods in a row)."""
+    fired = np.flatnonzero(np.linalg.norm(res.thrust_cmd[:-1], axis=1) > 0.0)
+    return [float(res.t[k]) for i, k in enumerate(fired) if i == 0 or k - fired[i - 1] > 1]
 
 
 def table(res: SimResult) -> str:
@@ -708,11 +794,16 @@ def table(res: SimResult) -> str:
         (f"settling time (|r| <= {res.settle_radius:g} m)", _fmt(res.settle_time, " s", "g"),
          d.get("settle_time", "- (not given)")),
     ]
+    if res.kind in ("apf", "aapf"):
+        m = maneuvers(res)
+        shown = ", ".join(f"{x:g}" for x in m[:8]) + (", ..." if len(m) > 8 else "")
+        rows.append(("maneuvers start (s)", f"{len(m)}: {shown}", d.get("impulses", "-")))
     if "other" in d:
         rows.append(("other", "", d["other"]))
     w0 = max(len(r[0]) for r in rows)
     w1 = max(max(len(r[1]) for r in rows), len("this plant"))
-    head = (f"{res.name} ({'ideal' if res.ideal else 'modelled'} actuators, t_end {res.t[-1]:g} s, "
+    head = (f"{res.name} ({'ideal' if res.ideal else 'modelled'} actuators, "
+            f"{'all disturbances' if res.disturbed else 'two-body gravity only'}, t_end {res.t[-1]:g} s, "
             f"wall {res.wall:.1f} s, guidance statuses {res.statuses}"
             + (f", hand-over at {res.handover_time:g} s" if res.handover_time is not None else "") + ")")
     lines = [head, f"  {'quantity':<{w0}}  {'this plant':<{w1}}  dissertation (section 8.2 text)"]
@@ -722,37 +813,51 @@ def table(res: SimResult) -> str:
 
 def main(args) -> int:
     """``apogen simulate``: args.scenario (a SCENARIOS key or "all"), args.out, args.quiet,
-    args.ideal, args.t_end (None: the scenario's)."""
+    args.ideal, args.undisturbed, args.t_end (None: the scenario's), args.json (a file for the
+    summaries)."""
+    import json
+
     name = getattr(args, "scenario", "all")
     names = list(SCENARIOS) if name == "all" else [name]
     for nm in names:
         if nm not in SCENARIOS:
             raise SystemExit(f"unknown scenario {nm!r}; one of {', '.join(SCENARIOS)} or all")
     out = Path(getattr(args, "out", None) or "sim_out")
+    cfg = PlantConfig.undisturbed() if getattr(args, "undisturbed", False) else None
+    summaries = []
     for nm in names:
         res = run(nm, progress=not getattr(args, "quiet", False), ideal=bool(getattr(args, "ideal", False)),
-                  t_end=getattr(args, "t_end", None))
+                  t_end=getattr(args, "t_end", None), cfg=cfg)
         files = res.write(out)
         print(table(res))
         print(f"  wrote {', '.join(str(f) for f in files)}")
         sys.stdout.flush()
+        summaries.append(res.summary())
+    if getattr(args, "json", None):
+        Path(args.json).write_text(json.dumps(summaries, indent=1) + "\n")
     return 0
 
 
 def _bench(t_end: float = 100.0, names=None, profile: str | None = "apf") -> dict:
-    """Simulated seconds per wall-clock second per scenario (first t_end s of each), the
-    integrator comparison on the APF scenario, and a cProfile top-10 of one run."""
+    """Simulated seconds per wall-clock second per scenario (its first t_end s), with modelled
+    and with ideal actuators side by side, the integrator comparison on the APF scenario, and a
+    cProfile top-10 of one run. Scenario guidance generations are made (cached) before timing."""
     import cProfile
     import io
     import pstats
 
     names = list(names or SCENARIOS)
+    for nm in names:
+        guidance_dir(SCENARIOS[nm], quiet=True)
     out = {}
+    print(f"{'scenario':16s} {'modelled':>10s} {'ideal':>10s}  sim s / wall s   (rhs calls modelled / ideal)")
     for nm in names:
         te = min(t_end, SCENARIOS[nm].t_end)
         res = run(nm, progress=False, t_end=te)
-        out[nm] = {"sim_per_wall": te / res.wall, "wall": res.wall, "nfev": res.nfev, "t_end": te}
-        print(f"{nm:16s} {te / res.wall:8.2f} sim s / wall s   ({res.nfev} rhs calls, {res.wall:.1f} s for {te:g} s)")
+        res_i = run(nm, progress=False, t_end=te, ideal=True)
+        out[nm] = {"sim_per_wall": te / res.wall, "sim_per_wall_ideal": te / res_i.wall, "wall": res.wall,
+                   "nfev": res.nfev, "nfev_ideal": res_i.nfev, "t_end": te}
+        print(f"{nm:16s} {te / res.wall:10.2f} {te / res_i.wall:10.2f}  over {te:g} s   ({res.nfev} / {res_i.nfev})")
     for meth in ("LSODA", "Radau"):
         te = 20.0
         res = run("apf", progress=False, t_end=te, method=meth)
@@ -780,5 +885,7 @@ if __name__ == "__main__":  # pragma: no cover
         ap.add_argument("--out", default="sim_out")
         ap.add_argument("--quiet", action="store_true")
         ap.add_argument("--ideal", action="store_true")
+        ap.add_argument("--undisturbed", action="store_true")
+        ap.add_argument("--json", default=None)
         ap.add_argument("--t-end", dest="t_end", type=float, default=None)
         sys.exit(main(ap.parse_args()))

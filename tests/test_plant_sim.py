@@ -96,8 +96,12 @@ def test_one_impulse_force_tracking_ideal():
 
 
 def test_short_apf_run_with_generated_c():
+    """The Table 8-5 run for 200 s with the committed generation (its bound: ||dv|| <= 1 m/s)."""
+    from dataclasses import replace
+
     seen = []
-    res = ps.run("apf", progress=False, t_end=200.0, on_step=lambda k, t, pl, st: seen.append(st))
+    sc = replace(ps.SCENARIOS["apf"], guidance_params=None)
+    res = ps.run(sc, progress=False, t_end=200.0, on_step=lambda k, t, pl, st: seen.append(st))
     assert seen and all(s == ps.OK for s in seen)
     assert res.statuses == {"0": 200}
     fmax = ps.ThrusterConfig(mass=100.0).f_max_newton
@@ -134,9 +138,17 @@ def test_fast_attitude_and_wheel_paths_match_the_reference_forms():
 def test_simulate_command_writes_histories_and_figures(tmp_path):
     from conftest import run_cli
 
-    res = run_cli("simulate", "final_approach", "--t-end", "3", "--quiet", "--out", str(tmp_path))
+    import json
+
+    js = tmp_path / "summary.json"
+    res = run_cli("simulate", "final_approach", "--t-end", "3", "--quiet", "--ideal", "--undisturbed",
+                  "--out", str(tmp_path), "--json", str(js))
     assert res.returncode == 0, res.stderr
-    assert "final range" in res.stdout
+    assert "final range" in res.stdout and "ideal actuators, two-body gravity only" in res.stdout
+    (summary,) = json.loads(js.read_text())
+    assert summary["name"] == "final_approach" and summary["ideal"] and not summary["disturbed"]
+    data0 = np.load(tmp_path / "final_approach.npz")
+    assert summary["final_range"] == pytest.approx(np.linalg.norm(data0["r"][-1]), rel=1e-12)
     data = np.load(tmp_path / "final_approach.npz")
     assert data["t"][-1] >= 3.0 - 1e-9
     pngs = list(tmp_path.glob("final_approach_*.png"))
@@ -177,3 +189,89 @@ def test_two_body_relative_motion_matches_the_elliptic_stm():
     for a_, b_ in zip(errs, errs[1:]):
         assert 70.0 < b_ / a_ < 130.0, errs  # ~100 per decade of separation
     assert errs[0] < 1e-5  # 10 m apart: micrometres
+
+
+def _cwh_matrix(n):
+    A = np.zeros((6, 6))
+    A[0:3, 3:6] = np.eye(3)
+    A[3, 0], A[5, 2] = 3 * n * n, -n * n
+    A[3, 4], A[4, 3] = 2 * n, -2 * n
+    return A
+
+
+def test_obstacle_is_seen_by_the_generated_apf_and_avoided():
+    """A chaser drifting along V-bar straight at an uncontrolled obstacle spacecraft: coasting
+    (CWH, scipy expm) it would pass within a few metres; flown by the generated APF (committed
+    generation: psi 1.5e5, sigma 1e4 m^2) with the obstacle's plant state in slot 0 it turns
+    away at once and keeps clear. The obstacle's own relative motion is the CWH coast."""
+    from scipy.linalg import expm
+
+    x_c = (np.array([0.0, -160.0, 0.0]), np.array([0.0, 0.4, 0.0]))
+    x_o = (np.array([8.0, -100.0, 0.0]), np.zeros(3))
+    t_end = 150.0
+    sc = ps.relative_scenario(RT, VT, *x_c, t_end, kind="apf", name="obstacle_test", obstacle=x_o)
+    res = ps.run(sc, progress=False, cfg=PlantConfig.undisturbed())
+    assert res.statuses == {"0": int(t_end)}
+    # the reference: both coast
+    ts = res.t
+    phis = [expm(_cwh_matrix(N0) * t) for t in ts]
+    ref_c = np.array([(P @ np.concatenate(x_c))[:3] for P in phis])
+    ref_o = np.array([(P @ np.concatenate(x_o))[:3] for P in phis])
+    assert np.linalg.norm(ref_c - ref_o, axis=1).min() < 5.0
+    # the plant's obstacle coasts as CWH predicts (linearisation error at 100 m: < 1 mm)
+    assert np.abs(res.obs_r - ref_o).max() < 1e-3
+    assert np.allclose(res.obs_dist, np.linalg.norm(res.r - res.obs_r, axis=1))
+    # the first command points away from the obstacle, and the chaser keeps clear
+    away = (x_c[0] - x_o[0]) / np.linalg.norm(x_c[0] - x_o[0])
+    assert res.thrust_cmd[0] @ away > 0.9 * np.linalg.norm(res.thrust_cmd[0])
+    assert res.min_obstacle_distance > 40.0
+
+
+def test_wheel_speed_limit_events_conserve_angular_momentum():
+    """A chaser spun up to 1.5 rad/s about body x, the eigenaxis hold through the modelled wheels:
+    the x wheel runs into its 524 rad/s limit (a terminal event, restarted from the clipped
+    state) and stays there; the wheels never exceed the limit, and with no external torque the
+    inertial angular momentum of body plus wheels is conserved through the events."""
+    sc = ps.coast_scenario(RT, VT, [0.0, -50.0, 0.0], np.zeros(3), 20.0)
+    pl = ps.Plant(sc, ideal=False, cfg=PlantConfig.undisturbed())
+    ic = pl.i_c
+    pl.y[ic + 10:ic + 13] = [1.5, 0.0, 0.0]
+    Ifw, smax = pl.wheels.config.inertia, pl.wheels.config.speed_max
+
+    def H(y):
+        q, w, Om = y[ic + 6:ic + 10], y[ic + 10:ic + 13], y[pl.i_w:pl.i_w + 3]
+        return quat_to_dcm(q).T @ (pl.J @ w + Ifw * Om)
+
+    H0 = H(pl.y)
+    peak = np.zeros(3)
+    for t in np.arange(1.0, 20.5, 1.0):
+        pl.advance(t)
+        Om = pl.y[pl.i_w:pl.i_w + 3]
+        peak = np.maximum(peak, np.abs(Om))
+        assert np.abs(Om).max() <= smax * (1 + 1e-12)
+        assert np.linalg.norm(H(pl.y) - H0) < 1e-6 * np.linalg.norm(H0)
+    assert np.count_nonzero(peak >= smax * (1 - 1e-9)) >= 2  # measured: all three by 18 s
+
+
+def test_scenario_guidance_is_generated_once_into_the_cache(tmp_path, monkeypatch):
+    """apf_obstacle's [guidance.cwh] values (Table 8-8 and the Table 8-4 bound) are generated,
+    guid_cwh family only, into $APOGEN_SIM_CACHE on first use and reused after; the run flies
+    that generation (its impulses respect its bound, not the committed 1 m/s)."""
+    import json
+    from dataclasses import replace
+
+    monkeypatch.setenv("APOGEN_SIM_CACHE", str(tmp_path))
+    sc = ps.SCENARIOS["apf_obstacle"]
+    gd = ps.guidance_dir(sc, quiet=True)
+    man = json.loads((tmp_path / gd / "manifest.json").read_text())
+    assert {f["family"] for f in man["functions"]} == {"guid_cwh"}
+    gp = next(f for f in man["functions"] if f["name"] == "apo_cwh_apf_step")["generation_parameters"]
+    assert gp["k"] == 0.004 and gp["psi"] == 2.5e6 and gp["sigma"] == 2.5e3 and gp["bound"] == ps.BOUND_82
+    stamp = (tmp_path / gd / "manifest.json").stat().st_mtime_ns
+    assert ps.guidance_dir(sc, quiet=True) == gd
+    assert (tmp_path / gd / "manifest.json").stat().st_mtime_ns == stamp
+    assert ps.guidance_dir(replace(sc, guidance_params={"k": 0.002}), quiet=True) is None  # the defaults
+    res = ps.run(sc, progress=False, ideal=True, t_end=5.0, cfg=PlantConfig.undisturbed())
+    dv = np.linalg.norm(res.thrust_cmd[:-1], axis=1) / 100.0
+    assert dv[0] == pytest.approx(ps.BOUND_82, rel=1e-12)  # k |r0| = 3.46 m/s, clipped
+    assert np.all(dv <= ps.BOUND_82 * (1 + 1e-12))
