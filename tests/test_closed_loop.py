@@ -1,8 +1,6 @@
 """The closed-loop runner (harness.closed_loop) with small toy laws written here."""
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 from scipy.linalg import expm

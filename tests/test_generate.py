@@ -1,12 +1,10 @@
 """Generation: determinism, the committed tree, --check, atomic writes, configuration errors."""
 import json
 import shutil
-import subprocess
-import sys
 
 import pytest
 
-from conftest import GENERATED, ROOT, run_cli
+from conftest import GENERATED, run_cli
 
 
 def test_a_generation_is_byte_identical_to_the_committed_tree(fresh_tree):
