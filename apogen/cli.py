@@ -191,6 +191,9 @@ def parser() -> argparse.ArgumentParser:
                    help="two-body gravity only: no J2-J6, drag, solar pressure, Sun or Moon (for comparison)")
     s.add_argument("--json", help="write each scenario's summary (final range, effort, ...) to this file")
     s.add_argument("--t-end", dest="t_end", type=float, default=None, help="end time, s (default: the scenario's)")
+    s.add_argument("--dt", type=float, default=None,
+                   help="control period, s (default: the scenario's, 1 s; final approach 0.1 s); the APF/AAPF "
+                        "impulse bound follows as f_max dt")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_simulate)
     return p

@@ -254,6 +254,18 @@ SCENARIOS = {
 }
 
 
+def with_period(sc: Scenario, dt: float) -> Scenario:
+    """The scenario at another control period. For the APF/AAPF runs the impulse bound follows
+    (f_max dt, a new cached generation of the guidance); the LQ gain is period-free."""
+    dt = float(dt)
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f"control period must be > 0 s, got {dt!r}")
+    if sc.kind in ("apf", "aapf"):
+        gp = dict(sc.guidance_params or {}, bound=ThrusterConfig().f_max * dt)
+        return replace(sc, dt=dt, guidance_params=gp)
+    return replace(sc, dt=dt)
+
+
 def _source_digest() -> str:
     """A digest of what a generation depends on (derive/, templates/, apogen/), so a cached
     generation is remade when the generator changes."""
@@ -813,8 +825,8 @@ def table(res: SimResult) -> str:
 
 def main(args) -> int:
     """``apogen simulate``: args.scenario (a SCENARIOS key or "all"), args.out, args.quiet,
-    args.ideal, args.undisturbed, args.t_end (None: the scenario's), args.json (a file for the
-    summaries)."""
+    args.ideal, args.undisturbed, args.t_end and args.dt (None: the scenario's), args.json (a file
+    for the summaries)."""
     import json
 
     name = getattr(args, "scenario", "all")
@@ -824,9 +836,13 @@ def main(args) -> int:
             raise SystemExit(f"unknown scenario {nm!r}; one of {', '.join(SCENARIOS)} or all")
     out = Path(getattr(args, "out", None) or "sim_out")
     cfg = PlantConfig.undisturbed() if getattr(args, "undisturbed", False) else None
+    dt = getattr(args, "dt", None)
+    if dt is not None and not (dt > 0.0 and math.isfinite(dt)):
+        raise SystemExit(f"apogen simulate: --dt must be > 0 s, got {dt!r}")
     summaries = []
     for nm in names:
-        res = run(nm, progress=not getattr(args, "quiet", False), ideal=bool(getattr(args, "ideal", False)),
+        sc = SCENARIOS[nm] if dt is None else with_period(SCENARIOS[nm], dt)
+        res = run(sc, progress=not getattr(args, "quiet", False), ideal=bool(getattr(args, "ideal", False)),
                   t_end=getattr(args, "t_end", None), cfg=cfg)
         files = res.write(out)
         print(table(res))
@@ -887,5 +903,6 @@ if __name__ == "__main__":  # pragma: no cover
         ap.add_argument("--ideal", action="store_true")
         ap.add_argument("--undisturbed", action="store_true")
         ap.add_argument("--json", default=None)
+        ap.add_argument("--dt", type=float, default=None)
         ap.add_argument("--t-end", dest="t_end", type=float, default=None)
         sys.exit(main(ap.parse_args()))

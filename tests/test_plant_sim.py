@@ -141,8 +141,8 @@ def test_simulate_command_writes_histories_and_figures(tmp_path):
     import json
 
     js = tmp_path / "summary.json"
-    res = run_cli("simulate", "final_approach", "--t-end", "3", "--quiet", "--ideal", "--undisturbed",
-                  "--out", str(tmp_path), "--json", str(js))
+    res = run_cli("simulate", "final_approach", "--t-end", "3", "--dt", "0.2", "--quiet", "--ideal",
+                  "--undisturbed", "--out", str(tmp_path), "--json", str(js))
     assert res.returncode == 0, res.stderr
     assert "final range" in res.stdout and "ideal actuators, two-body gravity only" in res.stdout
     (summary,) = json.loads(js.read_text())
@@ -150,7 +150,7 @@ def test_simulate_command_writes_histories_and_figures(tmp_path):
     data0 = np.load(tmp_path / "final_approach.npz")
     assert summary["final_range"] == pytest.approx(np.linalg.norm(data0["r"][-1]), rel=1e-12)
     data = np.load(tmp_path / "final_approach.npz")
-    assert data["t"][-1] >= 3.0 - 1e-9
+    assert data["t"][-1] >= 3.0 - 1e-9 and np.allclose(np.diff(data["t"]), 0.2)
     pngs = list(tmp_path.glob("final_approach_*.png"))
     assert len(pngs) == 3 and all(p.stat().st_size > 10000 for p in pngs)
 
@@ -275,3 +275,13 @@ def test_scenario_guidance_is_generated_once_into_the_cache(tmp_path, monkeypatc
     dv = np.linalg.norm(res.thrust_cmd[:-1], axis=1) / 100.0
     assert dv[0] == pytest.approx(ps.BOUND_82, rel=1e-12)  # k |r0| = 3.46 m/s, clipped
     assert np.all(dv <= ps.BOUND_82 * (1 + 1e-12))
+
+
+def test_with_period_moves_the_impulse_bound_with_the_period():
+    sc = ps.with_period(ps.SCENARIOS["apf_obstacle"], 2.0)
+    assert sc.dt == 2.0 and sc.guidance_params["bound"] == pytest.approx(2.0 * math.sqrt(3.0))
+    assert sc.guidance_params["k"] == 0.004  # the rest of Table 8-8 kept
+    assert ps.with_period(ps.SCENARIOS["final_approach"], 0.5).guidance_params is None
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError):
+            ps.with_period(ps.SCENARIOS["apf"], bad)
