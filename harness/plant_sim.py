@@ -337,9 +337,8 @@ def relative_scenario(target_r_m, target_v_ms, dr_lvlh, dv_lvlh, t_end, *, kind=
                     chaser_v=tuple(vc / KM), t_end=t_end, **kw)
 
 
-def coast_scenario(target_r_m, target_v_ms, dr_lvlh, dv_lvlh, t_end, **kw) -> Scenario:
-    """A guidance-free scenario from an ECI target state (m, m/s) and an LVLH relative state."""
-    return relative_scenario(target_r_m, target_v_ms, dr_lvlh, dv_lvlh, t_end, **kw)
+#: a guidance-free scenario (relative_scenario's default kind)
+coast_scenario = relative_scenario
 
 
 # --------------------------------------------------------------------------------------------
@@ -537,8 +536,12 @@ class SimResult:
                 "effort": self.effort, "settle_time": self.settle_time, "handover_time": self.handover_time,
                 "statuses": self.statuses, "dissertation": self.dissertation, "wall": self.wall,
                 "maneuvers": maneuvers(self) if self.kind in ("apf", "aapf") else None,
-                "impulses": int(np.count_nonzero(np.linalg.norm(self.thrust_cmd[:-1], axis=1) > 0.0)),
+                "impulses": len(self.impulse_steps()),
                 "sim_per_wall": (self.t[-1] / self.wall) if self.wall > 0 else float("nan")}
+
+    def impulse_steps(self) -> np.ndarray:
+        """Indices of the control instants at which a non-zero command was issued."""
+        return np.flatnonzero(np.linalg.norm(self.thrust_cmd[:-1], axis=1) > 0.0)
 
     def write(self, out_dir) -> list[Path]:
         out = Path(out_dir)
@@ -652,10 +655,6 @@ class SimResult:
 
 # --------------------------------------------------------------------------------------------
 # the runner
-def _undisturbed(cfg: PlantConfig) -> bool:
-    return cfg == PlantConfig.undisturbed()
-
-
 def mean_motion(r, v, mu) -> float:
     """sqrt(mu / a^3) of the osculating orbit (vis-viva)."""
     r, v = np.asarray(r, float), np.asarray(v, float)
@@ -778,7 +777,7 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         min_obstacle_distance=None if dist is None else float(dist.min()),
         effort=float(EF[-1, 0]), settle_time=settle_time, settle_radius=sc.settle_radius,
         statuses={str(s): c for s, c in statuses.items()}, handover_time=handover_time, wall=wall,
-        nfev=plant.nfev, ideal=ideal, disturbed=not _undisturbed(plant.cfg), notes=sc.notes,
+        nfev=plant.nfev, ideal=ideal, disturbed=plant.cfg != PlantConfig.undisturbed(), notes=sc.notes,
         dissertation=dict(sc.dissertation))
 
 
@@ -793,7 +792,7 @@ def _fmt(x, unit="", spec=".3g"):
 def maneuvers(res: SimResult) -> list[float]:
     """Start times of the maneuvers: runs of impulses on consecutive control instants count
     as one (the AAPF fires a few periods in a row)."""
-    fired = np.flatnonzero(np.linalg.norm(res.thrust_cmd[:-1], axis=1) > 0.0)
+    fired = res.impulse_steps()
     return [float(res.t[k]) for i, k in enumerate(fired) if i == 0 or k - fired[i - 1] > 1]
 
 
@@ -837,11 +836,12 @@ def main(args) -> int:
     out = Path(getattr(args, "out", None) or "sim_out")
     cfg = PlantConfig.undisturbed() if getattr(args, "undisturbed", False) else None
     dt = getattr(args, "dt", None)
-    if dt is not None and not (dt > 0.0 and math.isfinite(dt)):
-        raise SystemExit(f"apogen simulate: --dt must be > 0 s, got {dt!r}")
+    try:
+        scenarios = [SCENARIOS[nm] if dt is None else with_period(SCENARIOS[nm], dt) for nm in names]
+    except ValueError as exc:
+        raise SystemExit(f"apogen simulate: --dt: {exc}") from None
     summaries = []
-    for nm in names:
-        sc = SCENARIOS[nm] if dt is None else with_period(SCENARIOS[nm], dt)
+    for sc in scenarios:
         res = run(sc, progress=not getattr(args, "quiet", False), ideal=bool(getattr(args, "ideal", False)),
                   t_end=getattr(args, "t_end", None), cfg=cfg)
         files = res.write(out)
