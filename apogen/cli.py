@@ -14,7 +14,7 @@ DEFAULT_OUT = ROOT / "generated"
 
 
 def _derive(cfg, progress: bool = True, only: list[str] | None = None):
-    from derive.registry import REGISTRY
+    from apogen.derive.registry import REGISTRY
 
     entries = REGISTRY if only is None else {n: REGISTRY[n] for n in only}
     progress = progress and sys.stderr.isatty()
@@ -35,7 +35,7 @@ def render(cfg, progress: bool = True, only: list[str] | None = None) -> dict[st
     """Derive every registered kernel (or the registry entries ``only``) and render the
     generated tree (nothing is written)."""
     from apogen import emit
-    from derive.saa import DerivationError
+    from apogen.derive.saa import DerivationError
 
     try:
         kernels = _derive(cfg, progress, only)
@@ -67,7 +67,7 @@ def cmd_generate(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from derive.registry import REGISTRY
+    from apogen.derive.registry import REGISTRY
     from apogen import emit
 
     cfg = load(args.config).with_precision(args.precision)
@@ -92,44 +92,44 @@ def cmd_list(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from harness import validate
+    from apogen.harness.check import validate
 
     return validate.main(args)
 
 
 def cmd_bench(args) -> int:
     if args.suite == "plant":
-        from harness import plant_sim
+        from apogen.harness.sim import plant as plant_sim
 
         plant_sim._bench()
         return 0
     if args.suite == "guidance":
-        from harness import bench_guidance
+        from apogen.harness.bench import guidance as bench_guidance
 
         return bench_guidance.main(args)
     if args.suite == "lq":
-        from harness import bench_lq
+        from apogen.harness.bench import lq as bench_lq
 
         return bench_lq.main(args)
-    from harness import bench
+    from apogen.harness.bench import kernels as bench
 
     return bench.main(args)
 
 
 def cmd_report(args) -> int:
     if args.what == "lq":
-        from harness import lq_report
+        from apogen.harness.report import lq as lq_report
 
         return lq_report.main(args)
     if args.what == "guidance":
-        from harness import guidance_report
+        from apogen.harness.report import guidance as guidance_report
 
         return guidance_report.main(args)
     raise ConfigError(f"report: unknown report {args.what!r}")
 
 
 def cmd_simulate(args) -> int:
-    from harness import plant_sim
+    from apogen.harness.sim import plant as plant_sim
 
     return plant_sim.main(args)
 

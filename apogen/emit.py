@@ -20,11 +20,11 @@ import sympy as sp
 
 from apogen import __version__
 from apogen.config import Config
+from apogen.paths import templates_dir
 from apogen.printer import OP_KINDS, ApoCPrinter, count_ops
-from derive.ir import STATUS, Arg, Guard, Kernel, Let, Solve
+from apogen.derive.ir import STATUS, Arg, Guard, Kernel, Let, Solve
 
 PREFIX = "apo_"
-TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
 
 
 @dataclass
@@ -341,7 +341,7 @@ def manifest_entry(f: CFunction, precision: str) -> dict:
 
 def _env() -> jinja2.Environment:
     env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
+        loader=jinja2.FileSystemLoader(str(templates_dir())),
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
         trim_blocks=True,

@@ -205,7 +205,7 @@ def elapsed_j(e_: sp.Expr, theta0_: sp.Expr, theta_: sp.Expr, tag: str = "") -> 
     Ebar = E0 + dE/2, with the bracket x - 2 sin(x/2) by its series for |x| < 1/2.
     Also returns the symbols of cos(theta0/2) and +-cos(theta/2).
     """
-    from derive.ir import let
+    from apogen.derive.ir import let
 
     n = {x: sp.Symbol(f"{x}{tag}", real=True) for x in (
         "jrev", "jres", "jch0", "jsh0", "jch1", "jsh1", "jkap", "jde", "je0", "jsde", "jsb", "jf", "jdm", "jt")}
@@ -273,7 +273,7 @@ def stm_steps(e_: sp.Expr, theta0_: sp.Expr, theta_: sp.Expr, tag: str = "") -> 
     Phi = T(theta)^-1 [I + (Psi(theta) - Psi(theta0)) Psi(theta0)^-1] T(theta0), with the
     increments of cos, sin and 1/rho from the half-angle forms (no cancellation for short spans).
     """
-    from derive.ir import let, let_matrix
+    from apogen.derive.ir import let, let_matrix
 
     _, adj, det = fundamental_matrix()
     dPsi = fundamental_increment()

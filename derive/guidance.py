@@ -21,9 +21,9 @@ import dataclasses
 
 import sympy as sp
 
-from derive import apf, cwh, saa
-from derive.ir import Arg, Guard, Kernel, State, let, let_matrix
-from derive.linalg import guarded_inverse, norm1
+from apogen.derive import apf, cwh, saa
+from apogen.derive.ir import Arg, Guard, Kernel, State, let, let_matrix
+from apogen.derive.linalg import guarded_inverse, norm1
 
 #: scaling and squaring of the SAA init's matrix exponential: ||A T||_1 <= EXPM_LIMIT is
 #: scaled by 2^-EXPM_SQUARINGS to <= 1/16, where a degree-EXPM_DEGREE Taylor polynomial is

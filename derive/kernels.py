@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import sympy as sp
 
-from derive.ir import Arg, Guard, Kernel, let_matrix
-from derive.linalg import guarded_inverse, norm1
-from derive.models import LinearModel
+from apogen.derive.ir import Arg, Guard, Kernel, let_matrix
+from apogen.derive.linalg import guarded_inverse, norm1
+from apogen.derive.models import LinearModel
 
 
 def _params(model: LinearModel) -> dict:

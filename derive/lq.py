@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from fractions import Fraction
 
-from derive import series as ser
-from derive.series import EP, Mat, mat_add, mat_const, mat_map, mat_mul, mat_scale, mat_sub, mat_T
+from apogen.derive import series as ser
+from apogen.derive.series import EP, Mat, mat_add, mat_const, mat_map, mat_mul, mat_scale, mat_sub, mat_T
 
 
 @dataclass

@@ -21,7 +21,7 @@ import functools
 import numpy as np
 import sympy as sp
 
-from derive import elliptic, lq, series as ser
+from apogen.derive import elliptic, lq, series as ser
 
 
 def _omega(c, th):

@@ -5,9 +5,9 @@ from fractions import Fraction
 
 import sympy as sp
 
-from derive import lq, series as ser
-from derive.ir import Arg, Guard, Kernel, let, let_matrix, solve
-from derive.linalg import guarded_inverse
+from apogen.derive import lq, series as ser
+from apogen.derive.ir import Arg, Guard, Kernel, let, let_matrix, solve
+from apogen.derive.linalg import guarded_inverse
 
 
 def _power_steps(needed: set[tuple[int, int]], tau: sp.Expr, sf: sp.Expr) -> tuple[list, dict]:
@@ -98,8 +98,8 @@ def series_kernel(problem: lq.LQProblem, method: str, order: int, X: ser.Mat, to
 
 def lti_gain_kernel(inst, tol: float) -> Kernel:
     """S(tau) and K = R^-1 B^T S of one configured CWH LQ instance (eq. 7-3), tau = t_f - t."""
-    from derive import cwh
-    from derive.lq_lti import riccati_steps
+    from apogen.derive import cwh
+    from apogen.derive.lq_lti import riccati_steps
 
     n = sp.Rational(inst.n)
     A, B = cwh.system_matrices(n)
@@ -149,7 +149,7 @@ def elliptic_final_approach_kernels(c, tol: float) -> list[Kernel]:
     """HC case 2 of the section 7.5 final approach (Table 7-7), orders 0..c.order."""
     import numpy as np
 
-    from derive import lq_elliptic
+    from apogen.derive import lq_elliptic
 
     p, fit_err = lq_elliptic.problem(c)
     th0, thf = float(np.deg2rad(c.theta0_deg)), float(np.deg2rad(c.thetaf_deg))

@@ -16,7 +16,7 @@ from __future__ import annotations
 import mpmath
 import sympy as sp
 
-from derive.saa import DerivationError
+from apogen.derive.saa import DerivationError
 
 DIGITS = 50
 
@@ -89,7 +89,7 @@ def _f(x, scale=None) -> sp.Float:
 
 def riccati_steps(A, B, Q, R, Sf, tau: sp.Symbol, tol: float):
     """Steps computing S(tau) and the gain K = R^-1 B^T S; returns (steps, S, K)."""
-    from derive.ir import let, let_matrix, solve
+    from apogen.derive.ir import let, let_matrix, solve
 
     n = A.rows
     W, blocks, G = modal_form(A, B, Q, R, Sf)

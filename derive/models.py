@@ -10,8 +10,8 @@ from typing import Callable
 
 import sympy as sp
 
-from derive import cwh, elliptic, saa
-from derive.ir import Arg, Guard
+from apogen.derive import cwh, elliptic, saa
+from apogen.derive.ir import Arg, Guard
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 from typing import Callable
 
-from derive import guidance, kernels, lq_kernels, models
-from derive.ir import Kernel
+from apogen.derive import guidance, kernels, lq_kernels, models
+from apogen.derive.ir import Kernel
 
 
 def _linear(model_fn: Callable, cfg) -> list[Kernel]:

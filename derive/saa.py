@@ -115,7 +115,7 @@ def mode_symbols(tag: str = "") -> list[tuple[sp.Symbol, sp.Symbol]]:
 
 def stm_steps(inertia: tuple, omega_t: tuple, t: sp.Expr, tag: str = "") -> tuple[list, sp.Matrix]:
     """Steps evaluating the mode functions at t, and Phi(t) in terms of them."""
-    from derive.ir import let
+    from apogen.derive.ir import let
 
     pairs, phi = [], sp.zeros(6, 6)
     for (sigma, w, P, Q), (mc, ms) in zip(modes(inertia, omega_t), mode_symbols(tag)):

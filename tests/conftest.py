@@ -13,7 +13,7 @@ GENERATED = ROOT / "generated"
 @pytest.fixture(scope="session")
 def lib():
     """The committed generated/ tree (double precision), built with cffi."""
-    from harness.build import Library
+    from apogen.harness.build.library import Library
 
     return Library(GENERATED)
 
@@ -59,7 +59,7 @@ def fresh_tree(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def flib(float_dir):
-    from harness.build import Library
+    from apogen.harness.build.library import Library
 
     return Library(float_dir)
 

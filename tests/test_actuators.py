@@ -1,4 +1,4 @@
-"""Actuator models (harness.actuators) against independent computations."""
+"""Actuator models (apogen.harness.sim.actuators) against independent computations."""
 from __future__ import annotations
 
 import math
@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import nnls
 
-from harness.actuators import (
+from apogen.harness.sim.actuators import (
     L1,
     ReactionWheels,
     ThrusterBank,

@@ -2,7 +2,7 @@
 import numpy as np
 import sympy as sp
 
-from derive import apf
+from apogen.derive import apf
 
 
 def test_gradient_and_rate_match_the_printed_forms():

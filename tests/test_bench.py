@@ -1,7 +1,7 @@
 """Smoke test of `apogen bench`: the three variants build, run, agree; no assertion on speed."""
 import math
 
-from harness import bench
+from apogen.harness.bench import kernels as bench
 
 
 def test_bench_variants_agree_and_run():

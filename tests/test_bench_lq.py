@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from harness import bench_lq
+from apogen.harness.bench import lq as bench_lq
 
 KERNELS = ["lq_two_dof_hc2_k3", "lq_final_approach_gain"]
 

@@ -7,7 +7,7 @@ import subprocess
 import pytest
 
 from conftest import GENERATED, ROOT
-from harness.build import STRICT_FLAGS, compile_strict, compilers
+from apogen.harness.build.library import STRICT_FLAGS, compile_strict, compilers
 
 REQUIRED = {
     "apo_cwh_stm": "int apo_cwh_stm(double n, double t, double phi[36]);",
@@ -88,9 +88,9 @@ def test_example_builds_through_the_make_fragment_and_runs(tmp_path):
     # the pure-C closed loop of Table 6-1 equals the harness's (Python loop, cffi, scipy STM)
     import numpy as np
 
-    from harness.campaign import OBSTACLES_14
-    from harness.closed_loop import Scenario, scenario_stm, simulate
-    from harness.guidance_laws import make_law
+    from apogen.harness.campaign.runner import OBSTACLES_14
+    from apogen.harness.sim.closed_loop import Scenario, scenario_stm, simulate
+    from apogen.harness.build.laws import make_law
 
     m = re.fullmatch(r"AAPF Table 6-1 settle=(\S+) effort=(\S+)", lines[5])
     sc = Scenario("cwh", "aapf", [750.0, 0.0, -500.0], [0.5, 2.0, 0.0], dt=1.0, t_max=8000.0, n=0.0012, T=1000.0,

@@ -1,4 +1,4 @@
-"""Monte Carlo infrastructure (harness.campaign): sampling, executors, statistics, figures."""
+"""Monte Carlo infrastructure (apogen.harness.campaign.runner): sampling, executors, statistics, figures."""
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from harness import campaign as C
-from harness.closed_loop import OK, coast_matrix
+from apogen.harness.campaign import runner as C
+from apogen.harness.sim.closed_loop import OK, coast_matrix
 
 SEED = 8101
 

@@ -1,11 +1,11 @@
-"""The closed-loop runner (harness.closed_loop) with small toy laws written here."""
+"""The closed-loop runner (apogen.harness.sim.closed_loop) with small toy laws written here."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from harness.closed_loop import (ERR_RESULT, HANDOVER, OK, Scenario, coast_matrix, coast_stm,
+from apogen.harness.sim.closed_loop import (ERR_RESULT, HANDOVER, OK, Scenario, coast_matrix, coast_stm,
                                  scenario_stm, simulate)
 
 N_CWH = 0.0012
@@ -216,8 +216,8 @@ def test_error_status_raises():
 
 def test_numpy_reference_apf_table51_settles():
     from apogen.config import Config
-    from harness.campaign import OBSTACLES_14
-    from harness.guidance_ref import NumpyLaw
+    from apogen.harness.campaign.runner import OBSTACLES_14
+    from apogen.harness.check.guidance_ref import NumpyLaw
 
     cfg = Config()
     sc = table51(obstacles=OBSTACLES_14, P=np.eye(3))

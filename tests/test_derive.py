@@ -5,8 +5,8 @@ import pytest
 import sympy as sp
 from scipy.linalg import expm
 
-from derive import cwh, elliptic, saa
-from harness import reference as R
+from apogen.derive import cwh, elliptic, saa
+from apogen.harness.check import reference as R
 
 
 def test_cwh_stm_is_the_exponential_of_a6():

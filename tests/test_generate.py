@@ -86,7 +86,7 @@ def test_config_file_changes_the_saa_kernels(tmp_path):
     on the registry entries involved: a whole generation is tested above)."""
     from apogen import emit
     from apogen.config import Config, load
-    from derive.registry import REGISTRY
+    from apogen.derive.registry import REGISTRY
 
     cfg_file = tmp_path / "c.toml"
     cfg_file.write_text("[saa]\ninertia = [[300, 0, 0], [0, 100, 0], [0, 0, 200]]\nomega_t = [0.1, 0.1, 0.1]\n")

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from apogen.config import Config
-from harness import guidance_check as G
-from harness.campaign import OBSTACLES_14
-from harness.guidance_laws import CLaw
+from apogen.harness.check import guidance as G
+from apogen.harness.campaign.runner import OBSTACLES_14
+from apogen.harness.build.laws import CLaw
 
 CFG = Config()
 OK, NONFINITE, DOMAIN, SINGULAR, RESULT, PERIOD, HANDOVER = range(7)
@@ -113,7 +113,7 @@ def test_saa_profile_gains_reach_the_goal(lib, rng):
     """Kd x + Kf x_f is the rate that reaches x_f at T on the compensated coast (expm by scipy)."""
     from scipy.linalg import expm
 
-    from harness.reference import saa_matrices
+    from apogen.harness.check.reference import saa_matrices
 
     for _ in range(10):
         w = G._unit(rng) * rng.uniform(0.02, 0.25)
@@ -130,7 +130,7 @@ def test_saa_profile_gains_reach_the_goal(lib, rng):
 def test_closed_loop_coasts_with_the_generated_stms(lib):
     """The campaigns and examples propagate with apo_cwh_stm / apo_saa_stm (expm only for an SAA
     omega_t the library was not generated for); both equal scipy's expm of the model."""
-    from harness.closed_loop import coast_matrix, coast_stm, generated_stm
+    from apogen.harness.sim.closed_loop import coast_matrix, coast_stm, generated_stm
 
     phi, src = generated_stm("cwh", 1.0, n=0.0012, lib=lib)
     assert src == "apo_cwh_stm"

@@ -17,8 +17,8 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from apogen.config import Config
-from harness import reference as ref
-from harness.guidance_ref import STATUS, NumpyLaw, W_of, theta_ode_solve_ivp
+from apogen.harness.check import reference as ref
+from apogen.harness.check.guidance_ref import STATUS, NumpyLaw, W_of, theta_ode_solve_ivp
 
 CFG = Config()
 J = np.array(CFG.saa.inertia, float)
@@ -49,7 +49,7 @@ def coast_matrix(model):
 
 
 def gains_test(model, T):
-    """Kd, Kf from an STM integrated by DOP853 (harness.reference), not from expm."""
+    """Kd, Kf from an STM integrated by DOP853 (apogen.harness.check.reference), not from expm."""
     A = coast_matrix(model)
     Phi = ref._integrate_stm(lambda t, x: A @ x, 0.0, T)
     return -np.linalg.solve(Phi[:3, 3:], Phi[:3, :3]), np.linalg.inv(Phi[:3, 3:])

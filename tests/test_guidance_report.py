@@ -1,7 +1,7 @@
-"""``apogen report guidance`` (harness.guidance_report): structure and invariants on a small campaign.
+"""``apogen report guidance`` (apogen.harness.report.guidance): structure and invariants on a small campaign.
 
 No expected numbers: the report is checked for completeness, internal consistency (the campaigns
-run on the seeded samples of harness.campaign, the same for every method), a strict JSON
+run on the seeded samples of apogen.harness.campaign.runner, the same for every method), a strict JSON
 round trip and the figures written by ``main``.
 """
 from __future__ import annotations
@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from harness import campaign as C
-from harness import guidance_report as G
+from apogen.harness.campaign import runner as C
+from apogen.harness.report import guidance as G
 
 SAMPLES = 24
 SEED = 2011

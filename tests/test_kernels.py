@@ -4,8 +4,8 @@ import re
 import numpy as np
 import pytest
 
-from harness import reference as R
-from harness import validate as V
+from apogen.harness.check import reference as R
+from apogen.harness.check import validate as V
 
 NAN, INF = float("nan"), float("inf")
 

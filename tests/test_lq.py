@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from apogen.config import Config
-from harness import lq_reference as LR
+from apogen.harness.check import lq_reference as LR
 
 I2 = np.eye(2)
 TF = 20.0
@@ -46,7 +46,7 @@ def test_lti_gain_statuses(lib):
 
 
 def test_report_reproduces_tables_7_2_7_5_7_6(lib):
-    from harness import lq_report
+    from apogen.harness.report import lq as lq_report
 
     res = lq_report.run(lib)
     assert abs(res["jstar"] - 8.43) < 0.005
@@ -73,7 +73,7 @@ def test_elliptic_series_match_quadrature_with_the_true_coefficients(lib):
 
 
 def test_elliptic_final_approach_table_7_8(lib):
-    from harness import lq_report
+    from apogen.harness.report import lq as lq_report
 
     t = lq_report.elliptic_table(lib)
     assert abs(t["jstar"] - 6.74e3) <= 0.01 * 6.74e3

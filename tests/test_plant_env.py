@@ -13,7 +13,7 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from harness import plant_env as pe
+from apogen.harness.sim import environment as pe
 
 MU, RE = bh.GM_EARTH, bh.R_EARTH
 

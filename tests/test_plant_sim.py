@@ -1,4 +1,4 @@
-"""The closed-loop plant runner (harness.plant_sim): relative states, CWH validation of the
+"""The closed-loop plant runner (apogen.harness.sim.plant): relative states, CWH validation of the
 two-body plant, force tracking of one impulse, and a short APF run with the generated C."""
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from harness import plant_sim as ps
-from harness.plant_env import MU_EARTH, PlantConfig, quat_from_axis_angle, quat_to_dcm
+from apogen.harness.sim import plant as ps
+from apogen.harness.sim.environment import MU_EARTH, PlantConfig, quat_from_axis_angle, quat_to_dcm
 
 R0 = 7.0e6
 RT = np.array([R0, 0.0, 0.0])
@@ -49,7 +49,7 @@ def test_dcm_to_quat_inverts_quat_to_dcm():
 def test_two_body_relative_motion_matches_cwh_stm():
     """Undisturbed plant, no control, circular target: after 600 s the LVLH relative state
     matches phi_CWH(n, 600) x0 to the linearisation error, which is quadratic in separation."""
-    from harness.guidance_laws import library
+    from apogen.harness.build.laws import library
 
     st, phi = library().functions["cwh_stm"](N0, 600.0)
     assert st == 0
@@ -88,7 +88,7 @@ def test_one_impulse_force_tracking_ideal():
     # the position moved by about dv dt / 2 (constant acceleration over the period)
     assert np.allclose(fired.rel()[0] - coast.rel()[0], dv * dt / 2, atol=2e-3)
     # the delivered delta-v is the 1-norm of the command in the thruster (body) axes
-    from harness.reference import lvlh
+    from apogen.harness.check.reference import lvlh
 
     C_l, _ = lvlh(RT, VT)
     dv_body = quat_to_dcm(sc.q_chaser) @ (C_l.T @ dv)
@@ -159,8 +159,8 @@ def test_two_body_relative_motion_matches_the_elliptic_stm():
     """Undisturbed plant, no control, target on an e = 0.1 orbit: over 1 rad of true anomaly the
     LVLH relative state, with rates per radian, matches the generated apo_ell_stm to the
     linearisation error, quadratic in the separation."""
-    from harness.guidance_laws import library
-    from harness.reference import kepler_state, time_of_flight
+    from apogen.harness.build.laws import library
+    from apogen.harness.check.reference import kepler_state, time_of_flight
 
     a, e, th0, th1 = 7.0e6, 0.1, 0.3, 1.3
     rt, vt = kepler_state(a, e, th0, mu=MU_EARTH)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness import reference as R
-from harness.build import GENERATED, Library
+from apogen.harness.check import reference as R
+from apogen.harness.build.library import GENERATED, Library
 
 TARGET = {"double": 1e-10, "float": 1e-5}
 #: TPBVP cases are drawn where cond(Phi12) is at most this: the error of any method grows
@@ -159,7 +159,7 @@ def _generate(tmp: Path, precision: str, saa=None, only=None) -> Path:
     from apogen.cli import render
     from apogen.config import Config, SaaConfig
     from apogen import emit
-    from derive.registry import REGISTRY
+    from apogen.derive.registry import REGISTRY
 
     cfg = Config(precision=precision) if saa is None else Config(precision=precision, saa=SaaConfig(*saa))
     if only is None:
@@ -210,7 +210,7 @@ def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_d
 def guidance_rows(lib: Library, seed: int, cases: int = 40) -> list[Row]:
     """APF/AAPF steps (double) against the NumPy truth model, per step (target 1e-12; 1e-9 for
     the estimates of steps that reach the projection box)."""
-    from harness import guidance_check as G
+    from apogen.harness.check import guidance as G
 
     rows = []
     for model, method in G.LAWS:
@@ -228,7 +228,7 @@ def lq_rows(lib: Library) -> list[Row]:
     """LQ kernels (double): series against quadrature of their recurrence (target 1e-8), LTI
     gains against the backward DRE and expm of the Hamiltonian (target 1e-9)."""
     from apogen.config import Config
-    from harness import lq_reference as LR
+    from apogen.harness.check import lq_reference as LR
 
     rows = []
     grid = np.linspace(0.0, 20.0, 8001)

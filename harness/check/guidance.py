@@ -1,4 +1,4 @@
-"""The generated guidance steps against the NumPy truth model (harness.guidance_ref), per step.
+"""The generated guidance steps against the NumPy truth model (apogen.harness.check.guidance_ref), per step.
 
 Used by ``apogen validate`` (guidance rows) and by the tests. Cases are random close-range
 states, goals, obstacle sets (near the chaser or far away), estimates inside the projection box,
@@ -68,7 +68,7 @@ def compare(lib, model: str, method: str, rng, cases: int = 40, steps: int = 5) 
     """Worst errors of outputs and new state, C against NumPy, over ``cases`` x ``steps`` steps
     along a moving state. Before each step both laws start from the same estimates (the C's),
     so that each step is compared on its own; statuses must agree exactly."""
-    from harness.guidance_laws import CLaw, make_law
+    from apogen.harness.build.laws import CLaw, make_law
 
     cfg = Config()
     g = cfg.guidance[model]

@@ -1,16 +1,16 @@
 """Closed-loop runs of the chapter 8.2 scenarios in the high-fidelity plant (issue 5, items 3, 4, 6).
 
-Three rigid bodies (``harness.plant_env``): target, chaser and optionally an obstacle
+Three rigid bodies (``apogen.harness.sim.environment``): target, chaser and optionally an obstacle
 spacecraft, all under the configured environment (default: every model on). The chaser carries
-the six thrusters and the three reaction wheels of ``harness.actuators``; the guidance is the
-generated C (``harness.guidance_laws``: APF, AAPF; ``lq_final_approach_gain`` for Table 8-10)
+the six thrusters and the three reaction wheels of ``apogen.harness.sim.actuators``; the guidance is the
+generated C (``apogen.harness.build.laws``: APF, AAPF; ``lq_final_approach_gain`` for Table 8-10)
 called through cffi at a fixed control period.
 
 Choices (the seed leaves them open; each scenario repeats the relevant ones in ``notes``)
 ---------------------------------------------------------------------------------------------
 * **Navigation = truth**: the guidance sees the exact relative state of the plant at each
   control instant (no sensor model, no filter).
-* **Relative state**: chaser minus target in the target's LVLH frame (``harness.reference.lvlh``:
+* **Relative state**: chaser minus target in the target's LVLH frame (``apogen.harness.check.reference.lvlh``:
   x radial, y along-track, z orbit normal), velocity as seen in the rotating frame,
   ``v_rel = C (v_c - v_t) - w x r_rel`` with ``w = [0, 0, |h|/|r|^2]`` from the target's
   osculating state (the frame's small out-of-plane rotation under J2 etc. is neglected).
@@ -39,7 +39,7 @@ Choices (the seed leaves them open; each scenario repeats the relevant ones in `
   first obstacle slot of the generated CWH laws at every step; the 13 unused slots sit at
   1e7 m with zero rate.
 * **AAPF hand-over**: on ``APO_HANDOVER`` the run continues with the generated APF step and
-  P = R'R / k (k of the generation), the AAPF law with frozen estimates (as harness.closed_loop).
+  P = R'R / k (k of the generation), the AAPF law with frozen estimates (as apogen.harness.sim.closed_loop).
 * **Effort**: the integral of ||F_body||_1 / m dt (m/s), i.e. the sum of the six jet forces
   (one-directional, so this is the 1-norm in the thruster axes); carried as an ODE state, so
   it is the delivered (lagged, saturated, dead-banded) thrust, not the command.
@@ -71,9 +71,9 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from harness.actuators import ReactionWheels, ThrusterBank, ThrusterConfig, L1
-from harness.plant_env import Body, PlantConfig, initial_state, quat_to_dcm, rigid_body_rhs
-from harness.reference import lvlh
+from apogen.harness.sim.actuators import ReactionWheels, ThrusterBank, ThrusterConfig, L1
+from apogen.harness.sim.environment import Body, PlantConfig, initial_state, quat_to_dcm, rigid_body_rhs
+from apogen.harness.check.reference import lvlh
 
 OK, HANDOVER = 0, 6
 FAR = 1.0e7  # m, where unused obstacle slots sit
@@ -666,9 +666,9 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         cfg: PlantConfig | None = None, method: str = "DOP853", on_step=None) -> SimResult:
     """Fly one scenario. ``on_step(k, t, plant, status)`` is called after every guidance step
     (tests). Any guidance status other than OK (or HANDOVER for the AAPF) raises RuntimeError."""
-    from harness.campaign import ProgressBar
-    from harness.closed_loop import theta_to_R
-    from harness.guidance_laws import library, make_law
+    from apogen.harness.campaign.runner import ProgressBar
+    from apogen.harness.sim.closed_loop import theta_to_R
+    from apogen.harness.build.laws import library, make_law
 
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
     gd = guidance_dir(sc, quiet=not progress)

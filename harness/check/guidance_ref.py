@@ -33,7 +33,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from harness.reference import saa_matrices
+from apogen.harness.check.reference import saa_matrices
 
 STATUS = {"OK": 0, "ERR_NONFINITE": 1, "ERR_DOMAIN": 2, "ERR_SINGULAR": 3, "ERR_RESULT": 4, "ERR_PERIOD": 5,
           "HANDOVER": 6}

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.bench import BUDGET_S, CFLAGS, REPEATS, TABLE, BenchError, _c, _gcc, _progress
+from apogen.harness.bench.kernels import BUDGET_S, CFLAGS, REPEATS, TABLE, BenchError, _c, _gcc, _progress
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
@@ -105,7 +105,7 @@ def two_dof_system() -> System:
 
 def cwh_system(name: str, params: dict) -> System:
     """A CWH instance from its manifest generation parameters."""
-    from harness.reference import cwh_matrix
+    from apogen.harness.check.reference import cwh_matrix
 
     n = float(params["n"])
     A = cwh_matrix(n)
@@ -726,7 +726,7 @@ class Driver:
     """The compiled driver: the generated LQ sources (flight flags) and the benchmark program."""
 
     def __init__(self, gen_dir: Path, work: Path):
-        from harness.build import compile_strict
+        from apogen.harness.build.library import compile_strict
 
         self.gen, self.work = Path(gen_dir), Path(work)
         self.objs = [str(o) for o in compile_strict(self.gen, self.work / "apo", opt="-O2")]
@@ -855,7 +855,7 @@ def generator_times(systems: list[System]) -> GenTimes:
 
     from apogen.config import Config
     from apogen.emit import lower
-    from derive import lq_kernels
+    from apogen.derive import lq_kernels
 
     cfg = Config()
     g = GenTimes()

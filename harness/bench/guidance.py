@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.build import GENERATED
+from apogen.harness.build.library import GENERATED
 
 STEPS = ("cwh_apf_step", "cwh_aapf_step", "saa_apf_step", "saa_aapf_step")
 TABLE = 64
@@ -34,7 +34,7 @@ def _config():
 
 
 def _kernels() -> dict:
-    from derive.registry import REGISTRY
+    from apogen.derive.registry import REGISTRY
 
     cfg = _config()
     return {k.name: k for fam in ("guid_cwh", "guid_saa") for k in REGISTRY[fam](cfg)}
@@ -44,8 +44,8 @@ def casadi_function(kernel):
     """The step as a CasADi Function: state members and inputs in, outputs and new state out."""
     import casadi as ca
 
-    from derive.ir import Let
-    from harness.bench import to_casadi
+    from apogen.derive.ir import Let
+    from apogen.harness.bench.kernels import to_casadi
 
     syms, ins, names = {}, [], []
     for a in list(kernel.state.members) + list(kernel.inputs):
@@ -67,8 +67,8 @@ def casadi_function(kernel):
 
 def draw_table(name: str, rng, n: int = TABLE) -> list[dict]:
     """Close-range states of the examples' kind (every step succeeds on them): state members and inputs."""
-    from harness.campaign import OBSTACLES_14
-    from harness.guidance_laws import CLaw
+    from apogen.harness.campaign.runner import OBSTACLES_14
+    from apogen.harness.build.laws import CLaw
 
     cfg = _config()
     model, method = name.split("_")[:2]
@@ -218,7 +218,7 @@ def c_timings(calls: int, gen_dir: Path = GENERATED) -> dict:
 
 def numpy_timings(tables: dict, reps: int = 200) -> dict:
     """µs per step of the NumPy truth model on the same table."""
-    from harness.guidance_laws import make_law
+    from apogen.harness.build.laws import make_law
 
     out = {}
     for n, rows in tables.items():
@@ -245,8 +245,8 @@ def numpy_timings(tables: dict, reps: int = 200) -> dict:
 
 
 def throughput(samples: int, workers: int | None = None) -> list[dict]:
-    from harness.campaign import McTask, local_executor, run_campaign
-    from harness.guidance_laws import c_law
+    from apogen.harness.campaign.runner import McTask, local_executor, run_campaign
+    from apogen.harness.build.laws import c_law
 
     workers = workers or os.cpu_count() or 1
     rows = []

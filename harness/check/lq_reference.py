@@ -6,7 +6,7 @@ import numpy as np
 from scipy.integrate import cumulative_simpson, solve_ivp
 from scipy.linalg import expm
 
-from harness.reference import cwh_matrix, two_dof_matrix, yath_theta_matrix
+from apogen.harness.check.reference import cwh_matrix, two_dof_matrix, yath_theta_matrix
 
 
 def _cumint(F: np.ndarray, grid: np.ndarray) -> np.ndarray:

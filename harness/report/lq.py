@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from harness.build import GENERATED, Library
-from harness.reference import two_dof_matrix, yath_theta_matrix
+from apogen.harness.build.library import GENERATED, Library
+from apogen.harness.check.reference import two_dof_matrix, yath_theta_matrix
 
 TF = 20.0
 X0 = np.array([2.0, 1.0])

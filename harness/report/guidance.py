@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness import campaign as C
-from harness.closed_loop import SETTLE_RADIUS, Scenario, coast_matrix, generated_stm, simulate
+from apogen.harness.campaign import runner as C
+from apogen.harness.sim.closed_loop import SETTLE_RADIUS, Scenario, coast_matrix, generated_stm, simulate
 
 MODELS = ("cwh", "saa")
 #: (method, horizon) of every reported configuration
@@ -74,13 +74,13 @@ class GenLaw:
     gen_dir: str
 
     def __call__(self, model: str, method: str):
-        from harness.guidance_laws import make_law
+        from apogen.harness.build.laws import make_law
 
         return make_law(model, method, "c", gen_dir=self.gen_dir)
 
 
 def law_factory(gen: str | None):
-    from harness.guidance_laws import c_law
+    from apogen.harness.build.laws import c_law
 
     return c_law if gen is None else GenLaw(str(Path(gen).resolve()))
 
@@ -191,7 +191,7 @@ def to_json(report: dict) -> str:
 
 def _generated_config(gen: str | None) -> dict:
     """The configuration the generated folder was made with (its manifest), else Config()."""
-    from harness.build import GENERATED
+    from apogen.harness.build.library import GENERATED
 
     path = (Path(gen) if gen else GENERATED) / "manifest.json"
     try:

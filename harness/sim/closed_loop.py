@@ -17,8 +17,8 @@ error of a run is the law's. At every control instant ``t_k = k dt`` the runner
 
 Any status other than OK / HANDOVER raises ``RuntimeError`` naming the status and the time.
 
-The law object is duck-typed (the generated C through ``harness.guidance_laws`` or the NumPy
-reference ``harness.guidance_ref.NumpyLaw``)::
+The law object is duck-typed (the generated C through ``apogen.harness.build.laws`` or the NumPy
+reference ``apogen.harness.check.guidance_ref.NumpyLaw``)::
 
     law.model, law.method                       # "cwh" / "saa", "apf" / "aapf"
     law.init(*, n=None, omega_t=None, T=None, theta0=None) -> int
@@ -141,7 +141,7 @@ class Result:
 def coast_matrix(model: str, *, n: float | None = None, omega_t=None, J=None) -> np.ndarray:
     """The 6x6 homogeneous coasting matrix A of the model (SAA: the compensation torque is
     applied all the time, so the coast is homogeneous). ``J`` default ``Config().saa.inertia``."""
-    from harness.reference import cwh_matrix, saa_matrices
+    from apogen.harness.check.reference import cwh_matrix, saa_matrices
 
     if model == "cwh":
         return cwh_matrix(float(n))
@@ -165,7 +165,7 @@ def generated_stm(model: str, dt: float, *, n=None, omega_t=None, J=None, lib=No
     """The coasting STM over one period from the generated kernels: apo_cwh_stm(n, dt), or
     apo_saa_stm(dt) when omega_t and J are the ones it was generated for; otherwise (an SAA
     sample with its own omega_t) scipy expm of the same linear model. Returns (phi, source)."""
-    from harness.guidance_laws import library
+    from apogen.harness.build.laws import library
 
     lib = lib or library()
     if model == "cwh":

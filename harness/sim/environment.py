@@ -66,7 +66,7 @@ Corrections to the seed (its text is read as in SPEC section 5)
 
 Cost
 ----
-Measured here (Python 3.11, brahe 1.8, this container; ``python3 -m harness.plant_env``), every
+Measured here (Python 3.11, brahe 1.8, this container; ``python3 -m apogen.harness.sim.environment``), every
 model on: one ``rigid_body_rhs`` call takes 12-14 us, of which the eight brahe calls (epoch, Sun,
 Moon, zonal gravity, two third-body terms, shadow, geodetic altitude) are about 3.3 us and the
 rest is Python float arithmetic; with ``PlantConfig.undisturbed()`` about 4.5 us. Vector

@@ -35,7 +35,7 @@ from sympy.printing.c import C99CodePrinter
 
 from apogen.emit import c_signature
 from apogen.printer import count_ops
-from derive.ir import Guard, Kernel, Let
+from apogen.derive.ir import Guard, Kernel, Let
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
@@ -82,7 +82,7 @@ def _config(manifest: dict):
 
 def derive_kernels(manifest: dict, names: list[str]) -> dict[str, Kernel]:
     """Derive the kernels of ``names`` (registry entries of their families only)."""
-    from derive.registry import REGISTRY
+    from apogen.derive.registry import REGISTRY
 
     cfg = _config(manifest)
     entries = {f["name"].removeprefix("apo_"): f for f in manifest["functions"]}
@@ -658,7 +658,7 @@ def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path = GENE
     ``work_dir``: keep the sources and the program there (default: a temporary folder).
     """
     t_start = time.perf_counter()
-    from harness.build import Library, compile_strict
+    from apogen.harness.build.library import Library, compile_strict
 
     max_ops = SYMPY_MAX_OPS if sympy_max_ops is None else sympy_max_ops
     gen_dir = Path(gen_dir).resolve()

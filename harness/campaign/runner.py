@@ -143,7 +143,7 @@ def table_scenario(model: str, method: str, smp: dict, *, dt: float | None = Non
                    t_max: float | None = None, stop_at_settle: bool = True, hit_radius: float = 10.0,
                    horizon: str = "fixed", t_floor: float = 0.0):
     """The closed-loop Scenario of section 8.1 for one sample (``sample(...)``)."""
-    from harness.closed_loop import Scenario
+    from apogen.harness.sim.closed_loop import Scenario
 
     p = TABLE_8[model]
     kw = dict(model=model, method=method, x0=smp["x0"], xd0=smp["xd0"],
@@ -161,10 +161,10 @@ def table_scenario(model: str, method: str, smp: dict, *, dt: float | None = Non
 
 
 def reference_law(model: str, method: str):
-    """Picklable law factory: the NumPy reference ``harness.guidance_ref.NumpyLaw`` with the
+    """Picklable law factory: the NumPy reference ``apogen.harness.check.guidance_ref.NumpyLaw`` with the
     default ``Config().guidance[model]`` (and ``Config().saa.inertia``)."""
     from apogen.config import Config
-    from harness.guidance_ref import NumpyLaw
+    from apogen.harness.check.guidance_ref import NumpyLaw
 
     return NumpyLaw(model, method, Config().guidance[model])
 
@@ -191,7 +191,7 @@ class McTask:
     t_floor: float = 0.0
 
     def __call__(self, i: int) -> dict:
-        from harness.closed_loop import coast_matrix, generated_stm, simulate
+        from apogen.harness.sim.closed_loop import coast_matrix, generated_stm, simulate
 
         smp = sample(self.model, self.seed, i)
         sc = table_scenario(self.model, self.method, smp, dt=self.dt, t_max=self.t_max,

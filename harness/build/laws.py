@@ -2,7 +2,7 @@
 
 A law has ``init(**params) -> status``, ``step(dt, x, xd, xf, xfd, obs, obs_v, P) ->
 (status, dv, tau)`` and ``state`` (a read-only mapping of the C struct). The NumPy truth model
-(:class:`harness.guidance_ref.NumpyLaw`) has the same interface, so the closed loop, the
+(:class:`apogen.harness.check.guidance_ref.NumpyLaw`) has the same interface, so the closed loop, the
 validation and the campaigns run either.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.build import GENERATED, Library
+from apogen.harness.build.library import GENERATED, Library
 
 MODELS = ("cwh", "saa")
 METHODS = ("apf", "aapf")
@@ -143,7 +143,7 @@ def make_law(model: str, method: str, backend: str = "c", cfg=None, gen_dir: str
         return CLaw(model, method, library(gen_dir) if gen_dir else None)
     if backend == "numpy":
         from apogen.config import Config
-        from harness.guidance_ref import NumpyLaw
+        from apogen.harness.check.guidance_ref import NumpyLaw
 
         cfg = cfg or Config()
         return NumpyLaw(model, method, cfg.guidance[model], cfg.saa.inertia if model == "saa" else None)

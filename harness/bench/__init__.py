@@ -1,0 +1,1 @@
+"""`apogen bench`: the generated C timed against what a user would pick instead."""

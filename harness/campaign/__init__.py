@@ -1,0 +1,1 @@
+"""Monte Carlo campaigns: seeded samples, executors (local processes or a Dask client), statistics."""

@@ -1,0 +1,1 @@
+"""Independent references (integration, expm, shooting, NumPy truth models) and `apogen validate`."""

@@ -1,0 +1,1 @@
+"""Simulation: closed loops on the linear models, and the high-fidelity plant with its actuators."""
