@@ -1,200 +1,311 @@
-"""The ``apogen`` command line."""
+"""The ``apogen`` command line: argument parsing and messages only; the work is in the API
+(``apogen``, ``apogen.pipeline``, ``apogen.output``) and in the harness."""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
 
 from apogen import __version__
-from apogen.config import ConfigError, load
+from apogen.errors import ApogenError, UsageError
 
-ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_OUT = ROOT / "generated"
+SCENARIOS = ("apf", "aapf", "apf_obstacle", "aapf_obstacle", "final_approach", "all")
 
 
-def _derive(cfg, progress: bool = True, only: list[str] | None = None):
-    from apogen.derive.registry import REGISTRY
+class _Parser(argparse.ArgumentParser):
+    """Usage errors: the usage line, then one ``apogen: ...`` line, exit 2."""
 
-    entries = REGISTRY if only is None else {n: REGISTRY[n] for n in only}
-    progress = progress and sys.stderr.isatty()
-    kernels = []
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        self.exit(2, f"apogen: {self.prog.removeprefix('apogen ')}: {message}\n"
+                  if self.prog != "apogen" else f"apogen: {message}\n")
+
+
+def _positive(text: str) -> float:
     try:
-        for i, (name, build) in enumerate(entries.items()):
-            if progress:
-                bar = "#" * (i * 20 // len(entries))
-                print(f"\r[{bar:<20}] {i}/{len(entries)} deriving {name:<12}", end="", file=sys.stderr, flush=True)
-            kernels.extend(build(cfg))
-    finally:
-        if progress:
-            print(f"\r{'':<60}\r", end="", file=sys.stderr, flush=True)
-    return kernels
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+    return v
 
 
-def render(cfg, progress: bool = True, only: list[str] | None = None) -> dict[str, str]:
-    """Derive every registered kernel (or the registry entries ``only``) and render the
-    generated tree (nothing is written)."""
-    from apogen import emit
-    from apogen.derive.saa import DerivationError
-
+def _count(text: str) -> int:
     try:
-        kernels = _derive(cfg, progress, only)
-    except DerivationError as exc:
-        raise ConfigError(str(exc)) from None
-    return emit.render(cfg, kernels)
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def _progress(args):
+    from apogen.progress import Progress
+
+    return Progress(quiet=getattr(args, "quiet", False))
+
+
+def _only(args) -> list[str] | None:
+    if not getattr(args, "only", None):
+        return None
+    return [x.strip() for x in args.only.split(",") if x.strip()]
+
+
+def _gen_dir(args) -> str:
+    """The generated folder the harness commands read: --gen, else the project's output folder
+    (apogen.toml here, or ./generated) when it holds a generation, else the default generation
+    (the source checkout's, or one made once in the user's cache)."""
+    from apogen import default_generated, project
+
+    if getattr(args, "gen", None):
+        g = Path(args.gen)
+        if not (g / "manifest.json").is_file():
+            raise UsageError(f"--gen {args.gen}: no generated tree there (no manifest.json); "
+                             "run `apogen generate --out` first")
+        return str(g)
+    out = project.load(getattr(args, "config", None)).out
+    if (out / "manifest.json").is_file():
+        return str(out)
+    return str(default_generated(progress=_progress(args)))
+
+
+# -- commands -------------------------------------------------------------------------------------
+
+def cmd_init(args) -> int:
+    from apogen import project
+
+    path = project.init(Path(args.dir))
+    print(f"wrote {path} (every default, commented); edit it, then run `apogen generate`")
+    return 0
 
 
 def cmd_generate(args) -> int:
-    from apogen import emit
+    from apogen import output, pipeline, project
 
-    cfg = load(args.config).with_precision(args.precision)
-    out = Path(args.out) if args.out else DEFAULT_OUT
-    t0 = time.perf_counter()
-    files = render(cfg, progress=not args.quiet)
+    proj = project.load(args.config)
+    cfg = proj.config.with_precision(args.precision)
+    out = Path(args.out).absolute() if args.out else proj.out
     if args.check:
-        diff = emit.diff_tree(files, out)
-        if diff:
-            print(f"apogen: {out} is stale: it is not what `apogen generate` produces", file=sys.stderr)
-            for line in diff[:40]:
-                print("  " + line, file=sys.stderr)
-            return 1
-        print(f"{out}: up to date ({len(files)} files)")
-        return 0
-    emit.write_tree(files, out)
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"output folder {out} is an existing file")
+    else:
+        output.check_out(out)
+    progress = _progress(args)
+    t0 = time.perf_counter()
+    with progress:
+        files = pipeline.render(cfg, _only(args), progress=progress, jobs=args.jobs,
+                                use_cache=not args.no_cache)
+        if args.check:
+            diff = output.diff_tree(files, out)
+            if diff:
+                print(f"apogen: {out} is stale: it is not what `apogen generate` produces", file=sys.stderr)
+                for line in diff[:40]:
+                    print("  " + line, file=sys.stderr)
+                return 1
+            print(f"{out}: up to date ({len(files)} files)")
+            return 0
+        res = output.write_tree(files, out)
     if not args.quiet:
-        print(f"wrote {len(files)} files to {out} ({cfg.precision}, {time.perf_counter() - t0:.1f} s)")
+        parts = [f"{len(res['written'])} written", f"{len(res['unchanged'])} unchanged"]
+        if res["removed"]:
+            parts.append(f"{len(res['removed'])} removed ({', '.join(res['removed'])})")
+        print(f"{out}: {', '.join(parts)} ({cfg.precision}, {time.perf_counter() - t0:.1f} s)")
     return 0
 
 
 def cmd_list(args) -> int:
-    from apogen.derive.registry import REGISTRY
-    from apogen import emit
+    from apogen import pipeline, project
 
-    cfg = load(args.config).with_precision(args.precision)
-    only = None
-    if getattr(args, "only", None):
-        only = [x.strip() for x in args.only.split(",") if x.strip()]
-        unknown = [x for x in only if x not in REGISTRY]
-        if unknown:
-            print(f"apogen: list --only: unknown registry entr{'y' if len(unknown) == 1 else 'ies'} "
-                  f"{', '.join(unknown)}; one of {', '.join(REGISTRY)}", file=sys.stderr)
-            return 2
-    kernels = _derive(cfg, only=only)
+    cfg = project.load(args.config).config.with_precision(args.precision)
+    progress = _progress(args)
+    with progress:
+        funcs = pipeline.lowered(cfg, _only(args), progress=progress)
     kinds = ("add", "mul", "div", "sqrt", "trig", "other")
-    funcs = [emit.lower(k, cfg.precision) for k in kernels]
+    if args.json:
+        json.dump([{"name": f.name, "family": f.family, "header": f.manifest["header"],
+                    "signature": f.signature, "statuses": ["APO_" + s for s in f.statuses], "ops": f.ops,
+                    "summary": f.summary} for f in funcs], sys.stdout, indent=1)
+        print()
+        return 0
     w = max(len(f.name) for f in funcs) + 2
-    wf = max(len(k.family) for k in kernels) + 2
+    wf = max(len(f.family) for f in funcs) + 2
     print(f"{'function':<{w}}{'family':<{wf}}" + "".join(f"{k:>7}" for k in kinds))
-    for k, f in zip(kernels, funcs):
-        print(f"{f.name:<{w}}{k.family:<{wf}}" + "".join(f"{f.ops[x]:>7}" for x in kinds))
-    print(f"{len(kernels)} functions in {len(only or REGISTRY)} registry entries")
+    for f in funcs:
+        print(f"{f.name:<{w}}{f.family:<{wf}}" + "".join(f"{f.ops[x]:>7}" for x in kinds))
+    print(f"{len(funcs)} functions in {len(pipeline.check_entries(_only(args)))} registry entries")
     return 0
 
 
 def cmd_validate(args) -> int:
     from apogen.harness.check import validate
 
+    args.gen = _gen_dir(args)
     return validate.main(args)
 
 
 def cmd_bench(args) -> int:
+    if args.suite == "generator":
+        from apogen.harness.bench import generator
+
+        return generator.main(args)
     if args.suite == "plant":
-        from apogen.harness.sim import plant as plant_sim
+        from apogen.harness.sim import plant
 
-        plant_sim._bench()
+        plant._bench()
         return 0
+    args.gen = _gen_dir(args)
     if args.suite == "guidance":
-        from apogen.harness.bench import guidance as bench_guidance
+        from apogen.harness.bench import guidance
 
-        return bench_guidance.main(args)
+        return guidance.main(args)
     if args.suite == "lq":
-        from apogen.harness.bench import lq as bench_lq
+        from apogen.harness.bench import lq
 
-        return bench_lq.main(args)
-    from apogen.harness.bench import kernels as bench
+        return lq.main(args)
+    from apogen.harness.bench import kernels
 
-    return bench.main(args)
+    return kernels.main(args)
 
 
 def cmd_report(args) -> int:
+    args.gen = _gen_dir(args)
     if args.what == "lq":
-        from apogen.harness.report import lq as lq_report
+        from apogen.harness.report import lq
 
-        return lq_report.main(args)
-    if args.what == "guidance":
-        from apogen.harness.report import guidance as guidance_report
+        return lq.main(args)
+    from apogen.harness.report import guidance
 
-        return guidance_report.main(args)
-    raise ConfigError(f"report: unknown report {args.what!r}")
+    return guidance.main(args)
 
 
 def cmd_simulate(args) -> int:
-    from apogen.harness.sim import plant as plant_sim
+    from apogen.harness.sim import plant
 
-    return plant_sim.main(args)
+    return plant.main(args)
+
+
+# -- the parser -----------------------------------------------------------------------------------
+
+def _config_options(p, precision=True):
+    p.add_argument("--config", metavar="FILE",
+                   help="TOML configuration (default: apogen.toml in the working folder, else the built-in defaults)")
+    if precision:
+        p.add_argument("--precision", choices=("double", "float"), help="overrides the configuration's precision")
+
+
+def _gen_option(p):
+    p.add_argument("--gen", metavar="DIR",
+                   help="generated folder to use (default: the project's output folder if it holds a "
+                        "generation, else the default generation)")
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="apogen", description="Symbolic-to-C generator for proximity-operations guidance.")
+    p = _Parser(prog="apogen", description="Symbolic-to-C generator for proximity-operations guidance: "
+                "derive the mathematics with SymPy, emit fixed-cost C99, prove it against independent numerics.")
     p.add_argument("--version", action="version", version=f"apogen {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
-    g = sub.add_parser("generate", help="derive and emit C sources into generated/")
-    g.add_argument("--config", help="TOML configuration (default: built-in defaults)")
-    g.add_argument("--out", help=f"output folder (default: {DEFAULT_OUT})")
-    g.add_argument("--precision", choices=("double", "float"), help="overrides the configuration")
-    g.add_argument("--check", action="store_true", help="exit 1 if the output folder is stale")
-    g.add_argument("--quiet", action="store_true")
+    def cmd(name, help, description):
+        return sub.add_parser(name, help=help, description=description)
+
+    i = cmd("init", "write a commented apogen.toml with every default",
+            "Write apogen.toml (every key at its default, each commented) into the folder; an existing file "
+            "is never overwritten.")
+    i.add_argument("dir", nargs="?", default=".", help="folder to write apogen.toml into (default: .)")
+    i.set_defaults(func=cmd_init)
+
+    g = cmd("generate", "derive and emit the C sources",
+            "Derive every registered kernel, lower it to C and write the generated tree. Only apogen's own "
+            "files in the output folder are written or removed; the set changes atomically. Derivations are "
+            "cached in the user's cache folder and run in parallel when cold.")
+    _config_options(g)
+    g.add_argument("--out", metavar="DIR", help="output folder (default: generated/ beside the configuration file, "
+                   "or the configuration's `out`; without a file ./generated)")
+    g.add_argument("--check", action="store_true", help="write nothing; exit 1 with a diff summary if the output "
+                   "folder is not what would be generated")
+    g.add_argument("--only", metavar="ENTRIES", help="comma-separated registry entries (e.g. cwh,guid_cwh; default: all)")
+    g.add_argument("--jobs", type=_count, metavar="N", help="processes for cold derivations (default: the cores available)")
+    g.add_argument("--no-cache", action="store_true", help="derive everything again (the cache is still refreshed)")
+    g.add_argument("--quiet", action="store_true", help="no progress and no summary line")
     g.set_defaults(func=cmd_generate)
 
-    ls = sub.add_parser("list", help="the registered kernels with op counts")
-    ls.add_argument("--config")
-    ls.add_argument("--precision", choices=("double", "float"))
-    ls.add_argument("--only", help="comma-separated registry entries (e.g. cwh,guid_cwh; default: all)")
+    ls = cmd("list", "the registered functions with op counts",
+             "List every generated function with its family and operation counts (from the derivation cache "
+             "when warm).")
+    _config_options(ls)
+    ls.add_argument("--only", metavar="ENTRIES", help="comma-separated registry entries (e.g. cwh,guid_cwh; default: all)")
+    ls.add_argument("--json", action="store_true", help="print JSON (name, family, header, signature, statuses, ops)")
+    ls.add_argument("--quiet", action="store_true", help="no progress lines")
     ls.set_defaults(func=cmd_list)
 
-    v = sub.add_parser("validate", help="compare the generated C with independent numerics")
-    v.add_argument("--gen", help="generated folder to validate (default: generated/)")
+    v = cmd("validate", "compare the generated C with independent numerics",
+            "Draw cases over each function's envelope and compare the generated C (built with cffi) with "
+            "independent numerics: DOP853 integration, matrix exponentials, shooting, NumPy truth models. "
+            "Exit 1 if any row misses its target.")
+    _gen_option(v)
+    v.add_argument("--config", metavar="FILE", help="project configuration, to find its output folder "
+                   "(default: apogen.toml in the working folder)")
     v.add_argument("--precision", choices=("double", "float", "both"), default="both",
-                   help="float: validates a float generation made in a temporary folder")
-    v.add_argument("--cases", type=int, default=60, help="random cases per kernel")
-    v.add_argument("--seed", type=int, default=2011)
+                   help="float validates a float generation made in a temporary folder (default: both)")
+    v.add_argument("--cases", type=_count, default=60, help="random cases per kernel (default: 60)")
+    v.add_argument("--seed", type=int, default=2011, help="random seed (default: 2011)")
+    v.add_argument("--json", metavar="FILE", help="also write the rows as JSON to this file")
+    v.add_argument("--quiet", action="store_true", help="no progress lines")
     v.set_defaults(func=cmd_validate)
 
-    b = sub.add_parser("bench", help="ns per call against CasADi-generated C and plain sympy.ccode")
-    b.add_argument("--calls", type=int, default=200000, help="calls per function and variant")
-    b.add_argument("--only", help="comma-separated function names (without apo_)")
-    b.add_argument("--suite", choices=("kernels", "lq", "guidance", "plant"), default="kernels",
+    b = cmd("bench", "time the generated C against the alternatives",
+            "Benchmarks, timed side by side in one program as interleaved short batches (minimum over rounds).")
+    b.add_argument("--suite", choices=("kernels", "lq", "guidance", "plant", "generator"), default="kernels",
                    help="kernels: STM/TPBVP against CasADi and sympy.ccode; lq: Riccati kernels against DRE "
                    "integration; guidance: APF/AAPF steps (ns/step, op counts) and campaign throughput; "
-                   "plant: simulated seconds per wall-clock second per scenario and a profile")
-    b.add_argument("--samples", type=int, default=200, help="guidance: samples per throughput measurement")
+                   "plant: simulated seconds per wall-clock second per scenario and a profile; generator: cold "
+                   "and warm times of generate, generate --check and list")
+    _gen_option(b)
+    b.add_argument("--config", metavar="FILE", help="project configuration, to find its output folder")
+    b.add_argument("--calls", type=_count, default=200000, help="calls per function and variant (default: 200000)")
+    b.add_argument("--only", metavar="NAMES", help="kernels, lq: comma-separated function names (without apo_)")
+    b.add_argument("--samples", type=_count, default=200, help="guidance: samples per throughput measurement")
+    b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(func=cmd_bench)
-    r = sub.add_parser("report", help="reproduce the dissertation's tables from the generated C")
+
+    r = cmd("report", "reproduce the dissertation's tables and figures",
+            "Reproduce the dissertation's tables from the generated C and print them next to its values; "
+            "optionally write JSON and PNG figures.")
     r.add_argument("what", choices=("lq", "guidance"),
                    help="lq: chapter 7 (Tables 7-2 to 7-6 and 7-3); guidance: chapters 5, 6 and 8.1 "
                    "(Tables 5-1, 5-2, 6-1, 6-2, the Monte Carlo campaigns of Tables 8-1, 8-2)")
-    r.add_argument("--gen", help="generated folder (default: generated/)")
-    r.add_argument("--json", help="write the tables as JSON to this file")
-    r.add_argument("--plots", help="write PNG figures into this folder")
-    r.add_argument("--samples", type=int, default=1000, help="guidance: Monte Carlo samples per campaign")
-    r.add_argument("--workers", type=int, default=None, help="guidance: worker processes (default: all cores)")
+    _gen_option(r)
+    r.add_argument("--config", metavar="FILE", help="project configuration, to find its output folder")
+    r.add_argument("--json", metavar="FILE", help="write the tables as JSON to this file")
+    r.add_argument("--plots", metavar="DIR", help="write PNG figures into this folder")
+    r.add_argument("--samples", type=_count, default=1000, help="guidance: Monte Carlo samples per campaign")
+    r.add_argument("--workers", type=_count, default=None, help="guidance: worker processes (default: all cores)")
     r.add_argument("--seed", type=int, default=2011, help="guidance: campaign seed")
-    r.add_argument("--quiet", action="store_true", help="guidance: no progress bars")
+    r.add_argument("--quiet", action="store_true", help="guidance: no progress")
     r.set_defaults(func=cmd_report)
 
-    s = sub.add_parser("simulate", help="fly a chapter 8.2 scenario in the high-fidelity plant with the generated C")
-    s.add_argument("scenario", help="apf, aapf, apf_obstacle, aapf_obstacle, final_approach or all")
-    s.add_argument("--out", default="sim_out", help="folder for the time histories (NPZ) and figures (PNG)")
+    s = cmd("simulate", "fly a chapter 8.2 scenario in the high-fidelity plant",
+            "Fly a chapter 8.2 scenario in the high-fidelity plant (brahe gravity and ephemerides, drag, "
+            "solar pressure, thrusters, reaction wheels) with the generated C in the loop; write the time "
+            "histories (NPZ) and figures (PNG) and print the results next to the dissertation's.")
+    s.add_argument("scenario", choices=SCENARIOS, metavar="SCENARIO",
+                   help="one of " + ", ".join(SCENARIOS))
+    s.add_argument("--out", default="sim_out", metavar="DIR",
+                   help="folder for the time histories (NPZ) and figures (PNG) (default: sim_out)")
     s.add_argument("--ideal", action="store_true", help="ideal thrusters and wheels (for comparison)")
     s.add_argument("--undisturbed", action="store_true",
                    help="two-body gravity only: no J2-J6, drag, solar pressure, Sun or Moon (for comparison)")
-    s.add_argument("--json", help="write each scenario's summary (final range, effort, ...) to this file")
-    s.add_argument("--t-end", dest="t_end", type=float, default=None, help="end time, s (default: the scenario's)")
-    s.add_argument("--dt", type=float, default=None,
+    s.add_argument("--json", metavar="FILE", help="write each scenario's summary (final range, effort, ...) to this file")
+    s.add_argument("--t-end", dest="t_end", type=_positive, default=None, metavar="S",
+                   help="end time, s (default: the scenario's)")
+    s.add_argument("--dt", type=_positive, default=None, metavar="S",
                    help="control period, s (default: the scenario's, 1 s; final approach 0.1 s); the APF/AAPF "
                         "impulse bound follows as f_max dt")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--quiet", action="store_true", help="no progress")
     s.set_defaults(func=cmd_simulate)
     return p
 
@@ -203,9 +314,12 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except ConfigError as exc:
-        print(f"apogen: configuration error: {exc}", file=sys.stderr)
+    except ApogenError as exc:
+        print(f"apogen: {exc.prefix}{exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("apogen: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -13,9 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown or invalid; the message names the key."""
+from apogen.errors import ConfigError  # noqa: F401 (re-exported: apogen.config.ConfigError)
 
 
 @dataclass(frozen=True)

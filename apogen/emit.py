@@ -6,14 +6,9 @@ kernel (derive.ir) -> dead-code elimination -> CSE per step -> printed C lines +
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
-import os
-import shutil
-import tempfile
 from collections import Counter
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import jinja2
 import sympy as sp
@@ -29,13 +24,35 @@ PREFIX = "apo_"
 
 @dataclass
 class CFunction:
-    kernel: Kernel
+    """One lowered function, as plain data (JSON-able: the derivation cache stores it).
+
+    Everything the templates and the manifest need is here; the SymPy kernel is not kept."""
+
     name: str
+    family: str
+    summary: str
     signature: str
     body: list[str]
     ops: dict[str, int]
     statuses: list[str]
-    helpers: dict[str, str] = field(default_factory=dict)  # static C helpers this body calls
+    #: static C helpers this body calls, name -> C text
+    helpers: dict[str, str]
+    #: argument descriptions (name, shape, size, units, doc, role)
+    inputs: list[dict]
+    outputs: list[dict]
+    equations: list[str]
+    notes: list[str]
+    #: the state struct (type_name, c_type, doc, reads, c_declaration, members), or None
+    state: dict | None
+    #: this function's entry of manifest.json
+    manifest: dict
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, d: dict) -> "CFunction":
+        return cls(**d)
 
 
 def _ctype(precision: str) -> str:
@@ -225,15 +242,38 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
         body.append("/* commit the new state */")
         body.extend(f"{dst} = {src};" for dst, src in nxt)
     body.append("return APO_OK;")
-    return CFunction(
-        kernel=kernel,
+    f = CFunction(
         name=PREFIX + kernel.name,
+        family=kernel.family,
+        summary=kernel.summary,
         signature=c_signature(kernel, precision),
         body=body,
         ops={k: int(ops.get(k, 0)) for k in OP_KINDS},
         statuses=statuses,
         helpers=helpers,
+        inputs=[_arg_doc(a) for a in kernel.inputs],
+        outputs=[_arg_doc(a) for a in kernel.outputs],
+        equations=list(kernel.equations),
+        notes=list(kernel.notes),
+        state=_state_doc(kernel, precision),
+        manifest={},
     )
+    f.manifest = manifest_entry(kernel, f, precision)
+    return f
+
+
+def _arg_doc(a: Arg) -> dict:
+    return {"name": a.name, "shape": list(a.shape), "size": a.size, "units": a.units, "doc": a.doc,
+            "role": a.role}
+
+
+def _state_doc(kernel: Kernel, precision: str) -> dict | None:
+    if kernel.state is None:
+        return None
+    st = kernel.state
+    return {"type_name": st.type_name, "c_type": c_state_type(kernel), "doc": st.doc,
+            "reads": kernel.state_reads, "c_declaration": c_struct(st, precision),
+            "members": [_arg_entry(m, "state", precision) for m in st.members]}
 
 
 def gauss_solver(n: int, m: int, real: str) -> str:
@@ -316,8 +356,7 @@ def _arg_entry(a: Arg, direction: str, precision: str) -> dict:
     }
 
 
-def manifest_entry(f: CFunction, precision: str) -> dict:
-    k = f.kernel
+def manifest_entry(k: Kernel, f: CFunction, precision: str) -> dict:
     return {
         "name": f.name,
         "family": k.family,
@@ -351,14 +390,13 @@ def _env() -> jinja2.Environment:
     return env
 
 
-def render(config: Config, kernels: list[Kernel]) -> dict[str, str]:
-    """File name -> content of the whole generated tree (nothing written)."""
+def render(config: Config, funcs: list[CFunction]) -> dict[str, str]:
+    """File name -> content of the whole generated tree from lowered functions (nothing written)."""
     precision = config.precision
     env = _env()
-    funcs = [lower(k, precision) for k in kernels]
     families: dict[str, list[CFunction]] = {}
     for f in funcs:
-        families.setdefault(f.kernel.family, []).append(f)
+        families.setdefault(f.family, []).append(f)
     ctx = {
         "version": __version__,
         "precision": precision,
@@ -374,8 +412,8 @@ def render(config: Config, kernels: list[Kernel]) -> dict[str, str]:
             helpers.update(f.helpers)
         structs = {}
         for f in fs:
-            if f.kernel.state is not None:
-                structs.setdefault(f.kernel.state.type_name, c_struct(f.kernel.state, precision))
+            if f.state is not None:
+                structs.setdefault(f.state["type_name"], f.state["c_declaration"])
         fctx = dict(ctx, family=fam, functions=fs, guard=f"{PREFIX.upper()}{fam.upper()}_H",
                     structs=list(structs.values()),
                     helpers=[helpers[k] for k in sorted(helpers)],
@@ -385,11 +423,14 @@ def render(config: Config, kernels: list[Kernel]) -> dict[str, str]:
     sources = [f"{PREFIX}{fam}.c" for fam in sorted(families)]
     files["apogen.mk"] = env.get_template("apogen.mk.j2").render(sources=sources, **ctx)
     files["apogen.cmake"] = env.get_template("apogen.cmake.j2").render(sources=sources, **ctx)
+    files["README.md"] = env.get_template("README.md.j2").render(functions=funcs, **ctx)
     manifest = {
         "generator": f"apogen {__version__}",
         "precision": precision,
         "c_standard": "C99",
         "libraries": ["m"],
+        #: every file of this generation (a later generation removes those it no longer makes)
+        "files": sorted([*files, "manifest.json"]),
         "conventions": {
             "prefix": PREFIX,
             "arrays": "row-major, flattened",
@@ -399,17 +440,16 @@ def render(config: Config, kernels: list[Kernel]) -> dict[str, str]:
             "returns": "int status, 0 on success",
         },
         "statuses": {PREFIX.upper() + n: {"value": i, "doc": d} for i, (n, d) in enumerate(STATUS)},
-        "types": {PREFIX + k.state.type_name: {
-            "header": f"{PREFIX}{k.family}.h",
-            "c_declaration": c_struct(k.state, precision),
-            "doc": k.state.doc,
-            "members": [_arg_entry(m, "state", precision) for m in k.state.members],
-        } for k in kernels if k.state is not None},
+        "types": {f.state["c_type"]: {
+            "header": f"{PREFIX}{f.family}.h",
+            "c_declaration": f.state["c_declaration"],
+            "doc": f.state["doc"],
+            "members": f.state["members"],
+        } for f in funcs if f.state is not None},
         "configuration": config_summary(config),
-        "functions": [manifest_entry(f, precision) for f in funcs],
+        "functions": [f.manifest for f in funcs],
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
-    files["README.md"] = env.get_template("README.md.j2").render(functions=funcs, **ctx)
     return files
 
 
@@ -423,45 +463,3 @@ def config_summary(config: Config) -> dict:
         "lq_elliptic": dataclasses.asdict(config.lq_elliptic),
         "guidance": {k: dataclasses.asdict(v) for k, v in sorted(config.guidance.items())},
     }
-
-
-def write_tree(files: dict[str, str], out: Path) -> None:
-    """Write atomically: a temporary sibling folder, then one rename over ``out``."""
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
-        for name, text in files.items():
-            (tmp / name).write_text(text, encoding="utf-8")
-        old = None
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{os.getpid()}"
-            os.rename(out, old)
-        os.rename(tmp, out)
-        if old is not None:
-            shutil.rmtree(old)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
-def diff_tree(files: dict[str, str], committed: Path, context: int = 1, max_lines: int = 20) -> list[str]:
-    """A short summary of how ``committed`` differs from what would be generated ([] if equal)."""
-    committed = Path(committed)
-    lines: list[str] = []
-    present = {p.name for p in committed.iterdir() if p.is_file()} if committed.is_dir() else set()
-    for name in sorted(set(files) | present):
-        if name not in present:
-            lines.append(f"missing: {name}")
-            continue
-        if name not in files:
-            lines.append(f"not generated (stale file): {name}")
-            continue
-        old = (committed / name).read_text(encoding="utf-8")
-        if old != files[name]:
-            d = list(difflib.unified_diff(old.splitlines(), files[name].splitlines(), f"committed/{name}",
-                                          f"generated/{name}", n=context, lineterm=""))
-            changed = sum(1 for x in d if x[:1] in "+-" and x[:3] not in ("+++", "---"))
-            lines.append(f"differs: {name} ({changed} lines changed)")
-            lines.extend("    " + x for x in d[2:2 + max_lines // 2])
-    return lines

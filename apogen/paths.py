@@ -27,18 +27,15 @@ def templates_dir() -> Path:
     return Path(apogen.templates.__file__).resolve().parent
 
 
-def package_sources() -> list[Path]:
-    """Every source file a generation depends on: the derivations, the emitter and the
-    templates (for cache keys). Ordered, so that a digest over them is stable."""
+def derivation_sources() -> list[Path]:
+    """The sources a lowered kernel depends on, for the derivation cache key: the derivations
+    and the configuration, IR lowering and C printer. Ordered, so a digest over them is stable."""
     import apogen
     import apogen.derive
 
-    files = []
-    for pkg, suffixes in ((Path(apogen.__file__).parent, (".py",)),
-                          (Path(apogen.derive.__file__).parent, (".py",)),
-                          (templates_dir(), (".j2",))):
-        files += sorted(p for p in pkg.iterdir() if p.is_file() and p.suffix in suffixes)
-    return files
+    core = Path(apogen.__file__).parent
+    files = sorted(p for p in Path(apogen.derive.__file__).parent.iterdir() if p.suffix == ".py")
+    return files + [core / n for n in ("config.py", "emit.py", "printer.py", "pipeline.py", "errors.py")]
 
 
 def source_root() -> Path | None:

@@ -10,6 +10,20 @@ ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
 
 
+def _run_root() -> Path:
+    """A folder common to the xdist workers of this run (the parent of each worker's basetemp)."""
+    import tempfile
+
+    base = Path(os.environ.get("PYTEST_APOGEN_RUN") or tempfile.mkdtemp(prefix="apogen-tests-"))
+    os.environ["PYTEST_APOGEN_RUN"] = str(base)  # inherited by the xdist workers
+    return base
+
+
+# The tests never read or write the user's cache: derivations, cffi builds and scenario
+# generations of this run live in one folder shared by its workers (and by the CLI subprocesses).
+os.environ["APOGEN_CACHE"] = str(_run_root() / "cache")
+
+
 @pytest.fixture(scope="session")
 def lib():
     """The committed generated/ tree (double precision), built with cffi."""
@@ -38,20 +52,19 @@ def _shared(tmp_path_factory, name, make):
 @pytest.fixture(scope="session")
 def float_dir(tmp_path_factory):
     """A float-precision generation in a temporary folder (the test is about generation)."""
-    from apogen.cli import render
+    import apogen
     from apogen.config import Config
-    from apogen.emit import write_tree
 
-    return _shared(tmp_path_factory, "gen-float",
-                   lambda out: write_tree(render(Config(precision="float"), progress=False), out))
+    return _shared(tmp_path_factory, "gen-float", lambda out: apogen.generate(Config(precision="float"), out))
 
 
 @pytest.fixture(scope="session")
 def fresh_tree(tmp_path_factory):
-    """One `apogen generate` through the command line, under a fixed hash seed, into a temporary
-    folder (the generation tests share it)."""
+    """One cold `apogen generate --no-cache` through the command line (the registry entries
+    derived in parallel worker processes), under a fixed hash seed, into a temporary folder (the
+    generation tests share it). It also fills this run's derivation cache."""
     def make(out):
-        res = run_cli("generate", "--quiet", "--out", str(out), env={"PYTHONHASHSEED": "987654"})
+        res = run_cli("generate", "--quiet", "--no-cache", "--out", str(out), env={"PYTHONHASHSEED": "987654"})
         assert res.returncode == 0, res.stderr
 
     return _shared(tmp_path_factory, "gen-fresh", make)
@@ -73,8 +86,16 @@ def run_cli(*args, env=None, cwd=None):
     e = dict(os.environ)
     if env:
         e.update(env)
-    return subprocess.run([sys.executable, "-m", "apogen.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "apogen", *args], capture_output=True, text=True,
                           env=e, cwd=cwd or ROOT)
+
+
+def pytest_unconfigure(config):
+    """The controller (not an xdist worker) removes this run's folder."""
+    if not os.environ.get("PYTEST_XDIST_WORKER") and not hasattr(config, "workerinput"):
+        import shutil
+
+        shutil.rmtree(_run_root(), ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -1,4 +1,5 @@
-"""Generation: determinism, the committed tree, --check, atomic writes, configuration errors."""
+"""Generation: determinism (cold, in parallel, and from the cache), the committed tree, --check,
+configuration errors, the derivation cache."""
 import json
 import shutil
 
@@ -17,20 +18,30 @@ def test_a_generation_is_byte_identical_to_the_committed_tree(fresh_tree):
 
 
 def test_check_reports_a_stale_tree(tmp_path, fresh_tree):
-    from apogen.emit import diff_tree
+    from apogen.output import diff_tree
 
     stale = tmp_path / "gen"
     shutil.copytree(GENERATED, stale)
     src = stale / "apo_cwh.c"
     src.write_text(src.read_text().replace("return APO_OK;", "return 0;", 1))
-    (stale / "extra.c").write_text("/* not generated */\n")
+    (stale / "apo_saa.h").unlink()
+    (stale / "extra.c").write_text("/* the user's, not apogen's */\n")
     res = run_cli("generate", "--check", "--quiet", "--out", str(stale))
     assert res.returncode == 1
-    assert "differs: apo_cwh.c" in res.stderr and "not generated (stale file): extra.c" in res.stderr
+    assert "differs: apo_cwh.c" in res.stderr and "missing: apo_saa.h" in res.stderr
+    assert "extra.c" not in res.stderr
     # the comparison --check makes, on what a generation wrote and the committed tree
     files = {p.name: p.read_text(encoding="utf-8") for p in fresh_tree.iterdir()}
     assert diff_tree(files, GENERATED) == []
     assert diff_tree(files, stale)[0].startswith("differs: apo_cwh.c")
+
+
+def test_a_warm_check_of_the_committed_tree_passes_from_the_cache(fresh_tree):
+    # fresh_tree filled this run's derivation cache; the check renders from it
+    res = run_cli("generate", "--check", "--out", str(GENERATED))
+    assert res.returncode == 0, res.stderr
+    assert "derivation cache: 8 of 8 registry entries" in res.stderr
+    assert "deriving" not in res.stderr
 
 
 @pytest.mark.parametrize("text,key", [
@@ -64,21 +75,30 @@ def test_bad_configuration_is_one_clear_line_and_leaves_the_tree_untouched(tmp_p
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
-def test_interrupted_write_leaves_the_previous_tree(tmp_path, monkeypatch):
-    from apogen import emit
+def test_the_cache_key_covers_configuration_precision_and_entry():
+    from apogen.config import Config, SaaConfig
+    from apogen.pipeline import cache_key
 
-    out = tmp_path / "gen"
-    emit.write_tree({"a.txt": "old\n"}, out)
+    base = Config()
+    keys = {cache_key(base, "saa"), cache_key(base, "cwh"), cache_key(Config(precision="float"), "saa"),
+            cache_key(Config(saa=SaaConfig(omega_t=(0.1, 0.2, 0.3))), "saa")}
+    assert len(keys) == 4
+    assert cache_key(Config(), "saa") == cache_key(base, "saa")
 
-    class Boom(dict):
-        def items(self):
-            yield "a.txt", "new\n"
-            raise RuntimeError("disk full")
 
-    with pytest.raises(RuntimeError):
-        emit.write_tree(Boom(), out)
-    assert (out / "a.txt").read_text() == "old\n"
-    assert [p.name for p in tmp_path.iterdir()] == ["gen"]
+def test_a_damaged_cache_entry_is_derived_again(tmp_path, monkeypatch):
+    from apogen import pipeline
+    from apogen.config import Config
+
+    monkeypatch.setenv("APOGEN_CACHE", str(tmp_path))
+    cfg = Config()
+    first = pipeline.lowered(cfg, ["cwh"], jobs=1)
+    path = pipeline._cache_path(cfg, "cwh")
+    assert path.is_file()
+    path.write_text("{ truncated")
+    again = pipeline.lowered(cfg, ["cwh"], jobs=1)
+    assert [f.body for f in again] == [f.body for f in first]
+    assert json.loads(path.read_text())[0]["name"] == "apo_cwh_stm"
 
 
 def test_config_file_changes_the_saa_kernels(tmp_path):

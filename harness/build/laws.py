@@ -13,16 +13,17 @@ from pathlib import Path
 
 import numpy as np
 
-from apogen.harness.build.library import GENERATED, Library
+from apogen.harness.build.library import Library, generated_dir
 
 MODELS = ("cwh", "saa")
 METHODS = ("apf", "aapf")
 
 
 @lru_cache(maxsize=None)
-def library(gen_dir: str = str(GENERATED)) -> Library:
-    """One built library per process (workers of a campaign load it once)."""
-    return Library(Path(gen_dir))
+def library(gen_dir: str | None = None) -> Library:
+    """One built library per process (workers of a campaign load it once); None: the default
+    generation."""
+    return Library(generated_dir(gen_dir))
 
 
 class CLaw:

@@ -19,9 +19,14 @@ from pathlib import Path
 import cffi
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-GENERATED = ROOT / "generated"
-CACHE = Path(os.environ.get("APOGEN_BUILD_DIR", ROOT / ".build"))
+from apogen.paths import cache_dir
+
+#: TEMPORARY (until the report and bench modules take ``generated_dir``): the checkout's generated/
+from apogen.paths import source_root as _source_root  # noqa: E402
+GENERATED = (_source_root() or Path.cwd()) / "generated"
+
+#: compiled extensions, one folder per digest of the sources, flags and compiler
+CACHE = Path(os.environ["APOGEN_BUILD_DIR"]) if os.environ.get("APOGEN_BUILD_DIR") else cache_dir("build")
 STRICT_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion",
                 "-Wdouble-promotion", "-Wshadow"]
 
@@ -67,9 +72,18 @@ def _cdef(manifest: dict) -> str:
     return "\n".join(lines)
 
 
-def build_module(gen_dir: Path = GENERATED, opt: str = "-O2"):
+def generated_dir(gen_dir=None) -> Path:
+    """``gen_dir``, or the default generation (``apogen.default_generated``)."""
+    if gen_dir:
+        return Path(gen_dir)
+    from apogen import default_generated
+
+    return default_generated()
+
+
+def build_module(gen_dir: Path | None = None, opt: str = "-O2"):
     """Compile (or reuse) the extension for ``gen_dir``; return the imported module."""
-    gen_dir = Path(gen_dir).resolve()
+    gen_dir = generated_dir(gen_dir).resolve()
     manifest = json.loads((gen_dir / "manifest.json").read_text())
     digest = _digest(gen_dir, opt)
     name = f"_apogen_{digest}"
@@ -148,7 +162,7 @@ class Function:
 class Library:
     """All generated functions of one ``generated/`` tree, by name without the prefix."""
 
-    def __init__(self, gen_dir: Path = GENERATED, opt: str = "-O2"):
+    def __init__(self, gen_dir: Path | None = None, opt: str = "-O2"):
         mod, self.manifest = build_module(gen_dir, opt)
         self.lib, self.ffi = mod.lib, mod.ffi
         self.precision = self.manifest["precision"]

@@ -6,7 +6,6 @@ whose reference is computed from the rounded inputs).
 """
 from __future__ import annotations
 
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from apogen.harness.check import reference as R
-from apogen.harness.build.library import GENERATED, Library
+from apogen import default_generated
+from apogen.harness.build.library import Library
 
 TARGET = {"double": 1e-10, "float": 1e-5}
 #: TPBVP cases are drawn where cond(Phi12) is at most this: the error of any method grows
@@ -156,18 +156,12 @@ class Sweep:
 
 
 def _generate(tmp: Path, precision: str, saa=None, only=None) -> Path:
-    from apogen.cli import render
+    import apogen
     from apogen.config import Config, SaaConfig
-    from apogen import emit
-    from apogen.derive.registry import REGISTRY
 
     cfg = Config(precision=precision) if saa is None else Config(precision=precision, saa=SaaConfig(*saa))
-    if only is None:
-        files = render(cfg, progress=False)
-    else:
-        files = emit.render(cfg, [k for name in only for k in REGISTRY[name](cfg)])
     out = tmp / f"gen-{precision}-{abs(hash((saa, tuple(only or ())))) % 10**8}"
-    emit.write_tree(files, out)
+    apogen.generate(cfg, out, only)
     return out
 
 
@@ -180,7 +174,7 @@ def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_d
             if precision == "double" and gen_dir is not None:
                 base = Path(gen_dir)
             elif precision == "double":
-                base = GENERATED
+                base = default_generated()
             else:
                 base = _generate(tmp, precision)
             libs = [("default", Library(base))]
@@ -254,10 +248,22 @@ def table(rows: list[Row]) -> str:
 
 
 def main(args) -> int:
+    """``apogen validate``: args.precision (double, float or both), args.cases, args.seed,
+    args.gen (the double-precision folder; None: the default generation), args.json (a file)."""
+    import json
+
+    from apogen.progress import Progress
+
     precisions = ("double", "float") if args.precision == "both" else (args.precision,)
-    rows = run(precisions, args.cases, args.seed, Path(args.gen) if args.gen else None,
-               log=lambda m: print(m, file=sys.stderr, flush=True))
+    progress = Progress(quiet=getattr(args, "quiet", False))
+    rows = run(precisions, args.cases, args.seed, Path(args.gen) if args.gen else None, log=progress.log)
     print(table(rows))
     bad = [r for r in rows if not r.ok]
     print(f"{len(rows) - len(bad)} of {len(rows)} within target")
+    if getattr(args, "json", None):
+        Path(args.json).write_text(json.dumps(
+            {"rows": [{"function": r.function, "precision": r.precision, "against": r.config, "cases": r.cases,
+                       "max_error": r.max_error if np.isfinite(r.max_error) else None, "target": r.target,
+                       "ok": r.ok} for r in rows],
+             "within_target": len(rows) - len(bad), "total": len(rows)}, indent=1) + "\n")
     return 1 if bad else 0

@@ -55,8 +55,8 @@ The CWH laws' k, psi, sigma, N and impulse bound are generation-time parameters 
 generated/ has Tables 5-1/8-1's: k = 0.002, psi = 1.5e5, sigma = 1e4 m^2, ||dv|| <= 1 m/s). The
 chapter 8.2 runs need the bound of the Table 8-4 thrusters over one period (``BOUND_82``) and the
 obstacle runs Tables 8-8/8-9's potential (psi = 2.5e6, sigma = 2.5e3 m^2, k = 0.004 APF / 0.001
-AAPF): ``guidance_dir`` generates the guid_cwh family with those values once into a cache folder
-($APOGEN_SIM_CACHE, default ~/.cache/apogen-sim; ~20 s each, three in all) and the run loads it;
+AAPF): ``guidance_dir`` generates the guid_cwh family with those values once into the user's
+cache (``apogen.cached_generation``; a few seconds each, three in all) and the run loads it;
 ``Scenario.gen_dir`` points at an existing one instead.
 """
 from __future__ import annotations
@@ -266,60 +266,27 @@ def with_period(sc: Scenario, dt: float) -> Scenario:
     return replace(sc, dt=dt)
 
 
-def _source_digest() -> str:
-    """A digest of what a generation depends on (derive/, templates/, apogen/), so a cached
-    generation is remade when the generator changes."""
-    import hashlib
-
-    root = Path(__file__).resolve().parent.parent
-    h = hashlib.sha256()
-    for sub in ("derive", "templates", "apogen"):
-        for f in sorted((root / sub).rglob("*")):
-            if f.is_file() and f.suffix in (".py", ".j2", ".toml"):
-                h.update(str(f.relative_to(root)).encode())
-                h.update(f.read_bytes())
-    return h.hexdigest()
-
-
 def guidance_dir(sc: Scenario, quiet: bool = False) -> str | None:
     """The generated folder a scenario flies: ``sc.gen_dir``; else, with ``guidance_params``,
     the CWH guidance family (registry entry guid_cwh only) generated with those [guidance.cwh]
-    values, cached under $APOGEN_SIM_CACHE (default ~/.cache/apogen-sim) by parameters and
-    generator sources, made on first use; else None (the committed generated/)."""
+    values, in the user's cache (``apogen.cached_generation``), made on first use; else None
+    (the default generation)."""
     if sc.gen_dir or not sc.guidance_params:
         return sc.gen_dir
-    import hashlib
-    import json
-    import os
-
     from apogen.config import DEFAULT_GUIDANCE
 
     params = dict(sorted(sc.guidance_params.items()))
     base = DEFAULT_GUIDANCE["cwh"]
     if all(getattr(base, k) == v for k, v in params.items()):
         return None
-    key = hashlib.sha256(json.dumps([params, _source_digest()]).encode()).hexdigest()[:12]
-    root = Path(os.environ.get("APOGEN_SIM_CACHE", Path.home() / ".cache" / "apogen-sim"))
-    out = root / f"guidance_{key}"
-    if not (out / "manifest.json").is_file():
-        from apogen.cli import render
-        from apogen.config import load
-        from apogen.emit import write_tree
+    import apogen
+    from apogen.config import Config
 
-        root.mkdir(parents=True, exist_ok=True)
-        toml = root / f"guidance_{key}.toml"
-        toml.write_text("[guidance.cwh]\n" + "".join(f"{k} = {v!r}\n" for k, v in params.items()))
-        if not quiet:
-            print(f"{sc.name}: generating the CWH guidance with {params} into {out} (once, ~20 s)",
-                  file=sys.stderr)
-        tmp = root / f".guidance_{key}.tmp-{os.getpid()}"
-        write_tree(render(load(str(toml)), progress=False, only=["guid_cwh"]), tmp)
-        try:
-            os.rename(tmp, out)
-        except OSError:  # made concurrently
-            import shutil
-
-            shutil.rmtree(tmp, ignore_errors=True)
+    if not quiet:
+        print(f"{sc.name}: the CWH guidance with {params} (generated once into the user's cache)",
+              file=sys.stderr)
+    cfg = Config(guidance=dict(Config().guidance, cwh=replace(base, **params)))
+    out = apogen.cached_generation(cfg, ["guid_cwh"])
     return str(out)
 
 

@@ -1,0 +1,172 @@
+"""The generation pipeline: configuration -> registry entries -> lowered C -> the generated tree.
+
+Each registry entry is derived (SymPy) and lowered (CSE, printing) on its own, so the entries
+run in parallel worker processes and are cached one by one. The cache holds the lowered
+functions as JSON under ``cache_dir("derive")``, keyed by a digest of the derivation sources
+(``derive/`` and the configuration, emitter and printer modules), the configuration (precision
+included), the SymPy version and the entry's name. A cache entry is only ever read back whole: it is written to a temporary
+name and renamed.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import hashlib
+import json
+import multiprocessing
+import os
+import sys
+from pathlib import Path
+
+from apogen.config import Config, ConfigError
+from apogen.errors import UsageError
+from apogen.paths import cache_dir, derivation_sources
+from apogen.progress import Progress
+
+#: start order of cold entries: saa first (cheap, and it is where a configuration without a
+#: derivation is found), then the longest first (measured seconds, one core)
+_COST = {"saa": 99.0, "guid_saa": 6.7, "ell": 6.0, "lq_two_dof": 5.5, "guid_cwh": 4.1, "lq_ell_final": 3.7,
+         "lq_cwh": 1.0, "cwh": 0.8}
+
+
+def registry() -> dict:
+    from apogen.derive.registry import REGISTRY
+
+    return REGISTRY
+
+
+def check_entries(only: list[str] | None) -> list[str]:
+    """The registry entries to generate, in registry order; unknown names are a UsageError."""
+    names = list(registry())
+    if only is None:
+        return names
+    unknown = [x for x in only if x not in names]
+    if unknown:
+        raise UsageError(f"unknown registry entr{'y' if len(unknown) == 1 else 'ies'} {', '.join(unknown)}; "
+                          f"one of {', '.join(names)}")
+    return [n for n in names if n in only]
+
+
+def derive_kernels(config: Config, only: list[str] | None = None) -> list:
+    """The SymPy kernels (``apogen.derive.ir.Kernel``) of every registry entry, or of ``only``,
+    in registry order. Not cached: this is the derivation itself."""
+    from apogen.derive.saa import DerivationError
+
+    reg = registry()
+    try:
+        return [k for name in check_entries(only) for k in reg[name](config)]
+    except DerivationError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _lower_entry(config: Config, name: str) -> list[dict]:
+    """Derive and lower one registry entry (runs in a worker process)."""
+    from apogen import emit
+
+    return [emit.lower(k, config.precision).to_json() for k in derive_kernels(config, [name])]
+
+
+_SOURCES_DIGEST: str | None = None
+
+
+def _sources_digest() -> str:
+    global _SOURCES_DIGEST
+    if _SOURCES_DIGEST is None:
+        h = hashlib.sha256()
+        for p in derivation_sources():
+            h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+        _SOURCES_DIGEST = h.hexdigest()
+    return _SOURCES_DIGEST
+
+
+def cache_key(config: Config, name: str) -> str:
+    """The digest a cached entry is stored under."""
+    import sympy
+
+    cfg = json.dumps(dataclasses.asdict(config), sort_keys=True, default=repr)
+    h = hashlib.sha256("\0".join([_sources_digest(), cfg, config.precision, sympy.__version__, name]).encode())
+    return h.hexdigest()[:24]
+
+
+def _cache_path(config: Config, name: str) -> Path:
+    return cache_dir("derive") / f"{name}-{cache_key(config, name)}.json"
+
+
+def _read_cache(path: Path) -> list[dict] | None:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _write_cache(path: Path, funcs: list[dict]) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(funcs), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:  # a read-only cache only costs time
+        print(f"apogen: warning: derivation cache not written ({exc})", file=sys.stderr)
+
+
+def _jobs(n_entries: int, jobs: int | None) -> int:
+    if jobs is None:
+        try:
+            jobs = len(os.sched_getaffinity(0))
+        except AttributeError:
+            jobs = os.cpu_count() or 1
+    return max(1, min(jobs, n_entries))
+
+
+def lowered(config: Config, only: list[str] | None = None, *, progress: Progress | None = None,
+            jobs: int | None = None, use_cache: bool = True) -> list:
+    """The lowered functions (``apogen.emit.CFunction``) of the registry entries, in registry
+    order: read from the derivation cache where present (unless ``use_cache`` is false),
+    otherwise derived in parallel on ``jobs`` processes (default: the cores available); what
+    was derived is written to the cache either way."""
+    from apogen.emit import CFunction
+
+    names = check_entries(only)
+    progress = progress or Progress(quiet=True)
+    done: dict[str, list[dict]] = {}
+    if use_cache:
+        for n in names:
+            got = _read_cache(_cache_path(config, n))
+            if got is not None:
+                done[n] = got
+    todo = sorted((n for n in names if n not in done), key=lambda n: -_COST.get(n, 1.0))
+    if done:
+        progress.log(f"derivation cache: {len(done)} of {len(names)} registry entries")
+    if todo:
+        work = _jobs(len(todo), jobs)
+        progress.log(f"deriving {len(todo)} registry entr{'y' if len(todo) == 1 else 'ies'} "
+                     f"on {work} process{'es' if work > 1 else ''}: {', '.join(todo)}")
+        with progress.task("deriving", total=len(todo)) as task:
+            if work == 1:
+                for n in todo:
+                    done[n] = _lower_entry(config, n)
+                    task.advance(n)
+            else:
+                ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods()
+                                                  else None)
+                with cf.ProcessPoolExecutor(work, mp_context=ctx) as pool:
+                    futs = {pool.submit(_lower_entry, config, n): n for n in todo}
+                    try:
+                        for fut in cf.as_completed(futs):
+                            n = futs[fut]
+                            done[n] = fut.result()
+                            task.advance(n)
+                    except BaseException:
+                        pool.shutdown(wait=False, cancel_futures=True)
+                        raise
+        for n in todo:
+            _write_cache(_cache_path(config, n), done[n])
+    return [CFunction.from_json(d) for n in names for d in done[n]]
+
+
+def render(config: Config, only: list[str] | None = None, *, progress: Progress | None = None,
+           jobs: int | None = None, use_cache: bool = True) -> dict[str, str]:
+    """File name -> content of the generated tree for ``config`` (nothing written)."""
+    from apogen import emit
+
+    return emit.render(config, lowered(config, only, progress=progress, jobs=jobs, use_cache=use_cache))
