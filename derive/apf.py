@@ -1,4 +1,4 @@
-"""Artificial potential function guidance (SPEC section 4, chapters 5 and 6): the mathematics.
+"""Artificial potential function guidance (chapters 5 and 6; docs/derivations.md section 7): the mathematics.
 
 Pure derivations, no kernels yet: the potential (5-1, 5-2) with N Gaussian obstacles, its
 gradient and rate (by differentiation, not typed in), the APF impulse (5-3), and the adaptive

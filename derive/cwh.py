@@ -1,4 +1,4 @@
-"""Clohessy-Wiltshire-Hill relative motion (SPEC section 1, dissertation A-6)."""
+"""Clohessy-Wiltshire-Hill relative motion (dissertation A-6; docs/derivations.md section 1)."""
 from __future__ import annotations
 
 import functools

@@ -1,8 +1,8 @@
-"""Relative motion about an elliptic target orbit in true anomaly ("YATH", SPEC section 1).
+"""Relative motion about an elliptic target orbit in true anomaly ("YATH"; docs/derivations.md section 2).
 
 Everything is derived here from the time-domain linearised equations (A-5):
 
-1. the theta-domain model for x = [r; dr/dtheta] by the chain rule (this is where the seed's
+1. the theta-domain model for x = [r; dr/dtheta] by the chain rule (this is where the dissertation's
    matrix form after (A-10) is wrong: the Coriolis terms are +-2, not +-2/(1 + e cos theta));
 2. the change of variables r~ = (1 + e cos theta) r, which turns the model into
    r~'' = K r~ + G r~' with constant G and K depending on theta only through rho = 1 + e cos(theta);

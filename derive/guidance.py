@@ -1,4 +1,4 @@
-"""APF and adaptive APF guidance as kernels with state (SPEC section 4, chapters 5 and 6).
+"""APF and adaptive APF guidance as kernels with state (chapters 5 and 6; docs/derivations.md section 7).
 
 Per model (CWH translation, SAA attitude) and method there is an init kernel (sets the state)
 and a step kernel (one control instant: the firing test, the impulse under the actuator bound
@@ -195,7 +195,7 @@ def apf_kernels(model: str, cfg, inertia=None) -> list[Kernel]:
     steps += imp_steps
     inputs = ([dt] if model == "saa" else []) + [x, xd, xf, xfd] + obs_args + [P]
     outputs = _outputs(mdl)
-    eqs = ("5-1", "5-2", "5-3", "SPEC section 4 (bound on " + ("||dv||_2" if model == "cwh" else
+    eqs = ("5-1", "5-2", "5-3", "docs/departures.md B5, B6 (bound on " + ("||dv||_2" if model == "cwh" else
                                                               "the torque over one period, per axis") + ")")
     step = Kernel(
         name=f"{model}_apf_step", family=f"guid_{model}",
@@ -445,7 +445,7 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
                 "attractive weight tracking the TPBVP velocity profile.",
         inputs=inputs, outputs=outputs, steps=steps, results={a.name: outs[a.name] for a in outputs},
         equations=("6-1", "6-2", "6-3", "6-4 (box projection after each RK4 step)", "6-5",
-                   "SPEC section 4 (firing test on phi_a + k phi_r)"),
+                   "docs/departures.md B4 (firing test on phi_a + k phi_r)"),
         generation_parameters=gp, state=state, state_reads=True,
         state_results={"theta": z_t, "effort": sp.Matrix([eff + deff])},
         notes=(f"theta is carried to the next instant by {c.substeps} RK4 steps over the predicted coast, "

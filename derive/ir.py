@@ -128,7 +128,7 @@ class Kernel:
     outputs: Sequence[Arg]
     steps: Sequence[Step]
     results: dict[str, sp.Matrix]  # output name -> expressions (flattened row-major)
-    equations: Sequence[str]  # dissertation / SPEC references
+    equations: Sequence[str]  # dissertation equation numbers and docs/ references
     generation_parameters: dict[str, object] = field(default_factory=dict)
     notes: Sequence[str] = ()
     #: persistent state (a C struct passed by pointer as the first argument), or None

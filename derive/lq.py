@@ -1,4 +1,4 @@
-"""Finite-horizon LQ by series (SPEC section 3, chapter 7, appendices C-E).
+"""Finite-horizon LQ by series (chapter 7, appendices C-E; docs/derivations.md section 6).
 
 Hamiltonian H = [A, -B R^-1 B^T; -Q, -A^T]; X = [U; V] with X' = H X, X(s_f) = [I; S_f] and
 S = V U^-1. Every series below is built term by term in the exponential-polynomial algebra of

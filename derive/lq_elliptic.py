@@ -1,6 +1,6 @@
 """The elliptic final approach of section 7.5 by HC case 2 (Table 7-7), in true anomaly.
 
-Weights are the time-domain ones of Table 7-7 on x_t = [r; v] per unit time (SPEC section 3):
+Weights are the time-domain ones of Table 7-7 on x_t = [r; v] per unit time (docs/departures.md B13):
 with x = [r; r'] and v = omega r', omega = k^2 rho^2, dt = dtheta / omega,
 
     Q_theta = T' Q T / omega = diag(Q_11 / omega, omega Q_22),  R_theta = R / omega,

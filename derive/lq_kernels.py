@@ -163,7 +163,7 @@ def elliptic_final_approach_kernels(c, tol: float) -> list[Kernel]:
     gp = {"e": c.e, "k": c.k, "theta0_deg": c.theta0_deg, "thetaf_deg": c.thetaf_deg, "q_diag": list(c.q),
           "r_diag": list(c.r), "sf_diag": list(c.sf), "h": c.h, "chebyshev_degree": c.cheb_degree,
           "chebyshev_max_rel_error": fit_err,
-          "weights": "time-domain on [r; v]: Q_theta = T'QT/omega, R_theta = R/omega (SPEC section 3)"}
+          "weights": "time-domain on [r; v]: Q_theta = T'QT/omega, R_theta = R/omega (docs/departures.md B13)"}
     out = []
     for k, X in enumerate(lq.partial_sums(lq.hc2(p, c.order, c.h))):
         out.append(series_kernel(p, "hc2", k, X, tol, gain, ("7-10", "7-11", "Appendix D", "Table 7-7"),

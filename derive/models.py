@@ -68,7 +68,7 @@ def ell_model() -> LinearModel:
         stm=lambda p, t0, t1, tag: elliptic.stm_steps(p["e"], t0, t1, tag),
         forcing=None,
         lti=False,
-        equations=("A-5 changed to true anomaly (A-7 to A-10; SPEC section 1: Coriolis terms +-2)",
+        equations=("A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2)",
                    "r~ = (1 + e cos theta) r", "Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)"),
         generation_parameters={},
     )

@@ -1,4 +1,4 @@
-"""Small-angle relative attitude about a tumbling target (SPEC section 1, A-11 and A-12).
+"""Small-angle relative attitude about a tumbling target (A-11 and A-12; docs/derivations.md section 3).
 
 The linear model is derived here by linearising Euler's equation (A-11) about alpha = 0; the
 STM of this LTI model, whose J and omega_t are fixed at generation, is its spectral

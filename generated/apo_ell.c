@@ -22,7 +22,7 @@ static int apo_all_finite(const double *x, int n)
 }
 
 /* apo_ell_stm: State transition matrix of the elliptic target orbit in true anomaly (YATH) model.
- * Equations: A-5 changed to true anomaly (A-7 to A-10; SPEC section 1: Coriolis terms +-2); r~ = (1 + e cos theta) r; Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)
+ * Equations: A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2); r~ = (1 + e cos theta) r; Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)
  * Operations: add 230, mul 272, div 9, sqrt 2, trig 13, other 11
  */
 int apo_ell_stm(double e, double theta0, double theta, double phi[36])

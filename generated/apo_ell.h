@@ -17,7 +17,7 @@ extern "C" {
  *   out phi[36] [[m, m/rad] blocks]: state transition matrix, state [q; d/dtheta q], row-major
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_RESULT
  *
- *   Equations: A-5 changed to true anomaly (A-7 to A-10; SPEC section 1: Coriolis terms +-2); r~ = (1 + e cos theta) r; Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)
+ *   Equations: A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2); r~ = (1 + e cos theta) r; Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)
  */
 int apo_ell_stm(double e, double theta0, double theta, double phi[36]);
 

@@ -36,7 +36,7 @@ int apo_cwh_apf_init(apo_cwh_apf_state *state)
 }
 
 /* apo_cwh_apf_step: APF guidance step (CWH translation): impulse when the potential grows, bounded by the actuator.
- * Equations: 5-1; 5-2; 5-3; SPEC section 4 (bound on ||dv||_2)
+ * Equations: 5-1; 5-2; 5-3; docs/departures.md B5, B6 (bound on ||dv||_2)
  * Operations: add 385, mul 323, div 1, sqrt 1, trig 0, other 26
  */
 int apo_cwh_apf_step(apo_cwh_apf_state *state, const double r[3], const double v[3], const double rf[3], const double vf[3], const double obs[42], const double obs_v[42], const double P[9], double dv[3])
@@ -434,7 +434,7 @@ int apo_cwh_aapf_horizon(apo_cwh_aapf_state *state, double T)
 }
 
 /* apo_cwh_aapf_step: AAPF guidance step (CWH translation): adaptive attractive weight tracking the TPBVP velocity profile.
- * Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; SPEC section 4 (firing test on phi_a + k phi_r)
+ * Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r)
  * Operations: add 3470, mul 3506, div 52, sqrt 52, trig 0, other 73
  */
 int apo_cwh_aapf_step(apo_cwh_aapf_state *state, double dt, const double r[3], const double v[3], const double rf[3], const double vf[3], const double obs[42], const double obs_v[42], double dv[3])

@@ -46,7 +46,7 @@ int apo_cwh_apf_init(apo_cwh_apf_state *state);
  *   out dv[3] [m/s]: velocity change to apply now
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_RESULT
  *
- *   Equations: 5-1; 5-2; 5-3; SPEC section 4 (bound on ||dv||_2)
+ *   Equations: 5-1; 5-2; 5-3; docs/departures.md B5, B6 (bound on ||dv||_2)
  *   Note: obstacle heights, widths and shape, k and the bound are fixed at generation
  */
 int apo_cwh_apf_step(apo_cwh_apf_state *state, const double r[3], const double v[3], const double rf[3], const double vf[3], const double obs[42], const double obs_v[42], const double P[9], double dv[3]);
@@ -91,7 +91,7 @@ int apo_cwh_aapf_horizon(apo_cwh_aapf_state *state, double T);
  *   out dv[3] [m/s]: velocity change to apply now
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER, APO_ERR_RESULT
  *
- *   Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; SPEC section 4 (firing test on phi_a + k phi_r)
+ *   Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r)
  *   Note: theta is carried to the next instant by 4 RK4 steps over the predicted coast, each followed by the projection
  *   Note: APO_HANDOVER near the goal: continue with the APF step and P = R'R / k (frozen estimates)
  */

@@ -52,7 +52,7 @@ int apo_saa_apf_init(apo_saa_apf_state *state, const double omega_t[3])
 }
 
 /* apo_saa_apf_step: APF guidance step (SAA attitude): impulse when the potential grows, bounded by the actuator.
- * Equations: 5-1; 5-2; 5-3; SPEC section 4 (bound on the torque over one period, per axis)
+ * Equations: 5-1; 5-2; 5-3; docs/departures.md B5, B6 (bound on the torque over one period, per axis)
  * Operations: add 106, mul 97, div 1, sqrt 0, trig 0, other 18
  */
 int apo_saa_apf_step(apo_saa_apf_state *state, double dt, const double alpha[3], const double rate[3], const double alphaf[3], const double ratef[3], const double P[9], double dw[3], double tau[3])
@@ -2532,7 +2532,7 @@ int apo_saa_aapf_horizon(apo_saa_aapf_state *state, double T)
 }
 
 /* apo_saa_aapf_step: AAPF guidance step (SAA attitude): adaptive attractive weight tracking the TPBVP velocity profile.
- * Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; SPEC section 4 (firing test on phi_a + k phi_r)
+ * Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r)
  * Operations: add 3580, mul 3731, div 52, sqrt 51, trig 0, other 64
  */
 int apo_saa_aapf_step(apo_saa_aapf_state *state, double dt, const double alpha[3], const double rate[3], const double alphaf[3], const double ratef[3], double dw[3], double tau[3])

@@ -48,7 +48,7 @@ int apo_saa_apf_init(apo_saa_apf_state *state, const double omega_t[3]);
  *   out tau[3] [N m]: torque to command over the period, compensation included
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_ERR_DOMAIN, APO_ERR_RESULT
  *
- *   Equations: 5-1; 5-2; 5-3; SPEC section 4 (bound on the torque over one period, per axis)
+ *   Equations: 5-1; 5-2; 5-3; docs/departures.md B5, B6 (bound on the torque over one period, per axis)
  *   Note: obstacle heights, widths and shape, k and the bound are fixed at generation
  */
 int apo_saa_apf_step(apo_saa_apf_state *state, double dt, const double alpha[3], const double rate[3], const double alphaf[3], const double ratef[3], const double P[9], double dw[3], double tau[3]);
@@ -92,7 +92,7 @@ int apo_saa_aapf_horizon(apo_saa_aapf_state *state, double T);
  *   out tau[3] [N m]: torque to command over the period, compensation included
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER, APO_ERR_RESULT
  *
- *   Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; SPEC section 4 (firing test on phi_a + k phi_r)
+ *   Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r)
  *   Note: theta is carried to the next instant by 4 RK4 steps over the predicted coast, each followed by the projection
  *   Note: APO_HANDOVER near the goal: continue with the APF step and P = R'R / k (frozen estimates)
  */

@@ -1,11 +1,11 @@
 """NumPy truth model of the APF / AAPF guidance steps (CWH and SAA), for validating the generated C.
 
-Written straight from the step semantics in README.md (Guidance), which restate ../shared/SPEC.md
-section 4 and the dissertation's equations 5-3 and 6-1..6-5, and nothing else: no derivation
+Written straight from the step semantics in README.md (Guidance), docs/derivations.md (section 7) and docs/departures.md (B3 to
+B10), and the dissertation's equations 5-3 and 6-1..6-5, and nothing else: no derivation
 code is used. Double precision throughout; matrix inverses are ``np.linalg.solve``, the
 pseudo-inverse of (6-3) a minimum-norm least-squares solve.
 
-Choices where the contract leaves room (the reading closest to SPEC section 4):
+Choices where the contract leaves room (the reading closest to docs/departures.md):
 
 * ``ERR_RESULT`` is applied to the APF steps as well (the contract states it only for the AAPF):
   any non-finite output or effort, e.g. from an overflowing ``k * grad``, returns ERR_RESULT
@@ -64,7 +64,7 @@ def P_of(theta) -> np.ndarray:
 
 
 def W_of(theta, eps) -> np.ndarray:
-    """W = Y + Z (3x6) exactly as printed in the contract / SPEC section 4."""
+    """W = Y + Z (3x6) exactly as printed in the contract (docs/derivations.md section 7)."""
     r11, r12, r13, r22, r23, r33 = np.asarray(theta, float)
     e1, e2, e3 = np.asarray(eps, float)
     xi1, xi2, xi3 = R_of(theta) @ np.asarray(eps, float)

@@ -16,7 +16,7 @@ def _cumint(F: np.ndarray, grid: np.ndarray) -> np.ndarray:
 
 
 def series_by_quadrature(method: str, order: int, h: float, grid: np.ndarray, A, M, Q, Sf):
-    """Terms of PI / HC1 / HC2 / HC3 (SPEC section 3) on ``grid`` (ending at t_f)."""
+    """Terms of PI / HC1 / HC2 / HC3 (docs/derivations.md section 6) on ``grid`` (ending at t_f)."""
     n = Sf.shape[0]
     As = np.array([A(t) for t in grid])
     H = np.array([np.block([[a, -M], [-Q, -a.T]]) for a in As])

@@ -1,7 +1,7 @@
 """Independent numerics for validating the generated C.
 
 Nothing here uses the derivations: the models are written again from the dissertation's
-scalar equations (A-5, A-6, A-12 as restated in SPEC section 1) and solved numerically
+scalar equations (A-5, A-6, A-12; docs/departures.md A1 for A-5) and solved numerically
 (tight DOP853 integration, matrix exponentials, shooting, two-body orbits).
 """
 from __future__ import annotations

@@ -1,16 +1,16 @@
-"""Chaser actuator models of dissertation section 3.2 (SPEC section 5): thrusters and reaction wheels.
+"""Chaser actuator models of dissertation section 3.2 (docs/departures.md A8, B12): thrusters and reaction wheels.
 
 Everything here is NumPy; the plant integrator (issue 5) carries the actuator states.
 
-Thrusters (section 3.2.1, seed lines 1977-2133; limits Table 8-4, seed lines 8617-8643)
+Thrusters (section 3.2.1; limits Table 8-4)
 -----------------------------------------------------------------------------------------
 Six one-directional jets through the centre of mass, body force ``F = L1 f`` with ``f >= 0``::
 
     L1 = [[1,-1,0,0,0,0],[0,0,1,-1,0,0],[0,0,0,0,1,-1]]      (L2 = 0: no moment)
 
-Units: forces in newtons, body frame. The limits are stored as in the seed's table and converted
+Units: forces in newtons, body frame. The limits are stored as in the dissertation's table and converted
 with the chaser mass: Table 8-4 gives ``f_max = sqrt(3)`` and ``f_db = 0.01`` in m/s^2 (per unit
-mass), section 3.2.1 (line 2115) gives the same numbers in N. The default follows Table 8-4,
+mass), section 3.2.1 gives the same numbers in N. The default follows Table 8-4,
 the table of the chapter 8 runs (``per_unit_mass=True``, ``mass = 100 kg``: ``f_max = 173.2 N``,
 ``f_db = 1 N`` per jet); ``per_unit_mass=False`` reads them as newtons. Mass enters nowhere else.
 
@@ -25,14 +25,14 @@ Command path, in this order (Figures 3-5 and 3-7)::
 Because ``f_db < f_max`` the saturation and deadband cases of the three-part switch are disjoint,
 so their relative order does not matter; both act after the fix-up and before the delay.
 
-Reaction wheels (section 3.2.2, seed lines 2143-2296; Table 3-1 line 2291, Table 8-4 line 8643)
+Reaction wheels (section 3.2.2; Table 3-1, Table 8-4)
 -----------------------------------------------------------------------------------------------
 Three wheels, spin axes along the body axes, wheel momentum ``h = I_fw Omega`` (body frame,
 ``Omega`` the wheel speeds relative to the body). The body's angular momentum is
 ``H = J omega + h`` (J without the wheels, eq. 3-3), so the wheels' torque on the body is
 ``tau_w = -dh/dt - omega x h`` with ``dh/dt = I_fw dOmega/dt``. Sign convention: a commanded
 body torque ``tau_c`` is realised by the motor torque on the wheels ``tau_m = -tau_c - omega x h``
-(the ``omega x h`` feed-forward of the seed's ``dOmega/dt = I^-1 [-tau_comm + ... - omega x h]``),
+(the ``omega x h`` feed-forward of the dissertation's ``dOmega/dt = I^-1 [-tau_comm + ... - omega x h]``),
 and the wheels obey ::
 
     I_fw dOmega/dt = tau_m - tau_f(Omega),    tau_f = c_c s(Omega) + c_v Omega
@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Thruster configuration matrix L1 (section 3.2.1, seed line 2011): F_body = L1 f.
+#: Thruster configuration matrix L1 (section 3.2.1): F_body = L1 f.
 L1 = np.array(
     [[1.0, -1.0, 0.0, 0.0, 0.0, 0.0],
      [0.0, 0.0, 1.0, -1.0, 0.0, 0.0],
@@ -74,16 +74,16 @@ class ThrusterConfig:
     """Reaction-jet parameters.
 
     f_max, f_db
-        Saturation and deadband per jet: sqrt(3) and 0.01, Table 8-4 (seed lines 8617-8643,
-        "f_max sqrt(3) m/s2, f_db 0.01 m/s2"); section 3.2.1 (seed line 2115) states the same
+        Saturation and deadband per jet: sqrt(3) and 0.01, Table 8-4
+        ("f_max sqrt(3) m/s2, f_db 0.01 m/s2"); section 3.2.1 states the same
         numbers in N. ``per_unit_mass=True`` (default) reads them as m/s^2 and multiplies by
         ``mass``; ``False`` reads them as newtons.
     mass
-        Chaser mass m_c = 100 kg, Table 8-4 (seed line 8617). Used only to convert the limits.
+        Chaser mass m_c = 100 kg, Table 8-4. Used only to convert the limits.
     delay
-        Transport delay 1 ms, section 3.2.1 (seed line 2081, Figure 3-5).
+        Transport delay 1 ms, section 3.2.1 (Figure 3-5).
     bandwidth
-        Lag pole of G(s) = 100/(s+100), rad/s, section 3.2.1 (seed lines 2083-2087).
+        Lag pole of G(s) = 100/(s+100), rad/s, section 3.2.1.
     """
 
     f_max: float = math.sqrt(3.0)
@@ -115,23 +115,23 @@ class WheelConfig:
     """Reaction-wheel parameters (three identical wheels on the body axes).
 
     inertia
-        I_fw,i = 0.625 kg m^2, Table 3-1 (seed line 2291).
+        I_fw,i = 0.625 kg m^2, Table 3-1.
     coulomb
-        tau_c = 7.06e-4 N m, Table 3-1 (seed line 2291).
+        tau_c = 7.06e-4 N m, Table 3-1.
     viscous
-        tau_v = 1.16e-5 N m/(rad/s), Table 3-1 (seed line 2291).
+        tau_v = 1.16e-5 N m/(rad/s), Table 3-1.
     accel_max
-        |dOmega/dt| <= 100 rad/s^2, Table 3-1 (seed line 2293) and Table 8-4 (seed line 8643).
+        |dOmega/dt| <= 100 rad/s^2, Table 3-1 and Table 8-4.
     speed_max
-        |Omega| <= 524 rad/s, Table 3-1 (seed line 2295). Table 8-4 (seed line 8643) prints
+        |Omega| <= 524 rad/s, Table 3-1. Table 8-4 prints
         5000 "rad/s", read here as 5000 rpm (= 523.6 rad/s).
     friction_width
-        Not in the seed: width w (rad/s) of the smooth Coulomb sign tanh(Omega/w); 0 gives the
+        Not in the dissertation: width w (rad/s) of the smooth Coulomb sign tanh(Omega/w); 0 gives the
         exact sign (then the integrator should stop at wheel-speed zero crossings).
     gyro_feedforward
-        Include ``-omega x h`` in the motor torque (seed line 2283) when omega is supplied.
+        Include ``-omega x h`` in the motor torque when omega is supplied.
     friction_feedforward
-        Not in the seed's plant: add the friction estimate to the motor torque (perfect
+        Not in the dissertation's plant: add the friction estimate to the motor torque (perfect
         compensation). Off by default, so a zero command lets the wheels spin down.
     """
 
@@ -161,7 +161,7 @@ def min_norm(F_body) -> np.ndarray:
 
 
 def fixup(f) -> np.ndarray:
-    """One-direction fix-up of section 3.2.1 (seed lines 2031-2049), exactly as stated::
+    """One-direction fix-up of section 3.2.1, exactly as stated::
 
         f*_{2i-1} = f_{2i-1} + |f_{2i}|   if f_{2i-1} >= 0 and f_{2i} <= 0, else 0
         f*_{2i}   = f_{2i}   + |f_{2i-1}| if f_{2i} >= 0 and f_{2i-1} <= 0, else 0

@@ -1,6 +1,6 @@
 """Closed-loop runs of the APF / AAPF guidance laws on the linear models (CWH, SAA).
 
-The plant is the coasting linear model itself (SPEC section 1): between control instants the
+The plant is the coasting linear model itself (docs/derivations.md): between control instants the
 state is propagated with the exact state transition matrix over one control period, so the only
 error of a run is the law's. At every control instant ``t_k = k dt`` the runner
 
@@ -30,7 +30,7 @@ before the impulse, ``dv[k]`` / ``tau[k]`` the command issued at ``t_k`` (zero a
 where no command is issued), ``theta[k]`` the AAPF parameters before the step (frozen after the
 hand-over), ``effort[k]`` the effort accumulated before ``t_k`` (so ``effort[k_settle]`` is the
 cost at settling). CWH effort is ``sum ||dv||_1`` (m/s); SAA effort is ``sum ||tau||_1 dt``
-(N m s, the torque *including* the compensation ``omega_t x J omega_t``, SPEC section 4).
+(N m s, the torque *including* the compensation ``omega_t x J omega_t``, docs/departures.md B6).
 
 Obstacle hits: the dissertation gives no collision radius; ``hit_radius`` defaults to 10 m and
 the distance is evaluated at the control instants only (between instants the coasting arc may

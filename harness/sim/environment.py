@@ -11,7 +11,7 @@ Frames and conventions
   Earth's rotation pole, i.e. precession, nutation and polar motion are neglected (the pole of
   2011 is about 0.06 deg from the GCRF z axis). Zonal gravity is invariant under rotation about
   the pole, so no ECI->ECEF rotation (and no Earth-orientation data) is needed.
-* Quaternion as the seed's (2-6): ``q = [eps1, eps2, eps3, eta]``, vector part first, scalar
+* Quaternion as the dissertation's (2-6): ``q = [eps1, eps2, eps3, eta]``, vector part first, scalar
   last. ``q`` relates ECI (frame A) to the body frame B: ``C_BI(q) = Xi(q)^T Psi(q) =
   (eta^2 - eps.eps) I + 2 eps eps^T - 2 eta [eps x]`` maps ECI components into body components
   (``quat_to_dcm``). Kinematics (2-7): ``q_dot = 1/2 Xi(q) w = 1/2 Omega(w) q`` with ``w`` the
@@ -27,12 +27,12 @@ From brahe 1.8 (offline, no data files):
   * two-body + zonal J2..J6 gravity: ``brahe.accel_earth_zonal_gravity`` (EGM2008 zonal
     coefficients J_n = -sqrt(2n+1) C_n0, GM = 3.986004415e14 m^3/s^2, R = 6378136.3 m);
   * Sun and Moon positions: ``brahe.sun_position``, ``brahe.moon_position`` (low-precision
-    analytic series, Montenbruck & Gill; the seed cites Vallado's equivalent);
-  * third-body accelerations in the difference form of seed 2.1.4,
+    analytic series, Montenbruck & Gill; the dissertation cites Vallado's equivalent);
+  * third-body accelerations in the difference form of dissertation section 2.1.4,
     ``mu_b ((R_b - r)/|R_b - r|^3 - R_b/|R_b|^3)``: ``brahe.accel_point_mass_gravity``;
   * the shadow: ``brahe.eclipse_cylindrical`` (default) or ``brahe.eclipse_conical``;
   * geodetic altitude for the atmosphere: ``brahe.position_ecef_to_geodetic`` (WGS84).
-Hand-written (the seed defines them, no library has them in this form):
+Hand-written (the dissertation defines them, no library has them in this form):
   * faceted drag and solar pressure forces and their torques (``facet_force_torque``);
   * the exponential atmosphere lookup (Vallado's table, typed below as data);
   * gravity-gradient torque, Euler's equation, quaternion kinematics;
@@ -40,16 +40,16 @@ Hand-written (the seed defines them, no library has them in this form):
     from brahe's constants, since brahe's function has its constants built in. Both are tested
     against a SymPy gradient of the zonal potential.
 
-Choices the seed leaves open (all in ``PlantConfig``)
+Choices the dissertation leaves open (all in ``PlantConfig``)
 ------------------------------------------------------
 epoch 2011-01-01 12:00:00 UTC (the dissertation's year; MJD 55562.5); C_D = 2.2 and C_R = 1.3 on
 every face; centres of pressure at the face centres and the centre of mass at the geometric
 centre (both offsets zero, configurable); Vallado's exponential atmosphere on geodetic altitude;
-cylindrical shadow (which is what the seed's eclipse condition describes, once its Sun vector is
-read as satellite-to-Sun); solar pressure the seed's constant 4.57e-6 N/m^2 (optionally scaled by
+cylindrical shadow (which is what the dissertation's eclipse condition describes, once its Sun vector is
+read as satellite-to-Sun); solar pressure the dissertation's constant 4.57e-6 N/m^2 (optionally scaled by
 (1 AU / distance)^2); Earth rotation rate 7.292115146706979e-5 rad/s (brahe OMEGA_EARTH).
 
-Corrections to the seed (its text is read as in SPEC section 5)
+Corrections to the dissertation (docs/departures.md A8 to A10)
 ---------------------------------------------------------------
 * 2.1.3 calls r_sun "the unit vector pointing from the Sun to the satellite". With that reading
   (2-3) pushes the satellite toward the Sun and counts the unlit faces, and the eclipse test
@@ -91,10 +91,10 @@ OMEGA_EARTH = bh.OMEGA_EARTH  # rad/s, IERS mean rotation rate (brahe)
 MU_SUN = bh.GM_SUN  # m^3/s^2 (brahe)
 MU_MOON = bh.GM_MOON  # m^3/s^2 (brahe)
 AU = bh.AU  # m
-P_SOLAR = 4.57e-6  # N/m^2, mean solar pressure of seed 2.1.3 (brahe's P_SUN is 4.56e-6)
-C_D_DEFAULT = 2.2  # usual flat-plate free-molecular value (Vallado 8.6.2); not in the seed
-C_R_DEFAULT = 1.3  # between absorbing (1) and fully reflecting (2); not in the seed
-EPOCH_DEFAULT = "2011-01-01T12:00:00Z"  # MJD 55562.5 UTC; not in the seed
+P_SOLAR = 4.57e-6  # N/m^2, mean solar pressure of dissertation section 2.1.3 (brahe's P_SUN is 4.56e-6)
+C_D_DEFAULT = 2.2  # usual flat-plate free-molecular value (Vallado 8.6.2); not in the dissertation
+C_R_DEFAULT = 1.3  # between absorbing (1) and fully reflecting (2); not in the dissertation
+EPOCH_DEFAULT = "2011-01-01T12:00:00Z"  # MJD 55562.5 UTC; not in the dissertation
 
 #: Outward unit normals n1..n6 of the cube faces, body frame: +x, -x, +y, -y, +z, -z.
 FACE_NORMALS = np.array(
@@ -159,7 +159,7 @@ def _epoch0(epoch_utc: str):
 # -- configuration --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PlantConfig:
-    """Environment models and the parameters the seed leaves open (see the module docstring).
+    """Environment models and the parameters the dissertation leaves open (see the module docstring).
 
     The switches turn single models off, e.g. for validation against the linear STMs;
     ``PlantConfig.undisturbed()`` leaves two-body gravity alone. ``zonal_degree`` 0 or 1 is
@@ -245,7 +245,7 @@ class PlantConfig:
 class Body:
     """One spacecraft: a rigid cube (Tables 8-3, 8-4, 8-7: m = 100 kg, l = 3 m, J as below).
 
-    Chapter 3 of the seed says the cube side is 1 m; the chapter-8 tables the scenarios use say
+    Chapter 3 of the dissertation says the cube side is 1 m; the chapter-8 tables the scenarios use say
     3 m, which is the default here. Each face has area side^2.
     """
 
@@ -278,7 +278,7 @@ class Body:
 
 # -- attitude -------------------------------------------------------------------------------------
 def quat_to_dcm(q) -> np.ndarray:
-    """C_BI(q) = Xi^T Psi of seed 2.3.3 (q scalar last, normalised here): ECI -> body."""
+    """C_BI(q) = Xi^T Psi of dissertation section 2.3.3 (q scalar last, normalised here): ECI -> body."""
     return np.array(_dcm(*_unit_q(q)))
 
 

@@ -6,7 +6,7 @@ the six thrusters and the three reaction wheels of ``apogen.harness.sim.actuator
 generated C (``apogen.harness.build.laws``: APF, AAPF; ``lq_final_approach_gain`` for Table 8-10)
 called through cffi at a fixed control period.
 
-Choices (the seed leaves them open; each scenario repeats the relevant ones in ``notes``)
+Choices (the dissertation leaves them open; each scenario repeats the relevant ones in ``notes``)
 ---------------------------------------------------------------------------------------------
 * **Navigation = truth**: the guidance sees the exact relative state of the plant at each
   control instant (no sensor model, no filter).
@@ -196,7 +196,7 @@ _T84 = dict(chaser_r=(-1182.339411, 6816.939420, 904.891745), chaser_v=(0.175776
 _T87 = dict(obstacle_r=(-1182.649497, 6817.167778, 904.693252), obstacle_v=(0.175775, -0.963776, 7.494102))
 
 _COMMON_NOTES = (
-    "Navigation = truth. Control period 1 s (not in the seed). Chaser attitude held inertially at "
+    "Navigation = truth. Control period 1 s (not in the dissertation). Chaser attitude held inertially at "
     "q_c(t0) by the continuous eigenaxis law through the wheels. Environment: every plant_env model "
     "on (J2-J6, drag, SRP, Sun, Moon; epoch 2011-01-01 12:00 UTC, C_D 2.2, C_R 1.3). "
 )
@@ -247,7 +247,7 @@ SCENARIOS = {
         notes=("Table 8-10 orbits (its second 'r_t, v_t' rows read as the chaser's); generated "
                "lq_final_approach_gain (Q = S_f = 0.1 I, R = 100 I, tf = 50 s, n = 1.0842623e-3 rad/s "
                "fixed at generation); u = -K(tf) x every period (receding horizon, time to go held at tf; the shrinking horizon drifts to 3.4 m by 100 s), control period 0.1 s "
-               "(not in the seed), t_end = 100 s as Fig. 8-19. Settling radius 1 m (our choice). "
+               "(not in the dissertation), t_end = 100 s as Fig. 8-19. Settling radius 1 m (our choice). "
                "Navigation = truth; chaser attitude held inertially at q_c(t0) = [1 0 0 0] (Table 8-10 "
                "gives no attitudes; Table 8-4's used). Environment: every plant_env model on."),
         dissertation={"final_range": "within 0.2 m (deadband-limited)"}),
