@@ -45,7 +45,7 @@ def casadi_function(kernel):
     import casadi as ca
 
     from apogen.derive.ir import Let
-    from apogen.harness.bench.kernels import to_casadi
+    from apogen.harness.bench.converters import to_casadi
 
     syms, ins, names = {}, [], []
     for a in list(kernel.state.members) + list(kernel.inputs):

@@ -441,7 +441,7 @@ def histograms(results: dict, path, *, bins: int = 30, title: str | None = None)
             unit = COST_UNITS.get(model, "")
             xl = f"{label} ({unit})" if key.endswith("cost") and unit else label
             ax.set_xlabel(xl)
-            ax.set_ylabel("Frequency")
+            ax.set_ylabel("samples (count)")
             name = f"{model.upper()} " if model else ""
             if a.size:
                 ax.hist(a, bins=bins, color="tab:blue", edgecolor="black", linewidth=0.4)

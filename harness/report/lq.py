@@ -67,7 +67,12 @@ def riccati_star(grid=GRID) -> np.ndarray:
 
 
 def closed_loop_cost(gain) -> tuple[float, np.ndarray, np.ndarray]:
-    """J = 1/2 x(t_f)'x(t_f) + 1/2 int (x'x + u^2) dt for u = -gain(t) x, x(0) = [2, 1]."""
+    """J = 1/2 x(t_f)'x(t_f) + 1/2 int (x'x + u^2) dt for u = -gain(t) x, x(0) = [2, 1]; and x, u on GRID.
+
+    When the integration stops early (a gain too large for the solver's step), J is the cost up to
+    where it got, with that state in the terminal term, and x, u are NaN beyond that time (the dense
+    output would extrapolate there).
+    """
 
     def rhs(t, y):
         x = y[:2]
@@ -80,6 +85,8 @@ def closed_loop_cost(gain) -> tuple[float, np.ndarray, np.ndarray]:
     xf = sol.y[:2, -1]
     ts = GRID
     xs = sol.sol(ts)[:2]
+    if sol.status != 0:
+        xs[:, ts > sol.t[-1]] = np.nan
     us = np.array([-float((gain(t) @ xs[:, i]).item()) for i, t in enumerate(ts)])
     return float(sol.y[2, -1] + 0.5 * xf @ xf), xs, us
 
@@ -255,7 +262,48 @@ def to_json(res: dict) -> dict:
     }
 
 
+#: a panel of Figures 7-1 to 7-4 gets a symmetric log scale when a curve on it goes beyond this many
+#: times the largest |value| of the reference curve (S*, x* or u*)
+SYMLOG_RATIO = 10.0
+
+
+def _linthresh(v: float) -> float:
+    """The smallest of 1, 2 and 5 times a power of ten that is not below ``v`` (> 0)."""
+    e = 10.0 ** np.floor(np.log10(v))
+    return next(m * e for m in (1.0, 2.0, 5.0, 10.0) if m * e >= v * (1 - 1e-12))
+
+
+def _scale(ax, curves, ref) -> str:
+    """A linear y axis when every curve stays within SYMLOG_RATIO times max |ref|, else a symmetric
+    log one, linear within +-L (L: max |ref| rounded up by :func:`_linthresh`, given two decades of
+    height on either side of 0) with ticks at 0, +-L and the powers of ten from 3 L on; the note for
+    the panel's title."""
+    from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullLocator
+
+    finite = [v for v in (np.asarray(c)[np.isfinite(c)] for c in list(curves) + [ref]) if v.size]
+    r = np.asarray(ref)[np.isfinite(ref)]
+    big = max(float(np.abs(v).max()) for v in finite)
+    lim = (float(np.abs(r).max()) if r.size else 0.0) or 1.0
+    if big <= SYMLOG_RATIO * lim:
+        return ""
+    L = _linthresh(lim)
+    lo, hi = min(float(v.min()) for v in finite), max(float(v.max()) for v in finite)
+    ax.set_yscale("symlog", linthresh=L, linscale=2.0)
+    first = int(np.ceil(np.log10(3 * L)))  # decades clear of +-L, so that the labels do not overlap
+    up = [10.0 ** e for e in range(first, int(np.ceil(np.log10(max(hi, L)))) + 1)]
+    down = [10.0 ** e for e in range(first, int(np.ceil(np.log10(max(-lo, L)))) + 1)]
+    ticks = sorted({0.0, L, *up} | ({-L, *(-d for d in down)} if lo < 0 else set()))
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+    ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_locator(NullLocator())
+    return f" (symlog beyond +-{L:g})"
+
+
 def plots(res: dict, out: Path) -> list[Path]:
+    """Figures 7-1 to 7-4: S^(k)(t) against S*, and the closed loop x1(t), u(t) with the generated
+    gains against the optimal one. Nothing is clipped: panels whose curves leave the reference's
+    range by far are drawn on a symmetric log scale, and a closed loop whose integration stopped
+    early ends where it stopped (marked x, with the time in the legend)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -270,19 +318,33 @@ def plots(res: dict, out: Path) -> list[Path]:
         fig, axes = plt.subplots(3, 2, figsize=(11, 11))
         for ax, (i, j) in zip(axes.flat[:4], ((0, 0), (0, 1), (1, 0), (1, 1))):
             for c in cases:
-                ax.plot(GRID, np.clip(c.series["S"][:, i, j], -20, 20), lw=0.9, label=f"k={c.order}")
+                ax.plot(GRID, c.series["S"][:, i, j], lw=0.9, label=f"k={c.order}")
             ax.plot(GRID, res["Sstar"][:, i, j], "k", lw=2, label="S*")
-            ax.set_title(f"S{i + 1}{j + 1}")
-            ax.set_xlabel("t (s)")
+            note = _scale(ax, [c.series["S"][:, i, j] for c in cases], res["Sstar"][:, i, j])
+            ax.set_title(f"S{i + 1}{j + 1}" + note, fontsize=10)
+            ax.set(xlabel="t (s)", ylabel=f"S{i + 1}{j + 1} (dimensionless)")
         for c in cases:
-            axes[2, 0].plot(GRID, c.series["x"][0], lw=0.9, label=f"k={c.order}")
-            axes[2, 1].plot(GRID, np.clip(c.series["u"], -50, 50), lw=0.9, label=f"k={c.order}")
+            x1, u = c.series["x"][0], c.series["u"]
+            ok = np.flatnonzero(np.isfinite(x1))
+            stopped = len(ok) < len(GRID)
+            label = f"k={c.order}" + (f": integration fails after t = {GRID[ok[-1]]:.3g} s" if stopped else "")
+            line, = axes[2, 0].plot(GRID, x1, lw=0.9, label=label)
+            axes[2, 1].plot(GRID, u, lw=0.9, color=line.get_color(), label=label)
+            if stopped:
+                axes[2, 0].plot(GRID[ok[-1]], x1[ok[-1]], "x", color=line.get_color(), ms=8, mew=2)
+                axes[2, 1].plot(GRID[ok[-1]], u[ok[-1]], "x", color=line.get_color(), ms=8, mew=2)
         axes[2, 0].plot(GRID, res["xstar"][0], "k", lw=2, label="x*")
         axes[2, 1].plot(GRID, res["ustar"], "k", lw=2, label="u*")
-        axes[2, 0].set_title("state x1")
-        axes[2, 1].set_title("control u")
+        note_x = _scale(axes[2, 0], [c.series["x"][0] for c in cases], res["xstar"][0])
+        note_u = _scale(axes[2, 1], [c.series["u"] for c in cases], res["ustar"])
+        axes[2, 0].set_title("closed loop: state x1" + note_x, fontsize=10)
+        axes[2, 1].set_title("closed loop: control u" + note_u, fontsize=10)
+        axes[2, 0].set(xlabel="t (s)", ylabel="x1 (dimensionless)")
+        axes[2, 1].set(xlabel="t (s)", ylabel="u (dimensionless)")
         axes[0, 0].legend(fontsize=7, ncol=2)
-        fig.suptitle(f"Figure {fig_no}: {title} (generated C), 2-DOF example of Table 7-1")
+        axes[2, 0].legend(fontsize=7, ncol=2)
+        fig.suptitle(f"Figure {fig_no}: {title} (generated C), 2-DOF example of Table 7-1 "
+                     "(t in s; S, x and u dimensionless)")
         fig.tight_layout()
         path = out / f"figure_{fig_no.replace('-', '_')}_{method}.png"
         fig.savefig(path, dpi=90)
@@ -292,20 +354,29 @@ def plots(res: dict, out: Path) -> list[Path]:
 
 
 def plot_elliptic(t: dict, out: Path) -> Path:
+    """Figure 7-5: range and control magnitude of the closed loops with the generated gains and
+    the optimal one; the control on a log scale, where zero values cannot be drawn (named in the
+    panel's title)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
-    for k, h in enumerate(t["histories"]):
-        axes[0].plot(np.rad2deg(h["theta"]), np.linalg.norm(h["r"], axis=0), lw=1, label=f"k={k}")
-        axes[1].plot(np.rad2deg(h["theta"]), np.linalg.norm(h["u"], axis=0), lw=1, label=f"k={k}")
-    o = t["optimal"]
-    axes[0].plot(np.rad2deg(o["theta"]), np.linalg.norm(o["r"], axis=0), "k", lw=2, label="optimal")
-    axes[1].plot(np.rad2deg(o["theta"]), np.linalg.norm(o["u"], axis=0), "k", lw=2, label="optimal")
+    zeros = []
+    runs = [(f"k={k}", h, {"lw": 1}) for k, h in enumerate(t["histories"])]
+    runs.append(("optimal", t["optimal"], {"color": "k", "lw": 2}))
+    for label, h, style in runs:
+        th = np.rad2deg(h["theta"])
+        f = np.linalg.norm(h["u"], axis=0)
+        axes[0].plot(th, np.linalg.norm(h["r"], axis=0), label=label, **style)
+        axes[1].plot(th, np.where(f > 0, f, np.nan), label=label, **style)
+        if (f <= 0).any():
+            zeros.append(f"{label} at {int((f <= 0).sum())} of {f.size} points")
     axes[0].set(xlabel="true anomaly (deg)", ylabel="|r| (m)", title="relative position")
-    axes[1].set(xlabel="true anomaly (deg)", ylabel="|f| (m/s^2)", title="control", yscale="log")
+    axes[1].set(xlabel="true anomaly (deg)", ylabel="|f| (m/s^2)", yscale="log",
+                title="control (log scale" + (f"; |f| = 0 not drawn: {', '.join(zeros)})" if zeros else ")"))
+    axes[1].title.set_fontsize(10)
     axes[0].legend(fontsize=8)
     fig.suptitle("Figure 7-5: elliptic final approach, HC case 2 (h = -1/10), generated gains")
     fig.tight_layout()
