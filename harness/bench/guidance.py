@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from apogen.harness.build.library import GENERATED
+from apogen.harness.build.library import generated_dir
 
 STEPS = ("cwh_apf_step", "cwh_aapf_step", "saa_apf_step", "saa_aapf_step")
 TABLE = 64
@@ -34,10 +34,9 @@ def _config():
 
 
 def _kernels() -> dict:
-    from apogen.derive.registry import REGISTRY
+    import apogen
 
-    cfg = _config()
-    return {k.name: k for fam in ("guid_cwh", "guid_saa") for k in REGISTRY[fam](cfg)}
+    return {k.name: k for k in apogen.derive_kernels(_config(), ["guid_cwh", "guid_saa"])}
 
 
 def casadi_function(kernel):
@@ -188,7 +187,8 @@ def driver(kernels: dict, tables: dict, calls: int) -> str:
     return "\n".join(lines + main) + "\n"
 
 
-def c_timings(calls: int, gen_dir: Path = GENERATED) -> dict:
+def c_timings(calls: int, gen_dir: Path | None = None) -> dict:
+    gen_dir = generated_dir(gen_dir).resolve()
     kernels = _kernels()
     rng = np.random.default_rng(SEED)
     tables = {n: draw_table(n, rng) for n in STEPS}
@@ -268,7 +268,7 @@ def throughput(samples: int, workers: int | None = None) -> list[dict]:
 
 def main(args) -> int:
     calls = min(int(getattr(args, "calls", 20000) or 20000), 20000)
-    gen_dir = Path(args.gen) if getattr(args, "gen", None) else GENERATED
+    gen_dir = generated_dir(getattr(args, "gen", None))
     man = json.loads((gen_dir / "manifest.json").read_text())
     ops = {f["name"].removeprefix("apo_"): f["ops"] for f in man["functions"]}
     c, tables = c_timings(calls, gen_dir)
@@ -284,7 +284,7 @@ def main(args) -> int:
               f"| {npy[n] / r['apogen_ns']:.0f} | {o['add']}/{o['mul']}/{o['div']}/{o['sqrt']}/{o['other']} "
               f"| {r['casadi_ops']} | {r['max_rel_diff']:.1e} |")
     rows, workers = throughput(int(getattr(args, "samples", 200) or 200))
-    print(f"\nCampaign throughput (closed loop with the C laws, section 8.1 samples, to settling), samples/s\n")
+    print("\nCampaign throughput (closed loop with the C laws, section 8.1 samples, to settling), samples/s\n")
     print(f"| campaign | samples | 1 process | {workers} processes | speed-up |")
     print("|---|---|---|---|---|")
     for r in rows:

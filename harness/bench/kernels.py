@@ -39,7 +39,7 @@ from apogen.derive.ir import Kernel
 from apogen.harness.bench.common import BUDGET_S, CFLAGS, REPEATS, TABLE, BenchError, _gcc
 from apogen.harness.bench.converters import SYMPY_PRELUDE, Unsupported, casadi_source, inline, sympy_source
 from apogen.harness.bench.kernels_driver import CHECKED, VARIANTS, driver_source, input_table
-from apogen.harness.build.library import GENERATED
+from apogen.harness.build.library import generated_dir
 
 #: relative agreement required on the first input (max |x - x_apogen| / max |x_apogen| per output)
 AGREE_RTOL = 1e-9
@@ -50,7 +50,10 @@ SYMPY_MAX_OPS = int(os.environ.get("APOGEN_BENCH_SYMPY_MAX_OPS", "200000"))
 
 
 def _progress(msg: str) -> None:
-    print(f"bench: {msg}", file=sys.stderr, flush=True)
+    """A stage line on stderr (timestamped off a terminal; see apogen.progress)."""
+    from apogen.progress import Progress
+
+    Progress().log(f"bench: {msg}")
 
 
 # -- kernels ------------------------------------------------------------------------------
@@ -65,18 +68,20 @@ def _config(manifest: dict):
 
 def derive_kernels(manifest: dict, names: list[str]) -> dict[str, Kernel]:
     """Derive the kernels of ``names`` (registry entries of their families only)."""
-    from apogen.derive.registry import REGISTRY
+    import apogen
+    from apogen.pipeline import check_entries
 
+    entries_all = check_entries(None)
     cfg = _config(manifest)
     entries = {f["name"].removeprefix("apo_"): f for f in manifest["functions"]}
     # registry entries named after the families first; the others only if still needed
-    first = [fam for fam in sorted({entries[n]["family"] for n in names}) if fam in REGISTRY]
+    first = [fam for fam in sorted({entries[n]["family"] for n in names}) if fam in entries_all]
     kernels: dict[str, Kernel] = {}
-    for entry in first + [r for r in REGISTRY if r not in first]:
+    for entry in first + [r for r in entries_all if r not in first]:
         if all(n in kernels for n in names):
             break
         _progress(f"deriving {entry}")
-        for k in REGISTRY[entry](cfg):
+        for k in apogen.derive_kernels(cfg, [entry]):
             kernels[k.name] = k
     for n in names:
         if n not in kernels:
@@ -146,7 +151,7 @@ def _rel(x: np.ndarray, ref: np.ndarray) -> float:
     return diff / scale if scale > 0 else (0.0 if diff == 0 else math.inf)
 
 
-def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path = GENERATED,
+def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None = None,
         work_dir: Path | None = None, sympy_max_ops: int | None = None) -> Result:
     """Build the variants of the selected functions, run the driver, collect the rows.
 
@@ -156,7 +161,7 @@ def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path = GENE
     from apogen.harness.build.library import Library, compile_strict
 
     max_ops = SYMPY_MAX_OPS if sympy_max_ops is None else sympy_max_ops
-    gen_dir = Path(gen_dir).resolve()
+    gen_dir = generated_dir(gen_dir).resolve()
     manifest = json.loads((gen_dir / "manifest.json").read_text())
     if manifest["precision"] != "double":
         raise BenchError(f"{gen_dir} is a {manifest['precision']} generation; the benchmark compares double precision")
@@ -345,7 +350,7 @@ def _casadi_version() -> str:
 def main(args) -> int:
     only = [s.strip().removeprefix("apo_") for s in args.only.split(",") if s.strip()] if getattr(args, "only", None) else None
     try:
-        result = run(calls=int(args.calls), only=only)
+        result = run(calls=int(args.calls), only=only, gen_dir=getattr(args, "gen", None))
     except BenchError as exc:
         print(f"apogen bench: {exc}", file=sys.stderr)
         return 1

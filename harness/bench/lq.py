@@ -45,7 +45,7 @@ from apogen.harness.bench.lq_alternatives import (PY_REPEATS, RK4_MAX_CALL_S, RK
 from apogen.harness.bench.lq_driver import Driver
 from apogen.harness.bench.lq_systems import (BLOCK, CHECK, System, kernel_inputs, reference, rel_error, systems_of,
                                              time_table)
-from apogen.harness.build.library import GENERATED
+from apogen.harness.build.library import generated_dir
 
 FAMILIES = ("lq_two_dof", "lq_cwh")
 #: accuracy targets below this (relative) are raised to it: the generated CWH gains are at the
@@ -194,7 +194,7 @@ def _snapshot(gen_dir: Path, dest: Path) -> dict:
     return json.loads(manifest_text)
 
 
-def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path = GENERATED,
+def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None = None,
         work_dir: Path | None = None, generator: bool = True) -> Result:
     """Time the selected LQ kernels and their alternatives; see the module docstring."""
     t_start = time.perf_counter()
@@ -203,7 +203,7 @@ def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path = GENE
     tmp_ctx = tempfile.TemporaryDirectory(prefix="apogen-bench-lq-") if work_dir is None else None
     tmp = Path(tmp_ctx.name) if tmp_ctx else Path(work_dir)
     try:
-        manifest = _snapshot(Path(gen_dir).resolve(), tmp / "gen")
+        manifest = _snapshot(generated_dir(gen_dir).resolve(), tmp / "gen")
         if manifest["precision"] != "double":
             raise BenchError(f"{gen_dir} is a {manifest['precision']} generation; the benchmark needs double")
         systems, skipped = systems_of(manifest, only)
@@ -345,7 +345,6 @@ def format_table(result: Result) -> str:
     units = (f"{'':<{w}}{'':>6}{'ns/call':>9}{'ns/eval':>10}{'ns/call':>10}{'':>11}{'':>11}"
              f"{'rel':>9}{'rel':>9}{'rel':>9}  {'(Python)':<18}{'/horizon':>10}{'ms':>8}{'ms':>8}")
     lines = [head, units, "-" * len(head)]
-    sysinfo = {i.name: i for i in result.systems}
     last = None
     for r in result.rows:
         if r.system != last and last is not None:
@@ -458,7 +457,7 @@ def main(args) -> int:
     only = getattr(args, "only", None)
     only = [s.strip() for s in only.split(",") if s.strip()] if only else None
     try:
-        result = run(calls=int(args.calls), only=only)
+        result = run(calls=int(args.calls), only=only, gen_dir=getattr(args, "gen", None))
     except BenchError as exc:
         print(f"apogen bench: {exc}", file=sys.stderr)
         return 1

@@ -21,10 +21,6 @@ import numpy as np
 
 from apogen.paths import cache_dir
 
-#: TEMPORARY (until the report and bench modules take ``generated_dir``): the checkout's generated/
-from apogen.paths import source_root as _source_root  # noqa: E402
-GENERATED = (_source_root() or Path.cwd()) / "generated"
-
 #: compiled extensions, one folder per digest of the sources, flags and compiler
 CACHE = Path(os.environ["APOGEN_BUILD_DIR"]) if os.environ.get("APOGEN_BUILD_DIR") else cache_dir("build")
 STRICT_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion",

@@ -30,8 +30,6 @@ import concurrent.futures as cf
 import math
 import multiprocessing
 import os
-import sys
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -275,66 +273,8 @@ def local_executor(workers: int | None = None) -> cf.ProcessPoolExecutor:
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=single_thread_blas)
 
 
-class ProgressBar:
-    """``desc [#####-----] done/total  rate/s  ETA`` on one stderr line (carriage returns).
-    Silent unless enabled and (stream is a TTY or force)."""
-
-    def __init__(self, total: int, desc: str = "", *, enabled: bool = True, force: bool = False,
-                 stream=None, width: int = 30, min_interval: float = 0.2):
-        self.stream = sys.stderr if stream is None else stream
-        isatty = getattr(self.stream, "isatty", lambda: False)
-        try:
-            tty = bool(isatty())
-        except Exception:
-            tty = False
-        self.active = bool(enabled) and (tty or force)
-        self.total, self.desc, self.width, self.min_interval = int(total), desc, width, min_interval
-        self.done = 0
-        self.t0 = time.perf_counter()
-        self._last = -math.inf
-        if self.active:
-            self._draw()
-
-    @staticmethod
-    def _fmt(sec: float) -> str:
-        if not math.isfinite(sec):
-            return "--:--"
-        sec = int(round(sec))
-        h, rem = divmod(sec, 3600)
-        m, s = divmod(rem, 60)
-        return f"{h}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
-
-    def line(self) -> str:
-        el = time.perf_counter() - self.t0
-        rate = self.done / el if el > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else math.inf
-        frac = self.done / self.total if self.total else 1.0
-        fill = int(round(frac * self.width))
-        bar = "#" * fill + "-" * (self.width - fill)
-        head = f"{self.desc} " if self.desc else ""
-        return (f"{head}[{bar}] {self.done}/{self.total} {rate:.1f}/s "
-                f"elapsed {self._fmt(el)} ETA {self._fmt(eta)}")
-
-    def _draw(self):
-        self.stream.write("\r" + self.line())
-        self.stream.flush()
-        self._last = time.perf_counter()
-
-    def update(self, k: int = 1):
-        self.done += k
-        if self.active and (time.perf_counter() - self._last >= self.min_interval or self.done >= self.total):
-            self._draw()
-
-    def close(self):
-        if self.active:
-            self._draw()
-            self.stream.write("\n")
-            self.stream.flush()
-            self.active = False
-
-
 def run_campaign(fn, items, executor=None, chunk_size: int | None = None, progress: bool = True,
-                 desc: str = "", force_progress: bool = False) -> list:
+                 desc: str = "samples") -> list:
     """``[fn(item) for item in items]``, in input order, optionally on an executor.
 
     ``executor``: None runs serially in this process; otherwise any object with
@@ -343,23 +283,24 @@ def run_campaign(fn, items, executor=None, chunk_size: int | None = None, progre
     chunks finish) or e.g. a ``dask.distributed.Client`` (collected in submission order).
     ``chunk_size`` items go to one task (default: about 100 chunks, at most 1000 items each).
     On an exception the not-yet-started concurrent.futures tasks are cancelled and it is
-    re-raised."""
+    re-raised. Progress (``apogen.progress``): a bar on a terminal, timestamped lines otherwise."""
+    from apogen.progress import Progress
+
     items = list(items)
     n = len(items)
     if chunk_size is None:
         chunk_size = max(1, min(1000, math.ceil(n / 100)))
     chunk_size = max(1, int(chunk_size))
     chunks = [items[j:j + chunk_size] for j in range(0, n, chunk_size)]
-    bar = ProgressBar(n, desc, enabled=progress, force=force_progress)
     out: list = [None] * len(chunks)
-    try:
+    with Progress(quiet=not progress).task(desc, total=n) as bar:
         if executor is None:
             from threadpoolctl import threadpool_limits
 
             with threadpool_limits(limits=1):  # see single_thread_blas
                 for j, ch in enumerate(chunks):
                     out[j] = _map_chunk(fn, ch)
-                    bar.update(len(ch))
+                    bar.advance(n=len(ch))
         else:
             futures = [executor.submit(_map_chunk, fn, ch) for ch in chunks]
             if futures and all(isinstance(f, cf.Future) for f in futures):
@@ -368,7 +309,7 @@ def run_campaign(fn, items, executor=None, chunk_size: int | None = None, progre
                     for f in cf.as_completed(futures):
                         j = index[f]
                         out[j] = f.result()
-                        bar.update(len(chunks[j]))
+                        bar.advance(n=len(chunks[j]))
                 except BaseException:
                     for f in futures:
                         f.cancel()
@@ -376,9 +317,7 @@ def run_campaign(fn, items, executor=None, chunk_size: int | None = None, progre
             else:
                 for j, f in enumerate(futures):
                     out[j] = f.result()
-                    bar.update(len(chunks[j]))
-    finally:
-        bar.close()
+                    bar.advance(n=len(chunks[j]))
     return [r for ch in out for r in ch]
 
 

@@ -66,9 +66,9 @@ def to_json(report: dict) -> str:
 
 def _generated_config(gen: str | None) -> dict:
     """The configuration the generated folder was made with (its manifest), else Config()."""
-    from apogen.harness.build.library import GENERATED
+    from apogen.harness.build.library import generated_dir
 
-    path = (Path(gen) if gen else GENERATED) / "manifest.json"
+    path = generated_dir(gen) / "manifest.json"
     try:
         cfg = json.loads(path.read_text())["configuration"]
         return {"source": str(path), "guidance": cfg["guidance"], "saa_inertia": cfg["saa"]["inertia"]}

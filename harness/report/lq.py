@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from apogen.harness.build.library import GENERATED, Library
+from apogen.harness.build.library import Library, generated_dir
 from apogen.harness.check.reference import two_dof_matrix, yath_theta_matrix
 
 TF = 20.0
@@ -387,7 +387,7 @@ def plot_elliptic(t: dict, out: Path) -> Path:
 
 
 def main(args) -> int:
-    lib = Library(Path(args.gen) if getattr(args, "gen", None) else GENERATED)
+    lib = Library(generated_dir(getattr(args, "gen", None)))
     res = run(lib, log=lambda m: print(m, file=sys.stderr, flush=True))
     ell = elliptic_table(lib)
     print(format_report(res))

@@ -71,7 +71,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from apogen.harness.sim.actuators import ReactionWheels, ThrusterBank, ThrusterConfig, L1
+from apogen.harness.sim.actuators import ReactionWheels, ThrusterBank, ThrusterConfig
 from apogen.harness.sim.environment import Body, PlantConfig, initial_state, quat_to_dcm, rigid_body_rhs
 from apogen.harness.check.reference import lvlh
 
@@ -633,7 +633,7 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         cfg: PlantConfig | None = None, method: str = "DOP853", on_step=None) -> SimResult:
     """Fly one scenario. ``on_step(k, t, plant, status)`` is called after every guidance step
     (tests). Any guidance status other than OK (or HANDOVER for the AAPF) raises RuntimeError."""
-    from apogen.harness.campaign.runner import ProgressBar
+    from apogen.progress import Progress
     from apogen.harness.sim.closed_loop import theta_to_R
     from apogen.harness.build.laws import library, make_law
 
@@ -677,64 +677,63 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
     statuses: dict[int, int] = {}
     handover_time = None
     settle_time = None
-    bar = ProgressBar(int(math.ceil(t_end)), desc=sc.name, enabled=progress)
-    shown = 0
-    t0w = time.perf_counter()
-    for k in range(Kn):
-        tk = T[k]
-        if k:
-            plant.advance(tk, method=method)
-        y = plant.y
-        r, v = plant.rel()
-        qc = y[plant.i_c + 6:plant.i_c + 10]
-        R_[k], V_[k], Q_[k] = r, v, qc
-        AE[k] = 2.0 * math.degrees(math.acos(min(1.0, abs(attitude_error(qc, plant.C_ref)[3]))))
-        FJ[k] = y[plant.i_f:plant.i_f + 6]
-        W_[k] = y[plant.i_w:plant.i_w + 3]
-        EF[k] = y[plant.i_e]
-        if plant.has_obs:
-            ro, vo = plant.obstacle_rel()
-            OR[k] = ro
-            obs[0], obs_v[0] = ro, vo
-        if settle_time is None and np.linalg.norm(r - rf) <= sc.settle_radius:
-            settle_time = float(tk)
-        if k == Kn - 1:
-            break
-        # guidance
-        F = np.zeros(3)
-        status = OK
-        if law is not None:
-            status, dv, _ = law.step(dt, r, v, rf, vf, obs, obs_v, P)
-            if status == HANDOVER and sc.kind == "aapf" and handover_time is None:
-                statuses[status] = statuses.get(status, 0) + 1
-                th = law.state["theta"]
-                Rm = theta_to_R(th)
-                P = Rm.T @ Rm / k_gen
-                law = make_law("cwh", "apf", gen_dir=sc.gen_dir)
-                law.init()
-                handover_time = float(tk)
+    with Progress(quiet=not progress).task(f"{sc.name} (simulated s)", total=int(math.ceil(t_end))) as bar:
+        shown = 0
+        t0w = time.perf_counter()
+        for k in range(Kn):
+            tk = T[k]
+            if k:
+                plant.advance(tk, method=method)
+            y = plant.y
+            r, v = plant.rel()
+            qc = y[plant.i_c + 6:plant.i_c + 10]
+            R_[k], V_[k], Q_[k] = r, v, qc
+            AE[k] = 2.0 * math.degrees(math.acos(min(1.0, abs(attitude_error(qc, plant.C_ref)[3]))))
+            FJ[k] = y[plant.i_f:plant.i_f + 6]
+            W_[k] = y[plant.i_w:plant.i_w + 3]
+            EF[k] = y[plant.i_e]
+            if plant.has_obs:
+                ro, vo = plant.obstacle_rel()
+                OR[k] = ro
+                obs[0], obs_v[0] = ro, vo
+            if settle_time is None and np.linalg.norm(r - rf) <= sc.settle_radius:
+                settle_time = float(tk)
+            if k == Kn - 1:
+                break
+            # guidance
+            F = np.zeros(3)
+            status = OK
+            if law is not None:
                 status, dv, _ = law.step(dt, r, v, rf, vf, obs, obs_v, P)
-            statuses[status] = statuses.get(status, 0) + 1
-            if status != OK:
-                raise RuntimeError(f"{sc.name}: guidance returned status {status} at t = {tk:g} s")
-            F = m * dv / dt
-        elif sc.kind == "lq":
-            tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk, 0.0)
-            status, S, K = gain(tau)
-            statuses[status] = statuses.get(status, 0) + 1
-            if status != OK:
-                raise RuntimeError(f"{sc.name}: lq gain returned status {status} at t = {tk:g} s")
-            F = -m * (K @ np.concatenate([r, v]))
-        FC[k] = F
-        if law is not None or sc.kind == "lq" or k == 0:
-            plant.command_force_lvlh(F)
-        if on_step is not None:
-            on_step(k, tk, plant, status)
-        adv = int(tk + dt) - shown
-        if adv > 0:
-            bar.update(adv)
-            shown += adv
-    bar.close()
+                if status == HANDOVER and sc.kind == "aapf" and handover_time is None:
+                    statuses[status] = statuses.get(status, 0) + 1
+                    th = law.state["theta"]
+                    Rm = theta_to_R(th)
+                    P = Rm.T @ Rm / k_gen
+                    law = make_law("cwh", "apf", gen_dir=sc.gen_dir)
+                    law.init()
+                    handover_time = float(tk)
+                    status, dv, _ = law.step(dt, r, v, rf, vf, obs, obs_v, P)
+                statuses[status] = statuses.get(status, 0) + 1
+                if status != OK:
+                    raise RuntimeError(f"{sc.name}: guidance returned status {status} at t = {tk:g} s")
+                F = m * dv / dt
+            elif sc.kind == "lq":
+                tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk, 0.0)
+                status, S, K = gain(tau)
+                statuses[status] = statuses.get(status, 0) + 1
+                if status != OK:
+                    raise RuntimeError(f"{sc.name}: lq gain returned status {status} at t = {tk:g} s")
+                F = -m * (K @ np.concatenate([r, v]))
+            FC[k] = F
+            if law is not None or sc.kind == "lq" or k == 0:
+                plant.command_force_lvlh(F)
+            if on_step is not None:
+                on_step(k, tk, plant, status)
+            adv = int(tk + dt) - shown
+            if adv > 0:
+                bar.advance(n=adv)
+                shown += adv
     wall = time.perf_counter() - t0w
     dist = np.linalg.norm(R_ - OR, axis=1) if plant.has_obs else None
     return SimResult(
