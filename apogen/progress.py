@@ -64,7 +64,7 @@ class Progress:
                 TextColumn, TimeElapsedColumn
 
             self.bar = RichProgress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                    TimeElapsedColumn(), console=Console(file=self.stream),
+                                    TimeElapsedColumn(), console=Console(file=self.stream, force_terminal=True),
                                     auto_refresh=False, transient=True)
             self.bar.start()
         return self

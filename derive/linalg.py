@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from apogen.derive.ir import Guard, Let, let, let_matrix
+from apogen.derive.ir import Guard, let, let_matrix
 
 
 def guarded_inverse(name: str, m: sp.Matrix, tol: float, what: str) -> tuple[list, sp.Matrix]:

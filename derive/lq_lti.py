@@ -89,7 +89,7 @@ def _f(x, scale=None) -> sp.Float:
 
 def riccati_steps(A, B, Q, R, Sf, tau: sp.Symbol, tol: float):
     """Steps computing S(tau) and the gain K = R^-1 B^T S; returns (steps, S, K)."""
-    from apogen.derive.ir import let, let_matrix, solve
+    from apogen.derive.ir import let_matrix, solve
 
     n = A.rows
     W, blocks, G = modal_form(A, B, Q, R, Sf)
@@ -99,7 +99,6 @@ def riccati_steps(A, B, Q, R, Sf, tau: sp.Symbol, tol: float):
     def exp_block(bl, sign, offset):
         """e^{sign * Lambda * tau} restricted to the blocks, as an n x n matrix (local indices)."""
         E = sp.zeros(n, n)
-        pairs = []
         for sigma, omega, col, size in bl:
             k = col - offset
             ex = sp.exp(sign * _f(sigma) * tau)

@@ -211,25 +211,26 @@ def test_table_scenarios():
 
 
 # -- progress --------------------------------------------------------------------------------
-def test_progress_bar_forced_and_silent(capsys):
+def test_progress_off_a_terminal_is_timestamped_lines_and_silent_when_off(capsys):
+    C.run_campaign(slow_square, range(5), progress=True, desc="cwh apf")   # pytest's stderr is not a TTY
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) >= 3 and all(line.startswith("[20") for line in err)
+    assert "cwh apf: started (5)" in err[0] and "cwh apf: 5/5" in err[-2] and "cwh apf: done in" in err[-1]
+    C.run_campaign(slow_square, range(5), progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_progress_on_a_terminal_is_a_bar():
+    from apogen.progress import Progress
+
     buf = io.StringIO()
-    bar = C.ProgressBar(10, "cwh apf", force=True, stream=buf, min_interval=0.0)
-    for _ in range(10):
-        bar.update()
-    bar.close()
+    with Progress(tty=True, stream=buf) as p:
+        with p.task("cwh apf", total=10) as t:
+            for _ in range(10):
+                t.advance()
+        p.log("stage done")
     text = buf.getvalue()
-    assert "cwh apf" in text and "10/10" in text and "/s" in text and "ETA" in text and text.endswith("\n")
-    buf = io.StringIO()
-    bar = C.ProgressBar(10, stream=buf)          # not a TTY, not forced
-    bar.update(10)
-    bar.close()
-    assert buf.getvalue() == ""
-    C.run_campaign(slow_square, range(5), progress=True)   # pytest's stderr is not a TTY
-    assert capsys.readouterr().err == ""
-    C.run_campaign(slow_square, range(5), progress=True, force_progress=True, desc="forced")
-    assert "5/5" in capsys.readouterr().err
-    C.run_campaign(slow_square, range(5), progress=False, force_progress=True)
-    assert capsys.readouterr().err == ""
+    assert "cwh apf" in text and "10/10" in text and "stage done" in text
 
 
 # -- statistics, figures, two-burn -----------------------------------------------------------

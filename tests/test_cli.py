@@ -3,7 +3,6 @@ exit 2, no traceback), help texts, machine-readable output and progress off a te
 import argparse
 import json
 import re
-import shutil
 import subprocess
 import sys
 import tomllib
