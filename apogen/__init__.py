@@ -12,10 +12,10 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "load_config", "derive_kernels", "render", "generate", "cached_generation", "default_generated",
-           "ApogenError", "ConfigError"]
+__all__ = ["__version__", "load_config", "derive_kernels", "render", "generate", "cached_generation",
+           "default_generated", "ApogenError", "ConfigError", "OutputError", "UsageError"]
 
-from apogen.errors import ApogenError, ConfigError
+from apogen.errors import ApogenError, ConfigError, OutputError, UsageError
 
 
 def load_config(path=None):

@@ -153,10 +153,9 @@ def cmd_bench(args) -> int:
 
         return generator.main(args)
     if args.suite == "plant":
-        from apogen.harness.sim import plant
+        from apogen.harness.bench import plant as bench_plant
 
-        plant._bench()
-        return 0
+        return bench_plant.main(args)
     args.gen = _gen_dir(args)
     if args.suite == "guidance":
         from apogen.harness.bench import guidance

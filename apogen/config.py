@@ -306,17 +306,14 @@ def _lti_lq(name: str, body: object) -> LtiLQConfig:
     return LtiLQConfig(name, n, q, r, sf, tf, str(t.get("doc", "")))
 
 
-def load(path: str | Path | None) -> Config:
-    """Read a TOML file (None: the built-in defaults)."""
-    if path is None:
-        return Config()
+def read_toml(path: str | Path) -> dict:
+    """The parsed TOML document of a configuration file; unreadable or invalid is a ConfigError."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read configuration ({exc.strerror})") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    return from_dict(data)

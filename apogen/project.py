@@ -8,7 +8,6 @@ the file, or ``--out``). Without a file, the defaults apply and the output is ``
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,12 +45,7 @@ def load(config: str | Path | None = None, cwd: Path | None = None) -> Project:
     path = find(config, cwd)
     if path is None:
         return Project(C.Config(), None, (cwd / DEFAULT_OUT).absolute())
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read configuration ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = C.read_toml(path)
     out = data.pop("out", DEFAULT_OUT)
     if not isinstance(out, str) or not out:
         raise ConfigError(f"out: must be a folder name, got {out!r}")

@@ -105,7 +105,8 @@ def test_config_file_changes_the_saa_kernels(tmp_path):
     """The [saa] table reaches the SAA derivation and leaves the other families alone (in process,
     on the registry entries involved: a whole generation is tested above)."""
     from apogen import emit
-    from apogen.config import Config, load
+    from apogen import load_config as load
+    from apogen.config import Config
     from apogen.derive.registry import REGISTRY
 
     cfg_file = tmp_path / "c.toml"
