@@ -1,4 +1,4 @@
-"""Environment and rigid-body dynamics of the plant (harness/plant_env.py).
+"""Environment and rigid-body dynamics of the plant (apogen.harness.sim.environment).
 
 Every check is against an independent evaluation: a SymPy gradient of the zonal potential,
 mpmath point-mass differences, conservation laws under a tight DOP853 integration, the secular

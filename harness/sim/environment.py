@@ -72,403 +72,40 @@ Moon, zonal gravity, two third-body terms, shadow, geodetic altitude) are about 
 rest is Python float arithmetic; with ``PlantConfig.undisturbed()`` about 4.5 us. Vector
 arithmetic is done on Python floats (cheaper than small numpy arrays); the only allocations
 are brahe's results and the returned array (pass ``out=`` to reuse one).
+
+Modules
+-------
+``env_config`` (constants, ``PlantConfig``, ``Body``), ``attitude`` (quaternion kinematics),
+``gravity`` (zonal gravity, Sun, Moon, gravity gradient), ``surface_forces`` (atmosphere, shadow,
+faceted drag and solar pressure); this module assembles them into the derivative and re-exports
+their public names.
 """
 from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field, replace
-from functools import lru_cache
 
 import brahe as bh
 import numpy as np
 
-# -- constants ------------------------------------------------------------------------------------
-MU_EARTH = bh.GM_EARTH  # m^3/s^2, EGM2008 (brahe)
-R_EARTH = bh.R_EARTH  # m, EGM2008/GGM05 reference radius (brahe)
-J_ZONAL = (bh.J2_EARTH, bh.J3_EARTH, bh.J4_EARTH, bh.J5_EARTH, bh.J6_EARTH)  # EGM2008 (brahe)
-OMEGA_EARTH = bh.OMEGA_EARTH  # rad/s, IERS mean rotation rate (brahe)
-MU_SUN = bh.GM_SUN  # m^3/s^2 (brahe)
-MU_MOON = bh.GM_MOON  # m^3/s^2 (brahe)
-AU = bh.AU  # m
-P_SOLAR = 4.57e-6  # N/m^2, mean solar pressure of dissertation section 2.1.3 (brahe's P_SUN is 4.56e-6)
-C_D_DEFAULT = 2.2  # usual flat-plate free-molecular value (Vallado 8.6.2); not in the dissertation
-C_R_DEFAULT = 1.3  # between absorbing (1) and fully reflecting (2); not in the dissertation
-EPOCH_DEFAULT = "2011-01-01T12:00:00Z"  # MJD 55562.5 UTC; not in the dissertation
+from apogen.harness.sim.attitude import (_dcm, _qdot, _unit_q, quat_derivative, quat_from_axis_angle,
+                                         quat_to_dcm)
+from apogen.harness.sim.env_config import (AU, C_D_DEFAULT, C_R_DEFAULT, EPOCH_DEFAULT, FACE_NORMALS, J_ZONAL,
+                                           MU_EARTH, MU_MOON, MU_SUN, OMEGA_EARTH, P_SOLAR, R_EARTH,
+                                           VALLADO_EXP_ATMOSPHERE, Body, PlantConfig, _epoch0)
+from apogen.harness.sim.gravity import (gravity_accel, gravity_gradient_torque, moon_position, sun_position,
+                                        third_body_accel, zonal_accel)
+from apogen.harness.sim.surface_forces import (_facets, altitude, density, drag_force_torque, facet_force_torque,
+                                               illumination, srp_force_torque)
 
-#: Outward unit normals n1..n6 of the cube faces, body frame: +x, -x, +y, -y, +z, -z.
-FACE_NORMALS = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float
-)
-FACE_NORMALS.setflags(write=False)
-
-#: Exponential atmosphere, Vallado, *Fundamentals of Astrodynamics and Applications*, 4th ed.
-#: (2013), Table 8-4 (3rd ed. p. 564): base altitude h0 [km], nominal density rho0 [kg/m^3],
-#: scale height H [km]; rho(h) = rho0 exp(-(h - h0)/H) for h0 <= h < next h0 (last row above
-#: 1000 km, first row below 0). Consecutive rows meet within 1.4e-3 at 25 km and within 1e-4
-#: everywhere else (the table's four significant figures).
-VALLADO_EXP_ATMOSPHERE = (
-    (0.0, 1.225, 7.249),
-    (25.0, 3.899e-2, 6.349),
-    (30.0, 1.774e-2, 6.682),
-    (40.0, 3.972e-3, 7.554),
-    (50.0, 1.057e-3, 8.382),
-    (60.0, 3.206e-4, 7.714),
-    (70.0, 8.770e-5, 6.549),
-    (80.0, 1.905e-5, 5.799),
-    (90.0, 3.396e-6, 5.382),
-    (100.0, 5.297e-7, 5.877),
-    (110.0, 9.661e-8, 7.263),
-    (120.0, 2.438e-8, 9.473),
-    (130.0, 8.484e-9, 12.636),
-    (140.0, 3.845e-9, 16.149),
-    (150.0, 2.070e-9, 22.523),
-    (180.0, 5.464e-10, 29.740),
-    (200.0, 2.789e-10, 37.105),
-    (250.0, 7.248e-11, 45.546),
-    (300.0, 2.418e-11, 53.628),
-    (350.0, 9.518e-12, 53.298),
-    (400.0, 3.725e-12, 58.515),
-    (450.0, 1.585e-12, 60.828),
-    (500.0, 6.967e-13, 63.822),
-    (600.0, 1.454e-13, 71.835),
-    (700.0, 3.614e-14, 88.667),
-    (800.0, 1.170e-14, 124.64),
-    (900.0, 5.245e-15, 181.05),
-    (1000.0, 3.019e-15, 268.00),
-)
-
-_ZERO6x3 = ((0.0, 0.0, 0.0),) * 6
-
-
-def _six(value, name):
-    if np.ndim(value) == 0:
-        out = (float(value),) * 6
-    else:
-        out = tuple(float(v) for v in value)
-    if len(out) != 6 or not all(math.isfinite(v) and v >= 0.0 for v in out):
-        raise ValueError(f"{name}: need one non-negative number or six, got {value!r}")
-    return out
-
-
-@lru_cache(maxsize=32)
-def _epoch0(epoch_utc: str):
-    return bh.Epoch(epoch_utc)
-
-
-# -- configuration --------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class PlantConfig:
-    """Environment models and the parameters the dissertation leaves open (see the module docstring).
-
-    The switches turn single models off, e.g. for validation against the linear STMs;
-    ``PlantConfig.undisturbed()`` leaves two-body gravity alone. ``zonal_degree`` 0 or 1 is
-    two-body gravity, 2..6 adds J2..J_degree.
-    """
-
-    epoch_utc: str = EPOCH_DEFAULT  # t = 0; ISO string parsed by brahe.Epoch
-    mu: float = MU_EARTH
-    r_earth: float = R_EARTH
-    j_zonal: tuple = J_ZONAL  # J2..J6
-    zonal_degree: int = 6
-    omega_earth: float = OMEGA_EARTH  # co-rotating atmosphere, about ECI z
-    mu_sun: float = MU_SUN
-    mu_moon: float = MU_MOON
-    c_d: float | tuple = C_D_DEFAULT  # one value or six (per face n1..n6)
-    c_r: float | tuple = C_R_DEFAULT  # one value or six
-    p_srp: float = P_SOLAR
-    srp_inverse_square: bool = False  # scale p_srp by (AU/|r_sun - r|)^2
-    cm_offset: tuple = (0.0, 0.0, 0.0)  # r_cm: centre of mass from geometric centre, body, m
-    cp_offsets: tuple = _ZERO6x3  # d_i: centre of pressure of face i from the face centre, m
-    atmosphere: tuple = VALLADO_EXP_ATMOSPHERE
-    altitude_model: str = "geodetic"  # "geodetic" (WGS84, brahe) or "spherical" (|r| - R_E)
-    shadow: str = "cylindrical"  # "cylindrical" or "conical" (brahe; conical has penumbra)
-    drag: bool = True
-    srp: bool = True
-    sun: bool = True  # third-body Sun
-    moon: bool = True  # third-body Moon
-    gravity_gradient: bool = True
-    aero_torque: bool = True
-    solar_torque: bool = True
-    _d: dict = field(default=None, init=False, repr=False, compare=False, hash=False)
-
-    def __post_init__(self):
-        j = tuple(float(v) for v in self.j_zonal)
-        if len(j) != 5:
-            raise ValueError("j_zonal: need J2..J6 (five numbers)")
-        if not 0 <= int(self.zonal_degree) <= 6:
-            raise ValueError("zonal_degree: 0..6")
-        if self.altitude_model not in ("geodetic", "spherical"):
-            raise ValueError("altitude_model: 'geodetic' or 'spherical'")
-        if self.shadow not in ("cylindrical", "conical"):
-            raise ValueError("shadow: 'cylindrical' or 'conical'")
-        cp = np.asarray(self.cp_offsets, dtype=float)
-        cm = np.asarray(self.cm_offset, dtype=float)
-        if cp.shape != (6, 3) or cm.shape != (3,):
-            raise ValueError("cp_offsets must be 6x3 and cm_offset a 3-vector")
-        tab = np.asarray(self.atmosphere, dtype=float)
-        if tab.ndim != 2 or tab.shape[1] != 3 or np.any(np.diff(tab[:, 0]) <= 0):
-            raise ValueError("atmosphere: rows (h0 km, rho0 kg/m^3, H km), h0 increasing")
-        _epoch0(self.epoch_utc)  # parse now so a bad string fails here
-        brahe_zonal = (
-            self.mu == bh.GM_EARTH and self.r_earth == bh.R_EARTH and j == J_ZONAL
-        )
-        d = dict(
-            cd=_six(self.c_d, "c_d"),
-            cr=_six(self.c_r, "c_r"),
-            rel=tuple(tuple(float(x) for x in row) for row in (cp - cm)),  # d_i - r_cm
-            h0=[float(h) * 1e3 for h in tab[:, 0]],
-            rho0=[float(v) for v in tab[:, 1]],
-            H=[float(v) * 1e3 for v in tab[:, 2]],
-            brahe_zonal=brahe_zonal,
-            j=j,
-        )
-        object.__setattr__(self, "_d", d)
-
-    @classmethod
-    def undisturbed(cls, **kw) -> "PlantConfig":
-        """Two-body gravity only, no disturbance force or torque."""
-        off = dict(zonal_degree=0, drag=False, srp=False, sun=False, moon=False,
-                   gravity_gradient=False, aero_torque=False, solar_torque=False)
-        off.update(kw)
-        return cls(**off)
-
-    def with_(self, **kw) -> "PlantConfig":
-        return replace(self, **kw)
-
-    def epoch_at(self, t: float):
-        """brahe Epoch at t seconds after epoch_utc."""
-        return _epoch0(self.epoch_utc) + float(t)
-
-
-@dataclass(frozen=True)
-class Body:
-    """One spacecraft: a rigid cube (Tables 8-3, 8-4, 8-7: m = 100 kg, l = 3 m, J as below).
-
-    Chapter 3 of the dissertation says the cube side is 1 m; the chapter-8 tables the scenarios use say
-    3 m, which is the default here. Each face has area side^2.
-    """
-
-    mass: float = 100.0  # kg
-    side: float = 3.0  # m
-    inertia: tuple = ((300.0, 20.0, 10.0), (20.0, 100.0, 0.0), (10.0, 0.0, 200.0))  # kg m^2
-    _d: dict = field(default=None, init=False, repr=False, compare=False, hash=False)
-
-    def __post_init__(self):
-        J = np.asarray(self.inertia, dtype=float)
-        if J.shape != (3, 3) or not np.allclose(J, J.T) or np.linalg.eigvalsh(J).min() <= 0:
-            raise ValueError("inertia: need a symmetric positive definite 3x3")
-        if not (self.mass > 0 and self.side > 0):
-            raise ValueError("mass and side must be positive")
-        Ji = np.linalg.inv(J)
-        object.__setattr__(self, "_d", dict(
-            J=tuple(tuple(float(x) for x in row) for row in J),
-            Ji=tuple(tuple(float(x) for x in row) for row in Ji),
-            area=float(self.side) ** 2,
-        ))
-
-    @property
-    def J(self) -> np.ndarray:
-        return np.array(self._d["J"])
-
-    @property
-    def area(self) -> float:
-        return self._d["area"]
-
-
-# -- attitude -------------------------------------------------------------------------------------
-def quat_to_dcm(q) -> np.ndarray:
-    """C_BI(q) = Xi^T Psi of dissertation section 2.3.3 (q scalar last, normalised here): ECI -> body."""
-    return np.array(_dcm(*_unit_q(q)))
-
-
-def _unit_q(q):
-    e1, e2, e3, et = (float(v) for v in q)
-    s = 1.0 / math.sqrt(e1 * e1 + e2 * e2 + e3 * e3 + et * et)
-    return e1 * s, e2 * s, e3 * s, et * s
-
-
-def _dcm(e1, e2, e3, et):
-    d = et * et - e1 * e1 - e2 * e2 - e3 * e3
-    return (
-        (d + 2 * e1 * e1, 2 * (e1 * e2 + et * e3), 2 * (e1 * e3 - et * e2)),
-        (2 * (e2 * e1 - et * e3), d + 2 * e2 * e2, 2 * (e2 * e3 + et * e1)),
-        (2 * (e3 * e1 + et * e2), 2 * (e3 * e2 - et * e1), d + 2 * e3 * e3),
-    )
-
-
-def quat_from_axis_angle(axis, angle: float) -> np.ndarray:
-    """q = [sin(theta/2) e, cos(theta/2)] (seed 2.3.3): C_BI(q) = C(e, theta)."""
-    e = np.asarray(axis, dtype=float)
-    e = e / np.linalg.norm(e)
-    return np.concatenate([math.sin(angle / 2) * e, [math.cos(angle / 2)]])
-
-
-def quat_derivative(q, w) -> np.ndarray:
-    """(2-7): q_dot = 1/2 Xi(q) w, i.e. eps_dot = (eta w + eps x w)/2, eta_dot = -eps.w/2."""
-    return np.array(_qdot(*(float(v) for v in q), *(float(v) for v in w)))
-
-
-def _qdot(e1, e2, e3, et, wx, wy, wz):
-    return (
-        0.5 * (et * wx + e2 * wz - e3 * wy),
-        0.5 * (et * wy + e3 * wx - e1 * wz),
-        0.5 * (et * wz + e1 * wy - e2 * wx),
-        -0.5 * (e1 * wx + e2 * wy + e3 * wz),
-    )
-
-
-# -- environment ----------------------------------------------------------------------------------
-def density(h: float, cfg: PlantConfig | None = None) -> float:
-    """Exponential atmosphere (Vallado Table 8-4 unless cfg.atmosphere says otherwise), h in m."""
-    d = (cfg or _DEFAULT_CFG)._d
-    h0 = d["h0"]
-    i = max(bisect.bisect_right(h0, h) - 1, 0)
-    return d["rho0"][i] * math.exp(-(h - h0[i]) / d["H"][i])
-
-
-def altitude(r, cfg: PlantConfig | None = None) -> float:
-    """Altitude in m for the atmosphere: geodetic (WGS84, brahe) or |r| - R_E."""
-    cfg = cfg or _DEFAULT_CFG
-    r = np.asarray(r, dtype=float)
-    if cfg.altitude_model == "geodetic":
-        return float(bh.position_ecef_to_geodetic(r, bh.AngleFormat.RADIANS)[2])
-    return math.sqrt(float(r @ r)) - cfg.r_earth
-
-
-def zonal_accel(r, mu=MU_EARTH, r_earth=R_EARTH, j=J_ZONAL, degree=6) -> np.ndarray:
-    """Hand-written two-body + zonal J2..J_degree acceleration (pole = z), from V = mu/r [1 -
-    sum J_n (R/r)^n P_n(z/r)]: a = grad V = sum_n mu J_n (R/r)^n / r^2 [((n+1) P_n + u P_n') r_hat
-    - P_n' z_hat] - mu r / r^3, with u = z/r and the Legendre recursions for P_n and P_n'."""
-    x, y, z = (float(v) for v in r)
-    r2 = x * x + y * y + z * z
-    rn = math.sqrt(r2)
-    u = z / rn
-    a_r = -mu / r2  # radial component (along r_hat)
-    a_z = 0.0
-    p_prev, p = 1.0, u  # P0, P1
-    dp_prev, dp = 0.0, 1.0  # P0', P1'
-    rr = r_earth / rn
-    fac = mu / r2 * rr
-    for n in range(2, degree + 1):
-        p_prev, p = p, ((2 * n - 1) * u * p - (n - 1) * p_prev) / n
-        dp_prev, dp = dp, dp_prev + (2 * n - 1) * p_prev
-        fac *= rr
-        jn = j[n - 2] * fac
-        a_r += jn * ((n + 1) * p + u * dp)
-        a_z -= jn * dp
-    return np.array([a_r * x / rn, a_r * y / rn, a_r * z / rn + a_z])
-
-
-def gravity_accel(r, cfg: PlantConfig | None = None) -> np.ndarray:
-    """Two-body + zonal acceleration in ECI (brahe if cfg's constants are brahe's)."""
-    cfg = cfg or _DEFAULT_CFG
-    r = np.ascontiguousarray(r, dtype=float)
-    if cfg._d["brahe_zonal"]:
-        return bh.accel_earth_zonal_gravity(r, int(cfg.zonal_degree))
-    return zonal_accel(r, cfg.mu, cfg.r_earth, cfg._d["j"], int(cfg.zonal_degree))
-
-
-def sun_position(cfg: PlantConfig, t: float) -> np.ndarray:
-    """Sun position in ECI (GCRF), m, brahe's analytic model."""
-    return bh.sun_position(cfg.epoch_at(t))
-
-
-def moon_position(cfg: PlantConfig, t: float) -> np.ndarray:
-    """Moon position in ECI (GCRF), m, brahe's analytic model."""
-    return bh.moon_position(cfg.epoch_at(t))
-
-
-def third_body_accel(r, r_body, mu_body) -> np.ndarray:
-    """mu_b ((R_b - r)/|R_b - r|^3 - R_b/|R_b|^3) (seed 2.1.4), via brahe."""
-    return bh.accel_point_mass_gravity(
-        np.ascontiguousarray(r, dtype=float), np.ascontiguousarray(r_body, dtype=float),
-        float(mu_body))
-
-
-def illumination(r, r_sun, cfg: PlantConfig | None = None) -> float:
-    """Fraction of the Sun seen: 0 in umbra, 1 in sunlight (brahe cylindrical or conical)."""
-    cfg = cfg or _DEFAULT_CFG
-    r = np.ascontiguousarray(r, dtype=float)
-    r_sun = np.ascontiguousarray(r_sun, dtype=float)
-    if cfg.shadow == "cylindrical":
-        return float(bh.eclipse_cylindrical(r, r_sun))
-    return float(bh.eclipse_conical(r, r_sun))
-
-
-def _facets(u, k, coef, area, half, rel, want_torque):
-    """Sum over the cube's faces of F_i = -k A C_i (n_i.u) u for n_i.u > 0, and of r_cp,i x F_i.
-
-    u: body-frame unit vector (3 floats), k: pressure (N/m^2), coef: six C_i, rel: six d_i - r_cm.
-    Returns (F (3 floats), tau (3 floats))."""
-    w_sum = 0.0
-    mx = my = mz = 0.0  # sum w_i r_cp,i
-    for axis in range(3):
-        c = u[axis]
-        if c == 0.0:
-            continue
-        i = 2 * axis if c > 0.0 else 2 * axis + 1
-        w = area * coef[i] * abs(c)
-        w_sum += w
-        if want_torque:
-            ox, oy, oz = rel[i]
-            sgn = half if c > 0.0 else -half
-            if axis == 0:
-                ox += sgn
-            elif axis == 1:
-                oy += sgn
-            else:
-                oz += sgn
-            mx += w * ox
-            my += w * oy
-            mz += w * oz
-    s = -k * w_sum
-    fx, fy, fz = s * u[0], s * u[1], s * u[2]
-    if not want_torque:
-        return (fx, fy, fz), (0.0, 0.0, 0.0)
-    # tau = sum w_i r_cp,i x (-k u) = m x (-k u)
-    kx, ky, kz = -k * u[0], -k * u[1], -k * u[2]
-    return (fx, fy, fz), (my * kz - mz * ky, mz * kx - mx * kz, mx * ky - my * kx)
-
-
-def facet_force_torque(u_body, k, coef, area, side, rel=_ZERO6x3):
-    """Public form of the faceted force/torque: returns (F_body, tau_body) as arrays.
-
-    F = -k sum_i gamma_i A C_i (n_i . u) u, gamma_i = [n_i . u > 0]; tau = sum_i r_cp,i x F_i,
-    r_cp,i = (side/2) n_i + rel_i. Drag: u = v_rel/|v_rel|, k = rho |v_rel|^2/2, C = C_D.
-    Solar pressure: u = unit vector satellite->Sun, k = SP (times illumination), C = C_R."""
-    u = tuple(float(v) for v in u_body)
-    rel = tuple(tuple(float(x) for x in row) for row in rel)
-    F, tau = _facets(u, float(k), _six(coef, "coef"), float(area), 0.5 * side, rel, True)
-    return np.array(F), np.array(tau)
-
-
-def drag_force_torque(v_rel_body, rho, cfg: PlantConfig, body: Body):
-    """Drag (2-2) times m and its torque, body frame, for v_rel in body components."""
-    v = np.asarray(v_rel_body, dtype=float)
-    vn = float(np.linalg.norm(v))
-    if vn == 0.0:
-        return np.zeros(3), np.zeros(3)
-    F, tau = _facets(tuple(v / vn), 0.5 * rho * vn * vn, cfg._d["cd"], body.area,
-                     0.5 * body.side, cfg._d["rel"], True)
-    return np.array(F), np.array(tau)
-
-
-def srp_force_torque(s_hat_body, nu, cfg: PlantConfig, body: Body, p=None):
-    """Solar pressure (2-3) times m and its torque, body frame; s_hat: satellite->Sun unit."""
-    s = np.asarray(s_hat_body, dtype=float)
-    s = s / np.linalg.norm(s)
-    F, tau = _facets(tuple(s), (cfg.p_srp if p is None else p) * nu, cfg._d["cr"], body.area,
-                     0.5 * body.side, cfg._d["rel"], True)
-    return np.array(F), np.array(tau)
-
-
-def gravity_gradient_torque(r_body, mu, J) -> np.ndarray:
-    """tau_gg = 3 mu / |r|^5 r_b x (J r_b) (seed 2.2.1 with c = -r_b/|r_b|), body frame."""
-    r = np.asarray(r_body, dtype=float)
-    J = np.asarray(J, dtype=float)
-    rn = float(np.linalg.norm(r))
-    return 3.0 * mu / rn**5 * np.cross(r, J @ r)
+__all__ = [
+    "AU", "C_D_DEFAULT", "C_R_DEFAULT", "EPOCH_DEFAULT", "FACE_NORMALS", "J_ZONAL", "MU_EARTH", "MU_MOON", "MU_SUN",
+    "OMEGA_EARTH", "P_SOLAR", "R_EARTH", "VALLADO_EXP_ATMOSPHERE", "Body", "PlantConfig",
+    "quat_derivative", "quat_from_axis_angle", "quat_to_dcm",
+    "gravity_accel", "gravity_gradient_torque", "moon_position", "sun_position", "third_body_accel", "zonal_accel",
+    "altitude", "density", "drag_force_torque", "facet_force_torque", "illumination", "srp_force_torque",
+    "environment", "initial_state", "rigid_body_rhs",
+]
 
 
 # -- the derivative -------------------------------------------------------------------------------
@@ -665,9 +302,6 @@ def initial_state(r, v, q=(0.0, 0.0, 0.0, 1.0), w=(0.0, 0.0, 0.0)) -> np.ndarray
     """Stack r (m), v (m/s), q (scalar last) and w (rad/s, body) into the 13-state."""
     return np.concatenate([np.asarray(r, float), np.asarray(v, float), np.asarray(q, float),
                            np.asarray(w, float)])
-
-
-_DEFAULT_CFG = PlantConfig()
 
 
 def _bench(n: int = 20000) -> dict:

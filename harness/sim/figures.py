@@ -1,0 +1,108 @@
+"""Figures of one closed-loop run in the plant (a ``SimResult``), as PNG: the relative range,
+position, velocity and commanded control; the attitude error and wheel speeds; the relative
+trajectory in LVLH; and with an obstacle, snapshots of the trajectories with its 100 m keep-out
+sphere (Figures 8-15 / 8-17). matplotlib is imported (Agg backend) only when they are drawn.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def write_figures(res, out: Path) -> list[Path]:
+    """The PNG figures of a run (a ``SimResult``) in the folder out; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, m = res.t, 100.0
+    files = []
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7.5))
+    a = ax[0, 0]
+    a.semilogy(t, np.maximum(np.linalg.norm(res.r, axis=1), 1e-6), label="|r_rel|")
+    if res.obs_dist is not None:
+        a.semilogy(t, res.obs_dist, label="chaser-obstacle")
+    a.set_xlabel("t (s)"), a.set_ylabel("m"), a.legend(), a.grid(True, which="both", alpha=0.3)
+    a.set_title("A  relative range")
+    a = ax[0, 1]
+    for i, c in enumerate("xyz"):
+        a.plot(t, res.r[:, i], label=f"r_{c}")
+    a.set_xlabel("t (s)"), a.set_ylabel("m"), a.legend(), a.grid(alpha=0.3)
+    a.set_title("B  relative position (LVLH)")
+    a = ax[1, 0]
+    for i, c in enumerate("xyz"):
+        a.plot(t, res.v[:, i], label=f"v_{c}")
+    a.set_xlabel("t (s)"), a.set_ylabel("m/s"), a.legend(), a.grid(alpha=0.3)
+    a.set_title("C  relative velocity (LVLH)")
+    a = ax[1, 1]
+    for i, c in enumerate("xyz"):
+        a.step(t, res.thrust_cmd[:, i] / m, where="post", label=f"f_{c}")
+    a.set_xlabel("t (s)"), a.set_ylabel("m/s^2"), a.legend(), a.grid(alpha=0.3)
+    a.set_title("D  commanded control (LVLH, per unit mass)")
+    fig.suptitle(f"{res.name}: final range {res.final_range:.3g} m, effort {res.effort:.3g} m/s")
+    fig.tight_layout()
+    files.append(out / f"{res.name}_states.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].semilogy(t, np.maximum(res.att_err, 1e-12))
+    ax[0].set_xlabel("t (s)"), ax[0].set_ylabel("deg"), ax[0].grid(True, which="both", alpha=0.3)
+    ax[0].set_title("attitude error (eigenangle from the hold attitude)")
+    for i in range(3):
+        ax[1].plot(t, res.wheel[:, i], label=f"wheel {i + 1}")
+    ax[1].set_xlabel("t (s)"), ax[1].set_ylabel("rad/s"), ax[1].legend(), ax[1].grid(alpha=0.3)
+    ax[1].set_title("wheel speeds")
+    fig.tight_layout()
+    files.append(out / f"{res.name}_attitude.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    fig = plt.figure(figsize=(7, 6))
+    a = fig.add_subplot(projection="3d")
+    a.plot(res.r[:, 0], res.r[:, 1], res.r[:, 2], label="chaser")
+    a.scatter([0], [0], [0], marker="*", s=80, c="k", label="target")
+    if res.obs_r is not None:
+        a.plot(res.obs_r[:, 0], res.obs_r[:, 1], res.obs_r[:, 2], "r--", label="obstacle")
+        a.scatter(*res.obs_r[0], c="r", s=20)
+    a.scatter(*res.r[0], c="C0", s=20)
+    a.set_xlabel("r_x (m)"), a.set_ylabel("r_y (m)"), a.set_zlabel("r_z (m)")
+    a.legend()
+    a.set_title(f"{res.name}: relative trajectory (LVLH)")
+    files.append(out / f"{res.name}_trajectory.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    if res.obs_r is not None:
+        files.append(_snapshots(res, out, plt))
+    return files
+
+def _snapshots(res, out: Path, plt) -> Path:
+    """Figures 8-15 / 8-17: the trajectories up to four instants, the obstacle's 100 m
+    keep-out sphere at its position then."""
+    t = res.t
+    fig = plt.figure(figsize=(12, 10))
+    u, w = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
+    sphere = 100.0 * np.array([np.cos(u) * np.sin(w), np.sin(u) * np.sin(w), np.cos(w)])
+    lo = np.minimum(res.r.min(axis=0), res.obs_r.min(axis=0)) - 100.0
+    hi = np.maximum(res.r.max(axis=0), res.obs_r.max(axis=0)) + 100.0
+    for j, frac in enumerate((0.25, 0.5, 0.75, 1.0)):
+        k = int(round(frac * (len(t) - 1)))
+        a = fig.add_subplot(2, 2, j + 1, projection="3d")
+        a.plot(*res.r[:k + 1].T, label="chaser")
+        a.plot(*res.obs_r[:k + 1].T, "r--", label="obstacle")
+        a.plot_wireframe(*(sphere + res.obs_r[k][:, None, None]), color="r", alpha=0.15, linewidth=0.5)
+        a.scatter([0], [0], [0], marker="*", s=80, c="k", label="target")
+        a.scatter(*res.r[k], c="C0", s=20)
+        a.set_xlim(lo[0], hi[0]), a.set_ylim(lo[1], hi[1]), a.set_zlim(lo[2], hi[2])
+        a.set_xlabel("r_x (m)"), a.set_ylabel("r_y (m)"), a.set_zlabel("r_z (m)")
+        a.set_title(f"{'ABCD'[j]}  t = {t[k]:g} s, distance to obstacle {res.obs_dist[k]:.0f} m")
+        if j == 0:
+            a.legend(fontsize=8)
+    fig.suptitle(f"{res.name}: trajectories (LVLH) with the obstacle's 100 m keep-out sphere")
+    fig.tight_layout()
+    path = out / f"{res.name}_snapshots.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,148 @@
+"""The closed loop in the plant: ``run`` flies one scenario (``apogen.harness.sim.scenarios``) in
+the ``Plant``, calling the generated guidance (APF, AAPF through ``apogen.harness.build.laws``, or
+the LQ final-approach gain) at every control instant with the exact relative state, realising its
+command as a thrust held over the period (hand-over from AAPF to APF included), and records the
+histories into a ``SimResult``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from apogen.harness.sim.attitude import attitude_error
+from apogen.harness.sim.environment import PlantConfig
+from apogen.harness.sim.plant_model import Plant
+from apogen.harness.sim.result import SimResult
+from apogen.harness.sim.scenarios import SCENARIOS, Scenario, guidance_dir
+
+
+OK, HANDOVER = 0, 6
+FAR = 1.0e7  # m, where unused obstacle slots sit
+
+
+def mean_motion(r, v, mu) -> float:
+    """sqrt(mu / a^3) of the osculating orbit (vis-viva)."""
+    r, v = np.asarray(r, float), np.asarray(v, float)
+    a = 1.0 / (2.0 / np.linalg.norm(r) - (v @ v) / mu)
+    return math.sqrt(mu / a**3)
+
+
+def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False, t_end: float | None = None,
+        cfg: PlantConfig | None = None, method: str = "DOP853", on_step=None) -> SimResult:
+    """Fly one scenario. ``on_step(k, t, plant, status)`` is called after every guidance step
+    (tests). Any guidance status other than OK (or HANDOVER for the AAPF) raises RuntimeError."""
+    from apogen.progress import Progress
+    from apogen.harness.sim.closed_loop import theta_to_R
+    from apogen.harness.build.laws import library, make_law
+
+    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
+    gd = guidance_dir(sc, quiet=not progress)
+    if gd != sc.gen_dir:
+        sc = replace(sc, gen_dir=gd)
+    t_end = float(sc.t_end if t_end is None else t_end)
+    dt = float(sc.dt)
+    plant = Plant(sc, ideal=ideal, cfg=cfg)
+    m = plant.m
+    Kn = int(math.floor(t_end / dt + 1e-9)) + 1
+    lib = library(sc.gen_dir) if sc.gen_dir else library()
+
+    law = None
+    n_obs = 0
+    if sc.kind in ("apf", "aapf"):
+        law = make_law("cwh", sc.kind, gen_dir=sc.gen_dir)
+        n_obs = law.n_obstacles
+        if sc.kind == "aapf":
+            n = mean_motion(plant.y[0:3], plant.y[3:6], plant.cfg.mu)
+            st = law.init(n=n, T=sc.T, theta0=np.asarray(sc.theta0, float))
+        else:
+            st = law.init()
+        if st != OK:
+            raise RuntimeError(f"{sc.name}: guidance init returned {st}")
+        k_gen = float(law._step.entry["generation_parameters"]["k"])
+    elif sc.kind == "lq":
+        gain = lib.functions["lq_final_approach_gain"]
+    elif sc.kind != "coast":
+        raise ValueError(f"unknown scenario kind {sc.kind!r}")
+
+    obs = np.full((max(n_obs, 1), 3), FAR)
+    obs_v = np.zeros_like(obs)
+    P = np.asarray(sc.P, float)
+    rf, vf = np.asarray(sc.rf, float), np.zeros(3)
+
+    T = np.arange(Kn) * dt
+    R_, V_, Q_, AE, FC, FJ, W_, EF = (np.zeros((Kn, d)) for d in (3, 3, 4, 1, 3, 6, 3, 1))
+    OR = np.zeros((Kn, 3)) if plant.has_obs else None
+    statuses: dict[int, int] = {}
+    handover_time = None
+    settle_time = None
+    with Progress(quiet=not progress).task(f"{sc.name} (simulated s)", total=int(math.ceil(t_end))) as bar:
+        shown = 0
+        t0w = time.perf_counter()
+        for k in range(Kn):
+            tk = T[k]
+            if k:
+                plant.advance(tk, method=method)
+            y = plant.y
+            r, v = plant.rel()
+            qc = y[plant.i_c + 6:plant.i_c + 10]
+            R_[k], V_[k], Q_[k] = r, v, qc
+            AE[k] = 2.0 * math.degrees(math.acos(min(1.0, abs(attitude_error(qc, plant.C_ref)[3]))))
+            FJ[k] = y[plant.i_f:plant.i_f + 6]
+            W_[k] = y[plant.i_w:plant.i_w + 3]
+            EF[k] = y[plant.i_e]
+            if plant.has_obs:
+                ro, vo = plant.obstacle_rel()
+                OR[k] = ro
+                obs[0], obs_v[0] = ro, vo
+            if settle_time is None and np.linalg.norm(r - rf) <= sc.settle_radius:
+                settle_time = float(tk)
+            if k == Kn - 1:
+                break
+            # guidance
+            F = np.zeros(3)
+            status = OK
+            if law is not None:
+                status, dv, _ = law.step(dt, r, v, rf, vf, obs, obs_v, P)
+                if status == HANDOVER and sc.kind == "aapf" and handover_time is None:
+                    statuses[status] = statuses.get(status, 0) + 1
+                    th = law.state["theta"]
+                    Rm = theta_to_R(th)
+                    P = Rm.T @ Rm / k_gen
+                    law = make_law("cwh", "apf", gen_dir=sc.gen_dir)
+                    law.init()
+                    handover_time = float(tk)
+                    status, dv, _ = law.step(dt, r, v, rf, vf, obs, obs_v, P)
+                statuses[status] = statuses.get(status, 0) + 1
+                if status != OK:
+                    raise RuntimeError(f"{sc.name}: guidance returned status {status} at t = {tk:g} s")
+                F = m * dv / dt
+            elif sc.kind == "lq":
+                tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk, 0.0)
+                status, S, K = gain(tau)
+                statuses[status] = statuses.get(status, 0) + 1
+                if status != OK:
+                    raise RuntimeError(f"{sc.name}: lq gain returned status {status} at t = {tk:g} s")
+                F = -m * (K @ np.concatenate([r, v]))
+            FC[k] = F
+            if law is not None or sc.kind == "lq" or k == 0:
+                plant.command_force_lvlh(F)
+            if on_step is not None:
+                on_step(k, tk, plant, status)
+            adv = int(tk + dt) - shown
+            if adv > 0:
+                bar.advance(n=adv)
+                shown += adv
+    wall = time.perf_counter() - t0w
+    dist = np.linalg.norm(R_ - OR, axis=1) if plant.has_obs else None
+    return SimResult(
+        name=sc.name, kind=sc.kind, t=T, r=R_, v=V_, q=Q_, att_err=AE[:, 0], thrust_cmd=FC,
+        thrust_jets=FJ, wheel=W_, obs_r=OR, obs_dist=dist, effort_hist=EF[:, 0],
+        final_range=float(np.linalg.norm(R_[-1] - rf)),
+        min_obstacle_distance=None if dist is None else float(dist.min()),
+        effort=float(EF[-1, 0]), settle_time=settle_time, settle_radius=sc.settle_radius,
+        statuses={str(s): c for s, c in statuses.items()}, handover_time=handover_time, wall=wall,
+        nfev=plant.nfev, ideal=ideal, disturbed=plant.cfg != PlantConfig.undisturbed(), notes=sc.notes,
+        dissertation=dict(sc.dissertation))

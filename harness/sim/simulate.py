@@ -1,0 +1,77 @@
+"""``apogen simulate``: flies the chosen scenarios (or all) in the plant, writes each run's histories
+and figures, prints a table of its figures of merit next to what the dissertation says, and
+optionally writes the JSON summaries.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from apogen.harness.sim.environment import PlantConfig
+from apogen.harness.sim.result import SimResult, maneuvers
+from apogen.harness.sim.runner import run
+from apogen.harness.sim.scenarios import SCENARIOS, with_period
+
+
+def _fmt(x, unit="", spec=".3g"):
+    if x is None:
+        return "-"
+    return f"{x:{spec}}{unit}"
+
+
+def table(res: SimResult) -> str:
+    d = res.dissertation
+    rows = [
+        ("final range", _fmt(res.final_range, " m"), d.get("final_range", "-")),
+        ("min obstacle distance", _fmt(res.min_obstacle_distance, " m"), d.get("min_obstacle_distance", "-")),
+        ("effort (delta-v, 1-norm)", _fmt(res.effort, " m/s"), d.get("effort", "- (not given)")),
+        (f"settling time (|r| <= {res.settle_radius:g} m)", _fmt(res.settle_time, " s", "g"),
+         d.get("settle_time", "- (not given)")),
+    ]
+    if res.kind in ("apf", "aapf"):
+        m = maneuvers(res)
+        shown = ", ".join(f"{x:g}" for x in m[:8]) + (", ..." if len(m) > 8 else "")
+        rows.append(("maneuvers start (s)", f"{len(m)}: {shown}", d.get("impulses", "-")))
+    if "other" in d:
+        rows.append(("other", "", d["other"]))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(max(len(r[1]) for r in rows), len("this plant"))
+    head = (f"{res.name} ({'ideal' if res.ideal else 'modelled'} actuators, "
+            f"{'all disturbances' if res.disturbed else 'two-body gravity only'}, t_end {res.t[-1]:g} s, "
+            f"wall {res.wall:.1f} s, guidance statuses {res.statuses}"
+            + (f", hand-over at {res.handover_time:g} s" if res.handover_time is not None else "") + ")")
+    lines = [head, f"  {'quantity':<{w0}}  {'this plant':<{w1}}  dissertation (section 8.2 text)"]
+    lines += [f"  {a:<{w0}}  {b:<{w1}}  {c}" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    """``apogen simulate``: args.scenario (a SCENARIOS key or "all"), args.out, args.quiet,
+    args.ideal, args.undisturbed, args.t_end and args.dt (None: the scenario's), args.json (a file
+    for the summaries)."""
+    import json
+
+    name = getattr(args, "scenario", "all")
+    names = list(SCENARIOS) if name == "all" else [name]
+    for nm in names:
+        if nm not in SCENARIOS:
+            raise SystemExit(f"unknown scenario {nm!r}; one of {', '.join(SCENARIOS)} or all")
+    out = Path(getattr(args, "out", None) or "sim_out")
+    cfg = PlantConfig.undisturbed() if getattr(args, "undisturbed", False) else None
+    dt = getattr(args, "dt", None)
+    try:
+        scenarios = [SCENARIOS[nm] if dt is None else with_period(SCENARIOS[nm], dt) for nm in names]
+    except ValueError as exc:
+        raise SystemExit(f"apogen simulate: --dt: {exc}") from None
+    summaries = []
+    for sc in scenarios:
+        res = run(sc, progress=not getattr(args, "quiet", False), ideal=bool(getattr(args, "ideal", False)),
+                  t_end=getattr(args, "t_end", None), cfg=cfg)
+        files = res.write(out)
+        print(table(res))
+        print(f"  wrote {', '.join(str(f) for f in files)}")
+        sys.stdout.flush()
+        summaries.append(res.summary())
+    if getattr(args, "json", None):
+        Path(args.json).write_text(json.dumps(summaries, indent=1) + "\n")
+    return 0
