@@ -243,6 +243,9 @@ def test_wheel_limits_and_ideal():
         if sol.status == 1:
             assert abs(t - 0.24) <= 1e-8
     np.testing.assert_allclose(y[:2], [524.0, -524.0])
+    # the event leaves a wheel within the root tolerance of the limit; the restart puts it on it
+    np.testing.assert_array_equal(rw.clip_speed([524.0 * (1 - 1e-12), -524.0 * (1 - 1e-10), 600.0, 523.0]),
+                                  [524.0, -524.0, 524.0, 523.0])
     np.testing.assert_array_equal(rw.derivative(y, tau)[:2], [0.0, 0.0])
     np.testing.assert_array_equal(rw.body_torque(y, tau)[:2], [0.0, 0.0])
     assert rw.derivative(y, -tau)[0] < 0    # the command reversed leaves the limit

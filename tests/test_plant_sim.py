@@ -229,13 +229,11 @@ def test_obstacle_is_seen_by_the_generated_apf_and_avoided():
 
 def test_wheel_speed_limit_events_conserve_angular_momentum():
     """A chaser spun up to 1.5 rad/s about body x, the eigenaxis hold through the modelled wheels:
-    the x wheel runs into its 524 rad/s limit at 8.8 s (a terminal event, restarted from the
-    clipped state) and stays there, the y wheel at 11.5 s; the wheels never exceed the limit, and
-    with no external torque the inertial angular momentum of body plus wheels is conserved
-    through the events. The run stops at 13 s: when the third wheel reaches its limit too (about
-    17 s) the integration crawls from one restart to the next, the plant's open problem with
-    saturation."""
-    sc = ps.coast_scenario(RT, VT, [0.0, -50.0, 0.0], np.zeros(3), 13.0)
+    the x wheel runs into its 524 rad/s limit (a terminal event, restarted from the clipped
+    state, on the limit) and stays there, then the y and z wheels; the wheels never exceed the
+    limit, and with no external torque the inertial angular momentum of body plus wheels is
+    conserved through the events."""
+    sc = ps.coast_scenario(RT, VT, [0.0, -50.0, 0.0], np.zeros(3), 20.0)
     pl = ps.Plant(sc, ideal=False, cfg=PlantConfig.undisturbed())
     ic = pl.i_c
     pl.y[ic + 10:ic + 13] = [1.5, 0.0, 0.0]
@@ -247,13 +245,13 @@ def test_wheel_speed_limit_events_conserve_angular_momentum():
 
     H0 = H(pl.y)
     peak = np.zeros(3)
-    for t in np.arange(1.0, 13.5, 1.0):
+    for t in np.arange(1.0, 20.5, 1.0):
         pl.advance(t)
         Om = pl.y[pl.i_w:pl.i_w + 3]
         peak = np.maximum(peak, np.abs(Om))
         assert np.abs(Om).max() <= smax * (1 + 1e-12)
         assert np.linalg.norm(H(pl.y) - H0) < 1e-6 * np.linalg.norm(H0)
-    assert np.count_nonzero(peak >= smax * (1 - 1e-9)) >= 2  # x and y
+    assert np.count_nonzero(peak >= smax * (1 - 1e-9)) == 3  # x at 8.8 s, y at 11.5 s, z at 17.4 s
 
 
 def test_scenario_guidance_is_generated_once_into_the_cache(tmp_path, monkeypatch):

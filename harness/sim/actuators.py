@@ -366,7 +366,11 @@ class ReactionWheels:
             out.append(ev)
         return out
 
-    def clip_speed(self, Omega) -> np.ndarray:
-        """Omega clipped to +-speed_max."""
+    def clip_speed(self, Omega, rtol: float = 1e-9) -> np.ndarray:
+        """Omega clipped to +-speed_max, and put on the limit when within ``rtol`` of it: the
+        event that stopped the integration is located only to the root finder's tolerance, so
+        the wheel may stop a hair short of the limit; left there, it would keep its event armed
+        and trigger it again at once, restart after restart."""
         s = self.config.speed_max
-        return np.clip(np.asarray(Omega, dtype=float), -s, s)
+        Om = np.clip(np.asarray(Omega, dtype=float), -s, s)
+        return np.where(np.abs(Om) >= s * (1.0 - rtol), np.sign(Om) * s, Om)
