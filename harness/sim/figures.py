@@ -21,25 +21,26 @@ def write_figures(res, out: Path) -> list[Path]:
     files = []
     fig, ax = plt.subplots(2, 2, figsize=(11, 7.5))
     a = ax[0, 0]
-    a.semilogy(t, np.maximum(np.linalg.norm(res.r, axis=1), 1e-6), label="|r_rel|")
+    rng = np.linalg.norm(res.r, axis=1)
+    a.semilogy(t, np.maximum(rng, 1e-6), label="|r_rel|")
     if res.obs_dist is not None:
         a.semilogy(t, res.obs_dist, label="chaser-obstacle")
-    a.set_xlabel("t (s)"), a.set_ylabel("m"), a.legend(), a.grid(True, which="both", alpha=0.3)
-    a.set_title("A  relative range")
+    a.set_xlabel("t (s)"), a.set_ylabel("range (m)"), a.legend(), a.grid(True, which="both", alpha=0.3)
+    a.set_title("A  relative range" + (" (drawn at 1e-6 m where below)" if rng.min() < 1e-6 else ""))
     a = ax[0, 1]
     for i, c in enumerate("xyz"):
         a.plot(t, res.r[:, i], label=f"r_{c}")
-    a.set_xlabel("t (s)"), a.set_ylabel("m"), a.legend(), a.grid(alpha=0.3)
+    a.set_xlabel("t (s)"), a.set_ylabel("position (m)"), a.legend(), a.grid(alpha=0.3)
     a.set_title("B  relative position (LVLH)")
     a = ax[1, 0]
     for i, c in enumerate("xyz"):
         a.plot(t, res.v[:, i], label=f"v_{c}")
-    a.set_xlabel("t (s)"), a.set_ylabel("m/s"), a.legend(), a.grid(alpha=0.3)
+    a.set_xlabel("t (s)"), a.set_ylabel("velocity (m/s)"), a.legend(), a.grid(alpha=0.3)
     a.set_title("C  relative velocity (LVLH)")
     a = ax[1, 1]
     for i, c in enumerate("xyz"):
         a.step(t, res.thrust_cmd[:, i] / m, where="post", label=f"f_{c}")
-    a.set_xlabel("t (s)"), a.set_ylabel("m/s^2"), a.legend(), a.grid(alpha=0.3)
+    a.set_xlabel("t (s)"), a.set_ylabel("force per unit mass (m/s^2)"), a.legend(), a.grid(alpha=0.3)
     a.set_title("D  commanded control (LVLH, per unit mass)")
     fig.suptitle(f"{res.name}: final range {res.final_range:.3g} m, effort {res.effort:.3g} m/s")
     fig.tight_layout()
@@ -49,11 +50,12 @@ def write_figures(res, out: Path) -> list[Path]:
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     ax[0].semilogy(t, np.maximum(res.att_err, 1e-12))
-    ax[0].set_xlabel("t (s)"), ax[0].set_ylabel("deg"), ax[0].grid(True, which="both", alpha=0.3)
-    ax[0].set_title("attitude error (eigenangle from the hold attitude)")
+    ax[0].set_xlabel("t (s)"), ax[0].set_ylabel("attitude error (deg)"), ax[0].grid(True, which="both", alpha=0.3)
+    ax[0].set_title("attitude error (eigenangle from the hold attitude)"
+                    + ("; drawn at 1e-12 deg where below" if res.att_err.min() < 1e-12 else ""))
     for i in range(3):
         ax[1].plot(t, res.wheel[:, i], label=f"wheel {i + 1}")
-    ax[1].set_xlabel("t (s)"), ax[1].set_ylabel("rad/s"), ax[1].legend(), ax[1].grid(alpha=0.3)
+    ax[1].set_xlabel("t (s)"), ax[1].set_ylabel("wheel speed (rad/s)"), ax[1].legend(), ax[1].grid(alpha=0.3)
     ax[1].set_title("wheel speeds")
     fig.tight_layout()
     files.append(out / f"{res.name}_attitude.png")
