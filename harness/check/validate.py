@@ -155,18 +155,18 @@ class Sweep:
         self.record(f"{fam}_twoburn_cost" + tag, cost, [np.abs(dvi).sum() + np.abs(dvf).sum()])
 
 
-def _generate(tmp: Path, precision: str, saa=None, only=None) -> Path:
+def _generate(tmp: Path, precision: str, saa=None, only=None, progress=None) -> Path:
     import apogen
     from apogen.config import Config, SaaConfig
 
     cfg = Config(precision=precision) if saa is None else Config(precision=precision, saa=SaaConfig(*saa))
     out = tmp / f"gen-{precision}-{abs(hash((saa, tuple(only or ())))) % 10**8}"
-    apogen.generate(cfg, out, only)
+    apogen.generate(cfg, out, only, progress=progress)
     return out
 
 
 def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_dir: Path | None = None,
-        extra_saa: bool = True, log=None) -> list[Row]:
+        extra_saa: bool = True, log=None, progress=None) -> list[Row]:
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="apogen-validate-") as td:
         tmp = Path(td)
@@ -176,11 +176,11 @@ def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_d
             elif precision == "double":
                 base = default_generated()
             else:
-                base = _generate(tmp, precision)
+                base = _generate(tmp, precision, progress=progress)
             libs = [("default", Library(base))]
             if extra_saa:
                 for i, saa in enumerate(EXTRA_SAA):
-                    libs.append((f"saa-{i + 1}", Library(_generate(tmp, precision, saa, only=["saa"]))))
+                    libs.append((f"saa-{i + 1}", Library(_generate(tmp, precision, saa, only=["saa"], progress=progress))))
             for label, lib in libs:
                 if log:
                     log(f"validating {precision} ({label})")
@@ -256,7 +256,8 @@ def main(args) -> int:
 
     precisions = ("double", "float") if args.precision == "both" else (args.precision,)
     progress = Progress(quiet=getattr(args, "quiet", False))
-    rows = run(precisions, args.cases, args.seed, Path(args.gen) if args.gen else None, log=progress.log)
+    rows = run(precisions, args.cases, args.seed, Path(args.gen) if args.gen else None, log=progress.log,
+               progress=progress)
     print(table(rows))
     bad = [r for r in rows if not r.ok]
     print(f"{len(rows) - len(bad)} of {len(rows)} within target")
