@@ -9,7 +9,6 @@ name and renamed.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import hashlib
 import json
@@ -64,6 +63,11 @@ def _lower_entry(config: Config, name: str) -> list[dict]:
     from apogen import emit
 
     return [emit.lower(k, config.precision).to_json() for k in derive_kernels(config, [name])]
+
+
+def _lower_named(job: tuple) -> tuple[str, list[dict]]:
+    config, name = job
+    return name, _lower_entry(config, name)
 
 
 _SOURCES_DIGEST: str | None = None
@@ -149,16 +153,12 @@ def lowered(config: Config, only: list[str] | None = None, *, progress: Progress
             else:
                 ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods()
                                                   else None)
-                with cf.ProcessPoolExecutor(work, mp_context=ctx) as pool:
-                    futs = {pool.submit(_lower_entry, config, n): n for n in todo}
-                    try:
-                        for fut in cf.as_completed(futs):
-                            n = futs[fut]
-                            done[n] = fut.result()
-                            task.advance(n)
-                    except BaseException:
-                        pool.shutdown(wait=False, cancel_futures=True)
-                        raise
+                # the pool's exit terminates its workers: on an error (a configuration with no
+                # derivation, found by one entry) the others are not waited for
+                with ctx.Pool(work) as pool:
+                    for n, funcs in pool.imap_unordered(_lower_named, [(config, n) for n in todo]):
+                        done[n] = funcs
+                        task.advance(n)
         for n in todo:
             _write_cache(_cache_path(config, n), done[n])
     return [CFunction.from_json(d) for n in names for d in done[n]]
