@@ -200,6 +200,8 @@ def _gen_option(p):
     p.add_argument("--gen", metavar="DIR",
                    help="generated folder to use (default: the project's output folder if it holds a "
                         "generation, else the default generation)")
+    p.add_argument("--config", metavar="FILE", help="project configuration, to find its output folder "
+                   "(default: apogen.toml in the working folder)")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -246,8 +248,6 @@ def parser() -> argparse.ArgumentParser:
             "independent numerics: DOP853 integration, matrix exponentials, shooting, NumPy truth models. "
             "Exit 1 if any row misses its target.")
     _gen_option(v)
-    v.add_argument("--config", metavar="FILE", help="project configuration, to find its output folder "
-                   "(default: apogen.toml in the working folder)")
     v.add_argument("--precision", choices=("double", "float", "both"), default="both",
                    help="float validates a float generation made in a temporary folder (default: both)")
     v.add_argument("--cases", type=_count, default=60, help="random cases per kernel (default: 60)")
@@ -264,7 +264,6 @@ def parser() -> argparse.ArgumentParser:
                    "plant: simulated seconds per wall-clock second per scenario and a profile; generator: cold "
                    "and warm times of generate, generate --check and list")
     _gen_option(b)
-    b.add_argument("--config", metavar="FILE", help="project configuration, to find its output folder")
     b.add_argument("--calls", type=_count, default=200000, help="calls per function and variant (default: 200000)")
     b.add_argument("--only", metavar="NAMES", help="kernels, lq: comma-separated function names (without apo_)")
     b.add_argument("--samples", type=_count, default=200, help="guidance: samples per throughput measurement")
@@ -278,7 +277,6 @@ def parser() -> argparse.ArgumentParser:
                    help="lq: chapter 7 (Tables 7-2 to 7-6 and 7-3); guidance: chapters 5, 6 and 8.1 "
                    "(Tables 5-1, 5-2, 6-1, 6-2, the Monte Carlo campaigns of Tables 8-1, 8-2)")
     _gen_option(r)
-    r.add_argument("--config", metavar="FILE", help="project configuration, to find its output folder")
     r.add_argument("--json", metavar="FILE", help="write the tables as JSON to this file")
     r.add_argument("--plots", metavar="DIR", help="write PNG figures into this folder")
     r.add_argument("--samples", type=_count, default=1000, help="guidance: Monte Carlo samples per campaign")

@@ -4,8 +4,8 @@ Each registry entry is derived (SymPy) and lowered (CSE, printing) on its own, s
 run in parallel worker processes and are cached one by one. The cache holds the lowered
 functions as JSON under ``cache_dir("derive")``, keyed by a digest of the derivation sources
 (``derive/`` and the configuration, emitter and printer modules), the configuration (precision
-included), the SymPy version and the entry's name. A cache entry is only ever read back whole: it is written to a temporary
-name and renamed.
+included), the SymPy version and the entry's name. A cache entry is only ever read back whole:
+it is written to a temporary name and renamed.
 """
 from __future__ import annotations
 
@@ -29,6 +29,7 @@ _COST = {"saa": 99.0, "guid_saa": 6.7, "ell": 6.0, "lq_two_dof": 5.5, "guid_cwh"
 
 
 def registry() -> dict:
+    """Registry entry name -> builder ``config -> list[Kernel]`` (apogen.derive.registry)."""
     from apogen.derive.registry import REGISTRY
 
     return REGISTRY
@@ -42,7 +43,7 @@ def check_entries(only: list[str] | None) -> list[str]:
     unknown = [x for x in only if x not in names]
     if unknown:
         raise UsageError(f"unknown registry entr{'y' if len(unknown) == 1 else 'ies'} {', '.join(unknown)}; "
-                          f"one of {', '.join(names)}")
+                         f"one of {', '.join(names)}")
     return [n for n in names if n in only]
 
 
