@@ -47,7 +47,7 @@ def _power_steps(needed: set[tuple[int, int]], tau: sp.Expr, sf: sp.Expr) -> tup
 def series_kernel(problem: lq.LQProblem, method: str, order: int, X: ser.Mat, tol: float, gain,
                   equations, doc: str, gen_params: dict, fixed_end: tuple[float, float] | None = None,
                   names: tuple[str, str] = ("t", "tf"), units: str = "s",
-                  gain_doc: tuple[str, str] = ("input / state", "gain R^-1 B^T S")) -> Kernel:
+                  gain_doc: tuple[str, str] = ("input / state", "gain R^-1 B^T S"), notes: tuple = ()) -> Kernel:
     """S^(k) = V U^-1 from the series partial sum X (or S directly for HC case 1).
 
     ``gain(tau)`` gives the matrix G with K = G S (R^-1 B^T, possibly depending on tau). With
@@ -79,8 +79,25 @@ def series_kernel(problem: lq.LQProblem, method: str, order: int, X: ser.Mat, to
         inv_steps, Uinv = guarded_inverse("uinv", Xs[:n, :], tol, "U")
         steps += inv_steps
         S = Xs[n:, :] * Uinv
-    else:  # S U = V  <=>  U^T S^T = V^T
-        sv, St = solve("sol", Xs[:n, :].T, Xs[n:, :].T, tol, "S^T = U^-T V^T by elimination (fixed cost)")
+    else:  # S U = V  <=>  (U D)^T S^T = (V D)^T for any diagonal D
+        # Each row of S is its own right-hand side. D scales every column of U to a largest
+        # entry of 1, so that the partial pivoting of the elimination chooses pivots by their size
+        # relative to their column. Without it, a U whose columns differ by orders of magnitude
+        # (the elliptic final approach: 1 against 1e11) gets pivots in the wrong order, and the
+        # back substitution forms the small rows of S (the gain's rows) as differences of large
+        # numbers: S stays normwise accurate, but K = R^-1 B^T S does not (docs/derivations.md 6.3).
+        U, V = Xs[:n, :], Xs[n:, :]
+        cmax = [sp.Max(*[sp.Abs(U[i, j]) for i in range(n) if U[i, j] != 0] or [sp.Integer(0)]) for j in range(n)]
+        if any(m == 0 for m in cmax):
+            raise ValueError(f"{problem.name}: U has a zero column, S = V U^-1 does not exist")
+        live = [j for j in range(n) if not cmax[j].is_number]  # a constant column keeps its scale
+        names = {j: sp.Symbol(f"ucolmax{j}", real=True) for j in live}
+        if live:
+            steps.append(let([(names[j], cmax[j]) for j in live], "largest magnitude in each column of U"))
+            steps.append(Guard(sp.And(*[names[j] > 0 for j in live]), "ERR_SINGULAR", "no column of U is zero"))
+        D = sp.diag(*[1 / names[j] if j in names else 1 / cmax[j] for j in range(n)])
+        sv, St = solve("sol", (U * D).T, (V * D).T, tol,
+                       "S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns")
         steps.append(sv)
         S = St.T
     st, S = let_matrix("s", S, "S^(k) = V U^-1")
@@ -92,7 +109,7 @@ def series_kernel(problem: lq.LQProblem, method: str, order: int, X: ser.Mat, to
         name=f"lq_{problem.name}_{method}_k{order}", family=f"lq_{problem.name}",
         summary=f"{doc}, order {order}.", inputs=inputs, outputs=[out_s, out_k], steps=steps,
         results={"S": sp.Matrix(list(S)), "K": sp.Matrix(list(K))}, equations=equations,
-        generation_parameters=dict(gen_params, method=method, order=order),
+        generation_parameters=dict(gen_params, method=method, order=order), notes=tuple(notes),
     )
 
 
@@ -164,10 +181,15 @@ def elliptic_final_approach_kernels(c, tol: float) -> list[Kernel]:
           "r_diag": list(c.r), "sf_diag": list(c.sf), "h": c.h, "chebyshev_degree": c.cheb_degree,
           "chebyshev_max_rel_error": fit_err,
           "weights": "time-domain on [r; v]: Q_theta = T'QT/omega, R_theta = R/omega (docs/departures.md B13)"}
+    notes = (("the columns of U are equilibrated before the elimination, so that the rows of S that make K "
+              "(about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] "
+              "parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry "
+              "above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)"),)
     out = []
     for k, X in enumerate(lq.partial_sums(lq.hc2(p, c.order, c.h))):
         out.append(series_kernel(p, "hc2", k, X, tol, gain, ("7-10", "7-11", "Appendix D", "Table 7-7"),
                                  "Elliptic final approach (section 7.5), HC case 2", gp, fixed_end=(th0, thf),
                                  names=("theta", "thetaf"), units="rad",
-                                 gain_doc=("(m/s^2) / state", "gain: f = -K [r; dr/dtheta], f in m/s^2")))
+                                 gain_doc=("(m/s^2) / state", "gain: f = -K [r; dr/dtheta], f in m/s^2"),
+                                 notes=notes))
     return out
