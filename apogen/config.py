@@ -26,8 +26,11 @@ class SaaConfig:
 
 @dataclass(frozen=True)
 class TpbvpConfig:
-    #: Phi12 is reported singular when |det Phi12| <= tol * (||Phi12||_F / sqrt 3)^3,
-    #: i.e. roughly when its condition number exceeds 1/tol. None: 1e-9 (double), 1e-4 (float).
+    #: Phi12 is reported singular (APO_ERR_SINGULAR) when its Frobenius condition number
+    #: kappa_F = ||Phi12||_F ||adj Phi12||_F / |det Phi12| is 1/tol or more, tested as
+    #: det^2 <= tol^2 ||Phi12||_F^2 ||adj Phi12||_F^2. None: 1e-6 (double), 1e-2 (float), chosen by
+    #: measurement so that status 0 keeps the TPBVP within 1e-9 (double) and 1e-5 (float)
+    #: normwise (tests/test_tpbvp_guard.py).
     singular_tol: float | None = None
 
 
@@ -138,7 +141,7 @@ class Config:
     def singular_tol(self) -> float:
         if self.tpbvp.singular_tol is not None:
             return self.tpbvp.singular_tol
-        return 1e-9 if self.precision == "double" else 1e-4
+        return 1e-6 if self.precision == "double" else 1e-2
 
     def with_precision(self, precision: str | None) -> "Config":
         if precision is None:

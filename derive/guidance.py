@@ -23,7 +23,7 @@ import sympy as sp
 
 from apogen.derive import apf, cwh, saa
 from apogen.derive.ir import Arg, Guard, Kernel, State, let, let_matrix
-from apogen.derive.linalg import guarded_inverse, norm1
+from apogen.derive.linalg import conditioned_inverse, norm1
 
 #: scaling and squaring of the SAA init's matrix exponential: ||A T||_1 <= EXPM_LIMIT is
 #: scaled by 2^-EXPM_SQUARINGS to <= 1/16, where a degree-EXPM_DEGREE Taylor polynomial is
@@ -303,7 +303,7 @@ def _profile_gains(mdl: _Model, p: sp.Matrix, Ts: sp.Symbol, tol: float) -> tupl
         es, phi = _expm_steps("ex", A, Ts)
         isteps += es
     sph, phi = let_matrix("phiT", phi[:3, :], "Phi11(T), Phi12(T)")
-    inv_steps, Kf = guarded_inverse("p12inv", phi[:3, 3:], tol, "Phi12(T)")
+    inv_steps, Kf = conditioned_inverse("p12inv", phi[:3, 3:], tol, "Phi12(T)")
     Kd = -Kf * phi[:3, :3]
     return isteps + [sph] + inv_steps, Kd, Kf
 

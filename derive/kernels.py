@@ -4,7 +4,7 @@ from __future__ import annotations
 import sympy as sp
 
 from apogen.derive.ir import Arg, Guard, Kernel, let_matrix
-from apogen.derive.linalg import guarded_inverse, norm1
+from apogen.derive.linalg import conditioned_inverse, norm1
 from apogen.derive.models import LinearModel
 
 
@@ -66,7 +66,7 @@ def _transfer(model: LinearModel, p: dict, start: sp.Expr, end: sp.Expr, tol: fl
     steps, phi = model.stm(p, start, end, "")
     st, phi = let_matrix("phi", phi, "Phi over the transfer")
     steps = steps + [st]
-    inv_steps, p12inv = guarded_inverse("p12inv", phi[:3, 3:], tol, "Phi12")
+    inv_steps, p12inv = conditioned_inverse("p12inv", phi[:3, 3:], tol, "Phi12")
     if model.forcing is not None:
         qt, vt = model.forcing(p, start, end)
         sq, qt = let_matrix("qt", qt, "position response to the constant forcing (B-2)")

@@ -10,7 +10,10 @@ def guarded_inverse(name: str, m: sp.Matrix, tol: float, what: str) -> tuple[lis
     """Steps computing ``m^-1`` by the adjugate, with a guard on its conditioning.
 
     The guard fails (status ERR_SINGULAR) when ``|det m| <= tol * (||m||_F / sqrt(n))^n``: for a
-    well-scaled matrix that is when the condition number is about 1/tol or worse.
+    well-scaled matrix that is when the condition number is about 1/tol or worse. For a 3x3
+    with singular values s1 >= s2 >= s3 the ratio is about 1.8 s3/s1 when s2 ~ s1 but about
+    5.2 (s3/s1)^2 when s2 ~ s3, so one tol does not fix the condition number it accepts;
+    ``conditioned_inverse`` tests the condition number itself.
     """
     k = m.rows
     det = sp.Symbol(f"{name}_det", real=True)
@@ -24,6 +27,47 @@ def guarded_inverse(name: str, m: sp.Matrix, tol: float, what: str) -> tuple[lis
     inv_det = sp.Symbol(f"{name}_invdet", real=True)
     steps.append(let([(inv_det, 1 / det)]))
     step, inv = let_matrix(name, m.adjugate() * inv_det, f"{what}^-1 by the adjugate")
+    steps.append(step)
+    return steps, inv
+
+
+def conditioned_inverse(name: str, m: sp.Matrix, tol: float, what: str) -> tuple[list, sp.Matrix]:
+    """Steps computing ``m^-1`` by the adjugate, behind a true condition-number guard.
+
+    With the Frobenius condition number ``kappa_F = ||m||_F ||adj m||_F / |det m|``
+    (``= ||m||_F ||m^-1||_F``, and ``kappa_2 <= kappa_F <= n kappa_2``), the guard fails
+    (status ERR_SINGULAR) unless ``kappa_F < 1/tol``, tested without a square root as
+
+        det(m)^2 > tol^2 ||m||_F^2 ||adj m||_F^2
+
+    The determinant is the Berkowitz one and the inverse the adjugate times ``1/det``, the same
+    expressions as in ``guarded_inverse`` (its own step, so that the norms do not change how
+    they are evaluated: a case both guards pass gets the same bits); ``1/det`` is only formed
+    after the guard passed. Unlike ``guarded_inverse``, which
+    compares ``|det m|`` with ``(||m||_F / sqrt n)^n``, this accepts the same condition numbers
+    whether one singular value is small (CWH Phi12 near n T = pi: only the out-of-plane block
+    sin(nT)/n vanishes) or two (near n T = 2 pi k). No square root or other libm call is needed.
+
+    Both sides are of degree 2n in the entries of m (6 for 3x3). In float the right-hand side
+    overflows for entries beyond a few 1e6 (1e7 with tol = 1e-2), and the guard then fails
+    (ERR_SINGULAR); an overflowing det^2 alone cannot accept an ill-conditioned m, whose
+    right-hand side is larger still. Tiny entries underflow both sides; no kernel here has a
+    small ill-conditioned m (a short horizon gives Phi12 ~ T I).
+    """
+    adj = m.adjugate()
+    det = sp.Symbol(f"{name}_det", real=True)
+    fro2 = sp.Symbol(f"{name}_fro2", real=True)
+    adj2 = sp.Symbol(f"{name}_adjfro2", real=True)
+    steps: list = [
+        let([(det, m.det(method="berkowitz"))], f"det({what})"),
+        let([(fro2, sum(v**2 for v in m)), (adj2, sum(v**2 for v in adj))],
+            f"||{what}||_F^2 and ||adj({what})||_F^2"),
+        Guard(det * det > sp.Float(repr(tol), 30) ** 2 * fro2 * adj2, "ERR_SINGULAR",
+              f"{what} singular or ill-conditioned: kappa_F >= {1 / tol:.6g}"),
+    ]
+    inv_det = sp.Symbol(f"{name}_invdet", real=True)
+    steps.append(let([(inv_det, 1 / det)]))
+    step, inv = let_matrix(name, adj * inv_det, f"{what}^-1 by the adjugate")
     steps.append(step)
     return steps, inv
 

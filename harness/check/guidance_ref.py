@@ -13,9 +13,11 @@ Choices where the contract leaves room (the reading closest to docs/departures.m
 * cwh APF takes no control period; its ``dt`` argument is ignored entirely (not even checked for
   finiteness), because the C function has no such argument.
 * ``init`` checks non-finite arguments first (ERR_NONFINITE), then the domain (n <= 0, T <= 0,
-  theta0 outside the box: ERR_DOMAIN), then Phi12(T) (ERR_SINGULAR when
-  ``|det Phi12| <= singular_tol (||Phi12||_F / sqrt 3)^3``, the tpbvp criterion of the README;
-  ``singular_tol`` defaults to ``Config().singular_tol``, 1e-9), then a non-finite Kd or Kf
+  theta0 outside the box: ERR_DOMAIN), then Phi12(T) (ERR_SINGULAR when its Frobenius
+  condition number ``||Phi12||_F ||adj Phi12||_F / |det Phi12|`` is ``1/singular_tol`` or more,
+  i.e. ``det^2 <= singular_tol^2 ||Phi12||_F^2 ||adj Phi12||_F^2``, the tpbvp criterion of
+  docs/derivations.md section 4; ``singular_tol`` defaults to ``Config().singular_tol``, 1e-6),
+  then a non-finite Kd or Kf
   (ERR_RESULT). A failed ``init`` leaves the previous state.
 * Obstacles: arrays of shape (N, 3) when N = ``gcfg.n_obstacles`` > 0, ignored when N = 0 (the
   SAA steps of the contract have no obstacle arguments; with N > 0 configured they enter exactly
@@ -256,8 +258,10 @@ class NumpyLaw:
         if not _finite(Phi):
             return ERR_RESULT
         Phi11, Phi12 = Phi[:3, :3], Phi[:3, 3:]
-        scale = np.linalg.norm(Phi12, "fro") / np.sqrt(3.0)
-        if abs(np.linalg.det(Phi12)) <= self.singular_tol * scale**3:
+        c0, c1, c2 = Phi12.T  # the rows of adj(Phi12) are the cross products of its columns
+        adj = np.array([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)])
+        det = float(c0 @ adj[0])
+        if not det**2 > self.singular_tol**2 * np.sum(Phi12**2) * np.sum(adj**2):
             return ERR_SINGULAR
         Kf = np.linalg.solve(Phi12, np.eye(3))
         Kd = -np.linalg.solve(Phi12, Phi11)
