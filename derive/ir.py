@@ -16,7 +16,7 @@ import sympy as sp
 STATUS = (
     ("OK", "success; outputs are valid"),
     ("ERR_NONFINITE", "an input is NaN or infinite"),
-    ("ERR_DOMAIN", "a parameter is outside its domain (e.g. n <= 0, e outside [0, 1))"),
+    ("ERR_DOMAIN", "a parameter is outside its domain or certified envelope (e.g. n <= 0, e > e_max)"),
     ("ERR_SINGULAR", "a matrix to invert is singular or too ill-conditioned (e.g. Phi12(T))"),
     ("ERR_RESULT", "the result is not finite (overflow for the given arguments)"),
     ("ERR_PERIOD", "the control period is not positive"),

@@ -42,7 +42,7 @@ def stm_kernel(model: LinearModel) -> Kernel:
         t0, t1 = sp.Integer(0), span[0].symbols()[0]
     else:
         span = [Arg("theta0", (), "rad", "initial true anomaly", "time"),
-                Arg("theta", (), "rad", "final true anomaly (any value)", "time")]
+                Arg("theta", (), "rad", "final true anomaly (any sign, within the envelope)", "time")]
         t0, t1 = span[0].symbols()[0], span[1].symbols()[0]
     steps, phi = model.stm(p, t0, t1, "")
     rate = "d/dtheta" if not model.lti else "d/dt"

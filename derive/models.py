@@ -54,23 +54,37 @@ def cwh_model() -> LinearModel:
     )
 
 
-def ell_model() -> LinearModel:
-    e = Arg("e", (), "1", "eccentricity of the target's orbit, 0 <= e < 1", "parameter")
+def _ell_stm(e_max: float, theta_max: float):
+    """The elliptic STM steps, behind the anomaly bounds of the certified envelope."""
+    def stm(p, t0, t1, tag):
+        guards = [Guard(sp.And(sp.Abs(t0) <= theta_max, sp.Abs(t1) <= theta_max), "ERR_DOMAIN",
+                        f"|theta0|, |theta| <= {theta_max:g} rad (the certified envelope)")]
+        steps, phi = elliptic.stm_steps(p["e"], t0, t1, tag)
+        return guards + steps, phi
+    return stm
+
+
+def ell_model(e_max: float, theta_max: float) -> LinearModel:
+    """The YATH model with the envelope its accuracy is certified over: 0 <= e <= e_max and
+    anomalies |theta| <= theta_max rad. Beyond them the round-off of the closed form grows (as
+    1/(1 - e)^2 and as |theta| times the unit round-off) past the target; see docs/derivations.md."""
+    e = Arg("e", (), "1", f"eccentricity of the target's orbit, 0 <= e <= {e_max:g}", "parameter")
     return LinearModel(
         family="ell",
         title="elliptic target orbit in true anomaly (YATH)",
         params=(e,),
-        domain=lambda p: [Guard(sp.And(p["e"] >= 0, p["e"] < 1), "ERR_DOMAIN", "0 <= e < 1")],
+        domain=lambda p: [Guard(sp.And(p["e"] >= 0, p["e"] <= e_max), "ERR_DOMAIN",
+                                f"0 <= e <= {e_max:g} (the certified envelope)")],
         indep="theta",
         indep_units="rad",
         pos_units="m",
         rate_units="m/rad",
-        stm=lambda p, t0, t1, tag: elliptic.stm_steps(p["e"], t0, t1, tag),
+        stm=_ell_stm(e_max, theta_max),
         forcing=None,
         lti=False,
         equations=("A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2)",
                    "r~ = (1 + e cos theta) r", "Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)"),
-        generation_parameters={},
+        generation_parameters={"envelope": {"e": [0.0, e_max], "theta": [-theta_max, theta_max]}},
     )
 
 

@@ -20,9 +20,15 @@ def _linear(model_fn: Callable, cfg) -> list[Kernel]:
 #: smallest pivot (or conditioning) accepted in the LQ solves, per precision
 LQ_TOL = {"double": 1e-13, "float": 1e-6}
 
+#: the elliptic kernels' certified envelope (e_max, |theta| max in rad), per precision. The STM
+#: alone holds its target further out (tests/test_envelope.py: e 0.99 and 1e4 rad in double);
+#: the TPBVP's arrival burn, a difference of Phi21 r0 and Phi22 v, loses digits as e grows and
+#: sets these (tests/test_tpbvp_guard.py, apogen validate; docs/derivations.md 2.6)
+ELL_ENVELOPE = {"double": (0.8, 1e3), "float": (0.5, 100.0)}
+
 REGISTRY: dict[str, Callable] = {
     "cwh": lambda cfg: _linear(lambda c: models.cwh_model(), cfg),
-    "ell": lambda cfg: _linear(lambda c: models.ell_model(), cfg),
+    "ell": lambda cfg: _linear(lambda c: models.ell_model(*ELL_ENVELOPE[c.precision]), cfg),
     "saa": lambda cfg: _linear(lambda c: models.saa_model(c.saa.inertia, c.saa.omega_t), cfg),
     "lq_cwh": lambda cfg: [lq_kernels.lti_gain_kernel(inst, LQ_TOL[cfg.precision]) for inst in cfg.lq],
     "lq_two_dof": lambda cfg: lq_kernels.two_dof_kernels(cfg.series, LQ_TOL[cfg.precision]),

@@ -92,7 +92,7 @@ int apo_cwh_stm(double n, double t, double phi[36])
 
 /* apo_cwh_tpbvp: Two-point boundary value solution (rendezvous) of the Clohessy-Wiltshire-Hill model.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 61, mul 57, div 2, sqrt 1, trig 2, other 5
+ * Operations: add 67, mul 60, div 2, sqrt 0, trig 2, other 4
  */
 int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], const double rf[3], double dv_i[3], double dv_f[3])
 {
@@ -139,37 +139,44 @@ int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], co
     const double phi_4_4 = 4.0*tmp1 - 3.0;
     const double phi_5_2 = -tmp7;
     const double phi_5_5 = tmp1;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double tmp9 = (phi_0_3*phi_0_3);
+    const double tmp10 = (phi_0_4*phi_0_4);
+    const double tmp11 = (phi_1_3*phi_1_3);
+    const double tmp12 = (phi_1_4*phi_1_4);
+    const double tmp13 = (phi_2_5*phi_2_5);
+    const double p12inv_fro2 = tmp10 + tmp11 + tmp12 + tmp13 + tmp9;
+    const double p12inv_adjfro2 = tmp10*tmp13 + tmp11*tmp13 + tmp12*tmp13 + tmp13*tmp9 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(dv_i, 3);
         apo_fill_zero(dv_f, 3);
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
     /* Phi12^-1 by the adjugate */
-    const double tmp9 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp9;
-    const double p12inv_0_1 = -phi_0_4*tmp9;
-    const double p12inv_1_0 = -phi_1_3*tmp9;
-    const double p12inv_1_1 = phi_0_3*tmp9;
+    const double tmp14 = p12inv_invdet*phi_2_5;
+    const double p12inv_0_0 = phi_1_4*tmp14;
+    const double p12inv_0_1 = -phi_0_4*tmp14;
+    const double p12inv_1_0 = -phi_1_3*tmp14;
+    const double p12inv_1_1 = phi_0_3*tmp14;
     const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
     /* initial velocity change (B-2) */
-    const double tmp10 = -phi_0_0*r0[0] + rf[0];
-    const double tmp11 = -phi_1_0*r0[0] - r0[1] + rf[1];
-    const double dvi_0_0 = p12inv_0_0*tmp10 + p12inv_0_1*tmp11 - v0[0];
-    const double dvi_1_0 = p12inv_1_0*tmp10 + p12inv_1_1*tmp11 - v0[1];
+    const double tmp15 = -phi_0_0*r0[0] + rf[0];
+    const double tmp16 = -phi_1_0*r0[0] - r0[1] + rf[1];
+    const double dvi_0_0 = p12inv_0_0*tmp15 + p12inv_0_1*tmp16 - v0[0];
+    const double dvi_1_0 = p12inv_1_0*tmp15 + p12inv_1_1*tmp16 - v0[1];
     const double dvi_2_0 = p12inv_2_2*(-phi_2_2*r0[2] + rf[2]) - v0[2];
     /* outputs */
-    const double tmp12 = dvi_0_0 + v0[0];
-    const double tmp13 = dvi_1_0 + v0[1];
+    const double tmp17 = dvi_0_0 + v0[0];
+    const double tmp18 = dvi_1_0 + v0[1];
     dv_i[0] = dvi_0_0;
     dv_i[1] = dvi_1_0;
     dv_i[2] = dvi_2_0;
-    dv_f[0] = -phi_3_0*r0[0] - phi_3_3*tmp12 - phi_3_4*tmp13;
-    dv_f[1] = -phi_4_0*r0[0] - phi_4_3*tmp12 - phi_4_4*tmp13;
+    dv_f[0] = -phi_3_0*r0[0] - phi_3_3*tmp17 - phi_3_4*tmp18;
+    dv_f[1] = -phi_4_0*r0[0] - phi_4_3*tmp17 - phi_4_4*tmp18;
     dv_f[2] = -phi_5_2*r0[2] - phi_5_5*(dvi_2_0 + v0[2]);
     /* the outputs are finite */
     if (!isfinite(((((dv_i[0] - dv_i[0]) + (dv_i[1] - dv_i[1])) + ((dv_i[2] - dv_i[2]) + (dv_f[0] - dv_f[0]))) + ((dv_f[1] - dv_f[1]) + (dv_f[2] - dv_f[2]))))) {
@@ -182,7 +189,7 @@ int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], co
 
 /* apo_cwh_twoburn_cost: Two-burn cost of the Clohessy-Wiltshire-Hill boundary value solution.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 56, mul 57, div 2, sqrt 1, trig 2, other 11
+ * Operations: add 62, mul 60, div 2, sqrt 0, trig 2, other 10
  */
 int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0[3], const double rf[3], double cost[1])
 {
@@ -226,33 +233,40 @@ int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0
     const double phi_4_4 = 4.0*tmp1 - 3.0;
     const double phi_5_2 = -tmp7;
     const double phi_5_5 = tmp1;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double tmp9 = (phi_0_3*phi_0_3);
+    const double tmp10 = (phi_0_4*phi_0_4);
+    const double tmp11 = (phi_1_3*phi_1_3);
+    const double tmp12 = (phi_1_4*phi_1_4);
+    const double tmp13 = (phi_2_5*phi_2_5);
+    const double p12inv_fro2 = tmp10 + tmp11 + tmp12 + tmp13 + tmp9;
+    const double p12inv_adjfro2 = tmp10*tmp13 + tmp11*tmp13 + tmp12*tmp13 + tmp13*tmp9 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(cost, 1);
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
     /* Phi12^-1 by the adjugate */
-    const double tmp9 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp9;
-    const double p12inv_0_1 = -phi_0_4*tmp9;
-    const double p12inv_1_0 = -phi_1_3*tmp9;
-    const double p12inv_1_1 = phi_0_3*tmp9;
+    const double tmp14 = p12inv_invdet*phi_2_5;
+    const double p12inv_0_0 = phi_1_4*tmp14;
+    const double p12inv_0_1 = -phi_0_4*tmp14;
+    const double p12inv_1_0 = -phi_1_3*tmp14;
+    const double p12inv_1_1 = phi_0_3*tmp14;
     const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
     /* initial velocity change (B-2) */
-    const double tmp10 = -phi_0_0*r0[0] + rf[0];
-    const double tmp11 = -phi_1_0*r0[0] - r0[1] + rf[1];
-    const double dvi_0_0 = p12inv_0_0*tmp10 + p12inv_0_1*tmp11 - v0[0];
-    const double dvi_1_0 = p12inv_1_0*tmp10 + p12inv_1_1*tmp11 - v0[1];
+    const double tmp15 = -phi_0_0*r0[0] + rf[0];
+    const double tmp16 = -phi_1_0*r0[0] - r0[1] + rf[1];
+    const double dvi_0_0 = p12inv_0_0*tmp15 + p12inv_0_1*tmp16 - v0[0];
+    const double dvi_1_0 = p12inv_1_0*tmp15 + p12inv_1_1*tmp16 - v0[1];
     const double dvi_2_0 = p12inv_2_2*(-phi_2_2*r0[2] + rf[2]) - v0[2];
     /* final velocity change */
-    const double tmp12 = dvi_0_0 + v0[0];
-    const double tmp13 = dvi_1_0 + v0[1];
-    const double dvf_0_0 = -phi_3_0*r0[0] - phi_3_3*tmp12 - phi_3_4*tmp13;
-    const double dvf_1_0 = -phi_4_0*r0[0] - phi_4_3*tmp12 - phi_4_4*tmp13;
+    const double tmp17 = dvi_0_0 + v0[0];
+    const double tmp18 = dvi_1_0 + v0[1];
+    const double dvf_0_0 = -phi_3_0*r0[0] - phi_3_3*tmp17 - phi_3_4*tmp18;
+    const double dvf_1_0 = -phi_4_0*r0[0] - phi_4_3*tmp17 - phi_4_4*tmp18;
     const double dvf_2_0 = -phi_5_2*r0[2] - phi_5_5*(dvi_2_0 + v0[2]);
     /* outputs */
     cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(dvi_0_0) + fabs(dvi_1_0) + fabs(dvi_2_0);
@@ -266,7 +280,7 @@ int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0
 
 /* apo_cwh_vprofile: Feedback velocity profile of the Clohessy-Wiltshire-Hill model.
  * Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
- * Operations: add 30, mul 43, div 2, sqrt 1, trig 2, other 5
+ * Operations: add 36, mul 46, div 2, sqrt 0, trig 2, other 4
  */
 int apo_cwh_vprofile(double n, double T, const double r[3], const double rf[3], double v_d[3])
 {
@@ -300,27 +314,34 @@ int apo_cwh_vprofile(double n, double T, const double r[3], const double rf[3], 
     const double phi_1_4 = -3.0*T + 4.0*tmp2*tmp3;
     const double phi_2_2 = tmp1;
     const double phi_2_5 = tmp4;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double tmp7 = (phi_0_3*phi_0_3);
+    const double tmp8 = (phi_0_4*phi_0_4);
+    const double tmp9 = (phi_1_3*phi_1_3);
+    const double tmp10 = (phi_1_4*phi_1_4);
+    const double tmp11 = (phi_2_5*phi_2_5);
+    const double p12inv_fro2 = tmp10 + tmp11 + tmp7 + tmp8 + tmp9;
+    const double p12inv_adjfro2 = tmp10*tmp11 + tmp11*tmp7 + tmp11*tmp8 + tmp11*tmp9 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(v_d, 3);
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
     /* Phi12^-1 by the adjugate */
-    const double tmp7 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp7;
-    const double p12inv_0_1 = -phi_0_4*tmp7;
-    const double p12inv_1_0 = -phi_1_3*tmp7;
-    const double p12inv_1_1 = phi_0_3*tmp7;
+    const double tmp12 = p12inv_invdet*phi_2_5;
+    const double p12inv_0_0 = phi_1_4*tmp12;
+    const double p12inv_0_1 = -phi_0_4*tmp12;
+    const double p12inv_1_0 = -phi_1_3*tmp12;
+    const double p12inv_1_1 = phi_0_3*tmp12;
     const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
     /* outputs */
-    const double tmp8 = -phi_0_0*r[0] + rf[0];
-    const double tmp9 = -phi_1_0*r[0] - r[1] + rf[1];
-    v_d[0] = p12inv_0_0*tmp8 + p12inv_0_1*tmp9;
-    v_d[1] = p12inv_1_0*tmp8 + p12inv_1_1*tmp9;
+    const double tmp13 = -phi_0_0*r[0] + rf[0];
+    const double tmp14 = -phi_1_0*r[0] - r[1] + rf[1];
+    v_d[0] = p12inv_0_0*tmp13 + p12inv_0_1*tmp14;
+    v_d[1] = p12inv_1_0*tmp13 + p12inv_1_1*tmp14;
     v_d[2] = p12inv_2_2*(-phi_2_2*r[2] + rf[2]);
     /* the outputs are finite */
     if (!isfinite((((v_d[0] - v_d[0]) + (v_d[1] - v_d[1])) + (v_d[2] - v_d[2])))) {

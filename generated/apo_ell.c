@@ -23,7 +23,7 @@ static int apo_all_finite(const double *x, int n)
 
 /* apo_ell_stm: State transition matrix of the elliptic target orbit in true anomaly (YATH) model.
  * Equations: A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2); r~ = (1 + e cos theta) r; Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)
- * Operations: add 230, mul 272, div 9, sqrt 2, trig 13, other 11
+ * Operations: add 230, mul 272, div 9, sqrt 2, trig 13, other 16
  */
 int apo_ell_stm(double e, double theta0, double theta, double phi[36])
 {
@@ -31,8 +31,13 @@ int apo_ell_stm(double e, double theta0, double theta, double phi[36])
         apo_fill_zero(phi, 36);
         return APO_ERR_NONFINITE;
     }
-    /* 0 <= e < 1 */
-    if (!(e >= 0.0 && e < 1.0)) {
+    /* 0 <= e <= 0.8 (the certified envelope) */
+    if (!(e >= 0.0 && e <= 0.8)) {
+        apo_fill_zero(phi, 36);
+        return APO_ERR_DOMAIN;
+    }
+    /* |theta0|, |theta| <= 1000 rad (the certified envelope) */
+    if (!(fabs(theta) <= 1000.0 && fabs(theta0) <= 1000.0)) {
         apo_fill_zero(phi, 36);
         return APO_ERR_DOMAIN;
     }
@@ -223,7 +228,7 @@ int apo_ell_stm(double e, double theta0, double theta, double phi[36])
 
 /* apo_ell_tpbvp: Two-point boundary value solution (rendezvous) of the elliptic target orbit in true anomaly (YATH) model.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 252, mul 316, div 10, sqrt 3, trig 13, other 13
+ * Operations: add 258, mul 319, div 10, sqrt 2, trig 13, other 17
  */
 int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], const double v0[3], const double rf[3], double dv_i[3], double dv_f[3])
 {
@@ -232,8 +237,14 @@ int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], co
         apo_fill_zero(dv_f, 3);
         return APO_ERR_NONFINITE;
     }
-    /* 0 <= e < 1 */
-    if (!(e >= 0.0 && e < 1.0)) {
+    /* 0 <= e <= 0.8 (the certified envelope) */
+    if (!(e >= 0.0 && e <= 0.8)) {
+        apo_fill_zero(dv_i, 3);
+        apo_fill_zero(dv_f, 3);
+        return APO_ERR_DOMAIN;
+    }
+    /* |theta0|, |theta| <= 1000 rad (the certified envelope) */
+    if (!(fabs(theta0) <= 1000.0 && fabs(thetaf) <= 1000.0)) {
         apo_fill_zero(dv_i, 3);
         apo_fill_zero(dv_f, 3);
         return APO_ERR_DOMAIN;
@@ -399,37 +410,44 @@ int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], co
     const double phi_4_4 = rho0*tmp73;
     const double phi_5_2 = rho0*(tmp57*(dpsi_5_4*psi0inv_4_2 + dpsi_5_5*psi0inv_5_2) + tmp67*tmp69) - tmp58*tmp74;
     const double phi_5_5 = rho0*tmp74;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double tmp75 = (phi_0_3*phi_0_3);
+    const double tmp76 = (phi_0_4*phi_0_4);
+    const double tmp77 = (phi_1_3*phi_1_3);
+    const double tmp78 = (phi_1_4*phi_1_4);
+    const double tmp79 = (phi_2_5*phi_2_5);
+    const double p12inv_fro2 = tmp75 + tmp76 + tmp77 + tmp78 + tmp79;
+    const double p12inv_adjfro2 = tmp75*tmp79 + tmp76*tmp79 + tmp77*tmp79 + tmp78*tmp79 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(dv_i, 3);
         apo_fill_zero(dv_f, 3);
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
     /* Phi12^-1 by the adjugate */
-    const double tmp75 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp75;
-    const double p12inv_0_1 = -phi_0_4*tmp75;
-    const double p12inv_1_0 = -phi_1_3*tmp75;
-    const double p12inv_1_1 = phi_0_3*tmp75;
+    const double tmp80 = p12inv_invdet*phi_2_5;
+    const double p12inv_0_0 = phi_1_4*tmp80;
+    const double p12inv_0_1 = -phi_0_4*tmp80;
+    const double p12inv_1_0 = -phi_1_3*tmp80;
+    const double p12inv_1_1 = phi_0_3*tmp80;
     const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
     /* initial velocity change (B-2) */
-    const double tmp76 = -phi_0_0*r0[0] - phi_0_1*r0[1] + rf[0];
-    const double tmp77 = -phi_1_0*r0[0] - phi_1_1*r0[1] + rf[1];
-    const double dvi_0_0 = p12inv_0_0*tmp76 + p12inv_0_1*tmp77 - v0[0];
-    const double dvi_1_0 = p12inv_1_0*tmp76 + p12inv_1_1*tmp77 - v0[1];
+    const double tmp81 = -phi_0_0*r0[0] - phi_0_1*r0[1] + rf[0];
+    const double tmp82 = -phi_1_0*r0[0] - phi_1_1*r0[1] + rf[1];
+    const double dvi_0_0 = p12inv_0_0*tmp81 + p12inv_0_1*tmp82 - v0[0];
+    const double dvi_1_0 = p12inv_1_0*tmp81 + p12inv_1_1*tmp82 - v0[1];
     const double dvi_2_0 = p12inv_2_2*(-phi_2_2*r0[2] + rf[2]) - v0[2];
     /* outputs */
-    const double tmp78 = dvi_0_0 + v0[0];
-    const double tmp79 = dvi_1_0 + v0[1];
+    const double tmp83 = dvi_0_0 + v0[0];
+    const double tmp84 = dvi_1_0 + v0[1];
     dv_i[0] = dvi_0_0;
     dv_i[1] = dvi_1_0;
     dv_i[2] = dvi_2_0;
-    dv_f[0] = -phi_3_0*r0[0] - phi_3_1*r0[1] - phi_3_3*tmp78 - phi_3_4*tmp79;
-    dv_f[1] = -phi_4_0*r0[0] - phi_4_1*r0[1] - phi_4_3*tmp78 - phi_4_4*tmp79;
+    dv_f[0] = -phi_3_0*r0[0] - phi_3_1*r0[1] - phi_3_3*tmp83 - phi_3_4*tmp84;
+    dv_f[1] = -phi_4_0*r0[0] - phi_4_1*r0[1] - phi_4_3*tmp83 - phi_4_4*tmp84;
     dv_f[2] = -phi_5_2*r0[2] - phi_5_5*(dvi_2_0 + v0[2]);
     /* the outputs are finite */
     if (!isfinite(((((dv_i[0] - dv_i[0]) + (dv_i[1] - dv_i[1])) + ((dv_i[2] - dv_i[2]) + (dv_f[0] - dv_f[0]))) + ((dv_f[1] - dv_f[1]) + (dv_f[2] - dv_f[2]))))) {
@@ -442,7 +460,7 @@ int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], co
 
 /* apo_ell_twoburn_cost: Two-burn cost of the elliptic target orbit in true anomaly (YATH) boundary value solution.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 247, mul 316, div 10, sqrt 3, trig 13, other 19
+ * Operations: add 253, mul 319, div 10, sqrt 2, trig 13, other 23
  */
 int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0[3], const double v0[3], const double rf[3], double cost[1])
 {
@@ -450,8 +468,13 @@ int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0
         apo_fill_zero(cost, 1);
         return APO_ERR_NONFINITE;
     }
-    /* 0 <= e < 1 */
-    if (!(e >= 0.0 && e < 1.0)) {
+    /* 0 <= e <= 0.8 (the certified envelope) */
+    if (!(e >= 0.0 && e <= 0.8)) {
+        apo_fill_zero(cost, 1);
+        return APO_ERR_DOMAIN;
+    }
+    /* |theta0|, |theta| <= 1000 rad (the certified envelope) */
+    if (!(fabs(theta0) <= 1000.0 && fabs(thetaf) <= 1000.0)) {
         apo_fill_zero(cost, 1);
         return APO_ERR_DOMAIN;
     }
@@ -616,33 +639,40 @@ int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0
     const double phi_4_4 = rho0*tmp73;
     const double phi_5_2 = rho0*(tmp57*(dpsi_5_4*psi0inv_4_2 + dpsi_5_5*psi0inv_5_2) + tmp67*tmp69) - tmp58*tmp74;
     const double phi_5_5 = rho0*tmp74;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double tmp75 = (phi_0_3*phi_0_3);
+    const double tmp76 = (phi_0_4*phi_0_4);
+    const double tmp77 = (phi_1_3*phi_1_3);
+    const double tmp78 = (phi_1_4*phi_1_4);
+    const double tmp79 = (phi_2_5*phi_2_5);
+    const double p12inv_fro2 = tmp75 + tmp76 + tmp77 + tmp78 + tmp79;
+    const double p12inv_adjfro2 = tmp75*tmp79 + tmp76*tmp79 + tmp77*tmp79 + tmp78*tmp79 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(cost, 1);
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
     /* Phi12^-1 by the adjugate */
-    const double tmp75 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp75;
-    const double p12inv_0_1 = -phi_0_4*tmp75;
-    const double p12inv_1_0 = -phi_1_3*tmp75;
-    const double p12inv_1_1 = phi_0_3*tmp75;
+    const double tmp80 = p12inv_invdet*phi_2_5;
+    const double p12inv_0_0 = phi_1_4*tmp80;
+    const double p12inv_0_1 = -phi_0_4*tmp80;
+    const double p12inv_1_0 = -phi_1_3*tmp80;
+    const double p12inv_1_1 = phi_0_3*tmp80;
     const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
     /* initial velocity change (B-2) */
-    const double tmp76 = -phi_0_0*r0[0] - phi_0_1*r0[1] + rf[0];
-    const double tmp77 = -phi_1_0*r0[0] - phi_1_1*r0[1] + rf[1];
-    const double dvi_0_0 = p12inv_0_0*tmp76 + p12inv_0_1*tmp77 - v0[0];
-    const double dvi_1_0 = p12inv_1_0*tmp76 + p12inv_1_1*tmp77 - v0[1];
+    const double tmp81 = -phi_0_0*r0[0] - phi_0_1*r0[1] + rf[0];
+    const double tmp82 = -phi_1_0*r0[0] - phi_1_1*r0[1] + rf[1];
+    const double dvi_0_0 = p12inv_0_0*tmp81 + p12inv_0_1*tmp82 - v0[0];
+    const double dvi_1_0 = p12inv_1_0*tmp81 + p12inv_1_1*tmp82 - v0[1];
     const double dvi_2_0 = p12inv_2_2*(-phi_2_2*r0[2] + rf[2]) - v0[2];
     /* final velocity change */
-    const double tmp78 = dvi_0_0 + v0[0];
-    const double tmp79 = dvi_1_0 + v0[1];
-    const double dvf_0_0 = -phi_3_0*r0[0] - phi_3_1*r0[1] - phi_3_3*tmp78 - phi_3_4*tmp79;
-    const double dvf_1_0 = -phi_4_0*r0[0] - phi_4_1*r0[1] - phi_4_3*tmp78 - phi_4_4*tmp79;
+    const double tmp83 = dvi_0_0 + v0[0];
+    const double tmp84 = dvi_1_0 + v0[1];
+    const double dvf_0_0 = -phi_3_0*r0[0] - phi_3_1*r0[1] - phi_3_3*tmp83 - phi_3_4*tmp84;
+    const double dvf_1_0 = -phi_4_0*r0[0] - phi_4_1*r0[1] - phi_4_3*tmp83 - phi_4_4*tmp84;
     const double dvf_2_0 = -phi_5_2*r0[2] - phi_5_5*(dvi_2_0 + v0[2]);
     /* outputs */
     cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(dvi_0_0) + fabs(dvi_1_0) + fabs(dvi_2_0);
@@ -656,7 +686,7 @@ int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0
 
 /* apo_ell_vprofile: Feedback velocity profile of the elliptic target orbit in true anomaly (YATH) model.
  * Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
- * Operations: add 129, mul 188, div 7, sqrt 3, trig 13, other 13
+ * Operations: add 135, mul 191, div 7, sqrt 2, trig 13, other 17
  */
 int apo_ell_vprofile(double e, double theta, double thetaf, const double r[3], const double rf[3], double v_d[3])
 {
@@ -664,8 +694,13 @@ int apo_ell_vprofile(double e, double theta, double thetaf, const double r[3], c
         apo_fill_zero(v_d, 3);
         return APO_ERR_NONFINITE;
     }
-    /* 0 <= e < 1 */
-    if (!(e >= 0.0 && e < 1.0)) {
+    /* 0 <= e <= 0.8 (the certified envelope) */
+    if (!(e >= 0.0 && e <= 0.8)) {
+        apo_fill_zero(v_d, 3);
+        return APO_ERR_DOMAIN;
+    }
+    /* |theta0|, |theta| <= 1000 rad (the certified envelope) */
+    if (!(fabs(theta) <= 1000.0 && fabs(thetaf) <= 1000.0)) {
         apo_fill_zero(v_d, 3);
         return APO_ERR_DOMAIN;
     }
@@ -778,27 +813,34 @@ int apo_ell_vprofile(double e, double theta, double thetaf, const double r[3], c
     const double phi_1_4 = tmp38*tmp40;
     const double phi_2_2 = rho0*tmp35*(dpsi_2_4*psi0inv_4_2 + dpsi_2_5*psi0inv_5_2 + 1.0) - tmp36*tmp41;
     const double phi_2_5 = tmp38*tmp41;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double tmp42 = (phi_0_3*phi_0_3);
+    const double tmp43 = (phi_0_4*phi_0_4);
+    const double tmp44 = (phi_1_3*phi_1_3);
+    const double tmp45 = (phi_1_4*phi_1_4);
+    const double tmp46 = (phi_2_5*phi_2_5);
+    const double p12inv_fro2 = tmp42 + tmp43 + tmp44 + tmp45 + tmp46;
+    const double p12inv_adjfro2 = tmp42*tmp46 + tmp43*tmp46 + tmp44*tmp46 + tmp45*tmp46 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(v_d, 3);
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
     /* Phi12^-1 by the adjugate */
-    const double tmp42 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp42;
-    const double p12inv_0_1 = -phi_0_4*tmp42;
-    const double p12inv_1_0 = -phi_1_3*tmp42;
-    const double p12inv_1_1 = phi_0_3*tmp42;
+    const double tmp47 = p12inv_invdet*phi_2_5;
+    const double p12inv_0_0 = phi_1_4*tmp47;
+    const double p12inv_0_1 = -phi_0_4*tmp47;
+    const double p12inv_1_0 = -phi_1_3*tmp47;
+    const double p12inv_1_1 = phi_0_3*tmp47;
     const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
     /* outputs */
-    const double tmp43 = -phi_0_0*r[0] - phi_0_1*r[1] + rf[0];
-    const double tmp44 = -phi_1_0*r[0] - phi_1_1*r[1] + rf[1];
-    v_d[0] = p12inv_0_0*tmp43 + p12inv_0_1*tmp44;
-    v_d[1] = p12inv_1_0*tmp43 + p12inv_1_1*tmp44;
+    const double tmp48 = -phi_0_0*r[0] - phi_0_1*r[1] + rf[0];
+    const double tmp49 = -phi_1_0*r[0] - phi_1_1*r[1] + rf[1];
+    v_d[0] = p12inv_0_0*tmp48 + p12inv_0_1*tmp49;
+    v_d[1] = p12inv_1_0*tmp48 + p12inv_1_1*tmp49;
     v_d[2] = p12inv_2_2*(-phi_2_2*r[2] + rf[2]);
     /* the outputs are finite */
     if (!isfinite((((v_d[0] - v_d[0]) + (v_d[1] - v_d[1])) + (v_d[2] - v_d[2])))) {

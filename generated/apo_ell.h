@@ -11,9 +11,9 @@ extern "C" {
 /*
  * apo_ell_stm: State transition matrix of the elliptic target orbit in true anomaly (YATH) model.
  *
- *   in  e [1]: eccentricity of the target's orbit, 0 <= e < 1
+ *   in  e [1]: eccentricity of the target's orbit, 0 <= e <= 0.8
  *   in  theta0 [rad]: initial true anomaly
- *   in  theta [rad]: final true anomaly (any value)
+ *   in  theta [rad]: final true anomaly (any sign, within the envelope)
  *   out phi[36] [[m, m/rad] blocks]: state transition matrix, state [q; d/dtheta q], row-major
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_RESULT
  *
@@ -24,7 +24,7 @@ int apo_ell_stm(double e, double theta0, double theta, double phi[36]);
 /*
  * apo_ell_tpbvp: Two-point boundary value solution (rendezvous) of the elliptic target orbit in true anomaly (YATH) model.
  *
- *   in  e [1]: eccentricity of the target's orbit, 0 <= e < 1
+ *   in  e [1]: eccentricity of the target's orbit, 0 <= e <= 0.8
  *   in  theta0 [rad]: true anomaly at the start of the transfer
  *   in  thetaf [rad]: true anomaly at arrival
  *   in  r0[3] [m]: initial position
@@ -41,7 +41,7 @@ int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], co
 /*
  * apo_ell_twoburn_cost: Two-burn cost of the elliptic target orbit in true anomaly (YATH) boundary value solution.
  *
- *   in  e [1]: eccentricity of the target's orbit, 0 <= e < 1
+ *   in  e [1]: eccentricity of the target's orbit, 0 <= e <= 0.8
  *   in  theta0 [rad]: true anomaly at the start of the transfer
  *   in  thetaf [rad]: true anomaly at arrival
  *   in  r0[3] [m]: initial position
@@ -57,7 +57,7 @@ int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0
 /*
  * apo_ell_vprofile: Feedback velocity profile of the elliptic target orbit in true anomaly (YATH) model.
  *
- *   in  e [1]: eccentricity of the target's orbit, 0 <= e < 1
+ *   in  e [1]: eccentricity of the target's orbit, 0 <= e <= 0.8
  *   in  theta [rad]: current true anomaly
  *   in  thetaf [rad]: true anomaly at arrival
  *   in  r[3] [m]: current position

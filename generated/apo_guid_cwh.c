@@ -189,7 +189,7 @@ int apo_cwh_apf_step(apo_cwh_apf_state *state, const double r[3], const double v
 
 /* apo_cwh_aapf_init: Initialise the AAPF state: velocity-profile gains for the transfer time T, estimates theta0.
  * Equations: 6-1; B-6; Phi22(-T) Phi12(-T)^-1 = -Phi12(T)^-1 Phi11(T)
- * Operations: add 57, mul 40, div 2, sqrt 1, trig 2, other 28
+ * Operations: add 63, mul 43, div 2, sqrt 0, trig 2, other 27
  */
 int apo_cwh_aapf_init(apo_cwh_aapf_state *state, double n, double T, const double theta0[6])
 {
@@ -224,20 +224,27 @@ int apo_cwh_aapf_init(apo_cwh_aapf_state *state, double n, double T, const doubl
     const double phiT_1_4 = -3.0*T + 4.0*tmp2*tmp3;
     const double phiT_2_2 = tmp1;
     const double phiT_2_5 = tmp4;
-    /* det(Phi12(T)) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12(T)) */
     const double p12inv_det = phiT_0_3*phiT_1_4*phiT_2_5 - phiT_0_4*phiT_1_3*phiT_2_5;
-    const double p12inv_scale = (((0.3333333333333333)*(phiT_0_3*phiT_0_3) + (0.3333333333333333)*(phiT_0_4*phiT_0_4) + (0.3333333333333333)*(phiT_1_3*phiT_1_3) + (0.3333333333333333)*(phiT_1_4*phiT_1_4) + (0.3333333333333333)*(phiT_2_5*phiT_2_5))*sqrt((0.3333333333333333)*(phiT_0_3*phiT_0_3) + (0.3333333333333333)*(phiT_0_4*phiT_0_4) + (0.3333333333333333)*(phiT_1_3*phiT_1_3) + (0.3333333333333333)*(phiT_1_4*phiT_1_4) + (0.3333333333333333)*(phiT_2_5*phiT_2_5)));
-    /* Phi12(T) singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12(T)||_F^2 and ||adj(Phi12(T))||_F^2 */
+    const double tmp7 = (phiT_0_3*phiT_0_3);
+    const double tmp8 = (phiT_0_4*phiT_0_4);
+    const double tmp9 = (phiT_1_3*phiT_1_3);
+    const double tmp10 = (phiT_1_4*phiT_1_4);
+    const double tmp11 = (phiT_2_5*phiT_2_5);
+    const double p12inv_fro2 = tmp10 + tmp11 + tmp7 + tmp8 + tmp9;
+    const double p12inv_adjfro2 = tmp10*tmp11 + tmp11*tmp7 + tmp11*tmp8 + tmp11*tmp9 + ((phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3)*(phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3));
+    /* Phi12(T) singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
     /* Phi12(T)^-1 by the adjugate */
-    const double tmp7 = p12inv_invdet*phiT_2_5;
-    const double p12inv_0_0 = phiT_1_4*tmp7;
-    const double p12inv_0_1 = -phiT_0_4*tmp7;
-    const double p12inv_1_0 = -phiT_1_3*tmp7;
-    const double p12inv_1_1 = phiT_0_3*tmp7;
+    const double tmp12 = p12inv_invdet*phiT_2_5;
+    const double p12inv_0_0 = phiT_1_4*tmp12;
+    const double p12inv_0_1 = -phiT_0_4*tmp12;
+    const double p12inv_1_0 = -phiT_1_3*tmp12;
+    const double p12inv_1_1 = phiT_0_3*tmp12;
     const double p12inv_2_2 = p12inv_invdet*(phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3);
     /* outputs and the new state */
     double next_n_0;
@@ -328,7 +335,7 @@ int apo_cwh_aapf_init(apo_cwh_aapf_state *state, double n, double T, const doubl
 
 /* apo_cwh_aapf_horizon: Set the transfer time T of the AAPF velocity profile (Kd, Kf), keeping the estimates.
  * Equations: 6-1; B-6
- * Operations: add 43, mul 40, div 2, sqrt 1, trig 2, other 4
+ * Operations: add 49, mul 43, div 2, sqrt 0, trig 2, other 3
  */
 int apo_cwh_aapf_horizon(apo_cwh_aapf_state *state, double T)
 {
@@ -355,20 +362,27 @@ int apo_cwh_aapf_horizon(apo_cwh_aapf_state *state, double T)
     const double phiT_1_4 = -3.0*T + 4.0*tmp2*tmp3;
     const double phiT_2_2 = tmp1;
     const double phiT_2_5 = tmp4;
-    /* det(Phi12(T)) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12(T)) */
     const double p12inv_det = phiT_0_3*phiT_1_4*phiT_2_5 - phiT_0_4*phiT_1_3*phiT_2_5;
-    const double p12inv_scale = (((0.3333333333333333)*(phiT_0_3*phiT_0_3) + (0.3333333333333333)*(phiT_0_4*phiT_0_4) + (0.3333333333333333)*(phiT_1_3*phiT_1_3) + (0.3333333333333333)*(phiT_1_4*phiT_1_4) + (0.3333333333333333)*(phiT_2_5*phiT_2_5))*sqrt((0.3333333333333333)*(phiT_0_3*phiT_0_3) + (0.3333333333333333)*(phiT_0_4*phiT_0_4) + (0.3333333333333333)*(phiT_1_3*phiT_1_3) + (0.3333333333333333)*(phiT_1_4*phiT_1_4) + (0.3333333333333333)*(phiT_2_5*phiT_2_5)));
-    /* Phi12(T) singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12(T)||_F^2 and ||adj(Phi12(T))||_F^2 */
+    const double tmp7 = (phiT_0_3*phiT_0_3);
+    const double tmp8 = (phiT_0_4*phiT_0_4);
+    const double tmp9 = (phiT_1_3*phiT_1_3);
+    const double tmp10 = (phiT_1_4*phiT_1_4);
+    const double tmp11 = (phiT_2_5*phiT_2_5);
+    const double p12inv_fro2 = tmp10 + tmp11 + tmp7 + tmp8 + tmp9;
+    const double p12inv_adjfro2 = tmp10*tmp11 + tmp11*tmp7 + tmp11*tmp8 + tmp11*tmp9 + ((phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3)*(phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3));
+    /* Phi12(T) singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
     /* Phi12(T)^-1 by the adjugate */
-    const double tmp7 = p12inv_invdet*phiT_2_5;
-    const double p12inv_0_0 = phiT_1_4*tmp7;
-    const double p12inv_0_1 = -phiT_0_4*tmp7;
-    const double p12inv_1_0 = -phiT_1_3*tmp7;
-    const double p12inv_1_1 = phiT_0_3*tmp7;
+    const double tmp12 = p12inv_invdet*phiT_2_5;
+    const double p12inv_0_0 = phiT_1_4*tmp12;
+    const double p12inv_0_1 = -phiT_0_4*tmp12;
+    const double p12inv_1_0 = -phiT_1_3*tmp12;
+    const double p12inv_1_1 = phiT_0_3*tmp12;
     const double p12inv_2_2 = p12inv_invdet*(phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3);
     /* outputs and the new state */
     double next_Kd_0;

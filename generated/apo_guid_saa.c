@@ -153,7 +153,7 @@ int apo_saa_apf_step(apo_saa_apf_state *state, double dt, const double alpha[3],
 
 /* apo_saa_aapf_init: Initialise the AAPF state: velocity-profile gains for the transfer time T, estimates theta0.
  * Equations: 6-1; B-6; Phi22(-T) Phi12(-T)^-1 = -Phi12(T)^-1 Phi11(T)
- * Operations: add 2756, mul 3378, div 1, sqrt 1, trig 0, other 51
+ * Operations: add 2782, mul 3397, div 1, sqrt 0, trig 0, other 50
  */
 int apo_saa_aapf_init(apo_saa_aapf_state *state, const double omega_t[3], double T, const double theta0[6])
 {
@@ -1247,11 +1247,13 @@ int apo_saa_aapf_init(apo_saa_aapf_state *state, const double omega_t[3], double
     const double phiT_2_3 = exq9_2_3;
     const double phiT_2_4 = exq9_2_4;
     const double phiT_2_5 = exq9_2_5;
-    /* det(Phi12(T)) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12(T)) */
     const double p12inv_det = phiT_0_3*phiT_1_4*phiT_2_5 - phiT_0_3*phiT_1_5*phiT_2_4 - phiT_0_4*phiT_1_3*phiT_2_5 + phiT_0_4*phiT_1_5*phiT_2_3 + phiT_0_5*phiT_1_3*phiT_2_4 - phiT_0_5*phiT_1_4*phiT_2_3;
-    const double p12inv_scale = (((0.3333333333333333)*(phiT_0_3*phiT_0_3) + (0.3333333333333333)*(phiT_0_4*phiT_0_4) + (0.3333333333333333)*(phiT_0_5*phiT_0_5) + (0.3333333333333333)*(phiT_1_3*phiT_1_3) + (0.3333333333333333)*(phiT_1_4*phiT_1_4) + (0.3333333333333333)*(phiT_1_5*phiT_1_5) + (0.3333333333333333)*(phiT_2_3*phiT_2_3) + (0.3333333333333333)*(phiT_2_4*phiT_2_4) + (0.3333333333333333)*(phiT_2_5*phiT_2_5))*sqrt((0.3333333333333333)*(phiT_0_3*phiT_0_3) + (0.3333333333333333)*(phiT_0_4*phiT_0_4) + (0.3333333333333333)*(phiT_0_5*phiT_0_5) + (0.3333333333333333)*(phiT_1_3*phiT_1_3) + (0.3333333333333333)*(phiT_1_4*phiT_1_4) + (0.3333333333333333)*(phiT_1_5*phiT_1_5) + (0.3333333333333333)*(phiT_2_3*phiT_2_3) + (0.3333333333333333)*(phiT_2_4*phiT_2_4) + (0.3333333333333333)*(phiT_2_5*phiT_2_5)));
-    /* Phi12(T) singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12(T)||_F^2 and ||adj(Phi12(T))||_F^2 */
+    const double p12inv_fro2 = (phiT_0_3*phiT_0_3) + (phiT_0_4*phiT_0_4) + (phiT_0_5*phiT_0_5) + (phiT_1_3*phiT_1_3) + (phiT_1_4*phiT_1_4) + (phiT_1_5*phiT_1_5) + (phiT_2_3*phiT_2_3) + (phiT_2_4*phiT_2_4) + (phiT_2_5*phiT_2_5);
+    const double p12inv_adjfro2 = ((phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3)*(phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3)) + ((-phiT_0_3*phiT_1_5 + phiT_0_5*phiT_1_3)*(-phiT_0_3*phiT_1_5 + phiT_0_5*phiT_1_3)) + ((-phiT_0_3*phiT_2_4 + phiT_0_4*phiT_2_3)*(-phiT_0_3*phiT_2_4 + phiT_0_4*phiT_2_3)) + ((phiT_0_3*phiT_2_5 - phiT_0_5*phiT_2_3)*(phiT_0_3*phiT_2_5 - phiT_0_5*phiT_2_3)) + ((phiT_0_4*phiT_1_5 - phiT_0_5*phiT_1_4)*(phiT_0_4*phiT_1_5 - phiT_0_5*phiT_1_4)) + ((-phiT_0_4*phiT_2_5 + phiT_0_5*phiT_2_4)*(-phiT_0_4*phiT_2_5 + phiT_0_5*phiT_2_4)) + ((phiT_1_3*phiT_2_4 - phiT_1_4*phiT_2_3)*(phiT_1_3*phiT_2_4 - phiT_1_4*phiT_2_3)) + ((-phiT_1_3*phiT_2_5 + phiT_1_5*phiT_2_3)*(-phiT_1_3*phiT_2_5 + phiT_1_5*phiT_2_3)) + ((phiT_1_4*phiT_2_5 - phiT_1_5*phiT_2_4)*(phiT_1_4*phiT_2_5 - phiT_1_5*phiT_2_4));
+    /* Phi12(T) singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));
@@ -1360,7 +1362,7 @@ int apo_saa_aapf_init(apo_saa_aapf_state *state, const double omega_t[3], double
 
 /* apo_saa_aapf_horizon: Set the transfer time T of the AAPF velocity profile (Kd, Kf), keeping the estimates.
  * Equations: 6-1; B-6
- * Operations: add 2738, mul 3378, div 1, sqrt 1, trig 0, other 28
+ * Operations: add 2764, mul 3397, div 1, sqrt 0, trig 0, other 27
  */
 int apo_saa_aapf_horizon(apo_saa_aapf_state *state, double T)
 {
@@ -2450,11 +2452,13 @@ int apo_saa_aapf_horizon(apo_saa_aapf_state *state, double T)
     const double phiT_2_3 = exq9_2_3;
     const double phiT_2_4 = exq9_2_4;
     const double phiT_2_5 = exq9_2_5;
-    /* det(Phi12(T)) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12(T)) */
     const double p12inv_det = phiT_0_3*phiT_1_4*phiT_2_5 - phiT_0_3*phiT_1_5*phiT_2_4 - phiT_0_4*phiT_1_3*phiT_2_5 + phiT_0_4*phiT_1_5*phiT_2_3 + phiT_0_5*phiT_1_3*phiT_2_4 - phiT_0_5*phiT_1_4*phiT_2_3;
-    const double p12inv_scale = (((0.3333333333333333)*(phiT_0_3*phiT_0_3) + (0.3333333333333333)*(phiT_0_4*phiT_0_4) + (0.3333333333333333)*(phiT_0_5*phiT_0_5) + (0.3333333333333333)*(phiT_1_3*phiT_1_3) + (0.3333333333333333)*(phiT_1_4*phiT_1_4) + (0.3333333333333333)*(phiT_1_5*phiT_1_5) + (0.3333333333333333)*(phiT_2_3*phiT_2_3) + (0.3333333333333333)*(phiT_2_4*phiT_2_4) + (0.3333333333333333)*(phiT_2_5*phiT_2_5))*sqrt((0.3333333333333333)*(phiT_0_3*phiT_0_3) + (0.3333333333333333)*(phiT_0_4*phiT_0_4) + (0.3333333333333333)*(phiT_0_5*phiT_0_5) + (0.3333333333333333)*(phiT_1_3*phiT_1_3) + (0.3333333333333333)*(phiT_1_4*phiT_1_4) + (0.3333333333333333)*(phiT_1_5*phiT_1_5) + (0.3333333333333333)*(phiT_2_3*phiT_2_3) + (0.3333333333333333)*(phiT_2_4*phiT_2_4) + (0.3333333333333333)*(phiT_2_5*phiT_2_5)));
-    /* Phi12(T) singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12(T)||_F^2 and ||adj(Phi12(T))||_F^2 */
+    const double p12inv_fro2 = (phiT_0_3*phiT_0_3) + (phiT_0_4*phiT_0_4) + (phiT_0_5*phiT_0_5) + (phiT_1_3*phiT_1_3) + (phiT_1_4*phiT_1_4) + (phiT_1_5*phiT_1_5) + (phiT_2_3*phiT_2_3) + (phiT_2_4*phiT_2_4) + (phiT_2_5*phiT_2_5);
+    const double p12inv_adjfro2 = ((phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3)*(phiT_0_3*phiT_1_4 - phiT_0_4*phiT_1_3)) + ((-phiT_0_3*phiT_1_5 + phiT_0_5*phiT_1_3)*(-phiT_0_3*phiT_1_5 + phiT_0_5*phiT_1_3)) + ((-phiT_0_3*phiT_2_4 + phiT_0_4*phiT_2_3)*(-phiT_0_3*phiT_2_4 + phiT_0_4*phiT_2_3)) + ((phiT_0_3*phiT_2_5 - phiT_0_5*phiT_2_3)*(phiT_0_3*phiT_2_5 - phiT_0_5*phiT_2_3)) + ((phiT_0_4*phiT_1_5 - phiT_0_5*phiT_1_4)*(phiT_0_4*phiT_1_5 - phiT_0_5*phiT_1_4)) + ((-phiT_0_4*phiT_2_5 + phiT_0_5*phiT_2_4)*(-phiT_0_4*phiT_2_5 + phiT_0_5*phiT_2_4)) + ((phiT_1_3*phiT_2_4 - phiT_1_4*phiT_2_3)*(phiT_1_3*phiT_2_4 - phiT_1_4*phiT_2_3)) + ((-phiT_1_3*phiT_2_5 + phiT_1_5*phiT_2_3)*(-phiT_1_3*phiT_2_5 + phiT_1_5*phiT_2_3)) + ((phiT_1_4*phiT_2_5 - phiT_1_5*phiT_2_4)*(phiT_1_4*phiT_2_5 - phiT_1_5*phiT_2_4));
+    /* Phi12(T) singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         return APO_ERR_SINGULAR;
     }
     const double p12inv_invdet = (1.0/(p12inv_det));

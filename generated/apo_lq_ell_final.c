@@ -88,7 +88,7 @@ int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18])
     }
     /* tau = t - t_f (negative before the end) */
     const double tau = theta - 0.17453292519943295;
-    /* S^T = U^-T V^T by elimination (fixed cost) */
+    /* S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns */
     double sol_a[36];
     double sol_b[36];
     sol_a[0] = 1.0;
@@ -308,7 +308,7 @@ int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18])
 
 /* apo_lq_ell_final_hc2_k1: Elliptic final approach (section 7.5), HC case 2, order 1.
  * Equations: 7-10; 7-11; Appendix D; Table 7-7
- * Operations: add 467, mul 387, div 52, sqrt 0, trig 1, other 31
+ * Operations: add 467, mul 419, div 58, sqrt 0, trig 1, other 65
  */
 int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18])
 {
@@ -364,81 +364,100 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18])
     const double x_10_4 = tmp7;
     const double x_11_2 = tmp6;
     const double x_11_5 = tmp7;
-    /* S^T = U^-T V^T by elimination (fixed cost) */
+    /* largest magnitude in each column of U */
+    const double ucolmax0 = fmax(1.0, fmax(fabs(x_3_0), fabs(x_4_0)));
+    const double ucolmax1 = fmax(1.0, fmax(fabs(x_3_1), fabs(x_4_1)));
+    const double ucolmax2 = fmax(1.0, fabs(x_5_2));
+    const double ucolmax3 = fmax(fabs(x_0_3), fmax(fabs(x_3_3), fabs(x_4_3)));
+    const double ucolmax4 = fmax(fabs(x_1_4), fmax(fabs(x_3_4), fabs(x_4_4)));
+    const double ucolmax5 = fmax(fabs(x_2_5), fabs(x_5_5));
+    /* no column of U is zero */
+    if (!(ucolmax0 > 0.0 && ucolmax1 > 0.0 && ucolmax2 > 0.0 && ucolmax3 > 0.0 && ucolmax4 > 0.0 && ucolmax5 > 0.0)) {
+        apo_fill_zero(S, 36);
+        apo_fill_zero(K, 18);
+        return APO_ERR_SINGULAR;
+    }
+    /* S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns */
     double sol_a[36];
     double sol_b[36];
-    sol_a[0] = 1.0;
+    const double tmp9 = (1.0/(ucolmax0));
+    const double tmp10 = (1.0/(ucolmax1));
+    const double tmp11 = (1.0/(ucolmax2));
+    const double tmp12 = (1.0/(ucolmax3));
+    const double tmp13 = (1.0/(ucolmax4));
+    const double tmp14 = (1.0/(ucolmax5));
+    sol_a[0] = 1.0*tmp9;
     sol_a[1] = 0.0;
     sol_a[2] = 0.0;
-    sol_a[3] = x_3_0;
-    sol_a[4] = x_4_0;
+    sol_a[3] = tmp9*x_3_0;
+    sol_a[4] = tmp9*x_4_0;
     sol_a[5] = 0.0;
     sol_a[6] = 0.0;
-    sol_a[7] = 1.0;
+    sol_a[7] = 1.0*tmp10;
     sol_a[8] = 0.0;
-    sol_a[9] = x_3_1;
-    sol_a[10] = x_4_1;
+    sol_a[9] = tmp10*x_3_1;
+    sol_a[10] = tmp10*x_4_1;
     sol_a[11] = 0.0;
     sol_a[12] = 0.0;
     sol_a[13] = 0.0;
-    sol_a[14] = 1.0;
+    sol_a[14] = 1.0*tmp11;
     sol_a[15] = 0.0;
     sol_a[16] = 0.0;
-    sol_a[17] = x_5_2;
-    sol_a[18] = x_0_3;
+    sol_a[17] = tmp11*x_5_2;
+    sol_a[18] = tmp12*x_0_3;
     sol_a[19] = 0.0;
     sol_a[20] = 0.0;
-    sol_a[21] = x_3_3;
-    sol_a[22] = x_4_3;
+    sol_a[21] = tmp12*x_3_3;
+    sol_a[22] = tmp12*x_4_3;
     sol_a[23] = 0.0;
     sol_a[24] = 0.0;
-    sol_a[25] = x_1_4;
+    sol_a[25] = tmp13*x_1_4;
     sol_a[26] = 0.0;
-    sol_a[27] = x_3_4;
-    sol_a[28] = x_4_4;
+    sol_a[27] = tmp13*x_3_4;
+    sol_a[28] = tmp13*x_4_4;
     sol_a[29] = 0.0;
     sol_a[30] = 0.0;
     sol_a[31] = 0.0;
-    sol_a[32] = x_2_5;
+    sol_a[32] = tmp14*x_2_5;
     sol_a[33] = 0.0;
     sol_a[34] = 0.0;
-    sol_a[35] = x_5_5;
-    sol_b[0] = x_6_0;
+    sol_a[35] = tmp14*x_5_5;
+    sol_b[0] = tmp9*x_6_0;
     sol_b[1] = 0.0;
     sol_b[2] = 0.0;
-    sol_b[3] = x_9_0;
+    sol_b[3] = tmp9*x_9_0;
     sol_b[4] = 0.0;
     sol_b[5] = 0.0;
     sol_b[6] = 0.0;
-    sol_b[7] = x_7_1;
+    sol_b[7] = tmp10*x_7_1;
     sol_b[8] = 0.0;
     sol_b[9] = 0.0;
-    sol_b[10] = x_10_1;
+    sol_b[10] = tmp10*x_10_1;
     sol_b[11] = 0.0;
     sol_b[12] = 0.0;
     sol_b[13] = 0.0;
-    sol_b[14] = x_8_2;
+    sol_b[14] = tmp11*x_8_2;
     sol_b[15] = 0.0;
     sol_b[16] = 0.0;
-    sol_b[17] = x_11_2;
-    sol_b[18] = x_6_3;
-    sol_b[19] = x_7_3;
+    sol_b[17] = tmp11*x_11_2;
+    sol_b[18] = tmp12*x_6_3;
+    sol_b[19] = tmp12*x_7_3;
     sol_b[20] = 0.0;
-    sol_b[21] = x_9_3;
-    sol_b[22] = x_10_3;
+    sol_b[21] = tmp12*x_9_3;
+    sol_b[22] = tmp12*x_10_3;
     sol_b[23] = 0.0;
-    sol_b[24] = x_6_4;
-    sol_b[25] = x_7_4;
+    sol_b[24] = tmp13*x_6_4;
+    sol_b[25] = tmp13*x_7_4;
     sol_b[26] = 0.0;
-    sol_b[27] = x_9_4;
-    sol_b[28] = x_10_4;
+    sol_b[27] = tmp13*x_9_4;
+    sol_b[28] = tmp13*x_10_4;
     sol_b[29] = 0.0;
     sol_b[30] = 0.0;
     sol_b[31] = 0.0;
-    sol_b[32] = x_8_5;
+    sol_b[32] = tmp14*x_8_5;
     sol_b[33] = 0.0;
     sol_b[34] = 0.0;
-    sol_b[35] = x_11_5;
+    sol_b[35] = tmp14*x_11_5;
     if (!apo_gauss_solve_6_6(sol_a, sol_b, 1.0e-13)) {
         apo_fill_zero(S, 36);
         apo_fill_zero(K, 18);
@@ -518,7 +537,7 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18])
     const double s_5_4 = sol_4_5;
     const double s_5_5 = sol_5_5;
     /* outputs */
-    const double tmp9 = 1525878.9062499998/((0.15*cos(tau + 0.17453292519943295) + 1.0)*(0.15*cos(tau + 0.17453292519943295) + 1.0));
+    const double tmp15 = 1525878.9062499998/((0.15*cos(tau + 0.17453292519943295) + 1.0)*(0.15*cos(tau + 0.17453292519943295) + 1.0));
     S[0] = s_0_0;
     S[1] = s_0_1;
     S[2] = s_0_2;
@@ -555,24 +574,24 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18])
     S[33] = s_5_3;
     S[34] = s_5_4;
     S[35] = s_5_5;
-    K[0] = s_3_0*tmp9;
-    K[1] = s_3_1*tmp9;
-    K[2] = s_3_2*tmp9;
-    K[3] = s_3_3*tmp9;
-    K[4] = s_3_4*tmp9;
-    K[5] = s_3_5*tmp9;
-    K[6] = s_4_0*tmp9;
-    K[7] = s_4_1*tmp9;
-    K[8] = s_4_2*tmp9;
-    K[9] = s_4_3*tmp9;
-    K[10] = s_4_4*tmp9;
-    K[11] = s_4_5*tmp9;
-    K[12] = s_5_0*tmp9;
-    K[13] = s_5_1*tmp9;
-    K[14] = s_5_2*tmp9;
-    K[15] = s_5_3*tmp9;
-    K[16] = s_5_4*tmp9;
-    K[17] = s_5_5*tmp9;
+    K[0] = s_3_0*tmp15;
+    K[1] = s_3_1*tmp15;
+    K[2] = s_3_2*tmp15;
+    K[3] = s_3_3*tmp15;
+    K[4] = s_3_4*tmp15;
+    K[5] = s_3_5*tmp15;
+    K[6] = s_4_0*tmp15;
+    K[7] = s_4_1*tmp15;
+    K[8] = s_4_2*tmp15;
+    K[9] = s_4_3*tmp15;
+    K[10] = s_4_4*tmp15;
+    K[11] = s_4_5*tmp15;
+    K[12] = s_5_0*tmp15;
+    K[13] = s_5_1*tmp15;
+    K[14] = s_5_2*tmp15;
+    K[15] = s_5_3*tmp15;
+    K[16] = s_5_4*tmp15;
+    K[17] = s_5_5*tmp15;
     /* the outputs are finite */
     if (!isfinite((((((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + (((S[4] - S[4]) + (S[5] - S[5])) + ((S[6] - S[6]) + (S[7] - S[7])))) + ((((S[8] - S[8]) + (S[9] - S[9])) + ((S[10] - S[10]) + (S[11] - S[11]))) + (((S[12] - S[12]) + (S[13] - S[13])) + ((S[14] - S[14]) + (S[15] - S[15]))))) + (((((S[16] - S[16]) + (S[17] - S[17])) + ((S[18] - S[18]) + (S[19] - S[19]))) + (((S[20] - S[20]) + (S[21] - S[21])) + ((S[22] - S[22]) + (S[23] - S[23])))) + ((((S[24] - S[24]) + (S[25] - S[25])) + ((S[26] - S[26]) + (S[27] - S[27]))) + (((S[28] - S[28]) + (S[29] - S[29])) + ((S[30] - S[30]) + (S[31] - S[31])))))) + ((((((S[32] - S[32]) + (S[33] - S[33])) + ((S[34] - S[34]) + (S[35] - S[35]))) + (((K[0] - K[0]) + (K[1] - K[1])) + ((K[2] - K[2]) + (K[3] - K[3])))) + ((((K[4] - K[4]) + (K[5] - K[5])) + ((K[6] - K[6]) + (K[7] - K[7]))) + (((K[8] - K[8]) + (K[9] - K[9])) + ((K[10] - K[10]) + (K[11] - K[11]))))) + ((((K[12] - K[12]) + (K[13] - K[13])) + ((K[14] - K[14]) + (K[15] - K[15]))) + ((K[16] - K[16]) + (K[17] - K[17]))))))) {
         apo_fill_zero(S, 36);
@@ -584,7 +603,7 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18])
 
 /* apo_lq_ell_final_hc2_k2: Elliptic final approach (section 7.5), HC case 2, order 2.
  * Equations: 7-10; 7-11; Appendix D; Table 7-7
- * Operations: add 867, mul 790, div 52, sqrt 0, trig 1, other 31
+ * Operations: add 867, mul 830, div 58, sqrt 0, trig 1, other 76
  */
 int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18])
 {
@@ -654,81 +673,100 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18])
     const double x_10_4 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tmp10 + 5.121618204242415e-10) + 7.52748883574676e-10) + 3.184938870220579e-10) - 4.1452861697930964e-09) - 2.9303002431037404e-09) + 1.56277128027139e-07) + 1.0647465415221817e-07) + 2.133728497029595e-08) + 8.303290131294257e-07) + 5.003719200180576e-05) - 1.6402423191577077e-06) + 7.452558951911432e-10;
     const double x_11_2 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(5.365362044501365e-19*tau + 2.7581856807552424e-18) + 5.745416527413412e-18) - 1.6011405499204813e-17) - 7.596744009613751e-17) + 8.622168710379765e-17) + 6.341570122019405e-16) + 3.774102276816377e-15) + 1.229385739265778e-14) + 0.0037131568760046503) + 0.003961091207309479) - 0.0018525739354643496) - 0.1388531178302437) - 0.19208604147076203) + 0.6097669386864095) + 0.667480336160811) + 125.69990477512373) + 88.49115016016536) + 5792.076794050318) - 190.0);
     const double x_11_5 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tmp10 + 5.121618185380993e-10) + 7.527488788951925e-10) + 3.1849388377496003e-10) - 4.145286170880193e-09) - 2.9303002433099938e-09) + 1.562771280271156e-07) + 1.0647465415221659e-07) + 2.1337284970295894e-08) + 8.303290131294257e-07) + 5.003720318064419e-05) - 1.6402423191577077e-06) + 7.452558951911432e-10;
-    /* S^T = U^-T V^T by elimination (fixed cost) */
+    /* largest magnitude in each column of U */
+    const double ucolmax0 = fmax(fabs(x_0_0), fmax(fabs(x_1_0), fmax(fabs(x_3_0), fabs(x_4_0))));
+    const double ucolmax1 = fmax(fabs(x_0_1), fmax(fabs(x_1_1), fmax(fabs(x_3_1), fabs(x_4_1))));
+    const double ucolmax2 = fmax(fabs(x_2_2), fabs(x_5_2));
+    const double ucolmax3 = fmax(fabs(x_0_3), fmax(fabs(x_1_3), fmax(fabs(x_3_3), fabs(x_4_3))));
+    const double ucolmax4 = fmax(fabs(x_0_4), fmax(fabs(x_1_4), fmax(fabs(x_3_4), fabs(x_4_4))));
+    const double ucolmax5 = fmax(fabs(x_2_5), fabs(x_5_5));
+    /* no column of U is zero */
+    if (!(ucolmax0 > 0.0 && ucolmax1 > 0.0 && ucolmax2 > 0.0 && ucolmax3 > 0.0 && ucolmax4 > 0.0 && ucolmax5 > 0.0)) {
+        apo_fill_zero(S, 36);
+        apo_fill_zero(K, 18);
+        return APO_ERR_SINGULAR;
+    }
+    /* S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns */
     double sol_a[36];
     double sol_b[36];
-    sol_a[0] = x_0_0;
-    sol_a[1] = x_1_0;
+    const double tmp12 = (1.0/(ucolmax0));
+    const double tmp13 = (1.0/(ucolmax1));
+    const double tmp14 = (1.0/(ucolmax2));
+    const double tmp15 = (1.0/(ucolmax3));
+    const double tmp16 = (1.0/(ucolmax4));
+    const double tmp17 = (1.0/(ucolmax5));
+    sol_a[0] = tmp12*x_0_0;
+    sol_a[1] = tmp12*x_1_0;
     sol_a[2] = 0.0;
-    sol_a[3] = x_3_0;
-    sol_a[4] = x_4_0;
+    sol_a[3] = tmp12*x_3_0;
+    sol_a[4] = tmp12*x_4_0;
     sol_a[5] = 0.0;
-    sol_a[6] = x_0_1;
-    sol_a[7] = x_1_1;
+    sol_a[6] = tmp13*x_0_1;
+    sol_a[7] = tmp13*x_1_1;
     sol_a[8] = 0.0;
-    sol_a[9] = x_3_1;
-    sol_a[10] = x_4_1;
+    sol_a[9] = tmp13*x_3_1;
+    sol_a[10] = tmp13*x_4_1;
     sol_a[11] = 0.0;
     sol_a[12] = 0.0;
     sol_a[13] = 0.0;
-    sol_a[14] = x_2_2;
+    sol_a[14] = tmp14*x_2_2;
     sol_a[15] = 0.0;
     sol_a[16] = 0.0;
-    sol_a[17] = x_5_2;
-    sol_a[18] = x_0_3;
-    sol_a[19] = x_1_3;
+    sol_a[17] = tmp14*x_5_2;
+    sol_a[18] = tmp15*x_0_3;
+    sol_a[19] = tmp15*x_1_3;
     sol_a[20] = 0.0;
-    sol_a[21] = x_3_3;
-    sol_a[22] = x_4_3;
+    sol_a[21] = tmp15*x_3_3;
+    sol_a[22] = tmp15*x_4_3;
     sol_a[23] = 0.0;
-    sol_a[24] = x_0_4;
-    sol_a[25] = x_1_4;
+    sol_a[24] = tmp16*x_0_4;
+    sol_a[25] = tmp16*x_1_4;
     sol_a[26] = 0.0;
-    sol_a[27] = x_3_4;
-    sol_a[28] = x_4_4;
+    sol_a[27] = tmp16*x_3_4;
+    sol_a[28] = tmp16*x_4_4;
     sol_a[29] = 0.0;
     sol_a[30] = 0.0;
     sol_a[31] = 0.0;
-    sol_a[32] = x_2_5;
+    sol_a[32] = tmp17*x_2_5;
     sol_a[33] = 0.0;
     sol_a[34] = 0.0;
-    sol_a[35] = x_5_5;
-    sol_b[0] = x_6_0;
-    sol_b[1] = x_7_0;
+    sol_a[35] = tmp17*x_5_5;
+    sol_b[0] = tmp12*x_6_0;
+    sol_b[1] = tmp12*x_7_0;
     sol_b[2] = 0.0;
-    sol_b[3] = x_9_0;
-    sol_b[4] = x_10_0;
+    sol_b[3] = tmp12*x_9_0;
+    sol_b[4] = tmp12*x_10_0;
     sol_b[5] = 0.0;
-    sol_b[6] = x_6_1;
-    sol_b[7] = x_7_1;
+    sol_b[6] = tmp13*x_6_1;
+    sol_b[7] = tmp13*x_7_1;
     sol_b[8] = 0.0;
-    sol_b[9] = x_9_1;
-    sol_b[10] = x_10_1;
+    sol_b[9] = tmp13*x_9_1;
+    sol_b[10] = tmp13*x_10_1;
     sol_b[11] = 0.0;
     sol_b[12] = 0.0;
     sol_b[13] = 0.0;
-    sol_b[14] = x_8_2;
+    sol_b[14] = tmp14*x_8_2;
     sol_b[15] = 0.0;
     sol_b[16] = 0.0;
-    sol_b[17] = x_11_2;
-    sol_b[18] = x_6_3;
-    sol_b[19] = x_7_3;
+    sol_b[17] = tmp14*x_11_2;
+    sol_b[18] = tmp15*x_6_3;
+    sol_b[19] = tmp15*x_7_3;
     sol_b[20] = 0.0;
-    sol_b[21] = x_9_3;
-    sol_b[22] = x_10_3;
+    sol_b[21] = tmp15*x_9_3;
+    sol_b[22] = tmp15*x_10_3;
     sol_b[23] = 0.0;
-    sol_b[24] = x_6_4;
-    sol_b[25] = x_7_4;
+    sol_b[24] = tmp16*x_6_4;
+    sol_b[25] = tmp16*x_7_4;
     sol_b[26] = 0.0;
-    sol_b[27] = x_9_4;
-    sol_b[28] = x_10_4;
+    sol_b[27] = tmp16*x_9_4;
+    sol_b[28] = tmp16*x_10_4;
     sol_b[29] = 0.0;
     sol_b[30] = 0.0;
     sol_b[31] = 0.0;
-    sol_b[32] = x_8_5;
+    sol_b[32] = tmp17*x_8_5;
     sol_b[33] = 0.0;
     sol_b[34] = 0.0;
-    sol_b[35] = x_11_5;
+    sol_b[35] = tmp17*x_11_5;
     if (!apo_gauss_solve_6_6(sol_a, sol_b, 1.0e-13)) {
         apo_fill_zero(S, 36);
         apo_fill_zero(K, 18);
@@ -808,7 +846,7 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18])
     const double s_5_4 = sol_4_5;
     const double s_5_5 = sol_5_5;
     /* outputs */
-    const double tmp12 = 1525878.9062499998/((0.15*cos(tau + 0.17453292519943295) + 1.0)*(0.15*cos(tau + 0.17453292519943295) + 1.0));
+    const double tmp18 = 1525878.9062499998/((0.15*cos(tau + 0.17453292519943295) + 1.0)*(0.15*cos(tau + 0.17453292519943295) + 1.0));
     S[0] = s_0_0;
     S[1] = s_0_1;
     S[2] = s_0_2;
@@ -845,24 +883,24 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18])
     S[33] = s_5_3;
     S[34] = s_5_4;
     S[35] = s_5_5;
-    K[0] = s_3_0*tmp12;
-    K[1] = s_3_1*tmp12;
-    K[2] = s_3_2*tmp12;
-    K[3] = s_3_3*tmp12;
-    K[4] = s_3_4*tmp12;
-    K[5] = s_3_5*tmp12;
-    K[6] = s_4_0*tmp12;
-    K[7] = s_4_1*tmp12;
-    K[8] = s_4_2*tmp12;
-    K[9] = s_4_3*tmp12;
-    K[10] = s_4_4*tmp12;
-    K[11] = s_4_5*tmp12;
-    K[12] = s_5_0*tmp12;
-    K[13] = s_5_1*tmp12;
-    K[14] = s_5_2*tmp12;
-    K[15] = s_5_3*tmp12;
-    K[16] = s_5_4*tmp12;
-    K[17] = s_5_5*tmp12;
+    K[0] = s_3_0*tmp18;
+    K[1] = s_3_1*tmp18;
+    K[2] = s_3_2*tmp18;
+    K[3] = s_3_3*tmp18;
+    K[4] = s_3_4*tmp18;
+    K[5] = s_3_5*tmp18;
+    K[6] = s_4_0*tmp18;
+    K[7] = s_4_1*tmp18;
+    K[8] = s_4_2*tmp18;
+    K[9] = s_4_3*tmp18;
+    K[10] = s_4_4*tmp18;
+    K[11] = s_4_5*tmp18;
+    K[12] = s_5_0*tmp18;
+    K[13] = s_5_1*tmp18;
+    K[14] = s_5_2*tmp18;
+    K[15] = s_5_3*tmp18;
+    K[16] = s_5_4*tmp18;
+    K[17] = s_5_5*tmp18;
     /* the outputs are finite */
     if (!isfinite((((((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + (((S[4] - S[4]) + (S[5] - S[5])) + ((S[6] - S[6]) + (S[7] - S[7])))) + ((((S[8] - S[8]) + (S[9] - S[9])) + ((S[10] - S[10]) + (S[11] - S[11]))) + (((S[12] - S[12]) + (S[13] - S[13])) + ((S[14] - S[14]) + (S[15] - S[15]))))) + (((((S[16] - S[16]) + (S[17] - S[17])) + ((S[18] - S[18]) + (S[19] - S[19]))) + (((S[20] - S[20]) + (S[21] - S[21])) + ((S[22] - S[22]) + (S[23] - S[23])))) + ((((S[24] - S[24]) + (S[25] - S[25])) + ((S[26] - S[26]) + (S[27] - S[27]))) + (((S[28] - S[28]) + (S[29] - S[29])) + ((S[30] - S[30]) + (S[31] - S[31])))))) + ((((((S[32] - S[32]) + (S[33] - S[33])) + ((S[34] - S[34]) + (S[35] - S[35]))) + (((K[0] - K[0]) + (K[1] - K[1])) + ((K[2] - K[2]) + (K[3] - K[3])))) + ((((K[4] - K[4]) + (K[5] - K[5])) + ((K[6] - K[6]) + (K[7] - K[7]))) + (((K[8] - K[8]) + (K[9] - K[9])) + ((K[10] - K[10]) + (K[11] - K[11]))))) + ((((K[12] - K[12]) + (K[13] - K[13])) + ((K[14] - K[14]) + (K[15] - K[15]))) + ((K[16] - K[16]) + (K[17] - K[17]))))))) {
         apo_fill_zero(S, 36);
@@ -874,7 +912,7 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18])
 
 /* apo_lq_ell_final_hc2_k3: Elliptic final approach (section 7.5), HC case 2, order 3.
  * Equations: 7-10; 7-11; Appendix D; Table 7-7
- * Operations: add 1318, mul 1238, div 52, sqrt 0, trig 1, other 31
+ * Operations: add 1318, mul 1278, div 58, sqrt 0, trig 1, other 76
  */
 int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18])
 {
@@ -945,81 +983,100 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18])
     const double x_10_4 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tmp11 - 2.076327346412492e-12) + 1.1349720169834805e-11) + 8.165570532200323e-11) + 9.327569287056564e-11) - 5.83553662119221e-10) - 2.8992140932757963e-09) - 1.1682933607989074e-09) - 3.4546794145751837e-08) - 1.1627556088254621e-07) + 0.0003073894126143548) + 0.000321865083980848) - 0.00015602506060435876) - 0.01080755875097958) - 0.014306379124919983) + 0.04359947894356368) + 0.04803154836223724) + 7.5435719351172175) + 4.381044778202808) + 193.0423575594411) + 0.0001400530277338612) - 2.3395035183775726e-06) + 7.452558951911432e-10;
     const double x_11_2 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(-tmp9 - 4.211943847171982e-27) - 4.349609958830795e-27) + 2.5314487218198085e-25) + 6.948995202168985e-25) - 6.2816956588790494e-24) - 5.702031512720469e-23) - 1.2318657419285853e-22) + 3.0041801150134246e-22) + 0.00018727825860180656) + 0.0021158645972332696) + 0.007637520218230835) + 0.0015668995708834953) - 0.0656763781749238) - 0.4123638275573453) - 0.5268087241203899) - 4.829944057340706) - 14.398110648935585) - 34.40805354991159) - 33.93670278464648) + 0.11094080546281257) + 121.65781703085004) + 80.9808451753906) - 8071.830159960019) - 6213.940566915642) - 88767.66450405878) - 75816.23890893236) - 2236129.1526329485) + 16217.815023340892) - 271.0);
     const double x_11_5 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tmp11 - 2.0763272994458984e-12) + 1.1349720422973874e-11) + 8.165570587139939e-11) + 9.327569209686676e-11) - 5.835536665949869e-10) - 2.899214076013775e-09) - 1.1682932909965647e-09) - 3.454679432359514e-08) - 1.1627556156850805e-07) + 0.0003073894125591206) + 0.0003218650838024373) - 0.0001560250607955846) - 0.010807558748974759) - 0.014306379122358782) + 0.04359947890248412) + 0.04803154832528018) + 7.543571935725888) + 4.381044778529229) + 193.042357545053) + 0.0001400530590346088) - 2.3395035183775726e-06) + 7.452558951911432e-10;
-    /* S^T = U^-T V^T by elimination (fixed cost) */
+    /* largest magnitude in each column of U */
+    const double ucolmax0 = fmax(fabs(x_0_0), fmax(fabs(x_1_0), fmax(fabs(x_3_0), fabs(x_4_0))));
+    const double ucolmax1 = fmax(fabs(x_0_1), fmax(fabs(x_1_1), fmax(fabs(x_3_1), fabs(x_4_1))));
+    const double ucolmax2 = fmax(fabs(x_2_2), fabs(x_5_2));
+    const double ucolmax3 = fmax(fabs(x_0_3), fmax(fabs(x_1_3), fmax(fabs(x_3_3), fabs(x_4_3))));
+    const double ucolmax4 = fmax(fabs(x_0_4), fmax(fabs(x_1_4), fmax(fabs(x_3_4), fabs(x_4_4))));
+    const double ucolmax5 = fmax(fabs(x_2_5), fabs(x_5_5));
+    /* no column of U is zero */
+    if (!(ucolmax0 > 0.0 && ucolmax1 > 0.0 && ucolmax2 > 0.0 && ucolmax3 > 0.0 && ucolmax4 > 0.0 && ucolmax5 > 0.0)) {
+        apo_fill_zero(S, 36);
+        apo_fill_zero(K, 18);
+        return APO_ERR_SINGULAR;
+    }
+    /* S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns */
     double sol_a[36];
     double sol_b[36];
-    sol_a[0] = x_0_0;
-    sol_a[1] = x_1_0;
+    const double tmp13 = (1.0/(ucolmax0));
+    const double tmp14 = (1.0/(ucolmax1));
+    const double tmp15 = (1.0/(ucolmax2));
+    const double tmp16 = (1.0/(ucolmax3));
+    const double tmp17 = (1.0/(ucolmax4));
+    const double tmp18 = (1.0/(ucolmax5));
+    sol_a[0] = tmp13*x_0_0;
+    sol_a[1] = tmp13*x_1_0;
     sol_a[2] = 0.0;
-    sol_a[3] = x_3_0;
-    sol_a[4] = x_4_0;
+    sol_a[3] = tmp13*x_3_0;
+    sol_a[4] = tmp13*x_4_0;
     sol_a[5] = 0.0;
-    sol_a[6] = x_0_1;
-    sol_a[7] = x_1_1;
+    sol_a[6] = tmp14*x_0_1;
+    sol_a[7] = tmp14*x_1_1;
     sol_a[8] = 0.0;
-    sol_a[9] = x_3_1;
-    sol_a[10] = x_4_1;
+    sol_a[9] = tmp14*x_3_1;
+    sol_a[10] = tmp14*x_4_1;
     sol_a[11] = 0.0;
     sol_a[12] = 0.0;
     sol_a[13] = 0.0;
-    sol_a[14] = x_2_2;
+    sol_a[14] = tmp15*x_2_2;
     sol_a[15] = 0.0;
     sol_a[16] = 0.0;
-    sol_a[17] = x_5_2;
-    sol_a[18] = x_0_3;
-    sol_a[19] = x_1_3;
+    sol_a[17] = tmp15*x_5_2;
+    sol_a[18] = tmp16*x_0_3;
+    sol_a[19] = tmp16*x_1_3;
     sol_a[20] = 0.0;
-    sol_a[21] = x_3_3;
-    sol_a[22] = x_4_3;
+    sol_a[21] = tmp16*x_3_3;
+    sol_a[22] = tmp16*x_4_3;
     sol_a[23] = 0.0;
-    sol_a[24] = x_0_4;
-    sol_a[25] = x_1_4;
+    sol_a[24] = tmp17*x_0_4;
+    sol_a[25] = tmp17*x_1_4;
     sol_a[26] = 0.0;
-    sol_a[27] = x_3_4;
-    sol_a[28] = x_4_4;
+    sol_a[27] = tmp17*x_3_4;
+    sol_a[28] = tmp17*x_4_4;
     sol_a[29] = 0.0;
     sol_a[30] = 0.0;
     sol_a[31] = 0.0;
-    sol_a[32] = x_2_5;
+    sol_a[32] = tmp18*x_2_5;
     sol_a[33] = 0.0;
     sol_a[34] = 0.0;
-    sol_a[35] = x_5_5;
-    sol_b[0] = x_6_0;
-    sol_b[1] = x_7_0;
+    sol_a[35] = tmp18*x_5_5;
+    sol_b[0] = tmp13*x_6_0;
+    sol_b[1] = tmp13*x_7_0;
     sol_b[2] = 0.0;
-    sol_b[3] = x_9_0;
-    sol_b[4] = x_10_0;
+    sol_b[3] = tmp13*x_9_0;
+    sol_b[4] = tmp13*x_10_0;
     sol_b[5] = 0.0;
-    sol_b[6] = x_6_1;
-    sol_b[7] = x_7_1;
+    sol_b[6] = tmp14*x_6_1;
+    sol_b[7] = tmp14*x_7_1;
     sol_b[8] = 0.0;
-    sol_b[9] = x_9_1;
-    sol_b[10] = x_10_1;
+    sol_b[9] = tmp14*x_9_1;
+    sol_b[10] = tmp14*x_10_1;
     sol_b[11] = 0.0;
     sol_b[12] = 0.0;
     sol_b[13] = 0.0;
-    sol_b[14] = x_8_2;
+    sol_b[14] = tmp15*x_8_2;
     sol_b[15] = 0.0;
     sol_b[16] = 0.0;
-    sol_b[17] = x_11_2;
-    sol_b[18] = x_6_3;
-    sol_b[19] = x_7_3;
+    sol_b[17] = tmp15*x_11_2;
+    sol_b[18] = tmp16*x_6_3;
+    sol_b[19] = tmp16*x_7_3;
     sol_b[20] = 0.0;
-    sol_b[21] = x_9_3;
-    sol_b[22] = x_10_3;
+    sol_b[21] = tmp16*x_9_3;
+    sol_b[22] = tmp16*x_10_3;
     sol_b[23] = 0.0;
-    sol_b[24] = x_6_4;
-    sol_b[25] = x_7_4;
+    sol_b[24] = tmp17*x_6_4;
+    sol_b[25] = tmp17*x_7_4;
     sol_b[26] = 0.0;
-    sol_b[27] = x_9_4;
-    sol_b[28] = x_10_4;
+    sol_b[27] = tmp17*x_9_4;
+    sol_b[28] = tmp17*x_10_4;
     sol_b[29] = 0.0;
     sol_b[30] = 0.0;
     sol_b[31] = 0.0;
-    sol_b[32] = x_8_5;
+    sol_b[32] = tmp18*x_8_5;
     sol_b[33] = 0.0;
     sol_b[34] = 0.0;
-    sol_b[35] = x_11_5;
+    sol_b[35] = tmp18*x_11_5;
     if (!apo_gauss_solve_6_6(sol_a, sol_b, 1.0e-13)) {
         apo_fill_zero(S, 36);
         apo_fill_zero(K, 18);
@@ -1099,7 +1156,7 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18])
     const double s_5_4 = sol_4_5;
     const double s_5_5 = sol_5_5;
     /* outputs */
-    const double tmp13 = 1525878.9062499998/((0.15*cos(tau + 0.17453292519943295) + 1.0)*(0.15*cos(tau + 0.17453292519943295) + 1.0));
+    const double tmp19 = 1525878.9062499998/((0.15*cos(tau + 0.17453292519943295) + 1.0)*(0.15*cos(tau + 0.17453292519943295) + 1.0));
     S[0] = s_0_0;
     S[1] = s_0_1;
     S[2] = s_0_2;
@@ -1136,24 +1193,24 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18])
     S[33] = s_5_3;
     S[34] = s_5_4;
     S[35] = s_5_5;
-    K[0] = s_3_0*tmp13;
-    K[1] = s_3_1*tmp13;
-    K[2] = s_3_2*tmp13;
-    K[3] = s_3_3*tmp13;
-    K[4] = s_3_4*tmp13;
-    K[5] = s_3_5*tmp13;
-    K[6] = s_4_0*tmp13;
-    K[7] = s_4_1*tmp13;
-    K[8] = s_4_2*tmp13;
-    K[9] = s_4_3*tmp13;
-    K[10] = s_4_4*tmp13;
-    K[11] = s_4_5*tmp13;
-    K[12] = s_5_0*tmp13;
-    K[13] = s_5_1*tmp13;
-    K[14] = s_5_2*tmp13;
-    K[15] = s_5_3*tmp13;
-    K[16] = s_5_4*tmp13;
-    K[17] = s_5_5*tmp13;
+    K[0] = s_3_0*tmp19;
+    K[1] = s_3_1*tmp19;
+    K[2] = s_3_2*tmp19;
+    K[3] = s_3_3*tmp19;
+    K[4] = s_3_4*tmp19;
+    K[5] = s_3_5*tmp19;
+    K[6] = s_4_0*tmp19;
+    K[7] = s_4_1*tmp19;
+    K[8] = s_4_2*tmp19;
+    K[9] = s_4_3*tmp19;
+    K[10] = s_4_4*tmp19;
+    K[11] = s_4_5*tmp19;
+    K[12] = s_5_0*tmp19;
+    K[13] = s_5_1*tmp19;
+    K[14] = s_5_2*tmp19;
+    K[15] = s_5_3*tmp19;
+    K[16] = s_5_4*tmp19;
+    K[17] = s_5_5*tmp19;
     /* the outputs are finite */
     if (!isfinite((((((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + (((S[4] - S[4]) + (S[5] - S[5])) + ((S[6] - S[6]) + (S[7] - S[7])))) + ((((S[8] - S[8]) + (S[9] - S[9])) + ((S[10] - S[10]) + (S[11] - S[11]))) + (((S[12] - S[12]) + (S[13] - S[13])) + ((S[14] - S[14]) + (S[15] - S[15]))))) + (((((S[16] - S[16]) + (S[17] - S[17])) + ((S[18] - S[18]) + (S[19] - S[19]))) + (((S[20] - S[20]) + (S[21] - S[21])) + ((S[22] - S[22]) + (S[23] - S[23])))) + ((((S[24] - S[24]) + (S[25] - S[25])) + ((S[26] - S[26]) + (S[27] - S[27]))) + (((S[28] - S[28]) + (S[29] - S[29])) + ((S[30] - S[30]) + (S[31] - S[31])))))) + ((((((S[32] - S[32]) + (S[33] - S[33])) + ((S[34] - S[34]) + (S[35] - S[35]))) + (((K[0] - K[0]) + (K[1] - K[1])) + ((K[2] - K[2]) + (K[3] - K[3])))) + ((((K[4] - K[4]) + (K[5] - K[5])) + ((K[6] - K[6]) + (K[7] - K[7]))) + (((K[8] - K[8]) + (K[9] - K[9])) + ((K[10] - K[10]) + (K[11] - K[11]))))) + ((((K[12] - K[12]) + (K[13] - K[13])) + ((K[14] - K[14]) + (K[15] - K[15]))) + ((K[16] - K[16]) + (K[17] - K[17]))))))) {
         apo_fill_zero(S, 36);
@@ -1165,7 +1222,7 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18])
 
 /* apo_lq_ell_final_hc2_k4: Elliptic final approach (section 7.5), HC case 2, order 4.
  * Equations: 7-10; 7-11; Appendix D; Table 7-7
- * Operations: add 1714, mul 1640, div 52, sqrt 0, trig 1, other 31
+ * Operations: add 1714, mul 1680, div 58, sqrt 0, trig 1, other 76
  */
 int apo_lq_ell_final_hc2_k4(double theta, double S[36], double K[18])
 {
@@ -1234,81 +1291,100 @@ int apo_lq_ell_final_hc2_k4(double theta, double S[36], double K[18])
     const double x_10_4 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tmp9 - 2.0829491112431823e-15) - 5.5859553150315495e-15) - 3.837829791496382e-15) + 8.134341778210238e-14) + 4.100306119086193e-13) + 1.264062338250447e-12) + 1.6258057754919638e-12) + 7.106919445986056e-13) + 9.051725787552153e-12) + 6.926608505235569e-09) + 7.313811015799632e-08) + 1.8080790884712175e-07) - 4.019384608789889e-07) - 2.889467317668869e-06) - 3.777224697913217e-05) - 5.978111163500524e-05) - 0.0006653447554954935) + 0.00022741250401461376) - 0.011248703460972844) + 0.010224365952229168) + 0.05286934288482452) + 0.0374704353970665) - 0.2452536589826422) - 17.083113318742015) - 22.2846111237108) - 443.6008559613926) - 277.3274402327414) - 5574.151817741469) + 714.2567188268774) + 0.0002615672682142623) - 2.968838597675451e-06) + 7.452558951911432e-10;
     const double x_11_2 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(-1.9342743226643617e-25*tau - 3.0965442840780185e-24) - 2.0436225862003297e-23) - 5.71234563331245e-23) + 7.170474923383116e-23) + 1.1121265789813547e-21) + 2.640907562054163e-21) - 3.708585255205698e-21) - 4.419603097176546e-20) - 2.467530840717749e-09) - 2.9379621183296756e-08) - 1.2104101237418363e-07) + 1.0295573313752678e-08) + 2.247819867215828e-06) + 1.0306978915048434e-05) + 5.754838022108834e-06) - 0.00020108749229564508) - 0.0020575631105088504) - 0.017226941623828172) - 0.11241947544017342) - 0.32755170065254313) + 0.2793580213379631) + 3.7891979546728134) + 22.3049558725188) + 32.07642886305077) + 229.9108374055878) + 635.9548669050236) + 1225.0911526761465) + 706.326249395745) - 760.2222845123488) - 438.87019654566893) + 2985.9314978416173) + 348911.7684705283) + 291450.01462347066) + 5118803.88649785) + 3207863.5809042547) + 64484911.624016106) - 8274131.824342232) + 30292.561632883167) - 343.9);
     const double x_11_5 = tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tau*(tmp9 - 2.082949108253646e-15) - 5.585955272853993e-15) - 3.8378295730030755e-15) + 8.134341817470227e-14) + 4.1003061103363533e-13) + 1.2640623258154598e-12) + 1.625805730516903e-12) + 7.106917019598551e-13) + 9.051724822283544e-12) + 6.926608474742767e-09) + 7.313810984678264e-08) + 1.808079077390113e-07) - 4.0193846108254684e-07) - 2.8894673080497408e-06) - 3.777224691505493e-05) - 5.978111153949157e-05) - 0.0006653447546159501) + 0.00022741250658961368) - 0.011248703452392487) + 0.010224365964696227) + 0.052869342889857444) + 0.03747043532740909) - 0.24525365902672583) - 17.083113316061002) - 22.28461112196209) - 443.60085596145063) - 277.3274402171891) - 5574.151816865262) + 714.2567187736415) + 0.0002615673266795873) - 2.968838597675451e-06) + 7.452558951911432e-10;
-    /* S^T = U^-T V^T by elimination (fixed cost) */
+    /* largest magnitude in each column of U */
+    const double ucolmax0 = fmax(fabs(x_0_0), fmax(fabs(x_1_0), fmax(fabs(x_3_0), fabs(x_4_0))));
+    const double ucolmax1 = fmax(fabs(x_0_1), fmax(fabs(x_1_1), fmax(fabs(x_3_1), fabs(x_4_1))));
+    const double ucolmax2 = fmax(fabs(x_2_2), fabs(x_5_2));
+    const double ucolmax3 = fmax(fabs(x_0_3), fmax(fabs(x_1_3), fmax(fabs(x_3_3), fabs(x_4_3))));
+    const double ucolmax4 = fmax(fabs(x_0_4), fmax(fabs(x_1_4), fmax(fabs(x_3_4), fabs(x_4_4))));
+    const double ucolmax5 = fmax(fabs(x_2_5), fabs(x_5_5));
+    /* no column of U is zero */
+    if (!(ucolmax0 > 0.0 && ucolmax1 > 0.0 && ucolmax2 > 0.0 && ucolmax3 > 0.0 && ucolmax4 > 0.0 && ucolmax5 > 0.0)) {
+        apo_fill_zero(S, 36);
+        apo_fill_zero(K, 18);
+        return APO_ERR_SINGULAR;
+    }
+    /* S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns */
     double sol_a[36];
     double sol_b[36];
-    sol_a[0] = x_0_0;
-    sol_a[1] = x_1_0;
+    const double tmp11 = (1.0/(ucolmax0));
+    const double tmp12 = (1.0/(ucolmax1));
+    const double tmp13 = (1.0/(ucolmax2));
+    const double tmp14 = (1.0/(ucolmax3));
+    const double tmp15 = (1.0/(ucolmax4));
+    const double tmp16 = (1.0/(ucolmax5));
+    sol_a[0] = tmp11*x_0_0;
+    sol_a[1] = tmp11*x_1_0;
     sol_a[2] = 0.0;
-    sol_a[3] = x_3_0;
-    sol_a[4] = x_4_0;
+    sol_a[3] = tmp11*x_3_0;
+    sol_a[4] = tmp11*x_4_0;
     sol_a[5] = 0.0;
-    sol_a[6] = x_0_1;
-    sol_a[7] = x_1_1;
+    sol_a[6] = tmp12*x_0_1;
+    sol_a[7] = tmp12*x_1_1;
     sol_a[8] = 0.0;
-    sol_a[9] = x_3_1;
-    sol_a[10] = x_4_1;
+    sol_a[9] = tmp12*x_3_1;
+    sol_a[10] = tmp12*x_4_1;
     sol_a[11] = 0.0;
     sol_a[12] = 0.0;
     sol_a[13] = 0.0;
-    sol_a[14] = x_2_2;
+    sol_a[14] = tmp13*x_2_2;
     sol_a[15] = 0.0;
     sol_a[16] = 0.0;
-    sol_a[17] = x_5_2;
-    sol_a[18] = x_0_3;
-    sol_a[19] = x_1_3;
+    sol_a[17] = tmp13*x_5_2;
+    sol_a[18] = tmp14*x_0_3;
+    sol_a[19] = tmp14*x_1_3;
     sol_a[20] = 0.0;
-    sol_a[21] = x_3_3;
-    sol_a[22] = x_4_3;
+    sol_a[21] = tmp14*x_3_3;
+    sol_a[22] = tmp14*x_4_3;
     sol_a[23] = 0.0;
-    sol_a[24] = x_0_4;
-    sol_a[25] = x_1_4;
+    sol_a[24] = tmp15*x_0_4;
+    sol_a[25] = tmp15*x_1_4;
     sol_a[26] = 0.0;
-    sol_a[27] = x_3_4;
-    sol_a[28] = x_4_4;
+    sol_a[27] = tmp15*x_3_4;
+    sol_a[28] = tmp15*x_4_4;
     sol_a[29] = 0.0;
     sol_a[30] = 0.0;
     sol_a[31] = 0.0;
-    sol_a[32] = x_2_5;
+    sol_a[32] = tmp16*x_2_5;
     sol_a[33] = 0.0;
     sol_a[34] = 0.0;
-    sol_a[35] = x_5_5;
-    sol_b[0] = x_6_0;
-    sol_b[1] = x_7_0;
+    sol_a[35] = tmp16*x_5_5;
+    sol_b[0] = tmp11*x_6_0;
+    sol_b[1] = tmp11*x_7_0;
     sol_b[2] = 0.0;
-    sol_b[3] = x_9_0;
-    sol_b[4] = x_10_0;
+    sol_b[3] = tmp11*x_9_0;
+    sol_b[4] = tmp11*x_10_0;
     sol_b[5] = 0.0;
-    sol_b[6] = x_6_1;
-    sol_b[7] = x_7_1;
+    sol_b[6] = tmp12*x_6_1;
+    sol_b[7] = tmp12*x_7_1;
     sol_b[8] = 0.0;
-    sol_b[9] = x_9_1;
-    sol_b[10] = x_10_1;
+    sol_b[9] = tmp12*x_9_1;
+    sol_b[10] = tmp12*x_10_1;
     sol_b[11] = 0.0;
     sol_b[12] = 0.0;
     sol_b[13] = 0.0;
-    sol_b[14] = x_8_2;
+    sol_b[14] = tmp13*x_8_2;
     sol_b[15] = 0.0;
     sol_b[16] = 0.0;
-    sol_b[17] = x_11_2;
-    sol_b[18] = x_6_3;
-    sol_b[19] = x_7_3;
+    sol_b[17] = tmp13*x_11_2;
+    sol_b[18] = tmp14*x_6_3;
+    sol_b[19] = tmp14*x_7_3;
     sol_b[20] = 0.0;
-    sol_b[21] = x_9_3;
-    sol_b[22] = x_10_3;
+    sol_b[21] = tmp14*x_9_3;
+    sol_b[22] = tmp14*x_10_3;
     sol_b[23] = 0.0;
-    sol_b[24] = x_6_4;
-    sol_b[25] = x_7_4;
+    sol_b[24] = tmp15*x_6_4;
+    sol_b[25] = tmp15*x_7_4;
     sol_b[26] = 0.0;
-    sol_b[27] = x_9_4;
-    sol_b[28] = x_10_4;
+    sol_b[27] = tmp15*x_9_4;
+    sol_b[28] = tmp15*x_10_4;
     sol_b[29] = 0.0;
     sol_b[30] = 0.0;
     sol_b[31] = 0.0;
-    sol_b[32] = x_8_5;
+    sol_b[32] = tmp16*x_8_5;
     sol_b[33] = 0.0;
     sol_b[34] = 0.0;
-    sol_b[35] = x_11_5;
+    sol_b[35] = tmp16*x_11_5;
     if (!apo_gauss_solve_6_6(sol_a, sol_b, 1.0e-13)) {
         apo_fill_zero(S, 36);
         apo_fill_zero(K, 18);
@@ -1388,7 +1464,7 @@ int apo_lq_ell_final_hc2_k4(double theta, double S[36], double K[18])
     const double s_5_4 = sol_4_5;
     const double s_5_5 = sol_5_5;
     /* outputs */
-    const double tmp11 = 1525878.9062499998/((0.15*cos(tau + 0.17453292519943295) + 1.0)*(0.15*cos(tau + 0.17453292519943295) + 1.0));
+    const double tmp17 = 1525878.9062499998/((0.15*cos(tau + 0.17453292519943295) + 1.0)*(0.15*cos(tau + 0.17453292519943295) + 1.0));
     S[0] = s_0_0;
     S[1] = s_0_1;
     S[2] = s_0_2;
@@ -1425,24 +1501,24 @@ int apo_lq_ell_final_hc2_k4(double theta, double S[36], double K[18])
     S[33] = s_5_3;
     S[34] = s_5_4;
     S[35] = s_5_5;
-    K[0] = s_3_0*tmp11;
-    K[1] = s_3_1*tmp11;
-    K[2] = s_3_2*tmp11;
-    K[3] = s_3_3*tmp11;
-    K[4] = s_3_4*tmp11;
-    K[5] = s_3_5*tmp11;
-    K[6] = s_4_0*tmp11;
-    K[7] = s_4_1*tmp11;
-    K[8] = s_4_2*tmp11;
-    K[9] = s_4_3*tmp11;
-    K[10] = s_4_4*tmp11;
-    K[11] = s_4_5*tmp11;
-    K[12] = s_5_0*tmp11;
-    K[13] = s_5_1*tmp11;
-    K[14] = s_5_2*tmp11;
-    K[15] = s_5_3*tmp11;
-    K[16] = s_5_4*tmp11;
-    K[17] = s_5_5*tmp11;
+    K[0] = s_3_0*tmp17;
+    K[1] = s_3_1*tmp17;
+    K[2] = s_3_2*tmp17;
+    K[3] = s_3_3*tmp17;
+    K[4] = s_3_4*tmp17;
+    K[5] = s_3_5*tmp17;
+    K[6] = s_4_0*tmp17;
+    K[7] = s_4_1*tmp17;
+    K[8] = s_4_2*tmp17;
+    K[9] = s_4_3*tmp17;
+    K[10] = s_4_4*tmp17;
+    K[11] = s_4_5*tmp17;
+    K[12] = s_5_0*tmp17;
+    K[13] = s_5_1*tmp17;
+    K[14] = s_5_2*tmp17;
+    K[15] = s_5_3*tmp17;
+    K[16] = s_5_4*tmp17;
+    K[17] = s_5_5*tmp17;
     /* the outputs are finite */
     if (!isfinite((((((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + (((S[4] - S[4]) + (S[5] - S[5])) + ((S[6] - S[6]) + (S[7] - S[7])))) + ((((S[8] - S[8]) + (S[9] - S[9])) + ((S[10] - S[10]) + (S[11] - S[11]))) + (((S[12] - S[12]) + (S[13] - S[13])) + ((S[14] - S[14]) + (S[15] - S[15]))))) + (((((S[16] - S[16]) + (S[17] - S[17])) + ((S[18] - S[18]) + (S[19] - S[19]))) + (((S[20] - S[20]) + (S[21] - S[21])) + ((S[22] - S[22]) + (S[23] - S[23])))) + ((((S[24] - S[24]) + (S[25] - S[25])) + ((S[26] - S[26]) + (S[27] - S[27]))) + (((S[28] - S[28]) + (S[29] - S[29])) + ((S[30] - S[30]) + (S[31] - S[31])))))) + ((((((S[32] - S[32]) + (S[33] - S[33])) + ((S[34] - S[34]) + (S[35] - S[35]))) + (((K[0] - K[0]) + (K[1] - K[1])) + ((K[2] - K[2]) + (K[3] - K[3])))) + ((((K[4] - K[4]) + (K[5] - K[5])) + ((K[6] - K[6]) + (K[7] - K[7]))) + (((K[8] - K[8]) + (K[9] - K[9])) + ((K[10] - K[10]) + (K[11] - K[11]))))) + ((((K[12] - K[12]) + (K[13] - K[13])) + ((K[14] - K[14]) + (K[15] - K[15]))) + ((K[16] - K[16]) + (K[17] - K[17]))))))) {
         apo_fill_zero(S, 36);

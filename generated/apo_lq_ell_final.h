@@ -17,6 +17,7 @@ extern "C" {
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
+ *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
  */
 int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18]);
 
@@ -29,6 +30,7 @@ int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
+ *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
  */
 int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18]);
 
@@ -41,6 +43,7 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
+ *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
  */
 int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18]);
 
@@ -53,6 +56,7 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
+ *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
  */
 int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18]);
 
@@ -65,6 +69,7 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
+ *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
  */
 int apo_lq_ell_final_hc2_k4(double theta, double S[36], double K[18]);
 

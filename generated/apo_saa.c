@@ -87,7 +87,7 @@ int apo_saa_stm(double t, double phi[36])
 
 /* apo_saa_tpbvp: Two-point boundary value solution (rendezvous) of the small-angle relative attitude, tumbling target model.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 320, mul 312, div 1, sqrt 1, trig 4, other 6
+ * Operations: add 346, mul 331, div 1, sqrt 0, trig 4, other 5
  */
 int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const double alphaf[3], double dv_i[3], double dv_f[3])
 {
@@ -157,11 +157,13 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
     const double vt_0_0 = -0.017607829276442912*mode0c + 0.004453006907533496*mode2c - 0.14477346398585922*mode2s + 0.1381548223689094*mode3c + 0.16825104477412936*mode3s - 0.125;
     const double vt_1_0 = 0.027236873036232647*mode0c - 0.3670239632083564*mode2c - 0.05040319594683363*mode2s + 0.21478709017212377*mode3c - 0.03552006343973749*mode3s + 0.125;
     const double vt_2_0 = 0.006994254570096896*mode0c + 0.041373477626688755*mode2c + 0.06589796585522943*mode2s + 0.07663226780321435*mode3c - 0.20377110821386685*mode3s - 0.125;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_3*phi_1_5*phi_2_4 - phi_0_4*phi_1_3*phi_2_5 + phi_0_4*phi_1_5*phi_2_3 + phi_0_5*phi_1_3*phi_2_4 - phi_0_5*phi_1_4*phi_2_3;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_0_5*phi_0_5) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_1_5*phi_1_5) + (0.3333333333333333)*(phi_2_3*phi_2_3) + (0.3333333333333333)*(phi_2_4*phi_2_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_0_5*phi_0_5) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_1_5*phi_1_5) + (0.3333333333333333)*(phi_2_3*phi_2_3) + (0.3333333333333333)*(phi_2_4*phi_2_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double p12inv_fro2 = (phi_0_3*phi_0_3) + (phi_0_4*phi_0_4) + (phi_0_5*phi_0_5) + (phi_1_3*phi_1_3) + (phi_1_4*phi_1_4) + (phi_1_5*phi_1_5) + (phi_2_3*phi_2_3) + (phi_2_4*phi_2_4) + (phi_2_5*phi_2_5);
+    const double p12inv_adjfro2 = ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3)) + ((-phi_0_3*phi_1_5 + phi_0_5*phi_1_3)*(-phi_0_3*phi_1_5 + phi_0_5*phi_1_3)) + ((-phi_0_3*phi_2_4 + phi_0_4*phi_2_3)*(-phi_0_3*phi_2_4 + phi_0_4*phi_2_3)) + ((phi_0_3*phi_2_5 - phi_0_5*phi_2_3)*(phi_0_3*phi_2_5 - phi_0_5*phi_2_3)) + ((phi_0_4*phi_1_5 - phi_0_5*phi_1_4)*(phi_0_4*phi_1_5 - phi_0_5*phi_1_4)) + ((-phi_0_4*phi_2_5 + phi_0_5*phi_2_4)*(-phi_0_4*phi_2_5 + phi_0_5*phi_2_4)) + ((phi_1_3*phi_2_4 - phi_1_4*phi_2_3)*(phi_1_3*phi_2_4 - phi_1_4*phi_2_3)) + ((-phi_1_3*phi_2_5 + phi_1_5*phi_2_3)*(-phi_1_3*phi_2_5 + phi_1_5*phi_2_3)) + ((phi_1_4*phi_2_5 - phi_1_5*phi_2_4)*(phi_1_4*phi_2_5 - phi_1_5*phi_2_4));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(dv_i, 3);
         apo_fill_zero(dv_f, 3);
         return APO_ERR_SINGULAR;
@@ -205,7 +207,7 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
 
 /* apo_saa_twoburn_cost: Two-burn cost of the small-angle relative attitude, tumbling target boundary value solution.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 315, mul 312, div 1, sqrt 1, trig 4, other 12
+ * Operations: add 341, mul 331, div 1, sqrt 0, trig 4, other 11
  */
 int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3], const double alphaf[3], double cost[1])
 {
@@ -273,11 +275,13 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
     const double vt_0_0 = -0.017607829276442912*mode0c + 0.004453006907533496*mode2c - 0.14477346398585922*mode2s + 0.1381548223689094*mode3c + 0.16825104477412936*mode3s - 0.125;
     const double vt_1_0 = 0.027236873036232647*mode0c - 0.3670239632083564*mode2c - 0.05040319594683363*mode2s + 0.21478709017212377*mode3c - 0.03552006343973749*mode3s + 0.125;
     const double vt_2_0 = 0.006994254570096896*mode0c + 0.041373477626688755*mode2c + 0.06589796585522943*mode2s + 0.07663226780321435*mode3c - 0.20377110821386685*mode3s - 0.125;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_3*phi_1_5*phi_2_4 - phi_0_4*phi_1_3*phi_2_5 + phi_0_4*phi_1_5*phi_2_3 + phi_0_5*phi_1_3*phi_2_4 - phi_0_5*phi_1_4*phi_2_3;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_0_5*phi_0_5) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_1_5*phi_1_5) + (0.3333333333333333)*(phi_2_3*phi_2_3) + (0.3333333333333333)*(phi_2_4*phi_2_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_0_5*phi_0_5) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_1_5*phi_1_5) + (0.3333333333333333)*(phi_2_3*phi_2_3) + (0.3333333333333333)*(phi_2_4*phi_2_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double p12inv_fro2 = (phi_0_3*phi_0_3) + (phi_0_4*phi_0_4) + (phi_0_5*phi_0_5) + (phi_1_3*phi_1_3) + (phi_1_4*phi_1_4) + (phi_1_5*phi_1_5) + (phi_2_3*phi_2_3) + (phi_2_4*phi_2_4) + (phi_2_5*phi_2_5);
+    const double p12inv_adjfro2 = ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3)) + ((-phi_0_3*phi_1_5 + phi_0_5*phi_1_3)*(-phi_0_3*phi_1_5 + phi_0_5*phi_1_3)) + ((-phi_0_3*phi_2_4 + phi_0_4*phi_2_3)*(-phi_0_3*phi_2_4 + phi_0_4*phi_2_3)) + ((phi_0_3*phi_2_5 - phi_0_5*phi_2_3)*(phi_0_3*phi_2_5 - phi_0_5*phi_2_3)) + ((phi_0_4*phi_1_5 - phi_0_5*phi_1_4)*(phi_0_4*phi_1_5 - phi_0_5*phi_1_4)) + ((-phi_0_4*phi_2_5 + phi_0_5*phi_2_4)*(-phi_0_4*phi_2_5 + phi_0_5*phi_2_4)) + ((phi_1_3*phi_2_4 - phi_1_4*phi_2_3)*(phi_1_3*phi_2_4 - phi_1_4*phi_2_3)) + ((-phi_1_3*phi_2_5 + phi_1_5*phi_2_3)*(-phi_1_3*phi_2_5 + phi_1_5*phi_2_3)) + ((phi_1_4*phi_2_5 - phi_1_5*phi_2_4)*(phi_1_4*phi_2_5 - phi_1_5*phi_2_4));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(cost, 1);
         return APO_ERR_SINGULAR;
     }
@@ -318,7 +322,7 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
 
 /* apo_saa_vprofile: Feedback velocity profile of the small-angle relative attitude, tumbling target model.
  * Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
- * Operations: add 179, mul 189, div 1, sqrt 1, trig 4, other 6
+ * Operations: add 205, mul 208, div 1, sqrt 0, trig 4, other 5
  */
 int apo_saa_vprofile(double T, const double alpha[3], const double alphaf[3], double rate_d[3])
 {
@@ -364,11 +368,13 @@ int apo_saa_vprofile(double T, const double alpha[3], const double alphaf[3], do
     const double qt_0_0 = 0.13987439502416807*mode0c + 0.47716417087194724*mode2c - 0.08765174678646757*mode2s - 0.3885591439671175*mode3c + 0.31905489553813915*mode3s - tmp3 - 0.2284794219289978;
     const double qt_1_0 = -0.2163663151476643*mode0c - 0.09414317953559359*mode2c - 1.2373081924152851*mode2s + 0.0820300727542601*mode3c + 0.4960295373173283*mode3s + tmp3 + 0.2284794219289978;
     const double qt_2_0 = -0.05556148411469396*mode0c - 0.18654831067768582*mode2c + 0.18199960928837008*mode2s + 0.47058921672137755*mode3c + 0.17697464177918917*mode3s - tmp3 - 0.2284794219289978;
-    /* det(Phi12) and its scale (||.||_F / sqrt(3))^3 */
+    /* det(Phi12) */
     const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_3*phi_1_5*phi_2_4 - phi_0_4*phi_1_3*phi_2_5 + phi_0_4*phi_1_5*phi_2_3 + phi_0_5*phi_1_3*phi_2_4 - phi_0_5*phi_1_4*phi_2_3;
-    const double p12inv_scale = (((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_0_5*phi_0_5) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_1_5*phi_1_5) + (0.3333333333333333)*(phi_2_3*phi_2_3) + (0.3333333333333333)*(phi_2_4*phi_2_4) + (0.3333333333333333)*(phi_2_5*phi_2_5))*sqrt((0.3333333333333333)*(phi_0_3*phi_0_3) + (0.3333333333333333)*(phi_0_4*phi_0_4) + (0.3333333333333333)*(phi_0_5*phi_0_5) + (0.3333333333333333)*(phi_1_3*phi_1_3) + (0.3333333333333333)*(phi_1_4*phi_1_4) + (0.3333333333333333)*(phi_1_5*phi_1_5) + (0.3333333333333333)*(phi_2_3*phi_2_3) + (0.3333333333333333)*(phi_2_4*phi_2_4) + (0.3333333333333333)*(phi_2_5*phi_2_5)));
-    /* Phi12 singular or ill-conditioned */
-    if (!(fabs(p12inv_det) > 1.0e-09*p12inv_scale)) {
+    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+    const double p12inv_fro2 = (phi_0_3*phi_0_3) + (phi_0_4*phi_0_4) + (phi_0_5*phi_0_5) + (phi_1_3*phi_1_3) + (phi_1_4*phi_1_4) + (phi_1_5*phi_1_5) + (phi_2_3*phi_2_3) + (phi_2_4*phi_2_4) + (phi_2_5*phi_2_5);
+    const double p12inv_adjfro2 = ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3)) + ((-phi_0_3*phi_1_5 + phi_0_5*phi_1_3)*(-phi_0_3*phi_1_5 + phi_0_5*phi_1_3)) + ((-phi_0_3*phi_2_4 + phi_0_4*phi_2_3)*(-phi_0_3*phi_2_4 + phi_0_4*phi_2_3)) + ((phi_0_3*phi_2_5 - phi_0_5*phi_2_3)*(phi_0_3*phi_2_5 - phi_0_5*phi_2_3)) + ((phi_0_4*phi_1_5 - phi_0_5*phi_1_4)*(phi_0_4*phi_1_5 - phi_0_5*phi_1_4)) + ((-phi_0_4*phi_2_5 + phi_0_5*phi_2_4)*(-phi_0_4*phi_2_5 + phi_0_5*phi_2_4)) + ((phi_1_3*phi_2_4 - phi_1_4*phi_2_3)*(phi_1_3*phi_2_4 - phi_1_4*phi_2_3)) + ((-phi_1_3*phi_2_5 + phi_1_5*phi_2_3)*(-phi_1_3*phi_2_5 + phi_1_5*phi_2_3)) + ((phi_1_4*phi_2_5 - phi_1_5*phi_2_4)*(phi_1_4*phi_2_5 - phi_1_5*phi_2_4));
+    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
         apo_fill_zero(rate_d, 3);
         return APO_ERR_SINGULAR;
     }

@@ -5,7 +5,7 @@
 /* Status codes returned by every apo_ function. On any nonzero status all outputs are zero. */
 #define APO_OK 0 /* success; outputs are valid */
 #define APO_ERR_NONFINITE 1 /* an input is NaN or infinite */
-#define APO_ERR_DOMAIN 2 /* a parameter is outside its domain (e.g. n <= 0, e outside [0, 1)) */
+#define APO_ERR_DOMAIN 2 /* a parameter is outside its domain or certified envelope (e.g. n <= 0, e > e_max) */
 #define APO_ERR_SINGULAR 3 /* a matrix to invert is singular or too ill-conditioned (e.g. Phi12(T)) */
 #define APO_ERR_RESULT 4 /* the result is not finite (overflow for the given arguments) */
 #define APO_ERR_PERIOD 5 /* the control period is not positive */

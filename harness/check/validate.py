@@ -97,17 +97,23 @@ class Sweep:
             done += 1
 
     def ell(self):
+        """Over the certified envelope of the manifest (0 <= e <= e_max), with its edges: e = 0,
+        e = e_max, and anomalies at +-theta_max."""
         rng, lib = self.rng, self.lib
+        env = lib.functions["ell_stm"].entry["generation_parameters"]["envelope"]
+        e_max, th_max = env["e"][1], env["theta"][1]
         for i in range(self.cases):
-            e = 0.0 if i % 10 == 0 else float(self.r(rng.uniform(0, 0.9)))
+            e = 0.0 if i % 10 == 0 else e_max if i % 10 == 5 else float(self.r(rng.uniform(0, e_max)))
             th0 = float(self.r(rng.uniform(-np.pi, np.pi)))
-            th = float(self.r(th0 + rng.uniform(-2 * np.pi, 2 * np.pi)))
+            if i % 10 == 3:  # an end of the anomaly range, spanning back into it
+                th0 = float(self.r(rng.choice([-1.0, 1.0]) * th_max))
+            th = float(self.r(np.clip(th0 + rng.uniform(-2 * np.pi, 2 * np.pi), -th_max, th_max)))
             st, phi = lib.ell_stm(e, th0, th)
             assert st == 0
             self.record("ell_stm", phi, R.ell_stm(e, th0, th))
         done = 0
         while done < self.cases:
-            e = float(self.r(rng.uniform(0, 0.9)))
+            e = float(self.r(rng.uniform(0, e_max)))
             th0 = float(self.r(rng.uniform(-np.pi, np.pi)))
             thf = float(self.r(th0 + rng.uniform(0.2, 3.0)))
             if _cond12(R.ell_stm(e, th0, thf)) > MAX_COND[self.p]:
