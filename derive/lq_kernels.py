@@ -91,11 +91,11 @@ def series_kernel(problem: lq.LQProblem, method: str, order: int, X: ser.Mat, to
         if any(m == 0 for m in cmax):
             raise ValueError(f"{problem.name}: U has a zero column, S = V U^-1 does not exist")
         live = [j for j in range(n) if not cmax[j].is_number]  # a constant column keeps its scale
-        names = {j: sp.Symbol(f"ucolmax{j}", real=True) for j in live}
+        colmax = {j: sp.Symbol(f"ucolmax{j}", real=True) for j in live}
         if live:
-            steps.append(let([(names[j], cmax[j]) for j in live], "largest magnitude in each column of U"))
-            steps.append(Guard(sp.And(*[names[j] > 0 for j in live]), "ERR_SINGULAR", "no column of U is zero"))
-        D = sp.diag(*[1 / names[j] if j in names else 1 / cmax[j] for j in range(n)])
+            steps.append(let([(colmax[j], cmax[j]) for j in live], "largest magnitude in each column of U"))
+            steps.append(Guard(sp.And(*[colmax[j] > 0 for j in live]), "ERR_SINGULAR", "no column of U is zero"))
+        D = sp.diag(*[1 / colmax[j] if j in colmax else 1 / cmax[j] for j in range(n)])
         sv, St = solve("sol", (U * D).T, (V * D).T, tol,
                        "S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns")
         steps.append(sv)
