@@ -16,9 +16,16 @@ def guarded_inverse(name: str, m: sp.Matrix, tol: float, what: str) -> tuple[lis
     ``conditioned_inverse`` tests the condition number itself.
     """
     k = m.rows
+    fro2 = sum(v**2 for v in m)
+    d = sp.simplify(m.det(method="berkowitz"))
+    if d.is_number and all(sp.sympify(v).is_number for v in m):
+        # a constant matrix (e.g. U = I at order 0): the guard is decided here, not in the C
+        if not abs(d) > tol * (fro2 / k) ** sp.Rational(k, 2):
+            raise ValueError(f"{name}: the constant {what} is singular")
+        step, inv = let_matrix(name, m.inv(), f"{what}^-1 (constant)")
+        return [step], inv
     det = sp.Symbol(f"{name}_det", real=True)
     scale = sp.Symbol(f"{name}_scale", real=True)
-    fro2 = sum(v**2 for v in m)
     steps: list = [
         let([(det, m.det(method="berkowitz")), (scale, (fro2 / k) ** sp.Rational(k, 2))],
             f"det({what}) and its scale (||.||_F / sqrt({k}))^{k}"),

@@ -14,7 +14,7 @@ static void apo_fill_zero(double *x, int n)
 
 /* apo_lq_two_dof_pi_k0: 2-DOF LTV example, Picard iteration, order 0.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 5, mul 1, div 1, sqrt 0, trig 0, other 3
+ * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 0
  */
 int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2])
 {
@@ -23,35 +23,13 @@ int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2])
         apo_fill_zero(K, 2);
         return APO_ERR_NONFINITE;
     }
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = 1.0;
-    const double uinv_scale = 1.0;
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
-    }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet;
-    const double uinv_1_1 = uinv_invdet;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0;
-    const double s_1_1 = uinv_1_1;
     /* outputs */
-    S[0] = s_0_0;
+    S[0] = 1.0;
     S[1] = 0.0;
     S[2] = 0.0;
-    S[3] = s_1_1;
+    S[3] = 1.0;
     K[0] = 0.0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite((((S[0] - S[0]) + (S[3] - S[3])) + (K[1] - K[1])))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
+    K[1] = 1.0;
     return APO_OK;
 }
 
@@ -2055,7 +2033,7 @@ int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc2_k0: 2-DOF LTV example, HC case 2, order 0.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 5, mul 1, div 1, sqrt 0, trig 0, other 3
+ * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 0
  */
 int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2])
 {
@@ -2064,35 +2042,13 @@ int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2])
         apo_fill_zero(K, 2);
         return APO_ERR_NONFINITE;
     }
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = 1.0;
-    const double uinv_scale = 1.0;
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
-    }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet;
-    const double uinv_1_1 = uinv_invdet;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0;
-    const double s_1_1 = uinv_1_1;
     /* outputs */
-    S[0] = s_0_0;
+    S[0] = 1.0;
     S[1] = 0.0;
     S[2] = 0.0;
-    S[3] = s_1_1;
+    S[3] = 1.0;
     K[0] = 0.0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite((((S[0] - S[0]) + (S[3] - S[3])) + (K[1] - K[1])))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
+    K[1] = 1.0;
     return APO_OK;
 }
 
@@ -3017,7 +2973,7 @@ int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc3_k0: 2-DOF LTV example, HC case 3, order 0.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 5, mul 1, div 1, sqrt 0, trig 0, other 3
+ * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 0
  */
 int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2])
 {
@@ -3026,35 +2982,13 @@ int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2])
         apo_fill_zero(K, 2);
         return APO_ERR_NONFINITE;
     }
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = 1.0;
-    const double uinv_scale = 1.0;
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
-    }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet;
-    const double uinv_1_1 = uinv_invdet;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0;
-    const double s_1_1 = uinv_1_1;
     /* outputs */
-    S[0] = s_0_0;
+    S[0] = 1.0;
     S[1] = 0.0;
     S[2] = 0.0;
-    S[3] = s_1_1;
+    S[3] = 1.0;
     K[0] = 0.0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite((((S[0] - S[0]) + (S[3] - S[3])) + (K[1] - K[1])))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
+    K[1] = 1.0;
     return APO_OK;
 }
 

@@ -15,7 +15,7 @@ extern "C" {
  *   in  tf [s]: end of the horizon
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  */
@@ -210,7 +210,7 @@ int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2]);
  *   in  tf [s]: end of the horizon
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE
  *
  *   Equations: 7-10; 7-11; Appendix D
  */
@@ -301,7 +301,7 @@ int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2]);
  *   in  tf [s]: end of the horizon
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE
  *
  *   Equations: 7-10; 7-12; Appendix E
  */
