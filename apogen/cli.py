@@ -264,8 +264,16 @@ def parser() -> argparse.ArgumentParser:
                    "plant: simulated seconds per wall-clock second per scenario and a profile; generator: cold "
                    "and warm times of generate, generate --check and list")
     _gen_option(b)
-    b.add_argument("--calls", type=_count, default=200000, help="calls per function and variant (default: 200000)")
-    b.add_argument("--only", metavar="NAMES", help="kernels, lq: comma-separated function names (without apo_)")
+    b.add_argument("--calls", type=_count, help="kernels, lq, guidance: at most this many calls per function and "
+                   "variant over all rounds (default: no cap, --seconds decides)")
+    b.add_argument("--seconds", type=_positive, metavar="S", help="kernels, lq, guidance: wall time of the interleaved "
+                   "rounds per function, all its variants together (default: 0.5)")
+    b.add_argument("--batch-us", type=_positive, metavar="US", help="kernels, lq, guidance: target duration of one "
+                   "timed batch, in microseconds (default: 30)")
+    b.add_argument("--icount", choices=("auto", "perf", "valgrind", "none"), default="auto",
+                   help="kernels, lq, guidance: instruction counter (default: auto, perf_event_open, else callgrind)")
+    b.add_argument("--json", metavar="FILE", help="kernels, lq, guidance: also write the rows as JSON to this file")
+    b.add_argument("--only", metavar="NAMES", help="kernels, lq, guidance: comma-separated function names (without apo_)")
     b.add_argument("--samples", type=_count, default=200, help="guidance: samples per throughput measurement")
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(func=cmd_bench)

@@ -5,18 +5,24 @@ import math
 import numpy as np
 
 from apogen.harness.bench import lq as bench_lq
+from apogen.harness.bench.common import MIN_ROUNDS
 
 KERNELS = ["lq_two_dof_hc2_k3", "lq_final_approach_gain"]
 
 
 def test_bench_lq_variants_run_and_match():
-    result = bench_lq.run(calls=500, only=KERNELS)
+    result = bench_lq.run(calls=500, only=KERNELS, seconds=0.05)
     assert [r.name for r in result.rows] == KERNELS
     for r in result.rows:
         assert r.rejected == 0
         for t in (r.ns_apo, r.ns_scipy, r.ns_rk4):
             assert math.isfinite(t) and t > 0, (r.name, r.ns_apo, r.ns_scipy, r.ns_rk4)
         assert r.ops > 0 and r.calls_apo > 0 and r.calls_rk4 > 0
+        # whole blocks per batch (every block covers the horizon evenly), at least the minimum rounds
+        assert r.calls_apo % bench_lq.BLOCK == 0 and r.calls_rk4 % bench_lq.BLOCK == 0
+        assert r.rounds >= MIN_ROUNDS and r.median_apo >= r.ns_apo
+        if result.counts.counter:
+            assert r.instr_apo > 0, r.name
         # the generated S against the reference, and the target the alternatives were chosen for
         assert math.isfinite(r.err_apo) and r.target == max(r.err_apo, bench_lq.MATCH_FLOOR)
         assert r.scipy_matched and r.scipy.err <= r.target, (r.name, r.scipy)

@@ -13,6 +13,8 @@ Inputs are drawn from valid ranges per family (those apogen accepts with status 
 cycled from a small table, so that no call can be hoisted out of the timing loop; each function
 lives in another translation unit than the loop (no link-time optimisation), so calls can be
 neither inlined nor removed. The outputs of the three variants are compared on the first inputs.
+The variants of a function are timed in interleaved short batches, the minimum over the rounds
+counting, and their instructions per call counted (see :mod:`apogen.harness.bench.common`).
 
 This module derives the kernels, runs the benchmark and prints its table; the CasADi and
 sympy.ccode routes are in ``converters``, the input tables and the C driver in ``kernels_driver``.
@@ -23,6 +25,7 @@ import json
 import math
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -36,7 +39,9 @@ import numpy as np
 from apogen.emit import c_signature
 from apogen.printer import count_ops
 from apogen.derive.ir import Kernel
-from apogen.harness.bench.common import BUDGET_S, CFLAGS, REPEATS, TABLE, BenchError, _gcc
+from apogen.harness.bench.common import (BATCH_S, CFLAGS, TABLE, WALL_S, BenchError, Counts, _gcc,
+                                        count_instructions, counter_note, fmt_count, fmt_ratio, parse_times,
+                                        scheme_note, time_args)
 from apogen.harness.bench.converters import SYMPY_PRELUDE, Unsupported, casadi_source, inline, sympy_source
 from apogen.harness.bench.kernels_driver import CHECKED, VARIANTS, driver_source, input_table
 from apogen.harness.build.library import generated_dir
@@ -120,8 +125,11 @@ def _casadi_size(path: Path, name: str) -> int:
 @dataclass
 class Row:
     name: str
-    ns: dict[str, float] = field(default_factory=dict)
-    calls: dict[str, int] = field(default_factory=dict)
+    ns: dict[str, float] = field(default_factory=dict)  # minimum over the rounds
+    calls: dict[str, int] = field(default_factory=dict)  # calls per batch
+    median: dict[str, float] = field(default_factory=dict)  # median over the rounds
+    rounds: int = 0
+    instr: dict[str, float] = field(default_factory=dict)  # instructions per call
     ops: dict[str, int] = field(default_factory=dict)
     size: dict[str, int] = field(default_factory=dict)
     rel_first: float = math.nan  # worst relative difference to apogen on the first input
@@ -132,15 +140,24 @@ class Row:
     def agree(self) -> bool:
         return self.rel_first <= AGREE_RTOL
 
+    @property
+    def ratio(self) -> float:
+        """CasADi's time over apogen's (>= 1: apogen at least as fast)."""
+        return self.ns["casadi"] / self.ns["apogen"] if self.ns.get("apogen", 0) > 0 and "casadi" in self.ns else math.nan
+
 
 @dataclass
 class Result:
     rows: list[Row]
-    calls: int
+    calls: int | None  # cap on the calls per function and variant (None: the wall time decides)
     casadi_options: str
     seconds: float
     sympy_max_ops: int
     skipped: list[tuple[str, str]] = field(default_factory=list)  # (function, reason)
+    wall_s: float = WALL_S  # per function, all its variants together
+    counts: Counts = field(default_factory=lambda: Counts({}, "", "not counted"))
+    timing_s: float = 0.0  # the timing run
+    counting_s: float = 0.0  # the instruction counts
 
 
 def _rel(x: np.ndarray, ref: np.ndarray) -> float:
@@ -151,12 +168,55 @@ def _rel(x: np.ndarray, ref: np.ndarray) -> float:
     return diff / scale if scale > 0 else (0.0 if diff == 0 else math.inf)
 
 
-def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None = None,
-        work_dir: Path | None = None, sympy_max_ops: int | None = None) -> Result:
+#: families timed by other suites (their functions are skipped here)
+OTHER_SUITES = {"guid_cwh": "guidance", "guid_saa": "guidance"}
+
+
+def _other_suite(entry: dict) -> str | None:
+    """The suite that times ``entry``'s function, if not this one (stateful steps, LQ gains)."""
+    if "state" in entry or entry["family"] in OTHER_SUITES:
+        return OTHER_SUITES.get(entry["family"], "guidance")
+    if entry["family"].startswith("lq_"):
+        return "lq"
+    return None
+
+
+def run(calls: int | None = None, only: list[str] | None = None, gen_dir: Path | None = None,
+        work_dir: Path | None = None, sympy_max_ops: int | None = None, seconds: float = WALL_S,
+        icount: str = "auto", batch_s: float = BATCH_S) -> Result:
     """Build the variants of the selected functions, run the driver, collect the rows.
 
-    ``work_dir``: keep the sources and the program there (default: a temporary folder).
+    ``calls``: at most this many calls per function and variant (default: the wall time decides);
+    ``seconds``: wall time of the interleaved rounds per function; ``icount``: the instruction
+    counter (auto, perf, valgrind or none); ``work_dir``: keep the sources and the program there
+    (default: a temporary folder).
     """
+    tmp_ctx = tempfile.TemporaryDirectory(prefix="apogen-bench-") if work_dir is None else None
+    tmp = Path(tmp_ctx.name) if tmp_ctx else Path(work_dir)
+    tmp.mkdir(parents=True, exist_ok=True)
+    try:
+        return _run(tmp, calls, only, gen_dir, sympy_max_ops, seconds, icount, batch_s)
+    finally:
+        if tmp_ctx is not None:
+            tmp_ctx.cleanup()
+
+
+def _snapshot(gen_dir: Path, dest: Path, manifest: dict, families: set[str]) -> Path:
+    """The sources of ``families`` and a manifest of their functions, copied to ``dest`` (the
+    benchmark compiles and loads only them, and the tree may be regenerated meanwhile)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    headers = {f"apo_{fam}.h" for fam in families}
+    for fam in families:
+        for ext in (".c", ".h"):
+            shutil.copy2(gen_dir / f"apo_{fam}{ext}", dest / f"apo_{fam}{ext}")
+    shutil.copy2(gen_dir / "apo_status.h", dest / "apo_status.h")
+    sub = dict(manifest, functions=[f for f in manifest["functions"] if f["family"] in families],
+               types={k: t for k, t in manifest.get("types", {}).items() if t.get("header") in headers})
+    (dest / "manifest.json").write_text(json.dumps(sub, indent=1), encoding="utf-8")
+    return dest
+
+
+def _run(tmp: Path, calls, only, gen_dir, sympy_max_ops, seconds, icount, batch_s) -> Result:
     t_start = time.perf_counter()
     from apogen.harness.build.library import Library, compile_strict
 
@@ -170,90 +230,105 @@ def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None
     unknown = [n for n in names if n not in entries_all]
     if unknown:
         raise BenchError(f"unknown function(s): {', '.join(unknown)} (known: {', '.join(entries_all)})")
-    if calls < 1:
+    if calls is not None and calls < 1:
         raise BenchError("--calls must be positive")
+    skipped: list[tuple[str, str]] = []
+    for n in list(names):
+        suite = _other_suite(entries_all[n])
+        if suite:
+            if only:
+                raise BenchError(f"{n}: not in this suite (see `apogen bench --suite {suite}`)")
+            skipped.append((n, "timed by --suite lq" if suite == "lq" else
+                            "a function with a state (the steps are timed by --suite guidance)"))
+            names.remove(n)
+    if not names:
+        raise BenchError("no function to benchmark")
     entries = [entries_all[n] for n in names]
+    gen_dir = _snapshot(gen_dir, tmp / "gen", manifest, {e["family"] for e in entries})
 
     kernels = derive_kernels(manifest, names)
     _progress("building the apogen library to select valid inputs")
     lib = Library(gen_dir)
     rng = np.random.default_rng(SEED)
 
-    tmp_ctx = tempfile.TemporaryDirectory(prefix="apogen-bench-") if work_dir is None else None
-    tmp = Path(tmp_ctx.name) if tmp_ctx else Path(work_dir)
-    tmp.mkdir(parents=True, exist_ok=True)
-    try:
-        rows = {n: Row(n) for n in names}
-        tables: dict[str, list] = {}
-        variants: dict[str, tuple[str, ...]] = {}
-        skipped: list[tuple[str, str]] = []
-        units: list[tuple[Path, int]] = []  # C sources to compile, with a size for scheduling
-        cas_opts = ""
-        apo_sizes = _apogen_sizes(gen_dir, entries)
-        for n in list(names):
-            k, row = kernels[n], rows[n]
-            t0 = time.perf_counter()
-            try:
-                tables[n] = input_table(entries_all[n], lib, rng)
-                outs = inline(k)
-                src, row.ops["casadi"], cas_opts = casadi_source(k, outs, tmp)
-            except Unsupported as exc:
-                if only:
-                    raise
-                _progress(f"{n}: skipped ({exc})")
-                skipped.append((n, str(exc)))
-                names.remove(n)
-                del rows[n]
-                continue
-            row.ops["apogen"] = int(sum(entries_all[n]["ops"].values()))
-            row.ops["sympy"] = int(sum(sum(count_ops(e).values()) for v in outs.values() for e in v))
-            row.size["apogen"] = apo_sizes.get(f"apo_{n}", 0)
-            row.size["casadi"] = _casadi_size(src, n)
-            units.append((src, src.stat().st_size))
-            text = SYMPY_PRELUDE + sympy_source(k, outs)
-            row.size["sympy"] = len(text.encode()) - len(SYMPY_PRELUDE.encode())
-            if row.ops["sympy"] <= max_ops:
-                sym = tmp / f"sym_{n}.c"
-                sym.write_text(text, encoding="utf-8")
-                units.append((sym, len(text)))
-                variants[n] = VARIANTS
-            else:
-                variants[n] = tuple(v for v in VARIANTS if v != "sympy")
-            _progress(f"{n}: inlined ({row.ops['sympy']} ops), casadi and sympy.ccode sources "
-                      f"({time.perf_counter() - t0:.1f} s)" + ("" if "sympy" in variants[n] else
-                                                              f"; sympy variant not built (> {max_ops} ops)"))
-        if not names:
-            raise BenchError("no function to benchmark")
-        entries = [entries_all[n] for n in names]
-        driver = tmp / "driver.c"
-        driver.write_text(driver_source(entries, tables, variants), encoding="utf-8")
-        units.append((driver, driver.stat().st_size))
-
+    rows = {n: Row(n) for n in names}
+    tables: dict[str, list] = {}
+    variants: dict[str, tuple[str, ...]] = {}
+    units: list[tuple[Path, int]] = []  # C sources to compile, with a size for scheduling
+    cas_opts = ""
+    apo_sizes = _apogen_sizes(gen_dir, entries)
+    for n in list(names):
+        k, row = kernels[n], rows[n]
         t0 = time.perf_counter()
-        _progress(f"compiling {len(units)} sources (gcc -O2)")
-        objs = [str(o) for o in compile_strict(gen_dir, tmp / "apo", opt="-O2")]
-        jobs = []
-        for u, size in sorted(units, key=lambda x: -x[1]):  # largest first
-            inc = ["-I", str(gen_dir), "-I", str(tmp)] if u == driver else []
-            obj = tmp / (u.stem + ".o")
-            jobs.append([*CFLAGS, *inc, "-c", str(u), "-o", str(obj)])
-            objs.append(str(obj))
-        with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
-            list(pool.map(lambda j: _gcc(j, tmp), jobs))
-        exe = tmp / "bench"
-        _gcc([*CFLAGS, "-o", str(exe), *objs, "-lm"], tmp)
-        _progress(f"compiled ({time.perf_counter() - t0:.1f} s)")
+        try:
+            tables[n] = input_table(entries_all[n], lib, rng)
+            outs = inline(k)
+            src, row.ops["casadi"], cas_opts = casadi_source(k, outs, tmp)
+        except Unsupported as exc:
+            if only:
+                raise
+            _progress(f"{n}: skipped ({exc})")
+            skipped.append((n, str(exc)))
+            names.remove(n)
+            del rows[n]
+            continue
+        row.ops["apogen"] = int(sum(entries_all[n]["ops"].values()))
+        row.ops["sympy"] = int(sum(sum(count_ops(e).values()) for v in outs.values() for e in v))
+        row.size["apogen"] = apo_sizes.get(f"apo_{n}", 0)
+        row.size["casadi"] = _casadi_size(src, n)
+        units.append((src, src.stat().st_size))
+        text = SYMPY_PRELUDE + sympy_source(k, outs)
+        row.size["sympy"] = len(text.encode()) - len(SYMPY_PRELUDE.encode())
+        if row.ops["sympy"] <= max_ops:
+            sym = tmp / f"sym_{n}.c"
+            sym.write_text(text, encoding="utf-8")
+            units.append((sym, len(text)))
+            variants[n] = VARIANTS
+        else:
+            variants[n] = tuple(v for v in VARIANTS if v != "sympy")
+        _progress(f"{n}: inlined ({row.ops['sympy']} ops), casadi and sympy.ccode sources "
+                  f"({time.perf_counter() - t0:.1f} s)" + ("" if "sympy" in variants[n] else
+                                                          f"; sympy variant not built (> {max_ops} ops)"))
+    if not names:
+        raise BenchError("no function to benchmark")
+    entries = [entries_all[n] for n in names]
+    driver = tmp / "driver.c"
+    driver.write_text(driver_source(entries, tables, variants), encoding="utf-8")
+    units.append((driver, driver.stat().st_size))
 
-        t0 = time.perf_counter()
-        _progress(f"running ({len(names)} functions, {REPEATS} repetitions)")
-        res = subprocess.run([str(exe), str(calls), repr(BUDGET_S * 1e9), str(REPEATS)],
-                             capture_output=True, text=True)
-        if res.returncode != 0:
-            raise BenchError(f"benchmark driver failed ({res.returncode}):\n{res.stderr[-4000:]}")
-        _progress(f"ran ({time.perf_counter() - t0:.1f} s)")
-    finally:
-        if tmp_ctx is not None:
-            tmp_ctx.cleanup()
+    t0 = time.perf_counter()
+    _progress(f"compiling {len(units)} sources (gcc -O2)")
+    objs = [str(o) for o in compile_strict(gen_dir, tmp / "apo", opt="-O2")]
+    jobs = []
+    for u, size in sorted(units, key=lambda x: -x[1]):  # largest first
+        inc = ["-I", str(gen_dir), "-I", str(tmp)] if u == driver else []
+        obj = tmp / (u.stem + ".o")
+        jobs.append([*CFLAGS, *inc, "-c", str(u), "-o", str(obj)])
+        objs.append(str(obj))
+    with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
+        list(pool.map(lambda j: _gcc(j, tmp), jobs))
+    exe = tmp / "bench"
+    _gcc([*CFLAGS, "-o", str(exe), *objs, "-lm"], tmp)
+    _progress(f"compiled ({time.perf_counter() - t0:.1f} s)")
+
+    t0 = time.perf_counter()
+    _progress(f"timing {len(names)} functions ({seconds:g} s each, interleaved batches of "
+              f"{batch_s * 1e6:g} us)")
+    res = subprocess.run([str(exe), "time", *time_args(seconds, calls, batch_s)], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise BenchError(f"benchmark driver failed ({res.returncode}):\n{res.stderr[-4000:]}")
+    timing_s = time.perf_counter() - t0
+    _progress(f"timed ({timing_s:.1f} s)")
+
+    t0 = time.perf_counter()
+    if icount != "none":
+        _progress("counting instructions")
+    sym = {"apogen": "apo_", "casadi": "cas_", "sympy": "sym_"}
+    targets = {(n, v): (f"{sym[v]}{n}", 1) for n in names for v in variants[n]}
+    counts = count_instructions(exe, ["icount"], ["count"], targets, icount, cwd=tmp)
+    counting_s = time.perf_counter() - t0
+    if icount != "none":
+        _progress(f"counted ({counts.counter or 'n/a'}, {counting_s:.1f} s)")
 
     outputs: dict[tuple[str, str, int], list[float]] = {}
     for line in res.stdout.splitlines():
@@ -264,9 +339,10 @@ def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None
             rows[parts[1]].rejected = int(parts[2])
         elif parts[0] == "OUT":
             outputs.setdefault((parts[1], parts[2], int(parts[3])), []).extend(float(x) for x in parts[4:])
-        elif parts[0] == "TIME":
-            rows[parts[1]].ns[parts[2]] = float(parts[3])
-            rows[parts[1]].calls[parts[2]] = int(parts[4])
+    for (n, v), t in parse_times(res.stdout).items():
+        rows[n].ns[v], rows[n].median[v], rows[n].calls[v], rows[n].rounds = t.ns, t.median, t.batch, t.rounds
+    for (n, v), c in counts.per_call.items():
+        rows[n].instr[v] = c
     for n in names:
         row = rows[n]
         rels = []
@@ -277,36 +353,54 @@ def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None
         missing = [v for v in variants[n] if v not in row.ns]
         if missing:
             raise BenchError(f"{n}: no timing for {', '.join(missing)}")
-    return Result([rows[n] for n in names], calls, cas_opts, time.perf_counter() - t_start, max_ops, skipped)
+    return Result([rows[n] for n in names], calls, cas_opts, time.perf_counter() - t_start, max_ops, skipped,
+                  seconds, counts, timing_s, counting_s)
 
 
 # -- report ---------------------------------------------------------------------------------
 
-def _ratio(a: float, b: float) -> str:
-    return f"{a / b:.1f}x" if b > 0 else "-"
+#: the table's columns: header, unit line, width
+COLUMNS = (("function", "", 18), ("apogen", "ns/call", 9), ("casadi", "ns/call", 9), ("cas/apo", "ratio", 9),
+           ("instr apo", "/call", 11), ("instr cas", "/call", 11), ("sympy", "ns/call", 10), ("sym/apo", "ratio", 9),
+           ("instr sym", "/call", 11), ("ops apo", "", 9), ("ops cas", "", 9), ("ops sym", "", 9),
+           ("C apo", "bytes", 9), ("C cas", "bytes", 9), ("C sym", "bytes", 10), ("agree", "", 7),
+           ("max rel", "", 10))
+
+
+def _ns(v: float | None) -> str:
+    return "-" if v is None or not math.isfinite(v) else (f"{v:.1f}" if v < 1e4 else f"{v:.3g}")
+
+
+def _cells(r: Row) -> list[str]:
+    sym = "sympy" in r.ns
+    return [
+        r.name, _ns(r.ns["apogen"]), _ns(r.ns["casadi"]), fmt_ratio(r.ns["casadi"], r.ns["apogen"]),
+        fmt_count(r.instr.get("apogen")), fmt_count(r.instr.get("casadi")),
+        _ns(r.ns["sympy"]) if sym else "-", fmt_ratio(r.ns["sympy"], r.ns["apogen"]) if sym else "-",
+        fmt_count(r.instr.get("sympy")) if sym else "-",
+        str(r.ops["apogen"]), str(r.ops["casadi"]), str(r.ops["sympy"]),
+        str(r.size["apogen"]), str(r.size["casadi"]), str(r.size["sympy"]),
+        "yes" if r.agree else "NO", f"{r.rel_max:.1e}",
+    ]
 
 
 def format_table(result: Result) -> str:
-    head = (f"{'function':<18}{'apogen':>9}{'casadi':>9}{'sympy':>10}{'cas/apo':>9}{'sym/apo':>9}"
-            f"{'ops apo':>9}{'ops cas':>9}{'ops sym':>9}{'C apo':>9}{'C cas':>9}{'C sym':>10}"
-            f"{'agree':>7}{'max rel':>10}")
-    units = (f"{'':<18}{'ns/call':>9}{'ns/call':>9}{'ns/call':>10}{'':>9}{'':>9}"
-             f"{'':>9}{'':>9}{'':>9}{'bytes':>9}{'bytes':>9}{'bytes':>10}{'':>7}{'':>10}")
-    lines = [head, units, "-" * len(head)]
-    for r in result.rows:
-        sym = f"{r.ns['sympy']:>10.1f}" if "sympy" in r.ns else f"{'-':>10}"
-        sym_ratio = _ratio(r.ns["sympy"], r.ns["apogen"]) if "sympy" in r.ns else "-"
-        lines.append(
-            f"{r.name:<18}{r.ns['apogen']:>9.1f}{r.ns['casadi']:>9.1f}{sym}"
-            f"{_ratio(r.ns['casadi'], r.ns['apogen']):>9}{sym_ratio:>9}"
-            f"{r.ops['apogen']:>9}{r.ops['casadi']:>9}{r.ops['sympy']:>9}"
-            f"{r.size['apogen']:>9}{r.size['casadi']:>9}{r.size['sympy']:>10}"
-            f"{'yes' if r.agree else 'NO':>7}{r.rel_max:>10.1e}")
-    capped = sorted({(r.name, v, c) for r in result.rows for v, c in r.calls.items() if c < result.calls})
+    def line(cells):
+        return "".join(f"{c:<{w}}" if i == 0 else f"{c:>{w}}" for i, (c, (_, _, w)) in enumerate(zip(cells, COLUMNS)))
+
+    head = line([c[0] for c in COLUMNS])
+    lines = [head, line([c[1] for c in COLUMNS]), "-" * len(head)]
+    lines += [line(_cells(r)) for r in result.rows]
+    spread = [r.median[v] / r.ns[v] for r in result.rows for v in r.ns if r.ns[v] > 0 and v in r.median]
     notes = [
         "",
-        f"ns/call: minimum over {REPEATS} timed repetitions of {result.calls} calls each, inputs cycled from a table of "
-        f"{TABLE} valid inputs; gcc -O2 -std=c99, one program, each variant in its own translation unit.",
+        "cas/apo: CasADi's ns/call over apogen's (>= 1.00: apogen at least as fast); ! marks apogen slower "
+        "(below 1.00). sym/apo likewise for sympy.ccode.",
+        scheme_note(result.wall_s, result.calls) + " gcc -O2 -std=c99, one program, each variant in its own "
+        "translation unit."
+        + (f" Median over the rounds / minimum: {min(spread):.2f} to {max(spread):.2f}; rounds per function: "
+           f"{min(r.rounds for r in result.rows)} to {max(r.rounds for r in result.rows)}." if spread else ""),
+        counter_note(result.counts),
         "apogen: generated/*.c as committed, guards and status checks included. casadi and sympy: the kernel's Let steps "
         "are inlined by substitution and its guards are dropped (no domain, singularity or finiteness checks).",
         f"casadi {_casadi_version()}: SymPy -> SX (negative powers as one division, half-integer powers via sqrt), "
@@ -319,12 +413,6 @@ def format_table(result: Result) -> str:
         f"agree: casadi and sympy outputs within {AGREE_RTOL:g} of apogen on the first input, relative to the largest "
         f"|output| of each output array; max rel: the worst such difference over the first {CHECKED} inputs.",
     ]
-    if capped:
-        by_fn: dict[str, list[str]] = {}
-        for name, v, c in capped:
-            by_fn.setdefault(name, []).append(f"{v} {c}")
-        notes.append(f"fewer calls (each repetition limited to about {BUDGET_S:g} s): "
-                     + "; ".join(f"{n}: {', '.join(x)}" for n, x in by_fn.items()) + ".")
     skipped = [r for r in result.rows if "sympy" not in r.ns]
     if skipped:
         notes.append(f"sympy -: not compiled, the inlined expressions exceed {result.sympy_max_ops} operations "
@@ -332,13 +420,62 @@ def format_table(result: Result) -> str:
                      f"APOGEN_BENCH_SYMPY_MAX_OPS to build them): "
                      + ", ".join(f"{r.name} ({r.ops['sympy']} ops, {r.size['sympy'] / 1e6:.1f} MB of C)" for r in skipped)
                      + "; agreement there is casadi against apogen only.")
+    by_why: dict[str, list[str]] = {}
     for name, why in result.skipped:
-        notes.append(f"not benchmarked: {name}: {why}")
+        by_why.setdefault(why, []).append(name)
+    for why, names in by_why.items():
+        notes.append(f"not benchmarked: {_compact(names)}: {why}.")
     bad = [r.name for r in result.rows if r.rejected]
     if bad:
         notes.append(f"WARNING: apogen rejected table inputs of {', '.join(bad)}")
-    notes.append(f"total {result.seconds:.0f} s")
+    slower = [r for r in result.rows if r.ratio < 1.0]
+    notes.append("apogen slower than CasADi: " + (", ".join(f"{r.name} ({r.ratio:.2f})" for r in slower) if slower
+                                                  else "none"))
+    notes.append(f"total {result.seconds:.0f} s (timing {result.timing_s:.1f} s, instruction counts "
+                 f"{result.counting_s:.1f} s)")
     return "\n".join(lines + notes)
+
+
+def _compact(names: list[str]) -> str:
+    """Names with a common prefix and a numbered tail shortened: lq_two_dof_pi_k0..k7."""
+    groups: dict[str, list[str]] = {}
+    for n in names:
+        m = re.match(r"^(.*_k)(\d+)$", n)
+        groups.setdefault(m.group(1) if m else n, []).append(m.group(2) if m else "")
+    out = []
+    for base, tails in groups.items():
+        out.append(base if tails == [""] else (f"{base}{tails[0]}" if len(tails) == 1 else f"{base}{tails[0]}..{tails[-1]}"))
+    return ", ".join(out)
+
+
+def to_json(result: Result) -> dict:
+    """The rows and the settings, for tools (``apogen bench --json FILE``)."""
+    return {
+        "suite": "kernels",
+        "settings": {"wall_s_per_function": result.wall_s, "max_calls": result.calls, "table": TABLE,
+                     "casadi_options": result.casadi_options, "instruction_counter": result.counts.counter or None,
+                     "instruction_note": result.counts.note},
+        "rows": [{"function": r.name, "ns": r.ns, "median_ns": r.median, "batch_calls": r.calls, "rounds": r.rounds,
+                  "ratio_casadi_over_apogen": r.ratio,
+                  "ratio_sympy_over_apogen": r.ns["sympy"] / r.ns["apogen"] if "sympy" in r.ns else None,
+                  "instructions": r.instr, "ops": r.ops, "c_bytes": r.size, "agree": r.agree,
+                  "max_rel": r.rel_max, "rejected": r.rejected} for r in result.rows],
+        "skipped": [{"function": n, "why": w} for n, w in result.skipped],
+        "seconds": result.seconds,
+    }
+
+
+def write_json(path: str | Path, data: dict) -> None:
+    def clean(x):
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+
+    Path(path).write_text(json.dumps(clean(data), indent=1) + "\n", encoding="utf-8")
 
 
 def _casadi_version() -> str:
@@ -347,12 +484,22 @@ def _casadi_version() -> str:
     return casadi.__version__
 
 
+def bench_options(args) -> dict:
+    """run()'s timing options from the command line (``apogen bench``)."""
+    calls = getattr(args, "calls", None)
+    return {"calls": int(calls) if calls else None, "seconds": float(getattr(args, "seconds", None) or WALL_S),
+            "icount": getattr(args, "icount", None) or "auto",
+            "batch_s": float(getattr(args, "batch_us", None) or BATCH_S * 1e6) * 1e-6}
+
+
 def main(args) -> int:
     only = [s.strip().removeprefix("apo_") for s in args.only.split(",") if s.strip()] if getattr(args, "only", None) else None
     try:
-        result = run(calls=int(args.calls), only=only, gen_dir=getattr(args, "gen", None))
+        result = run(only=only, gen_dir=getattr(args, "gen", None), **bench_options(args))
     except BenchError as exc:
         print(f"apogen bench: {exc}", file=sys.stderr)
         return 1
     print(format_table(result))
+    if getattr(args, "json", None):
+        write_json(args.json, to_json(result))
     return 0 if all(r.agree for r in result.rows) else 1

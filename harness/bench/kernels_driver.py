@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from apogen.harness.bench.common import TABLE, _c
+from apogen.harness.bench.common import C_HEAD, TABLE, TIME_USAGE, TIMING_C, _c
 from apogen.harness.bench.converters import Unsupported
 
 VARIANTS = ("apogen", "casadi", "sympy")
@@ -73,29 +73,9 @@ def input_table(entry: dict, lib, rng, n: int = TABLE) -> list[list[np.ndarray]]
 
 # -- the driver -----------------------------------------------------------------------------
 
-_DRIVER_HEAD = """\
-/* apogen bench driver: apogen vs CasADi vs plain sympy.ccode on the same inputs. */
-#define _POSIX_C_SOURCE 199309L
-#include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-"""
-
 _DRIVER_COMMON = """\
 #define NT {table}
 #define NCHECK {checked}
-#define MAXV {nvar}
-
-/* every timing loop stores its accumulated outputs here: they stay live */
-static volatile double sink;
-
-static double now_ns(void)
-{{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
-}}
 
 static void fill_nan(double *x, int n)
 {{
@@ -113,42 +93,6 @@ static void print_out(const char *fn, const char *variant, int k, const double *
         printf(" %.17g", x[i]);
     }}
     printf("\\n");
-}}
-
-typedef double (*runner)(long);
-
-/* Time each variant: a short probe (warm-up, and the estimate that caps the calls of slow
- * variants at budget_ns per repetition), then the repetitions interleaved; the minimum counts. */
-static void measure(const char *fn, int nv, const char *const *names, const runner *r, long calls,
-                    double budget_ns, int repeats)
-{{
-    long n[MAXV];
-    double best[MAXV];
-    int v, rep;
-    for (v = 0; v < nv; ++v) {{
-        const long probe = calls < 256 ? calls : 256;
-        const double per = r[v](probe) / (double)probe;
-        n[v] = calls;
-        if (per * (double)calls > budget_ns) {{
-            n[v] = (long)(budget_ns / per);
-            if (n[v] < NT) {{
-                n[v] = NT;
-            }}
-        }}
-        best[v] = 1e300;
-    }}
-    for (rep = 0; rep < repeats; ++rep) {{
-        for (v = 0; v < nv; ++v) {{
-            const double t = r[v](n[v]) / (double)n[v];
-            if (t < best[v]) {{
-                best[v] = t;
-            }}
-        }}
-    }}
-    for (v = 0; v < nv; ++v) {{
-        printf("TIME %s %s %.6g %ld\\n", fn, names[v], best[v], n[v]);
-    }}
-    fflush(stdout);
 }}
 """
 
@@ -193,14 +137,15 @@ def _driver_function(e: dict, table: list, variants: tuple[str, ...]) -> tuple[l
         body += [f"        sym_{name}({args});" if expr is None else f"        acc += {expr};",
                  f"        acc += {keep};"]
         L += [
-            f"static double run_{v}_{name}(long calls)",
+            f"static double run_{v}_{name}(long start, long calls, double arg)",
             "{",
             "    double acc = 0.0;",
             "    long i;",
             "    const double t0 = now_ns();",
             "    double t1;",
+            "    (void)arg;",
             "    for (i = 0; i < calls; ++i) {",
-            "        const int k = (int)(i & (NT - 1));",
+            "        const int k = (int)((start + i) & (NT - 1));",
             *body,
             "    }",
             "    t1 = now_ns();",
@@ -208,7 +153,7 @@ def _driver_function(e: dict, table: list, variants: tuple[str, ...]) -> tuple[l
             "    return t1 - t0;",
             "}",
         ]
-    L += [f"static void setup_{name}(void)", "{", "    int k, bad = 0;"]
+    L += [f"static void init_{name}(void)", "{"]
     if "casadi" in variants:
         L += [
             "    casadi_int sz_arg, sz_res, sz_iw, sz_w;",
@@ -221,6 +166,7 @@ def _driver_function(e: dict, table: list, variants: tuple[str, ...]) -> tuple[l
             f"    cas_{name}_w = (casadi_real *)malloc(sizeof(casadi_real) * (size_t)(sz_w + 1));",
             *[f"    cas_{name}_res[{j}] = out_{name}_{a['name']};" for j, a in enumerate(outs)],
         ]
+    L += ["}", f"static void check_{name}(void)", "{", "    int k, bad = 0;"]
     L += [
         "    for (k = 0; k < NT; ++k) {",
         f"        bad += apo_{name}({args}) != 0;",
@@ -237,50 +183,61 @@ def _driver_function(e: dict, table: list, variants: tuple[str, ...]) -> tuple[l
         L += [f'        print_out("{name}", "{v}", k, out_{name}_{a["name"]}, {_size(a)});' for a in outs]
     L += ["    }", "}"]
     nv = len(variants)
-    main = [
-        "    {",
-        f"        static const char *const names[{nv}] = {{" + ", ".join(f'"{v}"' for v in variants) + "};",
-        f"        static const runner r[{nv}] = {{" + ", ".join(f"run_{v}_{name}" for v in variants) + "};",
-        f'        measure("{name}", {nv}, names, r, calls, budget_ns, repeats);',
-        "    }",
-    ]
-    return L, main
+    L += [f"static const struct bench_variant var_{name}[{nv}] = {{"
+          + ", ".join(f'{{"{v}", run_{v}_{name}, 0.0}}' for v in variants) + "};"]
+    return L, [f'        bench_{{mode}}("{name}", {nv}, var_{name}{{tail}});']
 
 
 def driver_source(entries: list[dict], tables: dict[str, list], variants: dict[str, tuple[str, ...]]) -> str:
     """The C benchmark program over ``entries`` (manifest entries), with their input tables.
 
-    ``variants[name]``: the variants built for that function (apogen first). Output lines:
-    ``STATUS fn rejected``, ``OUT fn variant k values...``, ``TIME fn variant ns_per_call calls``.
+    ``variants[name]``: the variants built for that function (apogen first). Modes:
+    ``time BATCH_NS WALL_NS MIN_ROUNDS MAX_ROUNDS MAX_CALLS``: ``STATUS fn rejected`` and
+    ``OUT fn variant k values...`` (the check), then ``TIME fn variant min median batch rounds``;
+    ``icount``: ``ICOUNT fn variant instructions`` by perf_event_open (or ``ICOUNT_NA why``);
+    ``count``: one pass over the table per variant and function (for callgrind).
     """
-    L = [_DRIVER_HEAD]
+    L = [C_HEAD]
     for fam in sorted({e["family"] for e in entries}):
         L.append(f'#include "apo_{fam}.h"')
     for e in entries:
         name = e["name"].removeprefix("apo_")
         if "casadi" in variants[name]:
             L.append(f'#include "cas_{name}.h"')
-    L.append(_DRIVER_COMMON.format(table=TABLE, checked=CHECKED, nvar=len(VARIANTS)))
+    L.append(TIMING_C)
+    L.append(_DRIVER_COMMON.format(table=TABLE, checked=CHECKED))
     mains = []
+    names = [e["name"].removeprefix("apo_") for e in entries]
     for e in entries:
         name = e["name"].removeprefix("apo_")
         defs, main = _driver_function(e, tables[name], variants[name])
         L += defs
         mains += main
+
+    def calls(mode: str, tail: str) -> list[str]:
+        return [m.replace("{mode}", mode).replace("{tail}", tail) for m in mains]
+
     L += [
         "int main(int argc, char **argv)",
         "{",
-        "    long calls;",
-        "    double budget_ns;",
-        "    int repeats;",
-        "    if (argc != 4) {",
-        '        fprintf(stderr, "usage: bench CALLS BUDGET_NS REPEATS\\n");',
-        "        return 2;",
+        *[f"    init_{n}();" for n in names],
+        '    if (argc == 7 && strcmp(argv[1], "time") == 0) {',
+        "        const struct bench_opts o = bench_opts_of(argv + 2, NT, 1);",
+        *[f"        check_{n}();" for n in names],
+        "        fflush(stdout);",
+        *calls("measure", ", &o"),
+        "        return 0;",
         "    }",
-        "    calls = atol(argv[1]);",
-        "    budget_ns = atof(argv[2]);",
-        "    repeats = atoi(argv[3]);",
+        '    if (argc == 2 && strcmp(argv[1], "icount") == 0) {',
+        *calls("icount", ", NT"),
+        "        return 0;",
+        "    }",
+        '    if (argc == 2 && strcmp(argv[1], "count") == 0) {',
+        *calls("count_pass", ", NT"),
+        "        return 0;",
+        "    }",
+        f'    fprintf(stderr, "usage: bench {TIME_USAGE} | icount | count\\n");',
+        "    return 2;",
+        "}",
     ]
-    L += [f"    setup_{e['name'].removeprefix('apo_')}();" for e in entries]
-    L += ["    fflush(stdout);", *mains, "    return 0;", "}"]
     return "\n".join(L) + "\n"

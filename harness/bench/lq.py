@@ -4,8 +4,9 @@ For every generated LQ kernel of the 2-DOF example (Table 7-1: A(t) = [[0, 1], [
 B = [0; 1], Q = R = S_f = I, t_f = 20 s; Picard and homotopy series S^(k)(t), one function per
 order) and of the CWH finite-horizon gains (``apo_lq_<instance>_gain(tau)``), one run prints:
 
-1. ns per call of the generated C (gcc -O2), inputs cycled from a table of valid times, with the
-   manifest op counts;
+1. ns per call of the generated C (gcc -O2), inputs cycled from a table of valid times, timed by
+   the shared scheme of :mod:`apogen.harness.bench.common` (per system, its kernels and its RK4
+   steps interleaved in short batches), with the manifest op counts and the instructions per call;
 2. the alternatives that give the same S(t) at the same accuracy: (a) ``scipy.integrate.solve_ivp``
    of the differential Riccati equation from t_f back to t, timed in Python per evaluation, with
    the method and tolerance that reach the generated kernel's accuracy fastest; (b) fixed-step RK4
@@ -37,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from apogen.harness.bench.common import BUDGET_S, CFLAGS, REPEATS, TABLE, BenchError
+from apogen.harness.bench.common import (BATCH_S, CFLAGS, TABLE, WALL_S, BenchError, Counts, count_instructions,
+                                        counter_note, fmt_count, scheme_note)
 from apogen.harness.bench.kernels import _progress
 from apogen.harness.bench.lq_alternatives import (PY_REPEATS, RK4_MAX_CALL_S, RK4_MAX_STEPS, SCIPY_MAX_CALL_S,
                                                   SCIPY_METHODS, Rk4Config, ScipyConfig, pick_rk4, pick_scipy,
@@ -52,6 +54,8 @@ FAMILIES = ("lq_two_dof", "lq_cwh")
 #: reference's own level (~1e-15), which double-precision integrations of the DRE reach, if at
 #: all, only at many times their cost at 1e-13 (so the comparison is conservative there)
 MATCH_FLOOR = 1e-13
+#: an RK4 step whose block of BLOCK calls takes longer than this is timed in a group of its own
+SLOW_BATCH_S = 0.05
 #: tolerance of the derivations' linear solves (registry LQ_TOL, double)
 DERIVE_TOL = 1e-13
 SEED = 2011
@@ -139,14 +143,17 @@ class Row:
     err_apo: float = math.nan
     target: float = math.nan
     ns_apo: float = math.nan
-    calls_apo: int = 0
+    calls_apo: int = 0  # calls per batch
+    median_apo: float = math.nan
+    rounds: int = 0
+    instr_apo: float | None = None  # instructions per call
     scipy: ScipyConfig | None = None
     scipy_matched: bool = False
     ns_scipy: float = math.nan  # Python, ns per evaluation
     rk4: Rk4Config | None = None
     rk4_matched: bool = False
     ns_rk4: float = math.nan
-    calls_rk4: int = 0
+    calls_rk4: int = 0  # calls per batch
     rejected: int = 0
     rk4_direct_diff: float = math.nan  # per-call RK4 (the timed function) vs the calibration pass
     S_apo: np.ndarray = field(default=None, repr=False)  # at the check points
@@ -171,9 +178,11 @@ class Result:
     rows: list[Row]
     systems: list[SystemInfo]
     gen: GenTimes
-    calls: int
+    calls: int | None  # cap on the calls per job (None: the wall time decides)
     seconds: float
     skipped: list[tuple[str, str]] = field(default_factory=list)
+    wall_s: float = WALL_S  # per kernel
+    counts: Counts = field(default_factory=lambda: Counts({}, "", "not counted"))
 
 
 def _say(t_start: float, msg: str) -> None:
@@ -194,11 +203,16 @@ def _snapshot(gen_dir: Path, dest: Path) -> dict:
     return json.loads(manifest_text)
 
 
-def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None = None,
-        work_dir: Path | None = None, generator: bool = True) -> Result:
-    """Time the selected LQ kernels and their alternatives; see the module docstring."""
+def run(calls: int | None = None, only: list[str] | None = None, gen_dir: Path | None = None,
+        work_dir: Path | None = None, generator: bool = True, seconds: float = WALL_S, icount: str = "auto",
+        batch_s: float = BATCH_S) -> Result:
+    """Time the selected LQ kernels and their alternatives; see the module docstring.
+
+    ``calls``: at most this many calls per job (default: the wall time decides); ``seconds``:
+    wall time of the interleaved rounds per kernel; ``icount``: the instruction counter.
+    """
     t_start = time.perf_counter()
-    if calls < 1:
+    if calls is not None and calls < 1:
         raise BenchError("--calls must be positive")
     tmp_ctx = tempfile.TemporaryDirectory(prefix="apogen-bench-lq-") if work_dir is None else None
     tmp = Path(tmp_ctx.name) if tmp_ctx else Path(work_dir)
@@ -277,22 +291,36 @@ def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None
                 len(sc), len(rk), min_target, float(np.mean(chk)) / s.tf, float(np.mean(s_tab[s.name])) / s.tf))
             picks[s.name] = (chk, ref)
 
-        # the C timing run: every kernel, then each distinct RK4 step once
-        jobs = [f"a:{k}:{REPEATS}" for s in systems for k in s.kernels]
+        # the C timing run: per system, its kernels and its distinct RK4 steps interleaved; an RK4
+        # step whose block of calls takes over SLOW_BATCH_S apart, with at least 2 rounds
+        groups: list[tuple[str, int, list[str]]] = []
         rk_jobs: dict[tuple[str, float], str] = {}
         for s in systems:
+            fast, slow = [f"a:{k}" for k in s.kernels], []
             for k in s.kernels:
                 c = rows[k].rk4
                 if (s.name, c.h) not in rk_jobs:
-                    one_rep = c.ns_per_call * max(BLOCK, min(calls, BUDGET_S * 1e9 / max(c.ns_per_call, 1.0)))
-                    reps = REPEATS if one_rep < 0.5e9 else 2
-                    rk_jobs[(s.name, c.h)] = f"r:{s.name}:{c.h!r}:{reps}"
-        _say(t_start, f"timing {len(jobs)} kernels and {len(rk_jobs)} RK4 steps in C")
-        times = drv.time(jobs + list(rk_jobs.values()), calls, BUDGET_S * 1e9)
+                    rk_jobs[(s.name, c.h)] = job = f"r:{s.name}:{c.h!r}"
+                    (slow if c.ns_per_call * BLOCK * 1e-9 > SLOW_BATCH_S else fast).append(job)
+            groups.append((s.name, 0, fast))
+            groups += [(f"{s.name}_slow_rk4", 2, [j]) for j in slow]
+        _say(t_start, f"timing {len(jobs_of(groups))} jobs in C ({seconds:g} s per kernel, interleaved per system)")
+        times = drv.time(groups, seconds, calls, batch_s)
         for s in systems:
             for k in s.kernels:
-                rows[k].ns_apo, rows[k].calls_apo = times[f"a:{k}:{REPEATS}"]
-                rows[k].ns_rk4, rows[k].calls_rk4 = times[rk_jobs[(s.name, rows[k].rk4.h)]]
+                t = times[f"a:{k}"]
+                rows[k].ns_apo, rows[k].calls_apo, rows[k].median_apo, rows[k].rounds = t.ns, t.batch, t.median, t.rounds
+                t = times[rk_jobs[(s.name, rows[k].rk4.h)]]
+                rows[k].ns_rk4, rows[k].calls_rk4 = t.ns, t.batch
+        if icount != "none":
+            _say(t_start, "counting the kernels' instructions")
+        kgroups = [(s.name, 0, [f"a:{k}" for k in s.kernels]) for s in systems]
+        counts = count_instructions(drv.exe, ["icount", *drv.groups(kgroups)], ["count", *drv.groups(kgroups)],
+                                    {(s.name, f"a:{k}"): (f"apo_{k}", 1) for s in systems for k in s.kernels},
+                                    icount, cwd=tmp)
+        for s in systems:
+            for k in s.kernels:
+                rows[k].instr_apo = counts.per_call.get((s.name, f"a:{k}"))
 
         _say(t_start, "timing the chosen solve_ivp configurations in Python")
         py_times: dict[tuple[str, str, float], float] = {}
@@ -308,7 +336,11 @@ def run(calls: int = 200000, only: list[str] | None = None, gen_dir: Path | None
         if tmp_ctx is not None:
             tmp_ctx.cleanup()
     return Result([r for s in systems for r in (rows[k] for k in s.kernels)], infos, gen, calls,
-                  time.perf_counter() - t_start, skipped)
+                  time.perf_counter() - t_start, skipped, seconds, counts)
+
+
+def jobs_of(groups: list[tuple[str, int, list[str]]]) -> list[str]:
+    return [j for _, _, jobs in groups for j in jobs]
 
 
 # -- report ----------------------------------------------------------------------------------------
@@ -339,10 +371,10 @@ def _ms(d: dict, k: str) -> str:
 
 def format_table(result: Result) -> str:
     w = max(len(r.name) for r in result.rows) + 2
-    head = (f"{'kernel':<{w}}{'ops':>6}{'apogen':>9}{'scipy':>10}{'C-RK4':>10}{'sci/apo':>11}{'rk4/apo':>11}"
+    head = (f"{'kernel':<{w}}{'ops':>6}{'instr':>9}{'apogen':>9}{'scipy':>10}{'C-RK4':>10}{'sci/apo':>11}{'rk4/apo':>11}"
             f"{'err apo':>9}{'err sci':>9}{'err rk4':>9}  {'scipy method rtol':<18}{'RK4 steps':>10}"
             f"{'derive':>8}{'lower':>8}")
-    units = (f"{'':<{w}}{'':>6}{'ns/call':>9}{'ns/eval':>10}{'ns/call':>10}{'':>11}{'':>11}"
+    units = (f"{'':<{w}}{'':>6}{'/call':>9}{'ns/call':>9}{'ns/eval':>10}{'ns/call':>10}{'':>11}{'':>11}"
              f"{'rel':>9}{'rel':>9}{'rel':>9}  {'(Python)':<18}{'/horizon':>10}{'ms':>8}{'ms':>8}")
     lines = [head, units, "-" * len(head)]
     last = None
@@ -352,7 +384,7 @@ def format_table(result: Result) -> str:
         last = r.system
         sc, rk = r.scipy, r.rk4
         lines.append(
-            f"{r.name:<{w}}{r.ops:>6}{_ns(r.ns_apo):>9}{_ns(r.ns_scipy):>10}{_ns(r.ns_rk4):>10}"
+            f"{r.name:<{w}}{r.ops:>6}{fmt_count(r.instr_apo):>9}{_ns(r.ns_apo):>9}{_ns(r.ns_scipy):>10}{_ns(r.ns_rk4):>10}"
             f"{_ratio(r.ns_scipy, r.ns_apo, r.scipy_matched):>11}{_ratio(r.ns_rk4, r.ns_apo, r.rk4_matched):>11}"
             f"{_err(r.err_apo):>9}{_err(sc.err, r.scipy_matched):>9}{_err(rk.err, r.rk4_matched):>9}  "
             f"{sc.label:<18}{rk.steps:>10}{_ms(result.gen.derive_s, r.name):>8}{_ms(result.gen.lower_s, r.name):>8}")
@@ -371,10 +403,12 @@ def format_table(result: Result) -> str:
         "",
         f"apogen, C-RK4: ns per call, both in one C program (gcc {' '.join(CFLAGS)}; the generated sources compiled "
         f"as committed with the flight flags, the loops in another translation unit; the RK4 in the driver's own, free "
-        f"to be inlined), the fastest of {REPEATS} "
-        f"repetitions of up to {result.calls} calls cycling a table of {TABLE} valid inputs (one per 1/{TABLE} of the "
-        f"horizon, ordered so that every block of {BLOCK} calls covers it evenly); a repetition is cut to about "
-        f"{BUDGET_S:g} s in whole blocks. The 2-DOF kernels take (t, t_f = 20), the CWH ones tau = t_f - t.",
+        f"to be inlined), per system its kernels and its RK4 steps interleaved. "
+        + scheme_note(result.wall_s, result.calls).replace("per function", "per kernel")
+        + f" Batches are whole blocks of {BLOCK} calls (the table is ordered so that every block covers the horizon "
+        f"evenly); an RK4 step whose block takes over {SLOW_BATCH_S:g} s is timed alone, at least 2 rounds. The 2-DOF "
+        "kernels take (t, t_f = 20), the CWH ones tau = t_f - t.",
+        counter_note(result.counts).replace("instr:", "instr (apogen):"),
         "scipy: Python wall time per evaluation of S (and K) at one t: one solve_ivp from t_f back to t of "
         "dS/dt = -(Q + A'S + SA - S B R^-1 B' S), S(t_f) = S_f, atol = rtol * max|S_f|, mean over the "
         f"{CHECK} check points, fastest of {PY_REPEATS} passes. Method and rtol: the fastest configuration within "
@@ -411,13 +445,9 @@ def format_table(result: Result) -> str:
                  f"(and {RK4_MAX_CALL_S:g} s per call). ! marks an err above the target, * the ratio of such a row: "
                  "scipy then shows its most accurate configuration run, RK4 its finest step (unstable steps give "
                  "inf); the cost at matched accuracy would be higher.")
-    capped = sorted({(r.system, r.rk4.steps, r.calls_rk4) for r in result.rows if r.calls_rk4 < result.calls})
-    if capped:
-        notes.append("C-RK4 calls per repetition: " + "; ".join(f"{sy} ({st} steps): {c}" for sy, st, c in capped)
-                     + f" (the budget; {REPEATS} repetitions, 2 when one takes over 0.5 s).")
-    capped = [f"{r.name}: {r.calls_apo}" for r in result.rows if r.calls_apo < result.calls]
-    if capped:
-        notes.append("apogen calls per repetition below the requested: " + ", ".join(capped) + ".")
+    one = sorted({(r.system, r.rk4.steps) for r in result.rows if r.calls_rk4 <= BLOCK})
+    if one:
+        notes.append("C-RK4 batches of a single block: " + "; ".join(f"{sy} ({st} steps)" for sy, st in one) + ".")
     notes.append(
         "derive: 2-DOF, each kernel's assembly (series_kernel) inside "
         f"two_dof_kernels(Config().series, {DERIVE_TOL:g}), whose total with the series terms of every method and "
@@ -453,13 +483,32 @@ def format_table(result: Result) -> str:
     return "\n".join(lines + notes)
 
 
+def to_json(result: Result) -> dict:
+    return {
+        "suite": "lq",
+        "settings": {"wall_s_per_kernel": result.wall_s, "max_calls": result.calls, "table": TABLE, "block": BLOCK,
+                     "instruction_counter": result.counts.counter or None, "instruction_note": result.counts.note},
+        "rows": [{"kernel": r.name, "system": r.system, "ops": r.ops, "instructions": r.instr_apo,
+                  "ns_apogen": r.ns_apo, "median_ns_apogen": r.median_apo, "batch_calls": r.calls_apo,
+                  "rounds": r.rounds, "ns_scipy": r.ns_scipy, "scipy": r.scipy.label, "scipy_matched": r.scipy_matched,
+                  "ns_rk4": r.ns_rk4, "rk4_steps": r.rk4.steps, "rk4_matched": r.rk4_matched, "err_apogen": r.err_apo,
+                  "err_scipy": r.scipy.err, "err_rk4": r.rk4.err, "target": r.target} for r in result.rows],
+        "skipped": [{"kernel": n, "why": w} for n, w in result.skipped],
+        "seconds": result.seconds,
+    }
+
+
 def main(args) -> int:
+    from apogen.harness.bench.kernels import bench_options, write_json
+
     only = getattr(args, "only", None)
     only = [s.strip() for s in only.split(",") if s.strip()] if only else None
     try:
-        result = run(calls=int(args.calls), only=only, gen_dir=getattr(args, "gen", None))
+        result = run(only=only, gen_dir=getattr(args, "gen", None), **bench_options(args))
     except BenchError as exc:
         print(f"apogen bench: {exc}", file=sys.stderr)
         return 1
     print(format_table(result))
+    if getattr(args, "json", None):
+        write_json(args.json, to_json(result))
     return 0

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from apogen.harness.bench.common import CFLAGS, TABLE, BenchError, _c, _gcc
+from apogen.harness.bench.common import (C_HEAD, CFLAGS, TABLE, TIMING_C, BenchError, Timing, _c, _gcc,
+                                        parse_times, time_args)
 from apogen.harness.bench.lq_systems import BLOCK, System
 
 
@@ -26,29 +27,17 @@ _HEAD = """\
  *   drv out                      status and S of every generated kernel on every table entry
  *   drv cal SYSTEM H             RK4 with step H on every table entry, in one pass over the horizon
  *   drv rk4 SYSTEM H N           RK4 with step H on the first N table entries, one call each
- *   drv time CALLS BUDGET_NS JOB...   JOB: a:KERNEL:REPEATS or r:SYSTEM:H:REPEATS
+ *   drv time BATCH_NS WALL_NS MIN_ROUNDS MAX_ROUNDS MAX_CALLS GROUP...
+ *        GROUP: LABEL|MIN_ROUNDS|JOB,JOB,...  JOB: a:KERNEL or r:SYSTEM:H, timed interleaved
+ *        (harness/bench/common.py) for WALL_NS per kernel of the group
+ *   drv icount GROUP...          instructions per call (perf_event_open)
+ *   drv count GROUP...           one pass over the table per job (for callgrind)
  */
-#define _POSIX_C_SOURCE 199309L
-#include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <time.h>
 """
 
 _COMMON = """\
 #define NT {nt}
 #define BLOCK {block}
-
-/* every timing loop stores its accumulated outputs here: they stay live */
-static volatile double sink;
-
-static double now_ns(void)
-{{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
-}}
 
 static void print_vec(const double *x, int n)
 {{
@@ -56,37 +45,6 @@ static void print_vec(const double *x, int n)
     for (i = 0; i < n; ++i) {{
         printf(" %.17g", x[i]);
     }}
-}}
-
-typedef double (*runner)(long calls, double h);
-
-/* Probes of BLOCK, 2 BLOCK, ... calls up to budget_ns / 16 (warm-up and cost estimate) cap the
- * calls per repetition at budget_ns (in whole blocks); then the repetitions, the fastest counts. */
-static void measure(const char *label, runner r, double h, long calls, double budget_ns, int repeats)
-{{
-    long probe = calls < BLOCK ? calls : BLOCK;
-    double t0 = r(probe, h), per, best = 1e300;
-    long n = calls;
-    int rep;
-    while (probe < calls && t0 < budget_ns / 16.0) {{
-        probe = 2 * probe < calls ? 2 * probe : calls;
-        t0 = r(probe, h);
-    }}
-    per = t0 / (double)probe;
-    if (per * (double)calls > budget_ns && calls > BLOCK) {{
-        n = (long)(budget_ns / per) / BLOCK * BLOCK;
-        if (n < BLOCK) {{
-            n = BLOCK;
-        }}
-    }}
-    for (rep = 0; rep < repeats; ++rep) {{
-        const double t = r(n, h) / (double)n;
-        if (t < best) {{
-            best = t;
-        }}
-    }}
-    printf("TIME %s %.6g %ld\\n", label, best, n);
-    fflush(stdout);
 }}
 """
 
@@ -187,7 +145,7 @@ def _system_c(sys_: System, x: np.ndarray) -> list[str]:
         f"    gain_{nm}(S, K);",
         "}",
         "",
-        f"static double run_rk4_{nm}(long calls, double h)",
+        f"static double run_rk4_{nm}(long start, long calls, double h)",
         "{",
         f"    double S[{nn}], K[{m * n}];",
         "    double acc = 0.0;",
@@ -195,7 +153,7 @@ def _system_c(sys_: System, x: np.ndarray) -> list[str]:
         "    const double t0 = now_ns();",
         "    double t1;",
         "    for (i = 0; i < calls; ++i) {",
-        f"        rk4_{nm}(in_{nm}[i % NT], h, S, K);",
+        f"        rk4_{nm}(in_{nm}[(start + i) % NT], h, S, K);",
         f"        acc += S[0] + K[{m * n - 1}];",
         "    }",
         "    t1 = now_ns();",
@@ -248,7 +206,7 @@ def _kernel_c(sys_: System, name: str) -> list[str]:
     nn, m = n * n, sys_.G.shape[0]
     args = f"in_{nm}[k], TF_{nm}" if sys_.arg == "t_tf" else f"in_{nm}[k]"
     return [
-        f"static double run_apo_{name}(long calls, double h)",
+        f"static double run_apo_{name}(long start, long calls, double h)",
         "{",
         f"    double S[{nn}], K[{m * n}];",
         "    double acc = 0.0;",
@@ -257,7 +215,7 @@ def _kernel_c(sys_: System, name: str) -> list[str]:
         "    double t1;",
         "    (void)h;",
         "    for (i = 0; i < calls; ++i) {",
-        "        const int k = (int)(i % NT);",
+        "        const int k = (int)((start + i) % NT);",
         f"        acc += (double)apo_{name}({args}, S, K);",
         f"        acc += S[0] + K[{m * n - 1}];",
         "    }",
@@ -287,9 +245,10 @@ def _if_system(sys_: System, body: list[str], indent: int) -> list[str]:
 
 def driver_source(systems: list[System], inputs: dict[str, np.ndarray]) -> str:
     """The C program over ``systems`` (their kernels) with their input tables ``inputs``."""
-    L = [_HEAD]
+    L = [_HEAD, C_HEAD]
     for fam in sorted({"lq_two_dof" if s.arg == "t_tf" else "lq_cwh" for s in systems}):
         L.append(f'#include "apo_{fam}.h"')
+    L.append(TIMING_C)
     L.append(_COMMON.format(nt=TABLE, block=BLOCK))
     for sys_ in systems:
         L += _system_c(sys_, inputs[sys_.name])
@@ -297,7 +256,7 @@ def driver_source(systems: list[System], inputs: dict[str, np.ndarray]) -> str:
             L += _kernel_c(sys_, k)
     kernels = [(k, s) for s in systems for k in s.kernels]
     L += [
-        "struct entry { const char *name; runner run; };",
+        "struct entry { const char *name; bench_runner run; };",
         "static const struct entry kernels[] = {",
         *[f'    {{"{k}", run_apo_{k}}},' for k, _ in kernels],
         "    {0, 0}",
@@ -307,7 +266,7 @@ def driver_source(systems: list[System], inputs: dict[str, np.ndarray]) -> str:
         "    {0, 0}",
         "};",
         "",
-        "static runner find(const struct entry *t, const char *name)",
+        "static bench_runner find(const struct entry *t, const char *name)",
         "{",
         "    for (; t->name; ++t) {",
         "        if (strcmp(t->name, name) == 0) {",
@@ -316,6 +275,45 @@ def driver_source(systems: list[System], inputs: dict[str, np.ndarray]) -> str:
         "    }",
         '    fprintf(stderr, "unknown: %s\\n", name);',
         "    exit(2);",
+        "}",
+        "",
+        "/* the variants of a group LABEL|MIN_ROUNDS|JOB,JOB,... (vs has room for them); returns",
+        " * how many, and the kernels among them in *nk */",
+        "static int parse_group(char *spec, char **label, int *min_rounds, struct bench_variant *vs, int *nk)",
+        "{",
+        "    char *jobs, *job, *save = 0;",
+        "    int nv = 0;",
+        '    *label = strtok_r(spec, "|", &save);',
+        '    *min_rounds = atoi(strtok_r(0, "|", &save));',
+        '    jobs = strtok_r(0, "|", &save);',
+        "    *nk = 0;",
+        "    if (!*label || !jobs) {",
+        '        fprintf(stderr, "bad group\\n");',
+        "        exit(2);",
+        "    }",
+        '    for (job = strtok_r(jobs, ",", &save); job; job = strtok_r(0, ",", &save)) {',
+        "        char buf[256], *name, *h, *s2 = 0;",
+        "        strncpy(buf, job, sizeof buf - 1);",
+        "        buf[sizeof buf - 1] = 0;",
+        "        vs[nv].name = job;",
+        '        (void)strtok_r(buf, ":", &s2);',
+        '        name = strtok_r(0, ":", &s2);',
+        '        h = strtok_r(0, ":", &s2);',
+        "        if (!name) {",
+        '            fprintf(stderr, "bad job %s\\n", job);',
+        "            exit(2);",
+        "        }",
+        "        if (job[0] == 'a') {",
+        "            vs[nv].run = find(kernels, name);",
+        "            vs[nv].arg = 0.0;",
+        "            ++*nk;",
+        "        } else {",
+        "            vs[nv].run = find(rk4s, name);",
+        "            vs[nv].arg = h ? atof(h) : 0.0;",
+        "        }",
+        "        ++nv;",
+        "    }",
+        "    return nv;",
         "}",
         "",
         "int main(int argc, char **argv)",
@@ -341,34 +339,40 @@ def driver_source(systems: list[System], inputs: dict[str, np.ndarray]) -> str:
         "        }",
         "        return 0;",
         "    }",
-        '    if (argc >= 4 && strcmp(argv[1], "time") == 0) {',
-        "        const long calls = atol(argv[2]);",
-        "        const double budget_ns = atof(argv[3]);",
+        "    {",
+        '        const int timing = argc >= 7 && strcmp(argv[1], "time") == 0;',
+        '        const int icount = argc >= 2 && strcmp(argv[1], "icount") == 0;',
+        '        const int count = argc >= 2 && strcmp(argv[1], "count") == 0;',
         "        int a;",
-        "        for (a = 4; a < argc; ++a) {",
-        "            char buf[256];",
-        "            char *kind, *name, *p3, *p4;",
-        "            strncpy(buf, argv[a], sizeof buf - 1);",
-        "            buf[sizeof buf - 1] = 0;",
-        '            kind = strtok(buf, ":");',
-        '            name = strtok(0, ":");',
-        '            p3 = strtok(0, ":");',
-        '            p4 = strtok(0, ":");',
-        "            if (!kind || !name || !p3) {",
-        "                return 2;",
+        "        if (timing || icount || count) {",
+        "            struct bench_opts o;",
+        "            struct bench_variant *vs = (struct bench_variant *)bench_alloc(sizeof(struct bench_variant) * 4096);",
+        "            if (timing) {",
+        "                o = bench_opts_of(argv + 2, NT, BLOCK);",
         "            }",
-        "            if (kind[0] == 'a') {",
-        "                measure(argv[a], find(kernels, name), 0.0, calls, budget_ns, atoi(p3));",
-        "            } else {",
-        "                if (!p4) {",
-        "                    return 2;",
+        "            for (a = timing ? 7 : 2; a < argc; ++a) {",
+        "                char *label;",
+        "                int min_rounds, nk;",
+        "                const int nv = parse_group(argv[a], &label, &min_rounds, vs, &nk);",
+        "                if (timing) {",
+        "                    struct bench_opts g = o;",
+        "                    g.wall_ns = o.wall_ns * (nk > 0 ? nk : 1);",
+        "                    if (min_rounds > 0) {",
+        "                        g.min_rounds = min_rounds;",
+        "                    }",
+        "                    bench_measure(label, nv, vs, &g);",
+        "                } else if (icount) {",
+        "                    bench_icount(label, nv, vs, NT);",
+        "                } else {",
+        "                    bench_count_pass(label, nv, vs, NT);",
         "                }",
-        "                measure(argv[a], find(rk4s, name), atof(p3), calls, budget_ns, atoi(p4));",
         "            }",
+        "            free(vs);",
+        "            return 0;",
         "        }",
-        "        return 0;",
         "    }",
-        '    fprintf(stderr, "usage: drv out | cal SYSTEM H | time CALLS BUDGET_NS JOB...\\n");',
+        '    fprintf(stderr, "usage: drv out | cal SYSTEM H | rk4 SYSTEM H N | time BATCH_NS WALL_NS MIN_ROUNDS '
+        'MAX_ROUNDS MAX_CALLS GROUP... | icount GROUP... | count GROUP...\\n");',
         "    return 2;",
         "}",
     ]
@@ -429,13 +433,18 @@ class Driver:
                 S[int(p[1])] = [float(v) for v in p[2:]]
         return S.reshape(m, sys_.n, sys_.n)
 
-    def time(self, jobs: list[str], calls: int, budget_ns: float) -> dict[str, tuple[float, int]]:
-        out = {}
-        for line in self.run("time", str(calls), repr(budget_ns), *jobs).splitlines():
-            p = line.split()
-            if p and p[0] == "TIME":
-                out[p[1]] = (float(p[2]), int(p[3]))
-        missing = [j for j in jobs if j not in out]
+    def time(self, groups: list[tuple[str, int, list[str]]], seconds: float, calls: int | None = None,
+             batch_s: float | None = None) -> dict[str, Timing]:
+        """Time every group (label, minimum rounds or 0 for the default, jobs ``a:KERNEL`` or
+        ``r:SYSTEM:H``) in interleaved rounds, ``seconds`` per kernel of the group; job -> Timing."""
+        extra = {} if batch_s is None else {"batch_s": batch_s}
+        times = parse_times(self.run("time", *time_args(seconds, calls, **extra), *self.groups(groups)))
+        out = {job: t for (_, job), t in times.items()}
+        missing = [j for _, _, jobs in groups for j in jobs if j not in out]
         if missing:
             raise BenchError(f"no timing for {', '.join(missing)}")
         return out
+
+    @staticmethod
+    def groups(groups: list[tuple[str, int, list[str]]]) -> list[str]:
+        return [f"{label}|{int(min_rounds)}|{','.join(jobs)}" for label, min_rounds, jobs in groups]

@@ -119,7 +119,7 @@ def strata_order(rng=None, nt: int = TABLE, block: int = BLOCK) -> list[int]:
     """Stratum (0..nt-1, of width horizon/nt) of each table entry, in call order.
 
     Entry j of block b lies in stratum 8 j + OFFSETS[b] (slots shuffled within the block): every
-    block covers the horizon evenly, the first one (the minimum of calls per repetition) with its
+    block covers the horizon evenly (a timed batch is whole blocks), the first one with its
     mean at the middle, the first two (the check points) one per sixteenth of it.
     """
     if nt != 64 or block != 8:
