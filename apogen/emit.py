@@ -114,8 +114,27 @@ def _live_steps(kernel: Kernel) -> list:
     return list(reversed(out))
 
 
+def _input_guards(kernel: Kernel, steps: list) -> tuple[list[Guard], list]:
+    """The leading guards that read only inputs (checked with the envelope, before any work)."""
+    inputs: set[sp.Symbol] = set()
+    for a in kernel.inputs:
+        inputs |= set(a.symbols())
+    lead = []
+    for i, step in enumerate(steps):
+        if not (isinstance(step, Guard) and step.condition.free_symbols <= inputs):
+            return lead, steps[i:]
+        lead.append(step)
+    return lead, []
+
+
 def lower(kernel: Kernel, precision: str) -> CFunction:
-    """The C body of one kernel, with op counts of everything it evaluates."""
+    """The C body of one kernel, with op counts of everything it evaluates.
+
+    The body has one exit. One test of the inputs against their envelope (which NaN and inf
+    fail) comes first; only when it fails is the status told apart (NONFINITE, then each input
+    guard's own status, then DOMAIN). Each later guard nests the rest of the work in its else
+    branch. On any failure the outputs are zeroed once, before the single return.
+    """
     real = _ctype(precision)
     names: dict[sp.Symbol, str] = {}
     for a in kernel.inputs:
@@ -131,26 +150,72 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
     temps = sp.numbered_symbols("tmp", real=True)
     body: list[str] = []
     statuses = ["OK"]
+    depth = [0]
 
-    # every early return zeroes the outputs first (the success path does not pay for it)
-    zero = [f"    apo_fill_zero({a.name}, {a.size});" for a in kernel.outputs]
+    def line(text: str) -> None:
+        body.append("    " * depth[0] + text)
 
-    def fail(status: str) -> None:
-        body.extend(zero)
-        body.append(f"    return APO_{status};")
+    def add_status(status: str) -> None:
+        if status not in statuses:
+            statuses.append(status)
 
-    checks = []
+    def fail_branch(condition: str, status: str) -> None:
+        """``if (!(condition)) { status = X; } else {`` -- the caller's work goes inside."""
+        line(f"if (!({condition})) {{")
+        line(f"    status = APO_{status};")
+        line("} else {")
+        depth[0] += 1
+        add_status(status)
+
+    fabs = "fabsf" if precision == "float" else "fabs"
     read = [dataclasses.replace(m, name=f"state->{m.name}") for m in members] if kernel.state_reads else []
+    lead, steps = _input_guards(kernel, _live_steps(kernel))
+    hot, finite = [], []
     for a in read + list(kernel.inputs):
-        if a.shape:
-            checks.append(f"apo_all_finite({a.name}, {a.size})")
+        elems = [a.name] if not a.shape else [f"{a.name}[{i}]" for i in range(a.size)]
+        for x in elems:
+            finite.append(f"isfinite({x})")
+            if a.bound is None:
+                hot.append(f"isfinite({x})")
+            elif a.bound[0] == -a.bound[1]:
+                hot.append(f"({fabs}({x}) <= {pr.literal(a.bound[1])})")
+            else:
+                hot.append(f"({x} >= {pr.literal(a.bound[0])}) && ({x} <= {pr.literal(a.bound[1])})")
+        ops["other"] += len(elems) * (1 if a.bound is None or a.bound[0] == -a.bound[1] else 2)
+    guard_c = []
+    for g in lead:
+        ops.update(count_ops(g.condition))
+        guard_c.append((f"({pr.doprint(g.condition)})", g.status, g.doc))
+    line("int status = APO_OK;")
+    if hot or guard_c:
+        bounded = any(a.bound is not None for a in read + list(kernel.inputs))
+        what = "the inputs are inside the envelope" if bounded or guard_c else "the inputs are finite"
+        line(f"/* {what}{': ' + '; '.join(d for _, _, d in guard_c) if guard_c else ''} */")
+        line(f"if (!({' && '.join(hot + [c for c, _, _ in guard_c])})) {{")
+        depth[0] += 1
+        add_status("ERR_NONFINITE")
+        if not bounded and not guard_c:
+            line("status = APO_ERR_NONFINITE;")
         else:
-            checks.append(f"isfinite({a.name})")
-    if checks:
-        statuses.append("ERR_NONFINITE")
-        body.append(f"if (!({' && '.join(checks)})) {{")
-        fail("ERR_NONFINITE")
-        body.append("}")
+            # told apart only on failure: the success path pays for one test
+            line(f"if (!({' && '.join(finite)})) {{")
+            line("    status = APO_ERR_NONFINITE;")
+            tail = guard_c if bounded else guard_c[:-1]
+            # the last alternative is what is left when the test failed on finite inputs
+            last = "ERR_DOMAIN" if bounded else guard_c[-1][1]
+            while tail and tail[-1][1] == last:
+                tail = tail[:-1]
+            for c, st, _ in tail:
+                line(f"}} else if (!{c}) {{")
+                line(f"    status = APO_{st};")
+                add_status(st)
+            line("} else {")
+            line(f"    status = APO_{last};")
+            add_status(last)
+            line("}")
+        depth[0] -= 1
+        line("} else {")
+        depth[0] += 1
 
     def emit_unit(pairs: list[tuple[str, sp.Expr]], decl: bool, doc: str,
                   decls: list[str] = ()) -> list[tuple[str, sp.Expr]]:
@@ -158,18 +223,19 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
         exprs = [e for _, e in pairs]
         repl, reduced = sp.cse(exprs, symbols=temps, order="canonical")
         if doc:
-            body.append(f"/* {doc} */")
-        body.extend(decls)
+            line(f"/* {doc} */")
+        for d in decls:
+            line(d)
         for s, e in repl:
             ops.update(count_ops(e))
-            body.append(f"const {real} {pr.doprint(s)} = {pr.doprint(e)};")
+            line(f"const {real} {pr.doprint(s)} = {pr.doprint(e)};")
         for (lhs, _), e in zip(pairs, reduced):
             ops.update(count_ops(e))
-            body.append(f"{'const ' + real + ' ' if decl else ''}{lhs} = {pr.doprint(e)};")
+            line(f"{'const ' + real + ' ' if decl else ''}{lhs} = {pr.doprint(e)};")
         return [(lhs, e) for (lhs, _), e in zip(pairs, reduced)]
 
     helpers: dict[str, str] = {}
-    for step in _live_steps(kernel):
+    for step in steps:
         if isinstance(step, Solve):
             n, m = step.b.rows, step.b.cols
             fname = f"apo_gauss_solve_{n}_{m}"
@@ -181,22 +247,14 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
             ops.update({"add": n * (n - 1) * (2 * n - 1) // 6 + m * n * (n - 1),
                         "mul": n * (n - 1) * (2 * n - 1) // 6 + m * n * (n - 1), "div": n * (n - 1) // 2 + n * m,
                         "other": n * (n - 1) // 2 + 2 * n})
-            body.append(f"if (!{fname}({tag}_a, {tag}_b, {pr.literal(step.tol)})) {{")
-            fail(step.status)
-            body.append("}")
+            fail_branch(f"{fname}({tag}_a, {tag}_b, {pr.literal(step.tol)}) != 0", step.status)
             for i, sym in enumerate(step.x):
-                body.append(f"const {real} {sym.name} = {tag}_b[{i}];")
-            if step.status not in statuses:
-                statuses.append(step.status)
+                line(f"const {real} {sym.name} = {tag}_b[{i}];")
             continue
         if isinstance(step, Guard):
             ops.update(count_ops(step.condition))
-            body.append(f"/* {step.doc} */")
-            body.append(f"if (!({pr.doprint(step.condition)})) {{")
-            fail(step.status)
-            body.append("}")
-            if step.status not in statuses:
-                statuses.append(step.status)
+            line(f"/* {step.doc} */")
+            fail_branch(pr.doprint(step.condition), step.status)
         else:
             # CSE runs over chunks whose entries do not use each other (its temporaries are
             # emitted first, so they must not depend on a symbol the chunk itself defines)
@@ -225,23 +283,30 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
     decls = [f"{real} {lhs};" for lhs, _ in pairs if lhs.startswith("next_")]
     written = emit_unit(pairs, False, "outputs" + (" and the new state" if nxt else ""), decls=decls)
     computed = [lhs for lhs, e in written if not e.is_Number]  # literals are finite by construction
-    if computed:
+    if computed and kernel.checks_result:
         # x - x is 0 for finite x and NaN otherwise: one isfinite on a balanced sum of them
         terms = [f"({x} - {x})" for x in computed]
         while len(terms) > 1:
             terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
                      for i in range(0, len(terms), 2)]
-        body.append("/* the outputs are finite */")
-        body.append(f"if (!isfinite({terms[0]})) {{")
-        fail("ERR_RESULT")
-        body.append("}")
+        line("/* the outputs are finite (the state read carries no bound) */")
+        fail_branch(f"isfinite({terms[0]})", "ERR_RESULT")
         ops["add"] += 2 * len(computed) - 1
         ops["other"] += 1
-        statuses.append("ERR_RESULT")
     if nxt:
-        body.append("/* commit the new state */")
-        body.extend(f"{dst} = {src};" for dst, src in nxt)
-    body.append("return APO_OK;")
+        line("/* commit the new state */")
+        for dst, src in nxt:
+            line(f"{dst} = {src};")
+    while depth[0] > 0:
+        depth[0] -= 1
+        line("}")
+    if len(statuses) > 1 and kernel.outputs:
+        line("if (status != APO_OK) {")
+        for a in kernel.outputs:
+            for i in range(a.size):
+                line(f"    {a.name}[{i}] = {pr.literal(0.0)};")
+        line("}")
+    line("return status;")
     f = CFunction(
         name=PREFIX + kernel.name,
         family=kernel.family,
@@ -373,8 +438,22 @@ def manifest_entry(k: Kernel, f: CFunction, precision: str) -> dict:
         "equations": list(k.equations),
         "ops": f.ops,
         "precision": precision,
+        "envelope": envelope_entry(k),
         "generation_parameters": k.generation_parameters,
         "notes": list(k.notes),
+    }
+
+
+def envelope_entry(k: Kernel) -> dict:
+    """The certified envelope: a closed range per input element (null: any finite value), the
+    further conditions on the inputs, and the guards that exclude the singular sets inside."""
+    lead, rest = _input_guards(k, list(k.steps))
+    bounds = {a.name: (list(a.bound) if a.bound is not None else None) for a in k.inputs}
+    return {
+        "inputs": bounds,
+        "conditions": [g.doc for g in lead],
+        "excluded": [f"{s.doc} ({PREFIX.upper()}{s.status})" for s in rest if isinstance(s, (Guard, Solve))],
+        "outputs_finite": "by the envelope" if not k.checks_result else f"tested ({PREFIX.upper()}ERR_RESULT)",
     }
 
 

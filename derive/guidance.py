@@ -21,7 +21,7 @@ import dataclasses
 
 import sympy as sp
 
-from apogen.derive import apf, cwh, saa
+from apogen.derive import envelope, apf, cwh, saa
 from apogen.derive.ir import Arg, Guard, Kernel, State, let, let_matrix
 from apogen.derive.linalg import conditioned_inverse, norm1
 
@@ -57,6 +57,17 @@ class _Model:
 
 def _vec(name: str, units: str, doc: str, role: str, n: int = 3) -> Arg:
     return Arg(name, (n,), units, doc, role)
+
+
+def _omega_arg(doc: str) -> Arg:
+    b = envelope.ANGULAR_RATE
+    return Arg("omega_t", (3,), "rad/s", f"{doc}, |.| <= {b:g} per element", "parameter", bound=(-b, b))
+
+
+def _horizon_arg() -> Arg:
+    lo, hi = envelope.HORIZON_MIN_S, envelope.AAPF_HORIZON_MAX_S
+    return Arg("T", (), "s", f"transfer time of the velocity profile, {lo:g} to {hi:g} (and ||A T||_1 <= "
+               f"{EXPM_LIMIT:g})", "time", bound=(lo, hi))
 
 
 def _flat(m: sp.Matrix) -> sp.Matrix:
@@ -205,7 +216,7 @@ def apf_kernels(model: str, cfg, inertia=None) -> list[Kernel]:
         equations=eqs, generation_parameters=_gen_params(mdl, "apf"), state=state, state_reads=True,
         state_results={"effort": sp.Matrix([eff + deff])},
         notes=("obstacle heights, widths and shape, k and the bound are fixed at generation",))
-    init_inputs = [] if model == "cwh" else [_vec("omega_t", "rad/s", "target's angular velocity", "parameter")]
+    init_inputs = [] if model == "cwh" else [_omega_arg("target's angular velocity")]
     res = {"effort": sp.Matrix([0])}
     if model == "saa":
         res["omega_t"] = init_inputs[0].matrix()
@@ -322,15 +333,16 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
     lo, hi = c.theta_min, c.theta_max
 
     # init: the velocity profile q_d = Kd q + Kf q_f of (6-1) for the transfer time T
-    p_arg = (Arg("n", (), "rad/s", "mean motion of the target orbit (> 0)", "parameter") if model == "cwh"
-             else _vec("omega_t", "rad/s", "target's angular velocity (its body frame)", "parameter"))
-    T = Arg("T", (), "s", "transfer time of the velocity profile (> 0)", "time")
-    th0 = Arg("theta0", (6,), "s^-1", "initial estimates, inside [theta_min, theta_max]", "state")
+    nlo, nhi = envelope.MEAN_MOTION
+    p_arg = (Arg("n", (), "rad/s", f"mean motion of the target orbit, {nlo:g} to {nhi:g}", "parameter",
+                 bound=(nlo, nhi)) if model == "cwh"
+             else _omega_arg("target's angular velocity (its body frame)"))
+    T = _horizon_arg()
+    th0 = Arg("theta0", (6,), "s^-1", "initial estimates, inside [theta_min, theta_max]", "state",
+              bound=(float(min(lo)), float(max(hi))))
     Ts = T.symbols()[0]
     p = p_arg.matrix()
-    guards = [Guard(Ts > 0, "ERR_DOMAIN", "T > 0")]
-    if model == "cwh":
-        guards.insert(0, Guard(p[0] > 0, "ERR_DOMAIN", "n > 0"))
+    guards = []
     inside = sp.And(*[sp.And(v >= sp.Float(a), v <= sp.Float(b)) for v, a, b in zip(th0.symbols(), lo, hi)])
     guards.append(Guard(inside, "ERR_DOMAIN", "theta_min <= theta0 <= theta_max"))
     gsteps, Kd, Kf = _profile_gains(mdl, p, Ts, tol)
@@ -351,8 +363,11 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
     horizon = Kernel(
         name=f"{model}_aapf_horizon", family=f"guid_{model}",
         summary="Set the transfer time T of the AAPF velocity profile (Kd, Kf), keeping the estimates.",
-        inputs=[T], outputs=[], steps=[Guard(Ts > 0, "ERR_DOMAIN", "T > 0")] + hsteps, results={},
+        inputs=[T], outputs=[], steps=hsteps, results={},
         equations=("6-1", "B-6"), generation_parameters=gp, state=state, state_reads=True,
+        # the state read is n or omega_t, written by init within its bounds; any other value
+        # fails the ||A T||_1 guard or gives a bounded, guarded Phi12^-1: no overflow test
+        result_check=False,
         state_results={"Kd": _flat(hKd), "Kf": _flat(hKf)},
         notes=("the update law (6-3) treats Kd and Kf as constants: call this between steps to shrink the "
                "horizon (a time-to-go reading of 6-1), not to follow it continuously",))

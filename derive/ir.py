@@ -34,6 +34,9 @@ class Arg:
     units: str
     doc: str
     role: str = "input"  # parameter | time | state | target | output
+    #: the certified envelope of every element, (lo, hi) closed, or None (any finite value);
+    #: the generated C rejects a value outside it (APO_ERR_DOMAIN; NaN and inf: APO_ERR_NONFINITE)
+    bound: tuple[float, float] | None = None
 
     @property
     def size(self) -> int:
@@ -137,6 +140,20 @@ class Kernel:
     state_reads: bool = False
     #: member name -> new values, written only when the kernel succeeds
     state_results: dict[str, sp.Matrix] = field(default_factory=dict)
+    #: whether the C tests its outputs for overflow (APO_ERR_RESULT); None: when an input or a
+    #: state member read carries no bound. Otherwise finite outputs follow from the bounded
+    #: envelope of the inputs (and the guards of every division)
+    result_check: bool | None = None
+    #: inputs (name -> values, state members included) that make the kernel return a status no
+    #: input bound or NaN produces (e.g. a singular horizon: ERR_SINGULAR); the tests and the
+    #: self-test call the C with them
+    witnesses: dict[str, dict[str, object]] = field(default_factory=dict)
+
+    @property
+    def checks_result(self) -> bool:
+        if self.result_check is not None:
+            return bool(self.result_check)
+        return bool(self.state_reads) or any(a.bound is None for a in self.inputs)
 
     def __post_init__(self) -> None:
         names = [a.name for a in list(self.inputs) + list(self.outputs)]

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sympy as sp
 
+from apogen.derive import envelope
 from apogen.derive.ir import Arg, Guard, Kernel, let_matrix
 from apogen.derive.linalg import conditioned_inverse, norm1
 from apogen.derive.models import LinearModel
@@ -14,20 +15,28 @@ def _params(model: LinearModel) -> dict:
 
 def _horizon(model: LinearModel, current: bool) -> list[Arg]:
     """Arguments that fix the interval: time-to-go T (LTI) or start and final anomaly (LTV)."""
+    lo, hi = model.horizon_bound
     if model.lti:
         what = "time to go to the final position" if current else "transfer time"
-        return [Arg("T", (), model.indep_units, f"{what} (> 0)", "time")]
+        return [Arg("T", (), model.indep_units, f"{what}, {lo:g} to {hi:.6g}", "time", bound=(lo, hi))]
     start = "current true anomaly" if current else "true anomaly at the start of the transfer"
-    return [Arg("theta0" if not current else "theta", (), "rad", start, "time"),
-            Arg("thetaf", (), "rad", "true anomaly at arrival", "time")]
+    return [Arg("theta0" if not current else "theta", (), "rad", f"{start}, |.| <= {hi:g}", "time", bound=(lo, hi)),
+            Arg("thetaf", (), "rad", f"true anomaly at arrival, |.| <= {hi:g}", "time", bound=(lo, hi))]
 
 
 def _transfer_guards(model: LinearModel, p: dict, horizon: list[Arg]) -> list[Guard]:
-    """The model's parameter domain, and T > 0 for an LTI horizon."""
-    guards = model.domain(p)
-    if model.lti:
-        guards.append(Guard(horizon[0].symbols()[0] > 0, "ERR_DOMAIN", "T > 0"))
-    return guards
+    """The model's parameter domain and the envelope's guards on the horizon."""
+    return model.domain(p) + (model.horizon_guards(p, horizon[0].symbols()[0]) if model.lti else [])
+
+
+def _pos(model: LinearModel, name: str, doc: str, role: str) -> Arg:
+    return Arg(name, (3,), model.pos_units, f"{doc}, |.| <= {model.pos_bound:g} per element", role,
+               bound=envelope.symmetric(model.pos_bound))
+
+
+def _rate(model: LinearModel, name: str, doc: str, role: str) -> Arg:
+    return Arg(name, (3,), model.rate_units, f"{doc}, |.| <= {model.rate_bound:g} per element", role,
+               bound=envelope.symmetric(model.rate_bound))
 
 
 def _interval(model: LinearModel, horizon: list[Arg]) -> tuple[sp.Expr, sp.Expr]:
@@ -37,13 +46,16 @@ def _interval(model: LinearModel, horizon: list[Arg]) -> tuple[sp.Expr, sp.Expr]
 
 def stm_kernel(model: LinearModel) -> Kernel:
     p = _params(model)
+    b = envelope.symmetric(model.span_bound)
     if model.lti:
-        span = [Arg("t", (), model.indep_units, "propagation time (any sign)", "time")]
+        span = [Arg("t", (), model.indep_units, f"propagation time (any sign), |t| <= {b[1]:.6g}", "time", bound=b)]
         t0, t1 = sp.Integer(0), span[0].symbols()[0]
+        guards = model.span_guards(p, t1)
     else:
-        span = [Arg("theta0", (), "rad", "initial true anomaly", "time"),
-                Arg("theta", (), "rad", "final true anomaly (any sign, within the envelope)", "time")]
+        span = [Arg("theta0", (), "rad", f"initial true anomaly, |.| <= {b[1]:g}", "time", bound=b),
+                Arg("theta", (), "rad", f"final true anomaly (any sign), |.| <= {b[1]:g}", "time", bound=b)]
         t0, t1 = span[0].symbols()[0], span[1].symbols()[0]
+        guards = []
     steps, phi = model.stm(p, t0, t1, "")
     rate = "d/dtheta" if not model.lti else "d/dt"
     out = Arg("phi", (6, 6), f"[{model.pos_units}, {model.rate_units}] blocks",
@@ -54,7 +66,7 @@ def stm_kernel(model: LinearModel) -> Kernel:
         summary=f"State transition matrix of the {model.title} model.",
         inputs=list(model.params) + span,
         outputs=[out],
-        steps=model.domain(p) + steps,
+        steps=model.domain(p) + guards + steps,
         results={"phi": sp.Matrix(list(phi))},
         equations=model.equations,
         generation_parameters=model.generation_parameters,
@@ -82,9 +94,9 @@ def tpbvp_kernels(model: LinearModel, tol: float) -> list[Kernel]:
     q, v = model.state_names
     horizon = _horizon(model, current=False)
     start, end = _interval(model, horizon)
-    r0 = Arg(f"{q}0", (3,), model.pos_units, "initial position", "state")
-    v0 = Arg(f"{v}0", (3,), model.rate_units, "initial rate", "state")
-    rf = Arg(f"{q}f", (3,), model.pos_units, "final position", "target")
+    r0 = _pos(model, f"{q}0", "initial position", "state")
+    v0 = _rate(model, f"{v}0", "initial rate", "state")
+    rf = _pos(model, f"{q}f", "final position", "target")
     guards = _transfer_guards(model, p, horizon)
     steps, phi, p12inv, qt, vt = _transfer(model, p, start, end, tol)
     R0, V0, RF = r0.matrix(), v0.matrix(), rf.matrix()
@@ -117,8 +129,8 @@ def vprofile_kernel(model: LinearModel, tol: float) -> Kernel:
     q, v = model.state_names
     horizon = _horizon(model, current=True)
     start, end = _interval(model, horizon)
-    r = Arg(q, (3,), model.pos_units, "current position", "state")
-    rf = Arg(f"{q}f", (3,), model.pos_units, "final position", "target")
+    r = _pos(model, q, "current position", "state")
+    rf = _pos(model, f"{q}f", "final position", "target")
     guards = _transfer_guards(model, p, horizon)
     steps, phi, p12inv, qt, _ = _transfer(model, p, start, end, tol)
     qd = p12inv * (rf.matrix() - qt - phi[:3, :3] * r.matrix())

@@ -1,6 +1,7 @@
 """Kernels evaluating the LQ series S^(k)(t) and their gains, from :mod:`derive.lq` terms."""
 from __future__ import annotations
 
+import dataclasses
 from fractions import Fraction
 
 import sympy as sp
@@ -8,6 +9,9 @@ import sympy as sp
 from apogen.derive import lq, series as ser
 from apogen.derive.ir import Arg, Guard, Kernel, let, let_matrix, solve
 from apogen.derive.linalg import guarded_inverse
+
+#: the largest time to go of the LTI gains [s] (any larger value gives the same, converged S)
+TAU_MAX_S = 1.0e30
 
 
 def _power_steps(needed: set[tuple[int, int]], tau: sp.Expr, sf: sp.Expr) -> tuple[list, dict]:
@@ -63,9 +67,10 @@ def series_kernel(problem: lq.LQProblem, method: str, order: int, X: ser.Mat, to
         tf = Arg(names[1], (), units, "end of the horizon", "time")
         inputs, tfs, guards = [t, tf], tf.symbols()[0], []
     else:
-        inputs, tfs = [t], sp.Float(fixed_end[1], 17)
-        guards = [Guard(sp.And(ts >= sp.Float(fixed_end[0], 17), ts <= tfs), "ERR_DOMAIN",
-                        f"{names[0]} within the horizon [{fixed_end[0]:.10g}, {fixed_end[1]:.10g}]")]
+        # the horizon is the envelope of t: the series is certified (and bounded) there only
+        t = dataclasses.replace(t, doc=f"{t.doc}; within the horizon [{fixed_end[0]:.10g}, {fixed_end[1]:.10g}]",
+                                bound=(float(fixed_end[0]), float(fixed_end[1])))
+        inputs, tfs, guards = [t], sp.Float(fixed_end[1], 17), []
     tau = ts - tfs
     entries = [x for r in X for x in r]
     steps, powers = _power_steps(ser.needed_powers(entries), tau, tfs)
@@ -123,7 +128,8 @@ def lti_gain_kernel(inst, tol: float) -> Kernel:
     Q = sp.diag(*[sp.Rational(v) for v in inst.q])
     R = sp.diag(*[sp.Rational(v) for v in inst.r])
     Sf = sp.diag(*[sp.Rational(v) for v in inst.sf])
-    tau = Arg("tau", (), "s", "time to go t_f - t (>= 0)", "time")
+    # every exponential of the modal form decays with tau: S(tau) is bounded for any tau >= 0
+    tau = Arg("tau", (), "s", f"time to go t_f - t, 0 to {TAU_MAX_S:g}", "time", bound=(0.0, TAU_MAX_S))
     ts = tau.symbols()[0]
     steps, S, K = riccati_steps(A, B, Q, R, Sf, ts, tol)
     return Kernel(
@@ -132,7 +138,7 @@ def lti_gain_kernel(inst, tol: float) -> Kernel:
         inputs=[tau],
         outputs=[Arg("S", (6, 6), "cost / state^2", "Riccati matrix S(t_f - tau), symmetric", "output"),
                  Arg("K", (3, 6), "(m/s^2) / state", "gain K = R^-1 B^T S; u = -K x, x = [r; v]", "output")],
-        steps=[Guard(ts >= 0, "ERR_DOMAIN", "tau >= 0")] + steps,
+        steps=steps,
         results={"S": sp.Matrix(list(S)), "K": sp.Matrix(list(K))},
         equations=("4-15", "7-1", "7-2", "7-3 (modal form of the Hamiltonian STM, decaying exponentials only)"),
         generation_parameters={"n": inst.n, "q_diag": list(inst.q), "r_diag": list(inst.r), "sf_diag": list(inst.sf),

@@ -10,7 +10,10 @@ from typing import Callable
 
 import sympy as sp
 
+import math
+
 from apogen.derive import cwh, elliptic, saa
+from apogen.derive import envelope as env
 from apogen.derive.ir import Arg, Guard
 
 
@@ -33,15 +36,27 @@ class LinearModel:
     equations: tuple[str, ...]
     generation_parameters: dict
     state_names: tuple[str, str] = ("r", "v")
+    #: the envelope: |q| and |rate| per element, the span of an STM (|t| or |theta|) and the
+    #: horizon of a transfer (lo, hi); see derive/envelope.py
+    pos_bound: float = env.POSITION_M
+    rate_bound: float = env.RATE_M_S
+    span_bound: float = math.inf
+    horizon_bound: tuple[float, float] = (env.HORIZON_MIN_S, math.inf)
+    #: further guards of the envelope on (params, span or horizon symbol): e.g. |n t| bounded
+    span_guards: Callable[[dict, sp.Expr], list[Guard]] = lambda p, t: []
+    horizon_guards: Callable[[dict, sp.Expr], list[Guard]] = lambda p, t: []
 
 
 def cwh_model() -> LinearModel:
-    n = Arg("n", (), "rad/s", "mean motion of the target's circular orbit (> 0)", "parameter")
+    lo, hi = env.MEAN_MOTION
+    n = Arg("n", (), "rad/s", f"mean motion of the target's circular orbit, {lo:g} to {hi:g}", "parameter",
+            bound=(lo, hi))
+    stm_angle, transfer = env.CWH_STM_ANGLE, env.CWH_TRANSFER_ANGLE
     return LinearModel(
         family="cwh",
         title="Clohessy-Wiltshire-Hill",
         params=(n,),
-        domain=lambda p: [Guard(p["n"] > 0, "ERR_DOMAIN", "n > 0")],
+        domain=lambda p: [],
         indep="t",
         indep_units="s",
         pos_units="m",
@@ -51,46 +66,49 @@ def cwh_model() -> LinearModel:
         lti=True,
         equations=("A-6", "Phi(t) = expm(A t)"),
         generation_parameters={},
+        span_bound=stm_angle / lo,
+        horizon_bound=(env.HORIZON_MIN_S, transfer / lo),
+        span_guards=lambda p, t: [Guard(sp.Abs(p["n"] * t) <= stm_angle, "ERR_DOMAIN", f"|n t| <= {stm_angle:g} rad")],
+        horizon_guards=lambda p, T: [Guard(p["n"] * T <= transfer, "ERR_DOMAIN", f"n T <= {transfer:.10g} rad (three orbits)")],
     )
 
 
-def _ell_stm(e_max: float, theta_max: float):
-    """The elliptic STM steps, behind the anomaly bounds of the certified envelope."""
-    def stm(p, t0, t1, tag):
-        guards = [Guard(sp.And(sp.Abs(t0) <= theta_max, sp.Abs(t1) <= theta_max), "ERR_DOMAIN",
-                        f"|theta0|, |theta| <= {theta_max:g} rad (the certified envelope)")]
-        steps, phi = elliptic.stm_steps(p["e"], t0, t1, tag)
-        return guards + steps, phi
-    return stm
+def _ell_stm(p, t0, t1, tag):
+    return elliptic.stm_steps(p["e"], t0, t1, tag)
 
 
 def ell_model(e_max: float, theta_max: float) -> LinearModel:
     """The YATH model with the envelope its accuracy is certified over: 0 <= e <= e_max and
     anomalies |theta| <= theta_max rad. Beyond them the round-off of the closed form grows (as
     1/(1 - e)^2 and as |theta| times the unit round-off) past the target; see docs/derivations.md."""
-    e = Arg("e", (), "1", f"eccentricity of the target's orbit, 0 <= e <= {e_max:g}", "parameter")
+    e = Arg("e", (), "1", f"eccentricity of the target's orbit, 0 <= e <= {e_max:g}", "parameter",
+            bound=(0.0, e_max))
     return LinearModel(
         family="ell",
         title="elliptic target orbit in true anomaly (YATH)",
         params=(e,),
-        domain=lambda p: [Guard(sp.And(p["e"] >= 0, p["e"] <= e_max), "ERR_DOMAIN",
-                                f"0 <= e <= {e_max:g} (the certified envelope)")],
+        domain=lambda p: [],
         indep="theta",
         indep_units="rad",
         pos_units="m",
         rate_units="m/rad",
-        stm=_ell_stm(e_max, theta_max),
+        stm=_ell_stm,
         forcing=None,
         lti=False,
         equations=("A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2)",
                    "r~ = (1 + e cos theta) r", "Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)"),
         generation_parameters={"envelope": {"e": [0.0, e_max], "theta": [-theta_max, theta_max]}},
+        rate_bound=env.RATE_M_RAD,
+        span_bound=theta_max,
+        horizon_bound=(-theta_max, theta_max),
     )
 
 
 def saa_model(inertia: tuple, omega_t: tuple) -> LinearModel:
     gp = {"inertia": [list(r) for r in inertia], "omega_t": list(omega_t),
           "inertia_units": "kg m^2", "omega_t_units": "rad/s"}
+    growth = max(abs(float(m[0])) for m in saa.modes(inertia, omega_t))
+    span = min(env.SAA_SPAN_MAX_S, env.SAA_GROWTH / growth) if growth > 0 else env.SAA_SPAN_MAX_S
     return LinearModel(
         family="saa",
         title="small-angle relative attitude, tumbling target",
@@ -106,4 +124,8 @@ def saa_model(inertia: tuple, omega_t: tuple) -> LinearModel:
         equations=("A-11 linearised (A-12)", "Phi(t) = expm(A t) by spectral decomposition"),
         generation_parameters=gp,
         state_names=("alpha", "rate"),
+        pos_bound=env.ANGLE_RAD,
+        rate_bound=env.ANGULAR_RATE,
+        span_bound=span,
+        horizon_bound=(env.HORIZON_MIN_S, span),
     )

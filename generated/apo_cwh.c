@@ -3,350 +3,351 @@
 
 #include <math.h>
 
-static void apo_fill_zero(double *x, int n)
-{
-    int i;
-    for (i = 0; i < n; ++i) {
-        x[i] = 0.0;
-    }
-}
-
-static int apo_all_finite(const double *x, int n)
-{
-    int i;
-    int ok = 1;
-    for (i = 0; i < n; ++i) {
-        ok &= (isfinite(x[i]) != 0);
-    }
-    return ok;
-}
 
 /* apo_cwh_stm: State transition matrix of the Clohessy-Wiltshire-Hill model.
  * Equations: A-6; Phi(t) = expm(A t)
- * Operations: add 39, mul 17, div 1, sqrt 0, trig 2, other 2
+ * Operations: add 8, mul 18, div 1, sqrt 0, trig 2, other 5
  */
 int apo_cwh_stm(double n, double t, double phi[36])
 {
-    if (!(isfinite(n) && isfinite(t))) {
-        apo_fill_zero(phi, 36);
-        return APO_ERR_NONFINITE;
+    int status = APO_OK;
+    /* the inputs are inside the envelope: |n t| <= 10000 rad */
+    if (!((n >= 1.0e-06) && (n <= 0.01) && (fabs(t) <= 10000000000.0) && (fabs(n*t) <= 10000.0))) {
+        if (!(isfinite(n) && isfinite(t))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
+    } else {
+        /* outputs */
+        const double tmp0 = n*t;
+        const double tmp1 = cos(tmp0);
+        const double tmp2 = (1.0/(n));
+        const double tmp3 = sin(tmp0);
+        const double tmp4 = tmp2*tmp3;
+        const double tmp5 = tmp1 - 1.0;
+        const double tmp6 = 2.0*tmp2;
+        const double tmp7 = n*tmp3;
+        const double tmp8 = 2.0*tmp3;
+        phi[0] = 4.0 - (3.0*tmp1);
+        phi[1] = 0.0;
+        phi[2] = 0.0;
+        phi[3] = tmp4;
+        phi[4] = (-tmp5)*tmp6;
+        phi[5] = 0.0;
+        phi[6] = ((-6.0)*tmp0) + (6.0*tmp3);
+        phi[7] = 1.0;
+        phi[8] = 0.0;
+        phi[9] = tmp5*tmp6;
+        phi[10] = ((-3.0)*t) + (4.0*tmp2*tmp3);
+        phi[11] = 0.0;
+        phi[12] = 0.0;
+        phi[13] = 0.0;
+        phi[14] = tmp1;
+        phi[15] = 0.0;
+        phi[16] = 0.0;
+        phi[17] = tmp4;
+        phi[18] = 3.0*tmp7;
+        phi[19] = 0.0;
+        phi[20] = 0.0;
+        phi[21] = tmp1;
+        phi[22] = tmp8;
+        phi[23] = 0.0;
+        phi[24] = 6.0*n*tmp5;
+        phi[25] = 0.0;
+        phi[26] = 0.0;
+        phi[27] = -tmp8;
+        phi[28] = (4.0*tmp1) - 3.0;
+        phi[29] = 0.0;
+        phi[30] = 0.0;
+        phi[31] = 0.0;
+        phi[32] = -tmp7;
+        phi[33] = 0.0;
+        phi[34] = 0.0;
+        phi[35] = tmp1;
     }
-    /* n > 0 */
-    if (!(n > 0.0)) {
-        apo_fill_zero(phi, 36);
-        return APO_ERR_DOMAIN;
+    if (status != APO_OK) {
+        phi[0] = 0.0;
+        phi[1] = 0.0;
+        phi[2] = 0.0;
+        phi[3] = 0.0;
+        phi[4] = 0.0;
+        phi[5] = 0.0;
+        phi[6] = 0.0;
+        phi[7] = 0.0;
+        phi[8] = 0.0;
+        phi[9] = 0.0;
+        phi[10] = 0.0;
+        phi[11] = 0.0;
+        phi[12] = 0.0;
+        phi[13] = 0.0;
+        phi[14] = 0.0;
+        phi[15] = 0.0;
+        phi[16] = 0.0;
+        phi[17] = 0.0;
+        phi[18] = 0.0;
+        phi[19] = 0.0;
+        phi[20] = 0.0;
+        phi[21] = 0.0;
+        phi[22] = 0.0;
+        phi[23] = 0.0;
+        phi[24] = 0.0;
+        phi[25] = 0.0;
+        phi[26] = 0.0;
+        phi[27] = 0.0;
+        phi[28] = 0.0;
+        phi[29] = 0.0;
+        phi[30] = 0.0;
+        phi[31] = 0.0;
+        phi[32] = 0.0;
+        phi[33] = 0.0;
+        phi[34] = 0.0;
+        phi[35] = 0.0;
     }
-    /* outputs */
-    const double tmp0 = n*t;
-    const double tmp1 = cos(tmp0);
-    const double tmp2 = (1.0/(n));
-    const double tmp3 = sin(tmp0);
-    const double tmp4 = tmp2*tmp3;
-    const double tmp5 = tmp1 - 1.0;
-    const double tmp6 = 2.0*tmp2;
-    const double tmp7 = n*tmp3;
-    const double tmp8 = 2.0*tmp3;
-    phi[0] = 4.0 - 3.0*tmp1;
-    phi[1] = 0.0;
-    phi[2] = 0.0;
-    phi[3] = tmp4;
-    phi[4] = -tmp5*tmp6;
-    phi[5] = 0.0;
-    phi[6] = -6.0*tmp0 + 6.0*tmp3;
-    phi[7] = 1.0;
-    phi[8] = 0.0;
-    phi[9] = tmp5*tmp6;
-    phi[10] = -3.0*t + 4.0*tmp2*tmp3;
-    phi[11] = 0.0;
-    phi[12] = 0.0;
-    phi[13] = 0.0;
-    phi[14] = tmp1;
-    phi[15] = 0.0;
-    phi[16] = 0.0;
-    phi[17] = tmp4;
-    phi[18] = 3.0*tmp7;
-    phi[19] = 0.0;
-    phi[20] = 0.0;
-    phi[21] = tmp1;
-    phi[22] = tmp8;
-    phi[23] = 0.0;
-    phi[24] = 6.0*n*tmp5;
-    phi[25] = 0.0;
-    phi[26] = 0.0;
-    phi[27] = -tmp8;
-    phi[28] = 4.0*tmp1 - 3.0;
-    phi[29] = 0.0;
-    phi[30] = 0.0;
-    phi[31] = 0.0;
-    phi[32] = -tmp7;
-    phi[33] = 0.0;
-    phi[34] = 0.0;
-    phi[35] = tmp1;
-    /* the outputs are finite */
-    if (!isfinite((((((phi[0] - phi[0]) + (phi[3] - phi[3])) + ((phi[4] - phi[4]) + (phi[6] - phi[6]))) + (((phi[9] - phi[9]) + (phi[10] - phi[10])) + ((phi[14] - phi[14]) + (phi[17] - phi[17])))) + ((((phi[18] - phi[18]) + (phi[21] - phi[21])) + ((phi[22] - phi[22]) + (phi[24] - phi[24]))) + (((phi[27] - phi[27]) + (phi[28] - phi[28])) + ((phi[32] - phi[32]) + (phi[35] - phi[35]))))))) {
-        apo_fill_zero(phi, 36);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_cwh_tpbvp: Two-point boundary value solution (rendezvous) of the Clohessy-Wiltshire-Hill model.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 67, mul 60, div 2, sqrt 0, trig 2, other 4
+ * Operations: add 56, mul 61, div 2, sqrt 0, trig 2, other 15
  */
 int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], const double rf[3], double dv_i[3], double dv_f[3])
 {
-    if (!(isfinite(n) && isfinite(T) && apo_all_finite(r0, 3) && apo_all_finite(v0, 3) && apo_all_finite(rf, 3))) {
-        apo_fill_zero(dv_i, 3);
-        apo_fill_zero(dv_f, 3);
-        return APO_ERR_NONFINITE;
+    int status = APO_OK;
+    /* the inputs are inside the envelope: n T <= 18.84955592 rad (three orbits) */
+    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000.0) && (fabs(v0[1]) <= 10000.0) && (fabs(v0[2]) <= 10000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((T*n) <= 18.84955592153876))) {
+        if (!(isfinite(n) && isfinite(T) && isfinite(r0[0]) && isfinite(r0[1]) && isfinite(r0[2]) && isfinite(v0[0]) && isfinite(v0[1]) && isfinite(v0[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
+    } else {
+        /* Phi over the transfer */
+        const double tmp0 = T*n;
+        const double tmp1 = cos(tmp0);
+        const double tmp2 = (1.0/(n));
+        const double tmp3 = sin(tmp0);
+        const double tmp4 = tmp2*tmp3;
+        const double tmp5 = tmp1 - 1.0;
+        const double tmp6 = 2.0*tmp2;
+        const double tmp7 = n*tmp3;
+        const double tmp8 = 2.0*tmp3;
+        const double phi_0_0 = 4.0 - (3.0*tmp1);
+        const double phi_0_3 = tmp4;
+        const double phi_0_4 = (-tmp5)*tmp6;
+        const double phi_1_0 = ((-6.0)*tmp0) + (6.0*tmp3);
+        const double phi_1_3 = tmp5*tmp6;
+        const double phi_1_4 = ((-3.0)*T) + (4.0*tmp2*tmp3);
+        const double phi_2_2 = tmp1;
+        const double phi_2_5 = tmp4;
+        const double phi_3_0 = 3.0*tmp7;
+        const double phi_3_3 = tmp1;
+        const double phi_3_4 = tmp8;
+        const double phi_4_0 = 6.0*n*tmp5;
+        const double phi_4_3 = -tmp8;
+        const double phi_4_4 = (4.0*tmp1) - 3.0;
+        const double phi_5_2 = -tmp7;
+        const double phi_5_5 = tmp1;
+        /* det(Phi12) */
+        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
+        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+        const double tmp9 = (phi_0_3*phi_0_3);
+        const double tmp10 = (phi_0_4*phi_0_4);
+        const double tmp11 = (phi_1_3*phi_1_3);
+        const double tmp12 = (phi_1_4*phi_1_4);
+        const double tmp13 = (phi_2_5*phi_2_5);
+        const double p12inv_fro2 = tmp10 + tmp11 + tmp12 + tmp13 + tmp9;
+        const double p12inv_adjfro2 = (tmp10*tmp13) + (tmp11*tmp13) + (tmp12*tmp13) + (tmp13*tmp9) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+        if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double p12inv_invdet = (1.0/(p12inv_det));
+            /* Phi12^-1 by the adjugate */
+            const double tmp14 = p12inv_invdet*phi_2_5;
+            const double p12inv_0_0 = phi_1_4*tmp14;
+            const double p12inv_0_1 = (-phi_0_4)*tmp14;
+            const double p12inv_1_0 = (-phi_1_3)*tmp14;
+            const double p12inv_1_1 = phi_0_3*tmp14;
+            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
+            /* initial velocity change (B-2) */
+            const double tmp15 = ((-phi_0_0)*r0[0]) + rf[0];
+            const double tmp16 = ((-phi_1_0)*r0[0]) - r0[1] + rf[1];
+            const double dvi_0_0 = (p12inv_0_0*tmp15) + (p12inv_0_1*tmp16) - v0[0];
+            const double dvi_1_0 = (p12inv_1_0*tmp15) + (p12inv_1_1*tmp16) - v0[1];
+            const double dvi_2_0 = (p12inv_2_2*(((-phi_2_2)*r0[2]) + rf[2])) - v0[2];
+            /* outputs */
+            const double tmp17 = dvi_0_0 + v0[0];
+            const double tmp18 = dvi_1_0 + v0[1];
+            dv_i[0] = dvi_0_0;
+            dv_i[1] = dvi_1_0;
+            dv_i[2] = dvi_2_0;
+            dv_f[0] = ((-phi_3_0)*r0[0]) - (phi_3_3*tmp17) - (phi_3_4*tmp18);
+            dv_f[1] = ((-phi_4_0)*r0[0]) - (phi_4_3*tmp17) - (phi_4_4*tmp18);
+            dv_f[2] = ((-phi_5_2)*r0[2]) - (phi_5_5*(dvi_2_0 + v0[2]));
+        }
     }
-    /* n > 0 */
-    if (!(n > 0.0)) {
-        apo_fill_zero(dv_i, 3);
-        apo_fill_zero(dv_f, 3);
-        return APO_ERR_DOMAIN;
+    if (status != APO_OK) {
+        dv_i[0] = 0.0;
+        dv_i[1] = 0.0;
+        dv_i[2] = 0.0;
+        dv_f[0] = 0.0;
+        dv_f[1] = 0.0;
+        dv_f[2] = 0.0;
     }
-    /* T > 0 */
-    if (!(T > 0.0)) {
-        apo_fill_zero(dv_i, 3);
-        apo_fill_zero(dv_f, 3);
-        return APO_ERR_DOMAIN;
-    }
-    /* Phi over the transfer */
-    const double tmp0 = T*n;
-    const double tmp1 = cos(tmp0);
-    const double tmp2 = (1.0/(n));
-    const double tmp3 = sin(tmp0);
-    const double tmp4 = tmp2*tmp3;
-    const double tmp5 = tmp1 - 1.0;
-    const double tmp6 = 2.0*tmp2;
-    const double tmp7 = n*tmp3;
-    const double tmp8 = 2.0*tmp3;
-    const double phi_0_0 = 4.0 - 3.0*tmp1;
-    const double phi_0_3 = tmp4;
-    const double phi_0_4 = -tmp5*tmp6;
-    const double phi_1_0 = -6.0*tmp0 + 6.0*tmp3;
-    const double phi_1_3 = tmp5*tmp6;
-    const double phi_1_4 = -3.0*T + 4.0*tmp2*tmp3;
-    const double phi_2_2 = tmp1;
-    const double phi_2_5 = tmp4;
-    const double phi_3_0 = 3.0*tmp7;
-    const double phi_3_3 = tmp1;
-    const double phi_3_4 = tmp8;
-    const double phi_4_0 = 6.0*n*tmp5;
-    const double phi_4_3 = -tmp8;
-    const double phi_4_4 = 4.0*tmp1 - 3.0;
-    const double phi_5_2 = -tmp7;
-    const double phi_5_5 = tmp1;
-    /* det(Phi12) */
-    const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-    const double tmp9 = (phi_0_3*phi_0_3);
-    const double tmp10 = (phi_0_4*phi_0_4);
-    const double tmp11 = (phi_1_3*phi_1_3);
-    const double tmp12 = (phi_1_4*phi_1_4);
-    const double tmp13 = (phi_2_5*phi_2_5);
-    const double p12inv_fro2 = tmp10 + tmp11 + tmp12 + tmp13 + tmp9;
-    const double p12inv_adjfro2 = tmp10*tmp13 + tmp11*tmp13 + tmp12*tmp13 + tmp13*tmp9 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
-    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
-    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
-        apo_fill_zero(dv_i, 3);
-        apo_fill_zero(dv_f, 3);
-        return APO_ERR_SINGULAR;
-    }
-    const double p12inv_invdet = (1.0/(p12inv_det));
-    /* Phi12^-1 by the adjugate */
-    const double tmp14 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp14;
-    const double p12inv_0_1 = -phi_0_4*tmp14;
-    const double p12inv_1_0 = -phi_1_3*tmp14;
-    const double p12inv_1_1 = phi_0_3*tmp14;
-    const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
-    /* initial velocity change (B-2) */
-    const double tmp15 = -phi_0_0*r0[0] + rf[0];
-    const double tmp16 = -phi_1_0*r0[0] - r0[1] + rf[1];
-    const double dvi_0_0 = p12inv_0_0*tmp15 + p12inv_0_1*tmp16 - v0[0];
-    const double dvi_1_0 = p12inv_1_0*tmp15 + p12inv_1_1*tmp16 - v0[1];
-    const double dvi_2_0 = p12inv_2_2*(-phi_2_2*r0[2] + rf[2]) - v0[2];
-    /* outputs */
-    const double tmp17 = dvi_0_0 + v0[0];
-    const double tmp18 = dvi_1_0 + v0[1];
-    dv_i[0] = dvi_0_0;
-    dv_i[1] = dvi_1_0;
-    dv_i[2] = dvi_2_0;
-    dv_f[0] = -phi_3_0*r0[0] - phi_3_3*tmp17 - phi_3_4*tmp18;
-    dv_f[1] = -phi_4_0*r0[0] - phi_4_3*tmp17 - phi_4_4*tmp18;
-    dv_f[2] = -phi_5_2*r0[2] - phi_5_5*(dvi_2_0 + v0[2]);
-    /* the outputs are finite */
-    if (!isfinite(((((dv_i[0] - dv_i[0]) + (dv_i[1] - dv_i[1])) + ((dv_i[2] - dv_i[2]) + (dv_f[0] - dv_f[0]))) + ((dv_f[1] - dv_f[1]) + (dv_f[2] - dv_f[2]))))) {
-        apo_fill_zero(dv_i, 3);
-        apo_fill_zero(dv_f, 3);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_cwh_twoburn_cost: Two-burn cost of the Clohessy-Wiltshire-Hill boundary value solution.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 62, mul 60, div 2, sqrt 0, trig 2, other 10
+ * Operations: add 61, mul 61, div 2, sqrt 0, trig 2, other 21
  */
 int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0[3], const double rf[3], double cost[1])
 {
-    if (!(isfinite(n) && isfinite(T) && apo_all_finite(r0, 3) && apo_all_finite(v0, 3) && apo_all_finite(rf, 3))) {
-        apo_fill_zero(cost, 1);
-        return APO_ERR_NONFINITE;
+    int status = APO_OK;
+    /* the inputs are inside the envelope: n T <= 18.84955592 rad (three orbits) */
+    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000.0) && (fabs(v0[1]) <= 10000.0) && (fabs(v0[2]) <= 10000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((T*n) <= 18.84955592153876))) {
+        if (!(isfinite(n) && isfinite(T) && isfinite(r0[0]) && isfinite(r0[1]) && isfinite(r0[2]) && isfinite(v0[0]) && isfinite(v0[1]) && isfinite(v0[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
+    } else {
+        /* Phi over the transfer */
+        const double tmp0 = T*n;
+        const double tmp1 = cos(tmp0);
+        const double tmp2 = (1.0/(n));
+        const double tmp3 = sin(tmp0);
+        const double tmp4 = tmp2*tmp3;
+        const double tmp5 = tmp1 - 1.0;
+        const double tmp6 = 2.0*tmp2;
+        const double tmp7 = n*tmp3;
+        const double tmp8 = 2.0*tmp3;
+        const double phi_0_0 = 4.0 - (3.0*tmp1);
+        const double phi_0_3 = tmp4;
+        const double phi_0_4 = (-tmp5)*tmp6;
+        const double phi_1_0 = ((-6.0)*tmp0) + (6.0*tmp3);
+        const double phi_1_3 = tmp5*tmp6;
+        const double phi_1_4 = ((-3.0)*T) + (4.0*tmp2*tmp3);
+        const double phi_2_2 = tmp1;
+        const double phi_2_5 = tmp4;
+        const double phi_3_0 = 3.0*tmp7;
+        const double phi_3_3 = tmp1;
+        const double phi_3_4 = tmp8;
+        const double phi_4_0 = 6.0*n*tmp5;
+        const double phi_4_3 = -tmp8;
+        const double phi_4_4 = (4.0*tmp1) - 3.0;
+        const double phi_5_2 = -tmp7;
+        const double phi_5_5 = tmp1;
+        /* det(Phi12) */
+        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
+        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+        const double tmp9 = (phi_0_3*phi_0_3);
+        const double tmp10 = (phi_0_4*phi_0_4);
+        const double tmp11 = (phi_1_3*phi_1_3);
+        const double tmp12 = (phi_1_4*phi_1_4);
+        const double tmp13 = (phi_2_5*phi_2_5);
+        const double p12inv_fro2 = tmp10 + tmp11 + tmp12 + tmp13 + tmp9;
+        const double p12inv_adjfro2 = (tmp10*tmp13) + (tmp11*tmp13) + (tmp12*tmp13) + (tmp13*tmp9) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+        if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double p12inv_invdet = (1.0/(p12inv_det));
+            /* Phi12^-1 by the adjugate */
+            const double tmp14 = p12inv_invdet*phi_2_5;
+            const double p12inv_0_0 = phi_1_4*tmp14;
+            const double p12inv_0_1 = (-phi_0_4)*tmp14;
+            const double p12inv_1_0 = (-phi_1_3)*tmp14;
+            const double p12inv_1_1 = phi_0_3*tmp14;
+            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
+            /* initial velocity change (B-2) */
+            const double tmp15 = ((-phi_0_0)*r0[0]) + rf[0];
+            const double tmp16 = ((-phi_1_0)*r0[0]) - r0[1] + rf[1];
+            const double dvi_0_0 = (p12inv_0_0*tmp15) + (p12inv_0_1*tmp16) - v0[0];
+            const double dvi_1_0 = (p12inv_1_0*tmp15) + (p12inv_1_1*tmp16) - v0[1];
+            const double dvi_2_0 = (p12inv_2_2*(((-phi_2_2)*r0[2]) + rf[2])) - v0[2];
+            /* final velocity change */
+            const double tmp17 = dvi_0_0 + v0[0];
+            const double tmp18 = dvi_1_0 + v0[1];
+            const double dvf_0_0 = ((-phi_3_0)*r0[0]) - (phi_3_3*tmp17) - (phi_3_4*tmp18);
+            const double dvf_1_0 = ((-phi_4_0)*r0[0]) - (phi_4_3*tmp17) - (phi_4_4*tmp18);
+            const double dvf_2_0 = ((-phi_5_2)*r0[2]) - (phi_5_5*(dvi_2_0 + v0[2]));
+            /* outputs */
+            cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(dvi_0_0) + fabs(dvi_1_0) + fabs(dvi_2_0);
+        }
     }
-    /* n > 0 */
-    if (!(n > 0.0)) {
-        apo_fill_zero(cost, 1);
-        return APO_ERR_DOMAIN;
+    if (status != APO_OK) {
+        cost[0] = 0.0;
     }
-    /* T > 0 */
-    if (!(T > 0.0)) {
-        apo_fill_zero(cost, 1);
-        return APO_ERR_DOMAIN;
-    }
-    /* Phi over the transfer */
-    const double tmp0 = T*n;
-    const double tmp1 = cos(tmp0);
-    const double tmp2 = (1.0/(n));
-    const double tmp3 = sin(tmp0);
-    const double tmp4 = tmp2*tmp3;
-    const double tmp5 = tmp1 - 1.0;
-    const double tmp6 = 2.0*tmp2;
-    const double tmp7 = n*tmp3;
-    const double tmp8 = 2.0*tmp3;
-    const double phi_0_0 = 4.0 - 3.0*tmp1;
-    const double phi_0_3 = tmp4;
-    const double phi_0_4 = -tmp5*tmp6;
-    const double phi_1_0 = -6.0*tmp0 + 6.0*tmp3;
-    const double phi_1_3 = tmp5*tmp6;
-    const double phi_1_4 = -3.0*T + 4.0*tmp2*tmp3;
-    const double phi_2_2 = tmp1;
-    const double phi_2_5 = tmp4;
-    const double phi_3_0 = 3.0*tmp7;
-    const double phi_3_3 = tmp1;
-    const double phi_3_4 = tmp8;
-    const double phi_4_0 = 6.0*n*tmp5;
-    const double phi_4_3 = -tmp8;
-    const double phi_4_4 = 4.0*tmp1 - 3.0;
-    const double phi_5_2 = -tmp7;
-    const double phi_5_5 = tmp1;
-    /* det(Phi12) */
-    const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-    const double tmp9 = (phi_0_3*phi_0_3);
-    const double tmp10 = (phi_0_4*phi_0_4);
-    const double tmp11 = (phi_1_3*phi_1_3);
-    const double tmp12 = (phi_1_4*phi_1_4);
-    const double tmp13 = (phi_2_5*phi_2_5);
-    const double p12inv_fro2 = tmp10 + tmp11 + tmp12 + tmp13 + tmp9;
-    const double p12inv_adjfro2 = tmp10*tmp13 + tmp11*tmp13 + tmp12*tmp13 + tmp13*tmp9 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
-    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
-    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
-        apo_fill_zero(cost, 1);
-        return APO_ERR_SINGULAR;
-    }
-    const double p12inv_invdet = (1.0/(p12inv_det));
-    /* Phi12^-1 by the adjugate */
-    const double tmp14 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp14;
-    const double p12inv_0_1 = -phi_0_4*tmp14;
-    const double p12inv_1_0 = -phi_1_3*tmp14;
-    const double p12inv_1_1 = phi_0_3*tmp14;
-    const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
-    /* initial velocity change (B-2) */
-    const double tmp15 = -phi_0_0*r0[0] + rf[0];
-    const double tmp16 = -phi_1_0*r0[0] - r0[1] + rf[1];
-    const double dvi_0_0 = p12inv_0_0*tmp15 + p12inv_0_1*tmp16 - v0[0];
-    const double dvi_1_0 = p12inv_1_0*tmp15 + p12inv_1_1*tmp16 - v0[1];
-    const double dvi_2_0 = p12inv_2_2*(-phi_2_2*r0[2] + rf[2]) - v0[2];
-    /* final velocity change */
-    const double tmp17 = dvi_0_0 + v0[0];
-    const double tmp18 = dvi_1_0 + v0[1];
-    const double dvf_0_0 = -phi_3_0*r0[0] - phi_3_3*tmp17 - phi_3_4*tmp18;
-    const double dvf_1_0 = -phi_4_0*r0[0] - phi_4_3*tmp17 - phi_4_4*tmp18;
-    const double dvf_2_0 = -phi_5_2*r0[2] - phi_5_5*(dvi_2_0 + v0[2]);
-    /* outputs */
-    cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(dvi_0_0) + fabs(dvi_1_0) + fabs(dvi_2_0);
-    /* the outputs are finite */
-    if (!isfinite((cost[0] - cost[0]))) {
-        apo_fill_zero(cost, 1);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_cwh_vprofile: Feedback velocity profile of the Clohessy-Wiltshire-Hill model.
  * Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
- * Operations: add 36, mul 46, div 2, sqrt 0, trig 2, other 4
+ * Operations: add 31, mul 47, div 2, sqrt 0, trig 2, other 12
  */
 int apo_cwh_vprofile(double n, double T, const double r[3], const double rf[3], double v_d[3])
 {
-    if (!(isfinite(n) && isfinite(T) && apo_all_finite(r, 3) && apo_all_finite(rf, 3))) {
-        apo_fill_zero(v_d, 3);
-        return APO_ERR_NONFINITE;
+    int status = APO_OK;
+    /* the inputs are inside the envelope: n T <= 18.84955592 rad (three orbits) */
+    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r[0]) <= 10000000.0) && (fabs(r[1]) <= 10000000.0) && (fabs(r[2]) <= 10000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((T*n) <= 18.84955592153876))) {
+        if (!(isfinite(n) && isfinite(T) && isfinite(r[0]) && isfinite(r[1]) && isfinite(r[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
+    } else {
+        /* Phi over the transfer */
+        const double tmp0 = T*n;
+        const double tmp1 = cos(tmp0);
+        const double tmp2 = (1.0/(n));
+        const double tmp3 = sin(tmp0);
+        const double tmp4 = tmp2*tmp3;
+        const double tmp5 = tmp1 - 1.0;
+        const double tmp6 = 2.0*tmp2;
+        const double phi_0_0 = 4.0 - (3.0*tmp1);
+        const double phi_0_3 = tmp4;
+        const double phi_0_4 = (-tmp5)*tmp6;
+        const double phi_1_0 = ((-6.0)*tmp0) + (6.0*tmp3);
+        const double phi_1_3 = tmp5*tmp6;
+        const double phi_1_4 = ((-3.0)*T) + (4.0*tmp2*tmp3);
+        const double phi_2_2 = tmp1;
+        const double phi_2_5 = tmp4;
+        /* det(Phi12) */
+        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
+        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+        const double tmp7 = (phi_0_3*phi_0_3);
+        const double tmp8 = (phi_0_4*phi_0_4);
+        const double tmp9 = (phi_1_3*phi_1_3);
+        const double tmp10 = (phi_1_4*phi_1_4);
+        const double tmp11 = (phi_2_5*phi_2_5);
+        const double p12inv_fro2 = tmp10 + tmp11 + tmp7 + tmp8 + tmp9;
+        const double p12inv_adjfro2 = (tmp10*tmp11) + (tmp11*tmp7) + (tmp11*tmp8) + (tmp11*tmp9) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
+        if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double p12inv_invdet = (1.0/(p12inv_det));
+            /* Phi12^-1 by the adjugate */
+            const double tmp12 = p12inv_invdet*phi_2_5;
+            const double p12inv_0_0 = phi_1_4*tmp12;
+            const double p12inv_0_1 = (-phi_0_4)*tmp12;
+            const double p12inv_1_0 = (-phi_1_3)*tmp12;
+            const double p12inv_1_1 = phi_0_3*tmp12;
+            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
+            /* outputs */
+            const double tmp13 = ((-phi_0_0)*r[0]) + rf[0];
+            const double tmp14 = ((-phi_1_0)*r[0]) - r[1] + rf[1];
+            v_d[0] = (p12inv_0_0*tmp13) + (p12inv_0_1*tmp14);
+            v_d[1] = (p12inv_1_0*tmp13) + (p12inv_1_1*tmp14);
+            v_d[2] = p12inv_2_2*(((-phi_2_2)*r[2]) + rf[2]);
+        }
     }
-    /* n > 0 */
-    if (!(n > 0.0)) {
-        apo_fill_zero(v_d, 3);
-        return APO_ERR_DOMAIN;
+    if (status != APO_OK) {
+        v_d[0] = 0.0;
+        v_d[1] = 0.0;
+        v_d[2] = 0.0;
     }
-    /* T > 0 */
-    if (!(T > 0.0)) {
-        apo_fill_zero(v_d, 3);
-        return APO_ERR_DOMAIN;
-    }
-    /* Phi over the transfer */
-    const double tmp0 = T*n;
-    const double tmp1 = cos(tmp0);
-    const double tmp2 = (1.0/(n));
-    const double tmp3 = sin(tmp0);
-    const double tmp4 = tmp2*tmp3;
-    const double tmp5 = tmp1 - 1.0;
-    const double tmp6 = 2.0*tmp2;
-    const double phi_0_0 = 4.0 - 3.0*tmp1;
-    const double phi_0_3 = tmp4;
-    const double phi_0_4 = -tmp5*tmp6;
-    const double phi_1_0 = -6.0*tmp0 + 6.0*tmp3;
-    const double phi_1_3 = tmp5*tmp6;
-    const double phi_1_4 = -3.0*T + 4.0*tmp2*tmp3;
-    const double phi_2_2 = tmp1;
-    const double phi_2_5 = tmp4;
-    /* det(Phi12) */
-    const double p12inv_det = phi_0_3*phi_1_4*phi_2_5 - phi_0_4*phi_1_3*phi_2_5;
-    /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-    const double tmp7 = (phi_0_3*phi_0_3);
-    const double tmp8 = (phi_0_4*phi_0_4);
-    const double tmp9 = (phi_1_3*phi_1_3);
-    const double tmp10 = (phi_1_4*phi_1_4);
-    const double tmp11 = (phi_2_5*phi_2_5);
-    const double p12inv_fro2 = tmp10 + tmp11 + tmp7 + tmp8 + tmp9;
-    const double p12inv_adjfro2 = tmp10*tmp11 + tmp11*tmp7 + tmp11*tmp8 + tmp11*tmp9 + ((phi_0_3*phi_1_4 - phi_0_4*phi_1_3)*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3));
-    /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
-    if (!((p12inv_det*p12inv_det) > 1.0e-12*p12inv_adjfro2*p12inv_fro2)) {
-        apo_fill_zero(v_d, 3);
-        return APO_ERR_SINGULAR;
-    }
-    const double p12inv_invdet = (1.0/(p12inv_det));
-    /* Phi12^-1 by the adjugate */
-    const double tmp12 = p12inv_invdet*phi_2_5;
-    const double p12inv_0_0 = phi_1_4*tmp12;
-    const double p12inv_0_1 = -phi_0_4*tmp12;
-    const double p12inv_1_0 = -phi_1_3*tmp12;
-    const double p12inv_1_1 = phi_0_3*tmp12;
-    const double p12inv_2_2 = p12inv_invdet*(phi_0_3*phi_1_4 - phi_0_4*phi_1_3);
-    /* outputs */
-    const double tmp13 = -phi_0_0*r[0] + rf[0];
-    const double tmp14 = -phi_1_0*r[0] - r[1] + rf[1];
-    v_d[0] = p12inv_0_0*tmp13 + p12inv_0_1*tmp14;
-    v_d[1] = p12inv_1_0*tmp13 + p12inv_1_1*tmp14;
-    v_d[2] = p12inv_2_2*(-phi_2_2*r[2] + rf[2]);
-    /* the outputs are finite */
-    if (!isfinite((((v_d[0] - v_d[0]) + (v_d[1] - v_d[1])) + (v_d[2] - v_d[2])))) {
-        apo_fill_zero(v_d, 3);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }

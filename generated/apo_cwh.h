@@ -11,10 +11,10 @@ extern "C" {
 /*
  * apo_cwh_stm: State transition matrix of the Clohessy-Wiltshire-Hill model.
  *
- *   in  n [rad/s]: mean motion of the target's circular orbit (> 0)
- *   in  t [s]: propagation time (any sign)
+ *   in  n [rad/s]: mean motion of the target's circular orbit, 1e-06 to 0.01
+ *   in  t [s]: propagation time (any sign), |t| <= 1e+10
  *   out phi[36] [[m, m/s] blocks]: state transition matrix, state [q; d/dt q], row-major
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: A-6; Phi(t) = expm(A t)
  */
@@ -23,14 +23,14 @@ int apo_cwh_stm(double n, double t, double phi[36]);
 /*
  * apo_cwh_tpbvp: Two-point boundary value solution (rendezvous) of the Clohessy-Wiltshire-Hill model.
  *
- *   in  n [rad/s]: mean motion of the target's circular orbit (> 0)
- *   in  T [s]: transfer time (> 0)
- *   in  r0[3] [m]: initial position
- *   in  v0[3] [m/s]: initial rate
- *   in  rf[3] [m]: final position
+ *   in  n [rad/s]: mean motion of the target's circular orbit, 1e-06 to 0.01
+ *   in  T [s]: transfer time, 0.001 to 1.88496e+07
+ *   in  r0[3] [m]: initial position, |.| <= 1e+07 per element
+ *   in  v0[3] [m/s]: initial rate, |.| <= 10000 per element
+ *   in  rf[3] [m]: final position, |.| <= 1e+07 per element
  *   out dv_i[3] [m/s]: velocity change at the start
  *   out dv_f[3] [m/s]: velocity change on arrival that zeroes the rate
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
@@ -39,13 +39,13 @@ int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], co
 /*
  * apo_cwh_twoburn_cost: Two-burn cost of the Clohessy-Wiltshire-Hill boundary value solution.
  *
- *   in  n [rad/s]: mean motion of the target's circular orbit (> 0)
- *   in  T [s]: transfer time (> 0)
- *   in  r0[3] [m]: initial position
- *   in  v0[3] [m/s]: initial rate
- *   in  rf[3] [m]: final position
+ *   in  n [rad/s]: mean motion of the target's circular orbit, 1e-06 to 0.01
+ *   in  T [s]: transfer time, 0.001 to 1.88496e+07
+ *   in  r0[3] [m]: initial position, |.| <= 1e+07 per element
+ *   in  v0[3] [m/s]: initial rate, |.| <= 10000 per element
+ *   in  rf[3] [m]: final position, |.| <= 1e+07 per element
  *   out cost[1] [m/s]: two-burn cost ||dv_i||_1 + ||dv_f||_1
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
@@ -54,12 +54,12 @@ int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0
 /*
  * apo_cwh_vprofile: Feedback velocity profile of the Clohessy-Wiltshire-Hill model.
  *
- *   in  n [rad/s]: mean motion of the target's circular orbit (> 0)
- *   in  T [s]: time to go to the final position (> 0)
- *   in  r[3] [m]: current position
- *   in  rf[3] [m]: final position
+ *   in  n [rad/s]: mean motion of the target's circular orbit, 1e-06 to 0.01
+ *   in  T [s]: time to go to the final position, 0.001 to 1.88496e+07
+ *   in  r[3] [m]: current position, |.| <= 1e+07 per element
+ *   in  rf[3] [m]: final position, |.| <= 1e+07 per element
  *   out v_d[3] [m/s]: desired rate
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
  */

@@ -12,10 +12,10 @@ extern "C" {
  * apo_ell_stm: State transition matrix of the elliptic target orbit in true anomaly (YATH) model.
  *
  *   in  e [1]: eccentricity of the target's orbit, 0 <= e <= 0.8
- *   in  theta0 [rad]: initial true anomaly
- *   in  theta [rad]: final true anomaly (any sign, within the envelope)
+ *   in  theta0 [rad]: initial true anomaly, |.| <= 1000
+ *   in  theta [rad]: final true anomaly (any sign), |.| <= 1000
  *   out phi[36] [[m, m/rad] blocks]: state transition matrix, state [q; d/dtheta q], row-major
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2); r~ = (1 + e cos theta) r; Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)
  */
@@ -25,14 +25,14 @@ int apo_ell_stm(double e, double theta0, double theta, double phi[36]);
  * apo_ell_tpbvp: Two-point boundary value solution (rendezvous) of the elliptic target orbit in true anomaly (YATH) model.
  *
  *   in  e [1]: eccentricity of the target's orbit, 0 <= e <= 0.8
- *   in  theta0 [rad]: true anomaly at the start of the transfer
- *   in  thetaf [rad]: true anomaly at arrival
- *   in  r0[3] [m]: initial position
- *   in  v0[3] [m/rad]: initial rate
- *   in  rf[3] [m]: final position
+ *   in  theta0 [rad]: true anomaly at the start of the transfer, |.| <= 1000
+ *   in  thetaf [rad]: true anomaly at arrival, |.| <= 1000
+ *   in  r0[3] [m]: initial position, |.| <= 1e+07 per element
+ *   in  v0[3] [m/rad]: initial rate, |.| <= 1e+10 per element
+ *   in  rf[3] [m]: final position, |.| <= 1e+07 per element
  *   out dv_i[3] [m/rad]: velocity change at the start
  *   out dv_f[3] [m/rad]: velocity change on arrival that zeroes the rate
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
@@ -42,13 +42,13 @@ int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], co
  * apo_ell_twoburn_cost: Two-burn cost of the elliptic target orbit in true anomaly (YATH) boundary value solution.
  *
  *   in  e [1]: eccentricity of the target's orbit, 0 <= e <= 0.8
- *   in  theta0 [rad]: true anomaly at the start of the transfer
- *   in  thetaf [rad]: true anomaly at arrival
- *   in  r0[3] [m]: initial position
- *   in  v0[3] [m/rad]: initial rate
- *   in  rf[3] [m]: final position
+ *   in  theta0 [rad]: true anomaly at the start of the transfer, |.| <= 1000
+ *   in  thetaf [rad]: true anomaly at arrival, |.| <= 1000
+ *   in  r0[3] [m]: initial position, |.| <= 1e+07 per element
+ *   in  v0[3] [m/rad]: initial rate, |.| <= 1e+10 per element
+ *   in  rf[3] [m]: final position, |.| <= 1e+07 per element
  *   out cost[1] [m/rad]: two-burn cost ||dv_i||_1 + ||dv_f||_1
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
@@ -58,12 +58,12 @@ int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0
  * apo_ell_vprofile: Feedback velocity profile of the elliptic target orbit in true anomaly (YATH) model.
  *
  *   in  e [1]: eccentricity of the target's orbit, 0 <= e <= 0.8
- *   in  theta [rad]: current true anomaly
- *   in  thetaf [rad]: true anomaly at arrival
- *   in  r[3] [m]: current position
- *   in  rf[3] [m]: final position
+ *   in  theta [rad]: current true anomaly, |.| <= 1000
+ *   in  thetaf [rad]: true anomaly at arrival, |.| <= 1000
+ *   in  r[3] [m]: current position, |.| <= 1e+07 per element
+ *   in  rf[3] [m]: final position, |.| <= 1e+07 per element
  *   out v_d[3] [m/rad]: desired rate
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
  */

@@ -55,10 +55,10 @@ int apo_cwh_apf_step(apo_cwh_apf_state *state, const double r[3], const double v
  * apo_cwh_aapf_init: Initialise the AAPF state: velocity-profile gains for the transfer time T, estimates theta0.
  *
  *   out    state: AAPF guidance state (cwh): model parameter, velocity-profile gains and adaptive estimates
- *   in  n [rad/s]: mean motion of the target orbit (> 0)
- *   in  T [s]: transfer time of the velocity profile (> 0)
+ *   in  n [rad/s]: mean motion of the target orbit, 1e-06 to 0.01
+ *   in  T [s]: transfer time of the velocity profile, 0.001 to 1e+07 (and ||A T||_1 <= 64)
  *   in  theta0[6] [s^-1]: initial estimates, inside [theta_min, theta_max]
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 6-1; B-6; Phi22(-T) Phi12(-T)^-1 = -Phi12(T)^-1 Phi11(T)
  *   Note: Phi(T) is the CWH closed form
@@ -69,8 +69,8 @@ int apo_cwh_aapf_init(apo_cwh_aapf_state *state, double n, double T, const doubl
  * apo_cwh_aapf_horizon: Set the transfer time T of the AAPF velocity profile (Kd, Kf), keeping the estimates.
  *
  *   in/out state: AAPF guidance state (cwh): model parameter, velocity-profile gains and adaptive estimates; unchanged on failure
- *   in  T [s]: transfer time of the velocity profile (> 0)
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   in  T [s]: transfer time of the velocity profile, 0.001 to 1e+07 (and ||A T||_1 <= 64)
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 6-1; B-6
  *   Note: the update law (6-3) treats Kd and Kf as constants: call this between steps to shrink the horizon (a time-to-go reading of 6-1), not to follow it continuously

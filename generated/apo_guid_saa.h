@@ -27,8 +27,8 @@ typedef struct {
  * apo_saa_apf_init: Initialise the APF state.
  *
  *   out    state: APF guidance state (saa): what persists between steps
- *   in  omega_t[3] [rad/s]: target's angular velocity
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_RESULT
+ *   in  omega_t[3] [rad/s]: target's angular velocity, |.| <= 10 per element
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 5-3
  */
@@ -57,10 +57,10 @@ int apo_saa_apf_step(apo_saa_apf_state *state, double dt, const double alpha[3],
  * apo_saa_aapf_init: Initialise the AAPF state: velocity-profile gains for the transfer time T, estimates theta0.
  *
  *   out    state: AAPF guidance state (saa): model parameter, velocity-profile gains and adaptive estimates
- *   in  omega_t[3] [rad/s]: target's angular velocity (its body frame)
- *   in  T [s]: transfer time of the velocity profile (> 0)
+ *   in  omega_t[3] [rad/s]: target's angular velocity (its body frame), |.| <= 10 per element
+ *   in  T [s]: transfer time of the velocity profile, 0.001 to 1e+07 (and ||A T||_1 <= 64)
  *   in  theta0[6] [s^-1]: initial estimates, inside [theta_min, theta_max]
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 6-1; B-6; Phi22(-T) Phi12(-T)^-1 = -Phi12(T)^-1 Phi11(T)
  *   Note: Phi(T) by scaling and squaring: omega_t is a runtime value, so the STM has no generation-time modal form here
@@ -71,8 +71,8 @@ int apo_saa_aapf_init(apo_saa_aapf_state *state, const double omega_t[3], double
  * apo_saa_aapf_horizon: Set the transfer time T of the AAPF velocity profile (Kd, Kf), keeping the estimates.
  *
  *   in/out state: AAPF guidance state (saa): model parameter, velocity-profile gains and adaptive estimates; unchanged on failure
- *   in  T [s]: transfer time of the velocity profile (> 0)
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   in  T [s]: transfer time of the velocity profile, 0.001 to 1e+07 (and ||A T||_1 <= 64)
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 6-1; B-6
  *   Note: the update law (6-3) treats Kd and Kf as constants: call this between steps to shrink the horizon (a time-to-go reading of 6-1), not to follow it continuously

@@ -11,10 +11,10 @@ extern "C" {
 /*
  * apo_lq_rendezvous_gain: Finite-horizon LQ Riccati matrix and gain, CWH, rendezvous weights of section 4.3.3.
  *
- *   in  tau [s]: time to go t_f - t (>= 0)
+ *   in  tau [s]: time to go t_f - t, 0 to 1e+30
  *   out S[36] [cost / state^2]: Riccati matrix S(t_f - tau), symmetric
  *   out K[18] [(m/s^2) / state]: gain K = R^-1 B^T S; u = -K x, x = [r; v]
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
  */
@@ -23,10 +23,10 @@ int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
 /*
  * apo_lq_final_approach_gain: Finite-horizon LQ Riccati matrix and gain, CWH, final approach weights of Table 8-10.
  *
- *   in  tau [s]: time to go t_f - t (>= 0)
+ *   in  tau [s]: time to go t_f - t, 0 to 1e+30
  *   out S[36] [cost / state^2]: Riccati matrix S(t_f - tau), symmetric
  *   out K[18] [(m/s^2) / state]: gain K = R^-1 B^T S; u = -K x, x = [r; v]
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
  */

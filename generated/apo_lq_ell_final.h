@@ -11,10 +11,10 @@ extern "C" {
 /*
  * apo_lq_ell_final_hc2_k0: Elliptic final approach (section 7.5), HC case 2, order 0.
  *
- *   in  theta [rad]: current value of the independent variable (the series is exact at the end)
+ *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
@@ -24,10 +24,10 @@ int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18]);
 /*
  * apo_lq_ell_final_hc2_k1: Elliptic final approach (section 7.5), HC case 2, order 1.
  *
- *   in  theta [rad]: current value of the independent variable (the series is exact at the end)
+ *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
@@ -37,10 +37,10 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18]);
 /*
  * apo_lq_ell_final_hc2_k2: Elliptic final approach (section 7.5), HC case 2, order 2.
  *
- *   in  theta [rad]: current value of the independent variable (the series is exact at the end)
+ *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(2)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
@@ -50,10 +50,10 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18]);
 /*
  * apo_lq_ell_final_hc2_k3: Elliptic final approach (section 7.5), HC case 2, order 3.
  *
- *   in  theta [rad]: current value of the independent variable (the series is exact at the end)
+ *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
@@ -63,10 +63,10 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18]);
 /*
  * apo_lq_ell_final_hc2_k4: Elliptic final approach (section 7.5), HC case 2, order 4.
  *
- *   in  theta [rad]: current value of the independent variable (the series is exact at the end)
+ *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(4)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)

@@ -3,3697 +3,3899 @@
 
 #include <math.h>
 
-static void apo_fill_zero(double *x, int n)
-{
-    int i;
-    for (i = 0; i < n; ++i) {
-        x[i] = 0.0;
-    }
-}
-
 
 /* apo_lq_two_dof_pi_k0: 2-DOF LTV example, Picard iteration, order 0.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 0
+ * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 2
  */
 int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* outputs */
+        S[0] = 1.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 1.0;
+        K[0] = 0.0;
+        K[1] = 1.0;
     }
-    /* outputs */
-    S[0] = 1.0;
-    S[1] = 0.0;
-    S[2] = 0.0;
-    S[3] = 1.0;
-    K[0] = 0.0;
-    K[1] = 1.0;
-    return APO_OK;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
+    }
+    return status;
 }
 
 /* apo_lq_two_dof_pi_k1: 2-DOF LTV example, Picard iteration, order 1.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 35, mul 23, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 35, mul 23, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k1(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (csf*ctau) - (ssf*stau);
+        const double ew_m1_m1r = tmp1;
+        const double ew_1_1r = tmp1;
+        /* the series partial sum of order 1 */
+        const double tmp2 = (-csf) + ((0.5)*ew_1_1r) + ((0.5)*ew_m1_m1r);
+        const double tmp3 = 1.0 - tau;
+        const double x_0_1 = tau;
+        const double x_1_0 = -tmp2;
+        const double x_1_1 = tmp3;
+        const double x_2_0 = tmp3;
+        const double x_2_1 = tmp2;
+        const double x_3_0 = -tau;
+        const double x_3_1 = tmp3;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = ((-x_0_1)*x_1_0) + x_1_1;
+        const double uinv_scale = ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1)) + 0.5;
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = csf*ctau - ssf*stau;
-    const double ew_m1_m1r = tmp1;
-    const double ew_1_1r = tmp1;
-    /* the series partial sum of order 1 */
-    const double tmp2 = -csf + (0.5)*ew_1_1r + (0.5)*ew_m1_m1r;
-    const double tmp3 = 1.0 - tau;
-    const double x_0_1 = tau;
-    const double x_1_0 = -tmp2;
-    const double x_1_1 = tmp3;
-    const double x_2_0 = tmp3;
-    const double x_2_1 = tmp2;
-    const double x_3_0 = -tau;
-    const double x_3_1 = tmp3;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = -x_0_1*x_1_0 + x_1_1;
-    const double uinv_scale = (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1) + 0.5;
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_pi_k2: 2-DOF LTV example, Picard iteration, order 2.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 56, mul 40, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 56, mul 40, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k2(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (csf*ctau) - (ssf*stau);
+        const double tmp2 = (csf*stau) + (ctau*ssf);
+        const double ew_m1_m1r = tmp1;
+        const double ew_m1_m1i = -tmp2;
+        const double ew_1_1r = tmp1;
+        const double ew_1_1i = tmp2;
+        /* the series partial sum of order 2 */
+        const double tmp3 = ((-0.5)*ew_1_1i) + ((0.5)*ew_m1_m1i) + ssf;
+        const double tmp4 = (csf*tau) + tmp3;
+        const double tmp5 = tmp4 + 1.0;
+        const double tmp6 = (0.5)*tau;
+        const double tmp7 = tmp6 - 1.0;
+        const double tmp8 = csf - (0.5*ew_1_1r) - (0.5*ew_m1_m1r) + ((0.5)*(tau*tau));
+        const double tmp9 = (-tau)*tmp7;
+        const double tmp10 = (ew_1_1r*tmp6) + (ew_m1_m1r*tmp6) + tmp3;
+        const double tmp11 = tmp10 - 1.0;
+        const double x_0_0 = tmp5;
+        const double x_0_1 = (-tau)*tmp7;
+        const double x_1_0 = tmp8;
+        const double x_1_1 = (-tmp11) - tmp9;
+        const double x_2_0 = (-tau) - tmp11;
+        const double x_2_1 = (-tmp10) - tmp8;
+        const double x_3_0 = (-tmp4) - tmp9;
+        const double x_3_1 = (tau*tmp7) + tmp5;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = csf*ctau - ssf*stau;
-    const double tmp2 = csf*stau + ctau*ssf;
-    const double ew_m1_m1r = tmp1;
-    const double ew_m1_m1i = -tmp2;
-    const double ew_1_1r = tmp1;
-    const double ew_1_1i = tmp2;
-    /* the series partial sum of order 2 */
-    const double tmp3 = -0.5*ew_1_1i + (0.5)*ew_m1_m1i + ssf;
-    const double tmp4 = csf*tau + tmp3;
-    const double tmp5 = tmp4 + 1.0;
-    const double tmp6 = (0.5)*tau;
-    const double tmp7 = tmp6 - 1.0;
-    const double tmp8 = csf - 0.5*ew_1_1r - 0.5*ew_m1_m1r + (0.5)*(tau*tau);
-    const double tmp9 = -tau*tmp7;
-    const double tmp10 = ew_1_1r*tmp6 + ew_m1_m1r*tmp6 + tmp3;
-    const double tmp11 = tmp10 - 1.0;
-    const double x_0_0 = tmp5;
-    const double x_0_1 = -tau*tmp7;
-    const double x_1_0 = tmp8;
-    const double x_1_1 = -tmp11 - tmp9;
-    const double x_2_0 = -tau - tmp11;
-    const double x_2_1 = -tmp10 - tmp8;
-    const double x_3_0 = -tmp4 - tmp9;
-    const double x_3_1 = tau*tmp7 + tmp5;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_pi_k3: 2-DOF LTV example, Picard iteration, order 3.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 118, mul 91, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 118, mul 91, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k3(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp2 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp3 = (csf*ctau) - (ssf*stau);
+        const double tmp4 = (csf*stau) + (ctau*ssf);
+        const double ew_m2_m2i = -tmp1;
+        const double ew_m1_m2r = tmp2;
+        const double ew_m1_m1r = tmp3;
+        const double ew_m1_m1i = -tmp4;
+        const double ew_1_1r = tmp3;
+        const double ew_1_1i = tmp4;
+        const double ew_1_2r = tmp2;
+        const double ew_2_2i = tmp1;
+        /* the series partial sum of order 3 */
+        const double tmp5 = csf*tau;
+        const double tmp6 = (0.5)*ew_m1_m1i;
+        const double tmp7 = (0.5)*ew_1_1i;
+        const double tmp8 = ssf + tmp6 - tmp7;
+        const double tmp9 = tmp8 + 1.0;
+        const double tmp10 = ((0.16666666666666666)*tau) - 0.5;
+        const double tmp11 = tau*tmp10;
+        const double tmp12 = 2.0*csf;
+        const double tmp13 = ew_1_1r + ew_m1_m1r - tmp12;
+        const double tmp14 = ((-tau)*tmp6) + (tau*tmp7) + tmp13;
+        const double tmp15 = (-tau)*tmp10;
+        const double tmp16 = (0.5)*ssf;
+        const double tmp17 = tmp16 + ((0.25)*tmp5);
+        const double tmp18 = (0.5)*tau;
+        const double tmp19 = (0.25)*tau;
+        const double tmp20 = (ctau*tmp18) + (ew_1_2r*tmp19) - (0.125*ew_2_2i) + (ew_m1_m2r*tmp19) + ((0.125)*ew_m2_m2i) - stau + ((0.25)*wsf2i);
+        const double tmp21 = -tmp17;
+        const double tmp22 = 2.0*tau;
+        const double tmp23 = (-ssf) - tmp6 + tmp7;
+        const double tmp24 = (tau*(tmp15 - 1.0)) + tmp23;
+        const double tmp25 = (ew_m1_m1r*tmp19) - (0.5*ew_m1_m1r) + tmp6;
+        const double tmp26 = ((0.25)*ew_1_1r*tau) - (0.5*ew_1_1r) - tmp7;
+        const double tmp27 = (tau*tmp25) + (tau*tmp26);
+        const double tmp28 = (0.5)*csf;
+        const double x_0_0 = ((0.16666666666666666)*(tau*tau*tau)) + tmp5 + tmp9;
+        const double x_0_1 = ((-ssf)*tau) + (tau*(tmp11 + 1.0)) - tmp14;
+        const double x_1_0 = (2.0*tau*tmp17) + (tau*(tmp15 - 0.5)) - tmp20;
+        const double x_1_1 = (-ew_1_1r) - ew_m1_m1r + tmp12 + (tmp21*tmp22) + tmp24 + tmp27 + 1.0;
+        const double x_2_0 = (2.0*tau*tmp21) + (tau*tmp25) + (tau*tmp26) - (1.5*tau) - tmp13 - tmp20 - tmp8 + 1.0;
+        const double x_2_1 = (tau*(tmp11 + 0.5)) + tmp20 + tmp23 + tmp27;
+        const double x_3_0 = tmp14 + (tmp22*(tmp16 - tmp28)) + tmp24;
+        const double x_3_1 = ((-4.0)*csf) + (ew_1_1i*tau) + (2.0*ew_1_1r) - (ew_m1_m1i*tau) + (2.0*ew_m1_m1r) + (tau*(tmp18 - 1.0)) + (tmp22*(ssf + tmp28)) + tmp9;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp2 = ctau*wsf2r - stau*wsf2i;
-    const double tmp3 = csf*ctau - ssf*stau;
-    const double tmp4 = csf*stau + ctau*ssf;
-    const double ew_m2_m2i = -tmp1;
-    const double ew_m1_m2r = tmp2;
-    const double ew_m1_m1r = tmp3;
-    const double ew_m1_m1i = -tmp4;
-    const double ew_1_1r = tmp3;
-    const double ew_1_1i = tmp4;
-    const double ew_1_2r = tmp2;
-    const double ew_2_2i = tmp1;
-    /* the series partial sum of order 3 */
-    const double tmp5 = csf*tau;
-    const double tmp6 = (0.5)*ew_m1_m1i;
-    const double tmp7 = (0.5)*ew_1_1i;
-    const double tmp8 = ssf + tmp6 - tmp7;
-    const double tmp9 = tmp8 + 1.0;
-    const double tmp10 = (0.16666666666666666)*tau - 0.5;
-    const double tmp11 = tau*tmp10;
-    const double tmp12 = 2.0*csf;
-    const double tmp13 = ew_1_1r + ew_m1_m1r - tmp12;
-    const double tmp14 = -tau*tmp6 + tau*tmp7 + tmp13;
-    const double tmp15 = -tau*tmp10;
-    const double tmp16 = (0.5)*ssf;
-    const double tmp17 = tmp16 + (0.25)*tmp5;
-    const double tmp18 = (0.5)*tau;
-    const double tmp19 = (0.25)*tau;
-    const double tmp20 = ctau*tmp18 + ew_1_2r*tmp19 - 0.125*ew_2_2i + ew_m1_m2r*tmp19 + (0.125)*ew_m2_m2i - stau + (0.25)*wsf2i;
-    const double tmp21 = -tmp17;
-    const double tmp22 = 2.0*tau;
-    const double tmp23 = -ssf - tmp6 + tmp7;
-    const double tmp24 = tau*(tmp15 - 1.0) + tmp23;
-    const double tmp25 = ew_m1_m1r*tmp19 - 0.5*ew_m1_m1r + tmp6;
-    const double tmp26 = (0.25)*ew_1_1r*tau - 0.5*ew_1_1r - tmp7;
-    const double tmp27 = tau*tmp25 + tau*tmp26;
-    const double tmp28 = (0.5)*csf;
-    const double x_0_0 = (0.16666666666666666)*(tau*tau*tau) + tmp5 + tmp9;
-    const double x_0_1 = -ssf*tau + tau*(tmp11 + 1.0) - tmp14;
-    const double x_1_0 = 2.0*tau*tmp17 + tau*(tmp15 - 0.5) - tmp20;
-    const double x_1_1 = -ew_1_1r - ew_m1_m1r + tmp12 + tmp21*tmp22 + tmp24 + tmp27 + 1.0;
-    const double x_2_0 = 2.0*tau*tmp21 + tau*tmp25 + tau*tmp26 - 1.5*tau - tmp13 - tmp20 - tmp8 + 1.0;
-    const double x_2_1 = tau*(tmp11 + 0.5) + tmp20 + tmp23 + tmp27;
-    const double x_3_0 = tmp14 + tmp22*(tmp16 - tmp28) + tmp24;
-    const double x_3_1 = -4.0*csf + ew_1_1i*tau + 2.0*ew_1_1r - ew_m1_m1i*tau + 2.0*ew_m1_m1r + tau*(tmp18 - 1.0) + tmp22*(ssf + tmp28) + tmp9;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_pi_k4: 2-DOF LTV example, Picard iteration, order 4.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 262, mul 183, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 262, mul 183, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k4(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp2 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp3 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp4 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp5 = (csf*ctau) - (ssf*stau);
+        const double tmp6 = (csf*stau) + (ctau*ssf);
+        const double ew_m2_m2r = tmp1;
+        const double ew_m2_m2i = -tmp2;
+        const double ew_m1_m2r = tmp3;
+        const double ew_m1_m2i = -tmp4;
+        const double ew_m1_m1r = tmp5;
+        const double ew_m1_m1i = -tmp6;
+        const double ew_1_1r = tmp5;
+        const double ew_1_1i = tmp6;
+        const double ew_1_2r = tmp3;
+        const double ew_1_2i = tmp4;
+        const double ew_2_2r = tmp1;
+        const double ew_2_2i = tmp2;
+        /* the series partial sum of order 4 */
+        const double tmp7 = (tau*tau);
+        const double tmp8 = ((0.041666666666666664)*tau) - 0.16666666666666666;
+        const double tmp9 = (-tau)*tmp8;
+        const double tmp10 = (0.25)*ssf;
+        const double tmp11 = (0.08333333333333333)*tau;
+        const double tmp12 = (csf*tmp11) + tmp10;
+        const double tmp13 = (0.25)*ew_m1_m2r;
+        const double tmp14 = (0.25)*ew_1_2r;
+        const double tmp15 = (1.5)*ctau;
+        const double tmp16 = (0.5)*stau;
+        const double tmp17 = tau*tmp16;
+        const double tmp18 = (0.25)*wsf2i;
+        const double tmp19 = (0.25)*ew_m1_m2i;
+        const double tmp20 = (0.25)*ew_1_2i;
+        const double tmp21 = ((-tau)*tmp19) + (tau*tmp20);
+        const double tmp22 = ((0.0625)*ew_2_2r) + ((0.0625)*ew_m2_m2r) + (tau*tmp18) + tmp13 + tmp14 + tmp15 + tmp17 + tmp21 - (0.625*wsf2r) - 2.5;
+        const double tmp23 = (0.25)*ew_1_1i;
+        const double tmp24 = (0.5)*ew_1_1i;
+        const double tmp25 = ew_1_1r - tmp24;
+        const double tmp26 = (tau*tmp23) + tmp25;
+        const double tmp27 = (0.5)*ew_m1_m1i;
+        const double tmp28 = (0.25)*ew_m1_m1i;
+        const double tmp29 = ew_m1_m1r - (tau*tmp28) + tmp27;
+        const double tmp30 = (0.5)*ssf;
+        const double tmp31 = -tmp30;
+        const double tmp32 = csf + tmp31;
+        const double tmp33 = 2.0*tau;
+        const double tmp34 = 2.0*ew_1_1i;
+        const double tmp35 = 2.0*ew_m1_m1i;
+        const double tmp36 = 4.0*ssf;
+        const double tmp37 = (-tmp34) + tmp35 + tmp36;
+        const double tmp38 = 2.0*csf;
+        const double tmp39 = -ew_m1_m1r;
+        const double tmp40 = (-ew_1_1r) + tmp38 + tmp39;
+        const double tmp41 = tau*tmp8;
+        const double tmp42 = ((-ew_1_1r)*tmp11) + tmp23;
+        const double tmp43 = (ew_m1_m1r*tmp11) + tmp28;
+        const double tmp44 = (0.25)*csf;
+        const double tmp45 = (0.5)*tau;
+        const double tmp46 = (0.125)*ew_m2_m2i;
+        const double tmp47 = (0.125)*ew_2_2i;
+        const double tmp48 = stau - tmp18 - tmp46 + tmp47;
+        const double tmp49 = ((0.25)*ew_1_1r) + tmp42;
+        const double tmp50 = (tau*(((0.25)*ew_m1_m1r) - tmp43)) + tmp27;
+        const double tmp51 = ((-3.0)*ew_1_1i) + (3.0*ew_m1_m1i) + (6.0*ssf);
+        const double tmp52 = -tmp14;
+        const double tmp53 = -tmp13;
+        const double tmp54 = ((0.3125)*ew_2_2r) + ((0.3125)*ew_m2_m2r) - (tau*tmp46) + (tau*tmp47) - tmp15 + tmp40 + tmp52 + tmp53 - (0.125*wsf2r) + 2.5;
+        const double tmp55 = (0.25)*ctau;
+        const double tmp56 = 3.0*ctau;
+        const double tmp57 = (0.5)*ew_1_2r;
+        const double tmp58 = (0.5)*ew_m1_m2r;
+        const double tmp59 = (0.5)*ew_1_2i;
+        const double tmp60 = (0.5)*ew_m1_m2i;
+        const double tmp61 = (0.25)*tau;
+        const double tmp62 = tmp34 - tmp35 - tmp36;
+        const double tmp63 = 2.0*ew_1_1r;
+        const double tmp64 = 2.0*ew_m1_m1r;
+        const double x_0_0 = (2.0*tmp12*tmp7) - tmp22 + (tmp7*(tmp9 - 0.25));
+        const double x_0_1 = (tau*tmp26) + (tau*tmp29) + (tau*((tau*(tmp9 - 0.5)) + 1.0)) + (tmp33*(((-tau)*tmp12) + tmp32)) + tmp37 + tmp40;
+        const double x_1_0 = ((-ctau)*tmp45) - (tau*tmp13) - (tau*tmp14) + (tau*(ew_1_1r + (tau*tmp42))) + (tau*(ew_m1_m1r - (tau*tmp43))) + (tau*((tau*(tmp41 + 0.5)) - 0.5)) + (tmp33*(csf + (tau*((-tmp10) + tmp44)) + tmp30)) + tmp37 + tmp48;
+        const double x_1_1 = (tau*(ew_m1_m1r + tmp50)) + (tau*((tau*tmp49) + tmp25)) + (tau*((tau*(0.25 - (0.16666666666666666*tau))) - 1.0)) - tmp17 + tmp21 + (tmp33*((tau*((-tmp30) - tmp44)) + tmp31 + tmp38)) + tmp51 + tmp54;
+        const double x_2_0 = (tau*tmp50) + (tau*((-tmp13) - tmp19)) + (tau*(tmp20 + tmp52)) + (tau*((tau*tmp49) - tmp24)) + (tau*((tau*(((-0.041666666666666664)*tmp7) - 0.25)) - 1.5)) + (tmp33*(((-0.25)*stau) - tmp55)) + (tmp33*(((-tau)*tmp44) - tmp30)) + tmp48 + tmp54;
+        const double x_2_1 = (ew_2_2i*tmp61) + ((0.625)*ew_2_2r) - (ew_m2_m2i*tmp61) + ((0.625)*ew_m2_m2r) - stau + (tau*(tmp14 + tmp59)) + (tau*((-tmp53) - tmp60)) + (tau*((tau*(tmp9 - 1.0)) + 0.5)) + (tau*(((0.25)*ew_1_1r*tau) - ew_1_1r - tmp24)) + (tau*(((0.25)*ew_m1_m1r*tau) + tmp27 + tmp39)) + tmp18 + (tmp33*((-csf) + ((0.25)*ssf*tau))) + (tmp33*((-tmp16) + tmp55)) + tmp46 - tmp47 - tmp56 - tmp57 - tmp58 + tmp62 - (0.25*wsf2r) + 3.0;
+        const double x_3_0 = ew_1_1r + ((0.125)*ew_2_2r) + ew_m1_m1r + ((0.125)*ew_m2_m2r) + (stau*tau) - (tau*tmp26) - (tau*tmp29) + (tau*tmp59) - (tau*tmp60) + (tau*((tau*(tmp41 + 1.0)) - 1.0)) - (tmp32*tmp33) - tmp38 + (tmp45*wsf2i) + tmp56 + tmp57 + tmp58 + tmp62 - (1.25*wsf2r) - 3.0;
+        const double x_3_1 = ((-4.0)*csf) + (tau*(tmp61 - 1.0)) + (2.0*tau*((-csf) + ssf + (tau*tmp12))) + (tau*(ew_1_1i - (tau*tmp24) - tmp63)) + (tau*(((0.5)*ew_m1_m1i*tau) - ew_m1_m1i - tmp64)) - tmp22 - tmp51 + tmp63 + tmp64;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp2 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp3 = ctau*wsf2r - stau*wsf2i;
-    const double tmp4 = ctau*wsf2i + stau*wsf2r;
-    const double tmp5 = csf*ctau - ssf*stau;
-    const double tmp6 = csf*stau + ctau*ssf;
-    const double ew_m2_m2r = tmp1;
-    const double ew_m2_m2i = -tmp2;
-    const double ew_m1_m2r = tmp3;
-    const double ew_m1_m2i = -tmp4;
-    const double ew_m1_m1r = tmp5;
-    const double ew_m1_m1i = -tmp6;
-    const double ew_1_1r = tmp5;
-    const double ew_1_1i = tmp6;
-    const double ew_1_2r = tmp3;
-    const double ew_1_2i = tmp4;
-    const double ew_2_2r = tmp1;
-    const double ew_2_2i = tmp2;
-    /* the series partial sum of order 4 */
-    const double tmp7 = (tau*tau);
-    const double tmp8 = (0.041666666666666664)*tau - 0.16666666666666666;
-    const double tmp9 = -tau*tmp8;
-    const double tmp10 = (0.25)*ssf;
-    const double tmp11 = (0.08333333333333333)*tau;
-    const double tmp12 = csf*tmp11 + tmp10;
-    const double tmp13 = (0.25)*ew_m1_m2r;
-    const double tmp14 = (0.25)*ew_1_2r;
-    const double tmp15 = (1.5)*ctau;
-    const double tmp16 = (0.5)*stau;
-    const double tmp17 = tau*tmp16;
-    const double tmp18 = (0.25)*wsf2i;
-    const double tmp19 = (0.25)*ew_m1_m2i;
-    const double tmp20 = (0.25)*ew_1_2i;
-    const double tmp21 = -tau*tmp19 + tau*tmp20;
-    const double tmp22 = (0.0625)*ew_2_2r + (0.0625)*ew_m2_m2r + tau*tmp18 + tmp13 + tmp14 + tmp15 + tmp17 + tmp21 - 0.625*wsf2r - 2.5;
-    const double tmp23 = (0.25)*ew_1_1i;
-    const double tmp24 = (0.5)*ew_1_1i;
-    const double tmp25 = ew_1_1r - tmp24;
-    const double tmp26 = tau*tmp23 + tmp25;
-    const double tmp27 = (0.5)*ew_m1_m1i;
-    const double tmp28 = (0.25)*ew_m1_m1i;
-    const double tmp29 = ew_m1_m1r - tau*tmp28 + tmp27;
-    const double tmp30 = (0.5)*ssf;
-    const double tmp31 = -tmp30;
-    const double tmp32 = csf + tmp31;
-    const double tmp33 = 2.0*tau;
-    const double tmp34 = 2.0*ew_1_1i;
-    const double tmp35 = 2.0*ew_m1_m1i;
-    const double tmp36 = 4.0*ssf;
-    const double tmp37 = -tmp34 + tmp35 + tmp36;
-    const double tmp38 = 2.0*csf;
-    const double tmp39 = -ew_m1_m1r;
-    const double tmp40 = -ew_1_1r + tmp38 + tmp39;
-    const double tmp41 = tau*tmp8;
-    const double tmp42 = -ew_1_1r*tmp11 + tmp23;
-    const double tmp43 = ew_m1_m1r*tmp11 + tmp28;
-    const double tmp44 = (0.25)*csf;
-    const double tmp45 = (0.5)*tau;
-    const double tmp46 = (0.125)*ew_m2_m2i;
-    const double tmp47 = (0.125)*ew_2_2i;
-    const double tmp48 = stau - tmp18 - tmp46 + tmp47;
-    const double tmp49 = (0.25)*ew_1_1r + tmp42;
-    const double tmp50 = tau*((0.25)*ew_m1_m1r - tmp43) + tmp27;
-    const double tmp51 = -3.0*ew_1_1i + 3.0*ew_m1_m1i + 6.0*ssf;
-    const double tmp52 = -tmp14;
-    const double tmp53 = -tmp13;
-    const double tmp54 = (0.3125)*ew_2_2r + (0.3125)*ew_m2_m2r - tau*tmp46 + tau*tmp47 - tmp15 + tmp40 + tmp52 + tmp53 - 0.125*wsf2r + 2.5;
-    const double tmp55 = (0.25)*ctau;
-    const double tmp56 = 3.0*ctau;
-    const double tmp57 = (0.5)*ew_1_2r;
-    const double tmp58 = (0.5)*ew_m1_m2r;
-    const double tmp59 = (0.5)*ew_1_2i;
-    const double tmp60 = (0.5)*ew_m1_m2i;
-    const double tmp61 = (0.25)*tau;
-    const double tmp62 = tmp34 - tmp35 - tmp36;
-    const double tmp63 = 2.0*ew_1_1r;
-    const double tmp64 = 2.0*ew_m1_m1r;
-    const double x_0_0 = 2.0*tmp12*tmp7 - tmp22 + tmp7*(tmp9 - 0.25);
-    const double x_0_1 = tau*tmp26 + tau*tmp29 + tau*(tau*(tmp9 - 0.5) + 1.0) + tmp33*(-tau*tmp12 + tmp32) + tmp37 + tmp40;
-    const double x_1_0 = -ctau*tmp45 - tau*tmp13 - tau*tmp14 + tau*(ew_1_1r + tau*tmp42) + tau*(ew_m1_m1r - tau*tmp43) + tau*(tau*(tmp41 + 0.5) - 0.5) + tmp33*(csf + tau*(-tmp10 + tmp44) + tmp30) + tmp37 + tmp48;
-    const double x_1_1 = tau*(ew_m1_m1r + tmp50) + tau*(tau*tmp49 + tmp25) + tau*(tau*(0.25 - 0.16666666666666666*tau) - 1.0) - tmp17 + tmp21 + tmp33*(tau*(-tmp30 - tmp44) + tmp31 + tmp38) + tmp51 + tmp54;
-    const double x_2_0 = tau*tmp50 + tau*(-tmp13 - tmp19) + tau*(tmp20 + tmp52) + tau*(tau*tmp49 - tmp24) + tau*(tau*(-0.041666666666666664*tmp7 - 0.25) - 1.5) + tmp33*(-0.25*stau - tmp55) + tmp33*(-tau*tmp44 - tmp30) + tmp48 + tmp54;
-    const double x_2_1 = ew_2_2i*tmp61 + (0.625)*ew_2_2r - ew_m2_m2i*tmp61 + (0.625)*ew_m2_m2r - stau + tau*(tmp14 + tmp59) + tau*(-tmp53 - tmp60) + tau*(tau*(tmp9 - 1.0) + 0.5) + tau*((0.25)*ew_1_1r*tau - ew_1_1r - tmp24) + tau*((0.25)*ew_m1_m1r*tau + tmp27 + tmp39) + tmp18 + tmp33*(-csf + (0.25)*ssf*tau) + tmp33*(-tmp16 + tmp55) + tmp46 - tmp47 - tmp56 - tmp57 - tmp58 + tmp62 - 0.25*wsf2r + 3.0;
-    const double x_3_0 = ew_1_1r + (0.125)*ew_2_2r + ew_m1_m1r + (0.125)*ew_m2_m2r + stau*tau - tau*tmp26 - tau*tmp29 + tau*tmp59 - tau*tmp60 + tau*(tau*(tmp41 + 1.0) - 1.0) - tmp32*tmp33 - tmp38 + tmp45*wsf2i + tmp56 + tmp57 + tmp58 + tmp62 - 1.25*wsf2r - 3.0;
-    const double x_3_1 = -4.0*csf + tau*(tmp61 - 1.0) + 2.0*tau*(-csf + ssf + tau*tmp12) + tau*(ew_1_1i - tau*tmp24 - tmp63) + tau*((0.5)*ew_m1_m1i*tau - ew_m1_m1i - tmp64) - tmp22 - tmp51 + tmp63 + tmp64;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_pi_k5: 2-DOF LTV example, Picard iteration, order 5.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 543, mul 368, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 543, mul 368, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k5(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau3i)*wsf3i) + (etau3r*wsf3r);
+        const double tmp2 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp3 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp4 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp5 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp6 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp7 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp8 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp9 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp10 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp11 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp12 = csf*ctau;
+        const double tmp13 = ssf*stau;
+        const double tmp14 = tmp12 - tmp13;
+        const double tmp15 = csf*stau;
+        const double tmp16 = ctau*ssf;
+        const double tmp17 = tmp15 + tmp16;
+        const double tmp18 = tmp12 + tmp13;
+        const double tmp19 = tmp15 - tmp16;
+        const double ew_m3_m3r = tmp1;
+        const double ew_m2_m3r = tmp2;
+        const double ew_m2_m3i = -tmp3;
+        const double ew_m2_m2r = tmp4;
+        const double ew_m2_m2i = -tmp5;
+        const double ew_m2_m1r = tmp6;
+        const double ew_m2_m1i = -tmp7;
+        const double ew_m1_m3r = tmp8;
+        const double ew_m1_m3i = -tmp9;
+        const double ew_m1_m2r = tmp10;
+        const double ew_m1_m2i = -tmp11;
+        const double ew_m1_m1r = tmp14;
+        const double ew_m1_m1i = -tmp17;
+        const double ew_m1_1r = tmp18;
+        const double ew_m1_1i = -tmp19;
+        const double ew_1_m1r = tmp18;
+        const double ew_1_m1i = tmp19;
+        const double ew_1_1r = tmp14;
+        const double ew_1_1i = tmp17;
+        const double ew_1_2r = tmp10;
+        const double ew_1_2i = tmp11;
+        const double ew_1_3r = tmp8;
+        const double ew_1_3i = tmp9;
+        const double ew_2_1r = tmp6;
+        const double ew_2_1i = tmp7;
+        const double ew_2_2r = tmp4;
+        const double ew_2_2i = tmp5;
+        const double ew_2_3r = tmp2;
+        const double ew_2_3i = tmp3;
+        const double ew_3_3r = tmp1;
+        /* the series partial sum of order 5 */
+        const double tmp20 = (1.5)*ctau;
+        const double tmp21 = (0.25)*ew_1_2r;
+        const double tmp22 = (0.0625)*ew_2_2r;
+        const double tmp23 = (0.25)*ew_m1_m2r;
+        const double tmp24 = (0.0625)*ew_m2_m2r;
+        const double tmp25 = (-0.625)*wsf2r;
+        const double tmp26 = (0.25)*tau;
+        const double tmp27 = (0.5)*stau;
+        const double tmp28 = 2.0*ew_1_1i;
+        const double tmp29 = (0.5)*ew_1_1r;
+        const double tmp30 = (0.08333333333333333)*ew_1_1i;
+        const double tmp31 = (tau*tmp30) + tmp29;
+        const double tmp32 = 2.0*ew_m1_m1i;
+        const double tmp33 = (0.5)*ew_m1_m1r;
+        const double tmp34 = (0.08333333333333333)*ew_m1_m1i;
+        const double tmp35 = tau*tmp34;
+        const double tmp36 = (tau*tau);
+        const double tmp37 = ((0.008333333333333333)*tau) - 0.041666666666666664;
+        const double tmp38 = tau*tmp37;
+        const double tmp39 = (tau*(tmp38 + 0.16666666666666666)) - 0.25;
+        const double tmp40 = 2.0*ssf;
+        const double tmp41 = (0.5)*csf;
+        const double tmp42 = (0.25)*ssf;
+        const double tmp43 = (0.08333333333333333)*csf;
+        const double tmp44 = (0.08333333333333333)*ssf;
+        const double tmp45 = (0.041666666666666664)*tau;
+        const double tmp46 = tmp45 - 0.08333333333333333;
+        const double tmp47 = (0.25)*ew_1_1i;
+        const double tmp48 = -tmp47;
+        const double tmp49 = -tmp32;
+        const double tmp50 = -tmp35;
+        const double tmp51 = (0.25)*ew_m1_m1i;
+        const double tmp52 = tmp33 + tmp51;
+        const double tmp53 = 3.0*ssf;
+        const double tmp54 = -tmp42;
+        const double tmp55 = (0.125)*wsf2r;
+        const double tmp56 = 4.0*ssf;
+        const double tmp57 = tmp28 + tmp49 - tmp56;
+        const double tmp58 = (10.0*csf) - (5.0*ew_1_1r) - (0.1875*ew_2_2i) - (5.0*ew_m1_m1r) + ((0.1875)*ew_m2_m2i) + (2.0*stau) + (tau*tmp22) + (tau*tmp24) + tmp57 + ((0.375)*wsf2i);
+        const double tmp59 = 5.0*stau;
+        const double tmp60 = (4.9375)*csf;
+        const double tmp61 = (0.21875)*ew_1_m1r;
+        const double tmp62 = (0.21875)*ew_m1_1r;
+        const double tmp63 = (0.09375)*ew_1_3r;
+        const double tmp64 = (0.09375)*ew_m1_m3r;
+        const double tmp65 = (0.0625)*ew_2_2i;
+        const double tmp66 = (0.020833333333333332)*wsf3r;
+        const double tmp67 = (0.010416666666666666)*ew_3_3r;
+        const double tmp68 = (0.010416666666666666)*ew_m3_m3r;
+        const double tmp69 = (0.09375)*ew_2_3r;
+        const double tmp70 = (0.09375)*ew_m2_m3r;
+        const double tmp71 = (0.21875)*ew_2_1r;
+        const double tmp72 = (0.21875)*ew_m2_m1r;
+        const double tmp73 = (2.46875)*ew_1_1r;
+        const double tmp74 = (2.46875)*ew_m1_m1r;
+        const double tmp75 = (0.5)*ew_1_2r;
+        const double tmp76 = -tmp75;
+        const double tmp77 = (0.041666666666666664)*tmp36;
+        const double tmp78 = ew_1_2r*tmp77;
+        const double tmp79 = tmp76 + tmp78;
+        const double tmp80 = (0.5)*ew_m1_m2r;
+        const double tmp81 = -tmp80;
+        const double tmp82 = ew_m1_m2r*tmp77;
+        const double tmp83 = (tau*(((0.020833333333333332)*ew_1_1r*tau) - (0.08333333333333333*ew_1_1r) - tmp30)) + tmp47;
+        const double tmp84 = ((1.75)*ew_1_1i) + ew_1_1r;
+        const double tmp85 = (1.75)*ew_m1_m1i;
+        const double tmp86 = (0.375)*ew_m1_m1r;
+        const double tmp87 = (0.020833333333333332)*tau;
+        const double tmp88 = (ew_m1_m1r*tmp87) - (0.08333333333333333*ew_m1_m1r) + tmp34;
+        const double tmp89 = (-tau)*tmp88;
+        const double tmp90 = (0.25)*stau;
+        const double tmp91 = (ctau*tmp45) - tmp90;
+        const double tmp92 = 2.0*tau;
+        const double tmp93 = (0.125)*wsf2i;
+        const double tmp94 = (0.375)*csf;
+        const double tmp95 = csf + ((1.75)*ssf);
+        const double tmp96 = (0.0625)*tau;
+        const double tmp97 = ew_1_m1i*tmp96;
+        const double tmp98 = ew_m1_m3i*tmp96;
+        const double tmp99 = ew_m2_m1i*tmp96;
+        const double tmp100 = ew_m2_m3i*tmp96;
+        const double tmp101 = ew_1_3i*tmp96;
+        const double tmp102 = ew_2_1i*tmp96;
+        const double tmp103 = ew_2_3i*tmp96;
+        const double tmp104 = ew_m1_1i*tmp96;
+        const double tmp105 = (-ew_1_2i) + ew_m1_m2i;
+        const double tmp106 = 3.0*ew_m1_m1i;
+        const double tmp107 = 3.0*ew_1_1i;
+        const double tmp108 = 6.0*ssf;
+        const double tmp109 = ew_1_1r + tmp107;
+        const double tmp110 = -tmp106;
+        const double tmp111 = ((0.25)*ew_1_2i) - (0.75*ew_1_2r);
+        const double tmp112 = -tmp82;
+        const double tmp113 = ((0.25)*ew_m1_m2i) + ((0.75)*ew_m1_m2r);
+        const double tmp114 = (0.5)*ssf;
+        const double tmp115 = (csf*tmp87) + tmp44;
+        const double tmp116 = -tmp115;
+        const double tmp117 = (-tau)*tmp91;
+        const double tmp118 = -tmp23;
+        const double tmp119 = -tmp20;
+        const double tmp120 = -tmp21;
+        const double tmp121 = (6.0*stau) + tmp118 + tmp119 + tmp120 + 2.5;
+        const double tmp122 = (0.3125)*ew_2_2r;
+        const double tmp123 = (0.3125)*ew_m2_m2r;
+        const double tmp124 = ((0.6875)*ew_2_2i) - (0.6875*ew_m2_m2i) + (tau*(((0.125)*ew_2_2i) - (tau*tmp65) - tmp122)) + (tau*(((0.0625)*ew_m2_m2i*tau) - (0.125*ew_m2_m2i) - tmp123)) + tmp122 + tmp123 - tmp55 + (tmp92*((tmp96*wsf2i) - (0.3125*wsf2r))) - (1.375*wsf2i);
+        const double tmp125 = tmp92*(((-0.75)*ctau) - tmp90);
+        const double tmp126 = (0.5)*ew_m1_m1i;
+        const double tmp127 = (0.5)*ew_1_1i;
+        const double tmp128 = (0.125)*tau;
+        const double tmp129 = (0.625)*ew_2_2r;
+        const double tmp130 = (0.625)*ew_m2_m2r;
+        const double tmp131 = 3.0*ctau;
+        const double tmp132 = (0.5)*ew_1_2i;
+        const double tmp133 = -ew_m1_m1r;
+        const double tmp134 = (0.5)*ew_m1_m2i;
+        const double tmp135 = (0.16666666666666666)*tau;
+        const double tmp136 = (-2.0)*ew_m1_m1r;
+        const double tmp137 = 2.0*ew_1_1r;
+        const double tmp138 = (0.1875)*tau;
+        const double x_0_0 = ((-8.0)*csf) + (4.0*ew_1_1r) - (ew_1_2i*tmp26) + (4.0*ew_m1_m1r) + ((0.25)*ew_m1_m2i*tau) - (tau*tmp27) + (tau*(((-tau)*tmp31) + tmp28)) + (tau*((tau*((-tmp33) + tmp35)) - tmp32)) + (2.0*tau*((tau*((tau*(tmp43 - tmp44)) + tmp41 + tmp42)) + tmp40)) - tmp20 - tmp21 - tmp22 - tmp23 - tmp24 - tmp25 - (tmp26*wsf2i) + (tmp36*tmp39) + 2.5;
+        const double x_0_1 = ((0.5)*ctau*tau) - (tau*tmp21) - (tau*tmp23) - (tau*tmp55) + (tau*((tau*(((-tau)*tmp46) - 0.5)) + 2.5)) + (2.0*tau*(csf + (tau*(csf + (tau*(((-0.16666666666666666)*ssf) - tmp43)) + tmp54)) + tmp53)) + (tau*(ew_1_1r + (tau*((-tmp31) - tmp48)) + tmp28)) + (tau*(ew_m1_m1r + (tau*((-tmp50) - tmp52)) + tmp49)) - tmp58;
+        const double x_1_0 = ((0.0625)*ew_m2_m2i) - (tau*tmp79) + (tau*((-tmp81) - tmp82)) + (tau*((tau*(((-0.375)*ew_1_1r) + tmp83)) + tmp84)) + (tau*((tau*((tau*(((-tau)*tmp37) - 0.3333333333333333)) + 0.5)) + 3.0)) + (tau*(ew_m1_m1r + (tau*((-tmp51) - tmp86 - tmp89)) - tmp85)) - tmp100 + tmp101 + tmp102 + tmp103 + tmp104 + tmp105 - tmp28 + tmp32 + tmp56 - tmp59 - tmp60 - tmp61 - tmp62 - tmp63 - tmp64 - tmp65 - tmp66 + tmp67 + tmp68 + tmp69 + tmp70 + tmp71 + tmp72 + tmp73 + tmp74 + (tmp92*(ctau - (tau*tmp91))) + (tmp92*(((-tau)*tmp93) - tmp25)) + (tmp92*((tau*(tmp54 + tmp94)) + tmp95)) - tmp97 - tmp98 - tmp99 + ((2.125)*wsf2i);
+        const double x_1_1 = ((-12.0)*csf) + (6.0*ew_1_1r) + (6.0*ew_m1_m1r) + (tau*(tmp111 + tmp78)) + (tau*((-tmp112) - tmp113)) + (tau*(tmp26 - 4.5)) + (tau*((tau*((-tmp29) + tmp83)) + tmp109)) + (tau*(ew_m1_m1r + (tau*((-tmp52) - tmp89)) + tmp110)) + tmp106 - tmp107 + tmp108 + tmp121 + tmp124 + (tmp92*((2.0*csf) + (tau*((tau*tmp116) - tmp114 + tmp41)) + tmp53)) + (tmp92*(((-1.25)*ctau) - tmp117 - tmp90));
+        const double x_2_0 = ((4.125)*csf) - (2.0625*ew_1_1r) + (ew_1_3i*tmp128) - (0.1875*ew_1_3r) - (ew_1_m1i*tmp128) - (0.4375*ew_1_m1r) + (ew_2_1i*tmp128) + ((0.4375)*ew_2_1r) + (ew_2_3i*tmp128) + ((0.1875)*ew_2_3r) + ((0.020833333333333332)*ew_3_3r) + (ew_m1_1i*tmp128) - (0.4375*ew_m1_1r) - (2.0625*ew_m1_m1r) - (ew_m1_m3i*tmp128) - (0.1875*ew_m1_m3r) - (ew_m2_m1i*tmp128) + ((0.4375)*ew_m2_m1r) - (ew_m2_m3i*tmp128) + ((0.1875)*ew_m2_m3r) + ((0.020833333333333332)*ew_m3_m3r) + (tau*tmp111) - (tau*tmp113) + (tau*((tau*tmp39) - 4.5)) + (tau*((tau*(((0.25)*ew_1_1r) + tmp83)) - tmp127)) + (tau*((tau*(((0.25)*ew_m1_m1r) + (tau*tmp88) - tmp51)) + tmp126)) + tmp118 + tmp119 + tmp120 + tmp124 + tmp125 + tmp59 + (tmp92*((tau*(((-0.25)*csf) + (tau*tmp116))) - tmp114)) - (0.041666666666666664*wsf3r) + 2.5;
+        const double x_2_1 = ((1.0625)*ew_2_2i) - (1.0625*ew_m2_m2i) + (tau*(tmp132 + tmp79)) + (tau*(((0.375)*ew_1_1r*tau) - tmp84)) + (tau*((tau*((tau*(tmp38 + 0.3333333333333333)) - 1.0)) - 3.0)) + (tau*((-tmp112) - tmp134 - tmp80)) + (tau*(((-0.125)*ew_2_2i*tau) + ((0.25)*ew_2_2i) - tmp129)) + (tau*(((0.125)*ew_m2_m2i*tau) - (0.25*ew_m2_m2i) - tmp130)) + (tau*((tau*tmp86) + tmp133 + tmp85)) + tmp100 - tmp101 - tmp102 - tmp103 - tmp104 + tmp105 + tmp129 + tmp130 - tmp131 + tmp57 + tmp59 + tmp60 + tmp61 + tmp62 + tmp63 + tmp64 + tmp66 - tmp67 - tmp68 - tmp69 - tmp70 - tmp71 - tmp72 - tmp73 - tmp74 + tmp76 + tmp81 + (tmp92*((tau*((tau*tmp115) + tmp42 - tmp94)) - tmp95)) + (tmp92*((-ctau) - tmp117 - tmp27)) - tmp93 + tmp97 + tmp98 + tmp99 - (0.25*wsf2r) + 3.0;
+        const double x_3_0 = ((0.125)*ew_2_2r) + ((0.125)*ew_m2_m2r) + (tau*((-tmp118) - tmp134)) + (tau*(tmp132 + tmp21)) + (tau*((tau*((tau*tmp46) + 1.0)) - 2.5)) + (tau*((tau*((ew_1_1i*tmp135) + ew_1_1r + tmp48)) - tmp109)) + (tau*((tau*(((-ew_m1_m1i)*tmp135) + ew_m1_m1r + tmp51)) + tmp106 + tmp133)) + tmp131 + tmp58 + tmp75 + tmp80 + (tmp92*(((-0.25)*ctau) + tmp27)) + (tmp92*(((0.25)*wsf2i) + ((0.0625)*wsf2r))) + (tmp92*((-csf) + (tau*(((0.08333333333333333)*ssf*tau) - tmp41)) - tmp40)) - (1.25*wsf2r) - 3.0;
+        const double x_3_1 = (4.0*csf) - (0.5625*ew_2_2i) + (ew_2_2r*tmp138) + ((0.5625)*ew_m2_m2i) + (ew_m2_m2r*tmp138) - (tau*tmp111) + (tau*tmp113) + (tau*((tau*((tau*(((0.008333333333333333)*tmp36) + 0.25)) + 0.25)) - 5.5)) + (tau*((-ew_1_1i) + (tau*((-tmp127) + tmp31)) - tmp137)) + (tau*(ew_m1_m1i + (tau*(tmp126 + tmp33 + tmp50)) + tmp136)) + tmp107 - tmp108 + tmp110 + tmp121 + tmp125 + tmp136 - tmp137 - tmp22 - tmp24 + (tmp92*((-tmp93) + ((0.1875)*wsf2r))) + (tmp92*((-csf) - ssf + (tau*((tau*(tmp43 + tmp44)) - tmp41 + tmp42)))) + ((1.125)*wsf2i) + ((0.625)*wsf2r);
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau3i*wsf3i + etau3r*wsf3r;
-    const double tmp2 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp3 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp4 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp5 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp6 = csf*etau2r - etau2i*ssf;
-    const double tmp7 = csf*etau2i + etau2r*ssf;
-    const double tmp8 = ctau*wsf3r - stau*wsf3i;
-    const double tmp9 = ctau*wsf3i + stau*wsf3r;
-    const double tmp10 = ctau*wsf2r - stau*wsf2i;
-    const double tmp11 = ctau*wsf2i + stau*wsf2r;
-    const double tmp12 = csf*ctau;
-    const double tmp13 = ssf*stau;
-    const double tmp14 = tmp12 - tmp13;
-    const double tmp15 = csf*stau;
-    const double tmp16 = ctau*ssf;
-    const double tmp17 = tmp15 + tmp16;
-    const double tmp18 = tmp12 + tmp13;
-    const double tmp19 = tmp15 - tmp16;
-    const double ew_m3_m3r = tmp1;
-    const double ew_m2_m3r = tmp2;
-    const double ew_m2_m3i = -tmp3;
-    const double ew_m2_m2r = tmp4;
-    const double ew_m2_m2i = -tmp5;
-    const double ew_m2_m1r = tmp6;
-    const double ew_m2_m1i = -tmp7;
-    const double ew_m1_m3r = tmp8;
-    const double ew_m1_m3i = -tmp9;
-    const double ew_m1_m2r = tmp10;
-    const double ew_m1_m2i = -tmp11;
-    const double ew_m1_m1r = tmp14;
-    const double ew_m1_m1i = -tmp17;
-    const double ew_m1_1r = tmp18;
-    const double ew_m1_1i = -tmp19;
-    const double ew_1_m1r = tmp18;
-    const double ew_1_m1i = tmp19;
-    const double ew_1_1r = tmp14;
-    const double ew_1_1i = tmp17;
-    const double ew_1_2r = tmp10;
-    const double ew_1_2i = tmp11;
-    const double ew_1_3r = tmp8;
-    const double ew_1_3i = tmp9;
-    const double ew_2_1r = tmp6;
-    const double ew_2_1i = tmp7;
-    const double ew_2_2r = tmp4;
-    const double ew_2_2i = tmp5;
-    const double ew_2_3r = tmp2;
-    const double ew_2_3i = tmp3;
-    const double ew_3_3r = tmp1;
-    /* the series partial sum of order 5 */
-    const double tmp20 = (1.5)*ctau;
-    const double tmp21 = (0.25)*ew_1_2r;
-    const double tmp22 = (0.0625)*ew_2_2r;
-    const double tmp23 = (0.25)*ew_m1_m2r;
-    const double tmp24 = (0.0625)*ew_m2_m2r;
-    const double tmp25 = -0.625*wsf2r;
-    const double tmp26 = (0.25)*tau;
-    const double tmp27 = (0.5)*stau;
-    const double tmp28 = 2.0*ew_1_1i;
-    const double tmp29 = (0.5)*ew_1_1r;
-    const double tmp30 = (0.08333333333333333)*ew_1_1i;
-    const double tmp31 = tau*tmp30 + tmp29;
-    const double tmp32 = 2.0*ew_m1_m1i;
-    const double tmp33 = (0.5)*ew_m1_m1r;
-    const double tmp34 = (0.08333333333333333)*ew_m1_m1i;
-    const double tmp35 = tau*tmp34;
-    const double tmp36 = (tau*tau);
-    const double tmp37 = (0.008333333333333333)*tau - 0.041666666666666664;
-    const double tmp38 = tau*tmp37;
-    const double tmp39 = tau*(tmp38 + 0.16666666666666666) - 0.25;
-    const double tmp40 = 2.0*ssf;
-    const double tmp41 = (0.5)*csf;
-    const double tmp42 = (0.25)*ssf;
-    const double tmp43 = (0.08333333333333333)*csf;
-    const double tmp44 = (0.08333333333333333)*ssf;
-    const double tmp45 = (0.041666666666666664)*tau;
-    const double tmp46 = tmp45 - 0.08333333333333333;
-    const double tmp47 = (0.25)*ew_1_1i;
-    const double tmp48 = -tmp47;
-    const double tmp49 = -tmp32;
-    const double tmp50 = -tmp35;
-    const double tmp51 = (0.25)*ew_m1_m1i;
-    const double tmp52 = tmp33 + tmp51;
-    const double tmp53 = 3.0*ssf;
-    const double tmp54 = -tmp42;
-    const double tmp55 = (0.125)*wsf2r;
-    const double tmp56 = 4.0*ssf;
-    const double tmp57 = tmp28 + tmp49 - tmp56;
-    const double tmp58 = 10.0*csf - 5.0*ew_1_1r - 0.1875*ew_2_2i - 5.0*ew_m1_m1r + (0.1875)*ew_m2_m2i + 2.0*stau + tau*tmp22 + tau*tmp24 + tmp57 + (0.375)*wsf2i;
-    const double tmp59 = 5.0*stau;
-    const double tmp60 = (4.9375)*csf;
-    const double tmp61 = (0.21875)*ew_1_m1r;
-    const double tmp62 = (0.21875)*ew_m1_1r;
-    const double tmp63 = (0.09375)*ew_1_3r;
-    const double tmp64 = (0.09375)*ew_m1_m3r;
-    const double tmp65 = (0.0625)*ew_2_2i;
-    const double tmp66 = (0.020833333333333332)*wsf3r;
-    const double tmp67 = (0.010416666666666666)*ew_3_3r;
-    const double tmp68 = (0.010416666666666666)*ew_m3_m3r;
-    const double tmp69 = (0.09375)*ew_2_3r;
-    const double tmp70 = (0.09375)*ew_m2_m3r;
-    const double tmp71 = (0.21875)*ew_2_1r;
-    const double tmp72 = (0.21875)*ew_m2_m1r;
-    const double tmp73 = (2.46875)*ew_1_1r;
-    const double tmp74 = (2.46875)*ew_m1_m1r;
-    const double tmp75 = (0.5)*ew_1_2r;
-    const double tmp76 = -tmp75;
-    const double tmp77 = (0.041666666666666664)*tmp36;
-    const double tmp78 = ew_1_2r*tmp77;
-    const double tmp79 = tmp76 + tmp78;
-    const double tmp80 = (0.5)*ew_m1_m2r;
-    const double tmp81 = -tmp80;
-    const double tmp82 = ew_m1_m2r*tmp77;
-    const double tmp83 = tau*((0.020833333333333332)*ew_1_1r*tau - 0.08333333333333333*ew_1_1r - tmp30) + tmp47;
-    const double tmp84 = (1.75)*ew_1_1i + ew_1_1r;
-    const double tmp85 = (1.75)*ew_m1_m1i;
-    const double tmp86 = (0.375)*ew_m1_m1r;
-    const double tmp87 = (0.020833333333333332)*tau;
-    const double tmp88 = ew_m1_m1r*tmp87 - 0.08333333333333333*ew_m1_m1r + tmp34;
-    const double tmp89 = -tau*tmp88;
-    const double tmp90 = (0.25)*stau;
-    const double tmp91 = ctau*tmp45 - tmp90;
-    const double tmp92 = 2.0*tau;
-    const double tmp93 = (0.125)*wsf2i;
-    const double tmp94 = (0.375)*csf;
-    const double tmp95 = csf + (1.75)*ssf;
-    const double tmp96 = (0.0625)*tau;
-    const double tmp97 = ew_1_m1i*tmp96;
-    const double tmp98 = ew_m1_m3i*tmp96;
-    const double tmp99 = ew_m2_m1i*tmp96;
-    const double tmp100 = ew_m2_m3i*tmp96;
-    const double tmp101 = ew_1_3i*tmp96;
-    const double tmp102 = ew_2_1i*tmp96;
-    const double tmp103 = ew_2_3i*tmp96;
-    const double tmp104 = ew_m1_1i*tmp96;
-    const double tmp105 = -ew_1_2i + ew_m1_m2i;
-    const double tmp106 = 3.0*ew_m1_m1i;
-    const double tmp107 = 3.0*ew_1_1i;
-    const double tmp108 = 6.0*ssf;
-    const double tmp109 = ew_1_1r + tmp107;
-    const double tmp110 = -tmp106;
-    const double tmp111 = (0.25)*ew_1_2i - 0.75*ew_1_2r;
-    const double tmp112 = -tmp82;
-    const double tmp113 = (0.25)*ew_m1_m2i + (0.75)*ew_m1_m2r;
-    const double tmp114 = (0.5)*ssf;
-    const double tmp115 = csf*tmp87 + tmp44;
-    const double tmp116 = -tmp115;
-    const double tmp117 = -tau*tmp91;
-    const double tmp118 = -tmp23;
-    const double tmp119 = -tmp20;
-    const double tmp120 = -tmp21;
-    const double tmp121 = 6.0*stau + tmp118 + tmp119 + tmp120 + 2.5;
-    const double tmp122 = (0.3125)*ew_2_2r;
-    const double tmp123 = (0.3125)*ew_m2_m2r;
-    const double tmp124 = (0.6875)*ew_2_2i - 0.6875*ew_m2_m2i + tau*((0.125)*ew_2_2i - tau*tmp65 - tmp122) + tau*((0.0625)*ew_m2_m2i*tau - 0.125*ew_m2_m2i - tmp123) + tmp122 + tmp123 - tmp55 + tmp92*(tmp96*wsf2i - 0.3125*wsf2r) - 1.375*wsf2i;
-    const double tmp125 = tmp92*(-0.75*ctau - tmp90);
-    const double tmp126 = (0.5)*ew_m1_m1i;
-    const double tmp127 = (0.5)*ew_1_1i;
-    const double tmp128 = (0.125)*tau;
-    const double tmp129 = (0.625)*ew_2_2r;
-    const double tmp130 = (0.625)*ew_m2_m2r;
-    const double tmp131 = 3.0*ctau;
-    const double tmp132 = (0.5)*ew_1_2i;
-    const double tmp133 = -ew_m1_m1r;
-    const double tmp134 = (0.5)*ew_m1_m2i;
-    const double tmp135 = (0.16666666666666666)*tau;
-    const double tmp136 = -2.0*ew_m1_m1r;
-    const double tmp137 = 2.0*ew_1_1r;
-    const double tmp138 = (0.1875)*tau;
-    const double x_0_0 = -8.0*csf + 4.0*ew_1_1r - ew_1_2i*tmp26 + 4.0*ew_m1_m1r + (0.25)*ew_m1_m2i*tau - tau*tmp27 + tau*(-tau*tmp31 + tmp28) + tau*(tau*(-tmp33 + tmp35) - tmp32) + 2.0*tau*(tau*(tau*(tmp43 - tmp44) + tmp41 + tmp42) + tmp40) - tmp20 - tmp21 - tmp22 - tmp23 - tmp24 - tmp25 - tmp26*wsf2i + tmp36*tmp39 + 2.5;
-    const double x_0_1 = (0.5)*ctau*tau - tau*tmp21 - tau*tmp23 - tau*tmp55 + tau*(tau*(-tau*tmp46 - 0.5) + 2.5) + 2.0*tau*(csf + tau*(csf + tau*(-0.16666666666666666*ssf - tmp43) + tmp54) + tmp53) + tau*(ew_1_1r + tau*(-tmp31 - tmp48) + tmp28) + tau*(ew_m1_m1r + tau*(-tmp50 - tmp52) + tmp49) - tmp58;
-    const double x_1_0 = (0.0625)*ew_m2_m2i - tau*tmp79 + tau*(-tmp81 - tmp82) + tau*(tau*(-0.375*ew_1_1r + tmp83) + tmp84) + tau*(tau*(tau*(-tau*tmp37 - 0.3333333333333333) + 0.5) + 3.0) + tau*(ew_m1_m1r + tau*(-tmp51 - tmp86 - tmp89) - tmp85) - tmp100 + tmp101 + tmp102 + tmp103 + tmp104 + tmp105 - tmp28 + tmp32 + tmp56 - tmp59 - tmp60 - tmp61 - tmp62 - tmp63 - tmp64 - tmp65 - tmp66 + tmp67 + tmp68 + tmp69 + tmp70 + tmp71 + tmp72 + tmp73 + tmp74 + tmp92*(ctau - tau*tmp91) + tmp92*(-tau*tmp93 - tmp25) + tmp92*(tau*(tmp54 + tmp94) + tmp95) - tmp97 - tmp98 - tmp99 + (2.125)*wsf2i;
-    const double x_1_1 = -12.0*csf + 6.0*ew_1_1r + 6.0*ew_m1_m1r + tau*(tmp111 + tmp78) + tau*(-tmp112 - tmp113) + tau*(tmp26 - 4.5) + tau*(tau*(-tmp29 + tmp83) + tmp109) + tau*(ew_m1_m1r + tau*(-tmp52 - tmp89) + tmp110) + tmp106 - tmp107 + tmp108 + tmp121 + tmp124 + tmp92*(2.0*csf + tau*(tau*tmp116 - tmp114 + tmp41) + tmp53) + tmp92*(-1.25*ctau - tmp117 - tmp90);
-    const double x_2_0 = (4.125)*csf - 2.0625*ew_1_1r + ew_1_3i*tmp128 - 0.1875*ew_1_3r - ew_1_m1i*tmp128 - 0.4375*ew_1_m1r + ew_2_1i*tmp128 + (0.4375)*ew_2_1r + ew_2_3i*tmp128 + (0.1875)*ew_2_3r + (0.020833333333333332)*ew_3_3r + ew_m1_1i*tmp128 - 0.4375*ew_m1_1r - 2.0625*ew_m1_m1r - ew_m1_m3i*tmp128 - 0.1875*ew_m1_m3r - ew_m2_m1i*tmp128 + (0.4375)*ew_m2_m1r - ew_m2_m3i*tmp128 + (0.1875)*ew_m2_m3r + (0.020833333333333332)*ew_m3_m3r + tau*tmp111 - tau*tmp113 + tau*(tau*tmp39 - 4.5) + tau*(tau*((0.25)*ew_1_1r + tmp83) - tmp127) + tau*(tau*((0.25)*ew_m1_m1r + tau*tmp88 - tmp51) + tmp126) + tmp118 + tmp119 + tmp120 + tmp124 + tmp125 + tmp59 + tmp92*(tau*(-0.25*csf + tau*tmp116) - tmp114) - 0.041666666666666664*wsf3r + 2.5;
-    const double x_2_1 = (1.0625)*ew_2_2i - 1.0625*ew_m2_m2i + tau*(tmp132 + tmp79) + tau*((0.375)*ew_1_1r*tau - tmp84) + tau*(tau*(tau*(tmp38 + 0.3333333333333333) - 1.0) - 3.0) + tau*(-tmp112 - tmp134 - tmp80) + tau*(-0.125*ew_2_2i*tau + (0.25)*ew_2_2i - tmp129) + tau*((0.125)*ew_m2_m2i*tau - 0.25*ew_m2_m2i - tmp130) + tau*(tau*tmp86 + tmp133 + tmp85) + tmp100 - tmp101 - tmp102 - tmp103 - tmp104 + tmp105 + tmp129 + tmp130 - tmp131 + tmp57 + tmp59 + tmp60 + tmp61 + tmp62 + tmp63 + tmp64 + tmp66 - tmp67 - tmp68 - tmp69 - tmp70 - tmp71 - tmp72 - tmp73 - tmp74 + tmp76 + tmp81 + tmp92*(tau*(tau*tmp115 + tmp42 - tmp94) - tmp95) + tmp92*(-ctau - tmp117 - tmp27) - tmp93 + tmp97 + tmp98 + tmp99 - 0.25*wsf2r + 3.0;
-    const double x_3_0 = (0.125)*ew_2_2r + (0.125)*ew_m2_m2r + tau*(-tmp118 - tmp134) + tau*(tmp132 + tmp21) + tau*(tau*(tau*tmp46 + 1.0) - 2.5) + tau*(tau*(ew_1_1i*tmp135 + ew_1_1r + tmp48) - tmp109) + tau*(tau*(-ew_m1_m1i*tmp135 + ew_m1_m1r + tmp51) + tmp106 + tmp133) + tmp131 + tmp58 + tmp75 + tmp80 + tmp92*(-0.25*ctau + tmp27) + tmp92*((0.25)*wsf2i + (0.0625)*wsf2r) + tmp92*(-csf + tau*((0.08333333333333333)*ssf*tau - tmp41) - tmp40) - 1.25*wsf2r - 3.0;
-    const double x_3_1 = 4.0*csf - 0.5625*ew_2_2i + ew_2_2r*tmp138 + (0.5625)*ew_m2_m2i + ew_m2_m2r*tmp138 - tau*tmp111 + tau*tmp113 + tau*(tau*(tau*((0.008333333333333333)*tmp36 + 0.25) + 0.25) - 5.5) + tau*(-ew_1_1i + tau*(-tmp127 + tmp31) - tmp137) + tau*(ew_m1_m1i + tau*(tmp126 + tmp33 + tmp50) + tmp136) + tmp107 - tmp108 + tmp110 + tmp121 + tmp125 + tmp136 - tmp137 - tmp22 - tmp24 + tmp92*(-tmp93 + (0.1875)*wsf2r) + tmp92*(-csf - ssf + tau*(tau*(tmp43 + tmp44) - tmp41 + tmp42)) + (1.125)*wsf2i + (0.625)*wsf2r;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_pi_k6: 2-DOF LTV example, Picard iteration, order 6.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 861, mul 669, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 861, mul 669, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k6(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau3i)*wsf3i) + (etau3r*wsf3r);
+        const double tmp2 = (etau3i*wsf3r) + (etau3r*wsf3i);
+        const double tmp3 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp4 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp5 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp6 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp7 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp8 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp9 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp10 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp11 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp12 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp13 = csf*ctau;
+        const double tmp14 = ssf*stau;
+        const double tmp15 = tmp13 - tmp14;
+        const double tmp16 = csf*stau;
+        const double tmp17 = ctau*ssf;
+        const double tmp18 = tmp16 + tmp17;
+        const double tmp19 = tmp13 + tmp14;
+        const double tmp20 = tmp16 - tmp17;
+        const double ew_m3_m3r = tmp1;
+        const double ew_m3_m3i = -tmp2;
+        const double ew_m2_m3r = tmp3;
+        const double ew_m2_m3i = -tmp4;
+        const double ew_m2_m2r = tmp5;
+        const double ew_m2_m2i = -tmp6;
+        const double ew_m2_m1r = tmp7;
+        const double ew_m2_m1i = -tmp8;
+        const double ew_m1_m3r = tmp9;
+        const double ew_m1_m3i = -tmp10;
+        const double ew_m1_m2r = tmp11;
+        const double ew_m1_m2i = -tmp12;
+        const double ew_m1_m1r = tmp15;
+        const double ew_m1_m1i = -tmp18;
+        const double ew_m1_1r = tmp19;
+        const double ew_m1_1i = -tmp20;
+        const double ew_1_m1r = tmp19;
+        const double ew_1_m1i = tmp20;
+        const double ew_1_1r = tmp15;
+        const double ew_1_1i = tmp18;
+        const double ew_1_2r = tmp11;
+        const double ew_1_2i = tmp12;
+        const double ew_1_3r = tmp9;
+        const double ew_1_3i = tmp10;
+        const double ew_2_1r = tmp7;
+        const double ew_2_1i = tmp8;
+        const double ew_2_2r = tmp5;
+        const double ew_2_2i = tmp6;
+        const double ew_2_3r = tmp3;
+        const double ew_2_3i = tmp4;
+        const double ew_3_3r = tmp1;
+        const double ew_3_3i = tmp2;
+        /* the series partial sum of order 6 */
+        const double tmp21 = (0.03125)*ew_m2_m2r;
+        const double tmp22 = (0.75)*ew_m1_m2i;
+        const double tmp23 = (0.125)*ew_m1_m2r;
+        const double tmp24 = (0.041666666666666664)*ew_m1_m2i;
+        const double tmp25 = tau*tmp24;
+        const double tmp26 = (-tmp23) + tmp25;
+        const double tmp27 = (0.75)*ew_1_2i;
+        const double tmp28 = (0.125)*ew_1_2r;
+        const double tmp29 = (0.041666666666666664)*ew_1_2i;
+        const double tmp30 = tau*tmp29;
+        const double tmp31 = tmp28 + tmp30;
+        const double tmp32 = 2.0*ew_m1_m1i;
+        const double tmp33 = (3.5)*ew_m1_m1r;
+        const double tmp34 = (0.875)*ew_m1_m1i;
+        const double tmp35 = (0.5)*ew_m1_m1r;
+        const double tmp36 = -tmp35;
+        const double tmp37 = (0.020833333333333332)*ew_m1_m1i;
+        const double tmp38 = (0.08333333333333333)*ew_m1_m1i;
+        const double tmp39 = ((0.16666666666666666)*ew_m1_m1r) + tmp38;
+        const double tmp40 = ((-tau)*tmp37) + tmp39;
+        const double tmp41 = (tau*tmp40) + tmp36;
+        const double tmp42 = 2.0*ew_1_1i;
+        const double tmp43 = (3.5)*ew_1_1r;
+        const double tmp44 = (0.875)*ew_1_1i;
+        const double tmp45 = (0.5)*ew_1_1r;
+        const double tmp46 = (0.020833333333333332)*ew_1_1i;
+        const double tmp47 = (0.08333333333333333)*ew_1_1i;
+        const double tmp48 = -tmp47;
+        const double tmp49 = ((0.16666666666666666)*ew_1_1r) + tmp48;
+        const double tmp50 = (tau*tmp46) + tmp49;
+        const double tmp51 = ((-tau)*tmp50) + tmp45;
+        const double tmp52 = (tau*tau);
+        const double tmp53 = tau*((tau*(0.008333333333333333 - (0.001388888888888889*tau))) - 0.08333333333333333);
+        const double tmp54 = (tau*(tmp53 + 0.16666666666666666)) + 1.5;
+        const double tmp55 = (0.375)*ctau;
+        const double tmp56 = (0.041666666666666664)*stau;
+        const double tmp57 = (tau*tmp56) + tmp55;
+        const double tmp58 = ((1.75)*stau) - (tau*tmp57);
+        const double tmp59 = 2.0*tau;
+        const double tmp60 = (0.3125)*wsf2r;
+        const double tmp61 = -tmp60;
+        const double tmp62 = (0.041666666666666664)*tau;
+        const double tmp63 = 2.0*ssf;
+        const double tmp64 = (0.5)*csf;
+        const double tmp65 = (0.875)*ssf;
+        const double tmp66 = (0.08333333333333333)*ssf;
+        const double tmp67 = -tmp66;
+        const double tmp68 = ((8.5)*ctau) + ((1.75)*ew_1_2r) + ((1.75)*ew_m1_m2r) - 7.5;
+        const double tmp69 = (0.125)*ew_2_1i;
+        const double tmp70 = (0.0625)*ew_2_3i;
+        const double tmp71 = (0.125)*ew_m2_m1i;
+        const double tmp72 = (0.0625)*ew_m2_m3i;
+        const double tmp73 = (0.0625)*tau;
+        const double tmp74 = (0.03125)*tau;
+        const double tmp75 = (0.020833333333333332)*wsf3r;
+        const double tmp76 = ((-0.03125)*ew_1_3i) - (ew_1_3r*tmp73) - (0.28125*ew_1_m1i) + (ew_1_m1r*tmp73) - (ew_2_1r*tmp74) - (ew_2_3r*tmp74) + ((0.003472222222222222)*ew_3_3i) + ((0.28125)*ew_m1_1i) + (ew_m1_1r*tmp73) + ((0.03125)*ew_m1_m3i) - (ew_m1_m3r*tmp73) - (ew_m2_m1r*tmp74) - (ew_m2_m3r*tmp74) - (0.003472222222222222*ew_m3_m3i) - (tau*tmp75) + tmp69 + tmp70 - tmp71 - tmp72 - (0.06944444444444445*wsf3i);
+        const double tmp77 = 5.0*ew_m1_m1r;
+        const double tmp78 = (0.1875)*ew_2_2i;
+        const double tmp79 = 2.0*stau;
+        const double tmp80 = -tmp79;
+        const double tmp81 = (0.375)*wsf2i;
+        const double tmp82 = -tmp81;
+        const double tmp83 = 10.0*csf;
+        const double tmp84 = 10.0*ctau;
+        const double tmp85 = 5.0*ew_1_1r;
+        const double tmp86 = (0.1875)*ew_m2_m2i;
+        const double tmp87 = (0.08333333333333333)*tau;
+        const double tmp88 = (0.25)*ew_m1_m2r;
+        const double tmp89 = -tmp88;
+        const double tmp90 = (-tau)*tmp26;
+        const double tmp91 = (0.25)*ew_1_2r;
+        const double tmp92 = -tmp85;
+        const double tmp93 = ((-0.03125)*ew_2_2r*tau) + ((0.0625)*ew_2_2r) + tmp78;
+        const double tmp94 = ((-0.0625)*ew_m2_m2r) + (tau*tmp21) + tmp86;
+        const double tmp95 = 3.0*ssf;
+        const double tmp96 = (0.16666666666666666)*csf;
+        const double tmp97 = (0.020833333333333332)*ssf;
+        const double tmp98 = (0.004166666666666667)*tau;
+        const double tmp99 = (csf*tmp98) + tmp97;
+        const double tmp100 = (0.25)*ctau;
+        const double tmp101 = (0.0625)*wsf2r;
+        const double tmp102 = (0.020833333333333332)*tau;
+        const double tmp103 = (tmp102*wsf2i) - (0.15625*wsf2r);
+        const double tmp104 = (-ew_1_2r) - ew_m1_m2r;
+        const double tmp105 = (11.0*ew_1_1i) - (11.0*ew_m1_m1i) - (22.0*ssf);
+        const double tmp106 = (0.09375)*ew_1_3r;
+        const double tmp107 = -tmp106;
+        const double tmp108 = (-0.0625)*ew_2_2i;
+        const double tmp109 = (0.0625)*ew_m2_m2i;
+        const double tmp110 = (2.46875)*ew_m1_m1r;
+        const double tmp111 = (2.46875)*ew_1_1r;
+        const double tmp112 = 5.0*stau;
+        const double tmp113 = (4.9375)*csf;
+        const double tmp114 = (0.21875)*ew_1_m1r;
+        const double tmp115 = (0.21875)*ew_m1_1r;
+        const double tmp116 = (0.09375)*ew_m1_m3r;
+        const double tmp117 = (0.010416666666666666)*ew_3_3r;
+        const double tmp118 = (0.010416666666666666)*ew_m3_m3r;
+        const double tmp119 = (0.09375)*ew_2_3r;
+        const double tmp120 = (0.09375)*ew_m2_m3r;
+        const double tmp121 = (0.21875)*ew_2_1r;
+        const double tmp122 = (0.21875)*ew_m2_m1r;
+        const double tmp123 = (0.6875)*ew_2_2i;
+        const double tmp124 = (ew_2_2i*tmp102) + ((0.15625)*ew_2_2r);
+        const double tmp125 = (0.6875)*ew_m2_m2i;
+        const double tmp126 = ew_m2_m2i*tmp102;
+        const double tmp127 = (0.5)*ew_m1_m2r;
+        const double tmp128 = (0.041666666666666664)*ew_m1_m2r;
+        const double tmp129 = -ew_1_2i;
+        const double tmp130 = (0.5)*ew_1_2r;
+        const double tmp131 = (0.041666666666666664)*ew_1_2r;
+        const double tmp132 = (1.75)*ew_1_1i;
+        const double tmp133 = 6.0*ew_1_1r;
+        const double tmp134 = (0.375)*ew_1_1r;
+        const double tmp135 = (0.020833333333333332)*ew_1_1r;
+        const double tmp136 = ((-ew_1_1r)*tmp98) + tmp46;
+        const double tmp137 = (1.75)*ew_m1_m1i;
+        const double tmp138 = 6.0*ew_m1_m1r;
+        const double tmp139 = (0.375)*ew_m1_m1r;
+        const double tmp140 = (ew_m1_m1r*tmp98) + tmp37;
+        const double tmp141 = (0.25)*stau;
+        const double tmp142 = (0.041666666666666664)*ctau;
+        const double tmp143 = (1.75)*ssf;
+        const double tmp144 = (0.375)*csf;
+        const double tmp145 = (0.1875)*wsf2i;
+        const double tmp146 = (0.125)*wsf2i;
+        const double tmp147 = (0.03125)*wsf2r;
+        const double tmp148 = (0.0625)*ew_1_m1i;
+        const double tmp149 = (0.0625)*ew_m1_m3i;
+        const double tmp150 = (0.0625)*ew_m2_m1i;
+        const double tmp151 = (0.0625)*ew_1_3i;
+        const double tmp152 = (0.0625)*ew_2_1i;
+        const double tmp153 = (0.0625)*ew_m1_1i;
+        const double tmp154 = ew_1_2r + ew_m1_m2i + ew_m1_m2r + tmp129;
+        const double tmp155 = 3.0*ew_m1_m1i;
+        const double tmp156 = (0.625)*ew_m1_m1i;
+        const double tmp157 = (0.041666666666666664)*ew_m1_m1r;
+        const double tmp158 = ((0.020833333333333332)*ew_m1_m1r*tau) + tmp38;
+        const double tmp159 = 3.0*ew_1_1i;
+        const double tmp160 = (0.041666666666666664)*ew_1_1r;
+        const double tmp161 = (0.625)*ew_1_1i;
+        const double tmp162 = tmp161 + tmp45;
+        const double tmp163 = (0.75)*ew_1_2r;
+        const double tmp164 = ((1.75)*ew_1_2i) + tmp163;
+        const double tmp165 = (0.3125)*ew_2_2r;
+        const double tmp166 = (0.3125)*ew_m2_m2r;
+        const double tmp167 = -tmp166;
+        const double tmp168 = ((0.15625)*ew_m2_m2r) - tmp126;
+        const double tmp169 = (1.75)*ew_m1_m2i;
+        const double tmp170 = (0.75)*ew_m1_m2r;
+        const double tmp171 = -tmp170;
+        const double tmp172 = -tmp128;
+        const double tmp173 = (0.020833333333333332)*csf;
+        const double tmp174 = ((0.625)*ssf) + tmp64;
+        const double tmp175 = (0.0625)*wsf2i;
+        const double tmp176 = (3.75)*stau;
+        const double tmp177 = (0.75)*ctau;
+        const double tmp178 = (0.0625)*ew_2_1r;
+        const double tmp179 = (0.0625)*ew_m2_m1r;
+        const double tmp180 = (0.0625)*ew_2_3r;
+        const double tmp181 = (0.03125)*ew_1_3r;
+        const double tmp182 = (0.03125)*ew_m1_1r;
+        const double tmp183 = ((18.5)*ctau) + (6.0*stau) + tmp163 + tmp170 - 17.5;
+        const double tmp184 = (0.125)*ew_m1_1i;
+        const double tmp185 = (0.125)*ew_1_m1i;
+        const double tmp186 = ((0.28125)*ew_2_1i) - (0.03125*ew_2_3i) - (0.034722222222222224*ew_3_3i) - (0.28125*ew_m2_m1i) + ((0.03125)*ew_m2_m3i) + ((0.034722222222222224)*ew_m3_m3i) + (tau*tmp117) + (tau*tmp118) + tmp123 - tmp125 - tmp149 + tmp151 + tmp184 - tmp185 - (1.375*wsf2i) + ((0.006944444444444444)*wsf3i);
+        const double tmp187 = (0.1875)*ew_m2_m3r;
+        const double tmp188 = (0.1875)*ew_1_3r;
+        const double tmp189 = (0.1875)*ew_m1_m3r;
+        const double tmp190 = (1.0625)*ew_2_2i;
+        const double tmp191 = (1.0625)*ew_m2_m2i;
+        const double tmp192 = -tmp177;
+        const double tmp193 = (3.5)*csf;
+        const double tmp194 = 2.0*ctau;
+        const double tmp195 = -tmp156;
+        const double tmp196 = (0.041666666666666664)*csf;
+        const double tmp197 = (0.1875)*tau;
+        const double tmp198 = (0.09375)*tau;
+        const double tmp199 = (0.5625)*ew_m2_m2i;
+        const double tmp200 = (0.5625)*ew_2_2i;
+        const double x_0_0 = ((-8.0)*csf) + ((5.96875)*ew_1_1i) + (4.0*ew_1_1r) + ((0.03125)*ew_2_2r) - (5.96875*ew_m1_m1i) + (4.0*ew_m1_m1r) - (12.75*ssf) + (tau*((tau*tmp26) - tmp22)) + (tau*(((-tau)*tmp31) + tmp27)) + (tau*((tau*(tmp34 + tmp41)) - tmp32 - tmp33)) + (tau*((tau*((-tmp44) - tmp51)) + tmp42 - tmp43)) + tmp21 + (tmp52*tmp54) + (tmp58*tmp59) + (tmp59*((tau*((-tmp61) - (tmp62*wsf2i))) + ((1.0625)*wsf2i))) + (tmp59*(((-2.46875)*csf) + (tau*((tau*(((0.125)*csf) + tmp67)) + tmp64 + tmp65)) + tmp63)) + tmp68 + tmp76 - (3.5625*wsf2r);
+        const double x_0_1 = ((-0.4375)*ew_2_2r) - (0.4375*ew_m2_m2r) - (tau*tmp93) + (tau*tmp94) + (tau*((tau*(tmp87 - 2.25)) + 2.5)) + (tau*((-ew_1_2i) + (tau*tmp31) - tmp91)) + (tau*(ew_m1_m2i + tmp89 + tmp90)) + (tau*((tau*((-ew_1_1i) - tmp51)) + tmp42 + tmp92)) + (tau*((tau*(ew_m1_m1i + tmp41)) - tmp32 - tmp77)) + tmp104 + tmp105 + (tmp59*(((-6.0)*csf) + (tau*(csf + ((1.5)*ssf) + (tau*(((-0.16666666666666666)*ssf) - (tau*tmp99) + tmp96)))) + tmp95)) + (tmp59*((tau*tmp103) - tmp101 - (0.6875*wsf2i))) + (tmp59*((tau*tmp57) + tmp100 + tmp80)) + tmp77 + tmp78 + tmp80 + tmp82 - tmp83 - tmp84 + tmp85 - tmp86 + ((2.875)*wsf2r) + 10.0;
+        const double x_1_0 = ((-1.4375)*ew_2_2r) - (1.4375*ew_m2_m2r) - (tau*tmp148) - (tau*tmp149) - (tau*tmp150) + (tau*tmp151) + (tau*tmp152) + (tau*tmp153) + (tau*tmp70) - (tau*tmp72) + (tau*((tau*tmp124) - tmp123)) + (tau*((tau*(((0.15625)*ew_m2_m2r) - tmp126)) + tmp125)) + (tau*((tau*((tau*(((-0.008333333333333333)*tmp52) - 0.3333333333333333)) + 2.25)) + 3.0)) + (tau*(ew_m1_m2i + (tau*((tau*((-tmp128) - tmp24)) - tmp23)) + tmp127)) + (tau*((tau*((tau*((-tmp131) + tmp29)) - tmp28)) + tmp129 + tmp130)) + (tau*((tau*(((-1.5)*ew_1_1i) + (tau*((tau*(tmp135 + tmp136)) + tmp49)) - tmp134)) + tmp132 - tmp133)) + (tau*((tau*(((1.5)*ew_m1_m1i) + (tau*((tau*(((0.020833333333333332)*ew_m1_m1r) - tmp140)) + tmp39)) - tmp139)) - tmp137 - tmp138)) + tmp105 + tmp107 + tmp108 + tmp109 + tmp110 + tmp111 - tmp112 - tmp113 - tmp114 - tmp115 - tmp116 + tmp117 + tmp118 + tmp119 + tmp120 + tmp121 + tmp122 + tmp154 + (tmp59*(((-5.0)*csf) + (tau*(ssf + (tau*(((-tau)*tmp97) + tmp96)) + tmp144)) + tmp143)) + (tmp59*(ctau + (tau*((tau*((-tmp142) - tmp56)) + tmp141 - tmp55)) + tmp79)) + (tmp59*((tau*((-tmp146) - tmp147)) - tmp145 + ((0.625)*wsf2r))) - tmp75 + tmp84 + ((2.125)*wsf2i) + ((0.875)*wsf2r) - 10.0;
+        const double x_1_1 = ((-12.0)*csf) + ((5.625)*ew_1_1i) + ((0.03125)*ew_1_m1r*tau) - (1.90625*ew_2_2r) - (5.625*ew_m1_m1i) + ((0.03125)*ew_m1_m3r*tau) - (1.90625*ew_m2_m2r) + ((0.0625)*ew_m2_m3r*tau) - (12.0625*ssf) - (tau*tmp178) - (tau*tmp179) + (tau*tmp180) + (tau*tmp181) + (tau*tmp182) + (tau*((tau*((tau*(((0.08333333333333333)*ew_1_2i) + tmp131)) - tmp91)) - tmp164)) + (tau*((tau*((tmp52*(((-0.001388888888888889)*tmp52) - 0.08333333333333333)) + 3.75)) - 4.5)) + (tau*(((-3.53125)*ew_1_1r) + (tau*((tau*((tau*tmp135) + tmp160 + tmp48)) - tmp162)) + tmp159)) + (tau*(((-0.75)*ew_2_2i) + (tau*(tmp108 + tmp124)) - tmp165)) + (tau*(((-3.53125)*ew_m1_m1r) + (tau*((tau*(tmp157 + tmp158)) + tmp156 + tmp36)) - tmp155)) + (tau*(((0.75)*ew_m2_m2i) + (tau*(tmp109 + tmp168)) + tmp167)) + (tau*((tau*((tau*(((-0.08333333333333333)*ew_m1_m2i) - tmp172)) - tmp88)) + tmp169 + tmp171)) + tmp133 + tmp138 + tmp183 + tmp186 + (tmp59*(((-2.5)*csf) + (tau*((tau*((tau*((-tmp173) - tmp97)) + tmp67 + tmp96)) + tmp174)) + tmp95)) + (tmp59*(((-1.25)*ctau) + (tau*((tau*(((-0.08333333333333333)*stau) + tmp142)) - tmp141 - tmp177)) + tmp176)) + (tmp59*((tau*(tmp175 - (0.09375*wsf2r))) - tmp60 - (0.5625*wsf2i))) + ((2.3125)*wsf2r);
+        const double x_2_0 = ((4.125)*csf) - (6.375*ew_1_1i) - (2.0625*ew_1_1r) - (0.4375*ew_1_m1r) + ((0.4375)*ew_2_1r) - (1.78125*ew_2_2r) + ((0.1875)*ew_2_3r) + ((0.020833333333333332)*ew_3_3r) - (0.4375*ew_m1_1r) + ((6.375)*ew_m1_m1i) - (2.0625*ew_m1_m1r) + ((0.4375)*ew_m2_m1r) - (1.78125*ew_m2_m2r) + ((0.020833333333333332)*ew_m3_m3r) + ((11.9375)*ssf) + (tau*(((0.125)*ew_1_3i) + tmp181)) + (tau*(((0.03125)*ew_1_m1r) - tmp185)) + (tau*(((0.125)*ew_2_3i) + tmp180)) + (tau*(((-0.125)*ew_m1_m3i) + ((0.03125)*ew_m1_m3r))) + (tau*(((-0.125)*ew_m2_m3i) + ((0.0625)*ew_m2_m3r))) + (tau*((-tmp178) + tmp69)) + (tau*((-tmp179) - tmp71)) + (tau*(tmp182 + tmp184)) + (tau*((tau*tmp54) - 4.5)) + (tau*(((-0.5)*ew_1_1i) + (tau*(((0.25)*ew_1_1r) + (tau*(((0.020833333333333332)*ew_1_1r*tau) - (0.125*ew_1_1r) - tmp47)) + tmp44)) + tmp111)) + (tau*(((0.5)*ew_m1_m1i) + (tau*(((0.25)*ew_m1_m1r) + (tau*(((-0.125)*ew_m1_m1r) + tmp158)) - tmp34)) + tmp110)) + (tau*((tau*((-tmp23) - tmp25)) + tmp171 + tmp22)) + (tau*((tau*((-tmp28) + tmp30)) - tmp163 - tmp27)) + (tau*((tau*((ew_2_2i*tmp62) + tmp108 + tmp165)) - tmp165 - tmp190)) + (tau*((tau*(((-ew_m2_m2i)*tmp62) + tmp109 + tmp166)) + tmp167 + tmp191)) + tmp101 + tmp112 + tmp186 + tmp187 - tmp188 - tmp189 + (tmp59*(tmp192 + tmp58)) + (tmp59*((tau*tmp175) + tmp61)) + (tmp59*(((-0.5)*ssf) + (tau*(((-0.25)*csf) + (tau*((tau*((-tmp173) + tmp97)) - tmp66 - tmp96)) - tmp65)) + tmp193)) + tmp68 - (0.041666666666666664*wsf3r);
+        const double x_2_1 = ((-5.125)*ew_1_1i) + ((0.1875)*ew_1_3i) - (0.375*ew_1_m1i) + ((0.84375)*ew_2_1i) - (0.59375*ew_2_2r) - (0.09375*ew_2_3i) - (0.10416666666666667*ew_3_3i) + (ew_3_3r*tmp74) + ((0.375)*ew_m1_1i) + ((5.125)*ew_m1_m1i) - (0.1875*ew_m1_m3i) - (0.84375*ew_m2_m1i) - (0.59375*ew_m2_m2r) + ((0.09375)*ew_m2_m3i) + ((0.10416666666666667)*ew_m3_m3i) + (ew_m3_m3r*tmp74) + ((7.8125)*ssf) + (tau*(((0.09375)*ew_1_m1r) + tmp148)) + (tau*(((-0.1875)*ew_2_1r) - tmp152)) + (tau*(((0.1875)*ew_2_3r) - tmp70)) + (tau*(((0.09375)*ew_m1_1r) - tmp153)) + (tau*(((-0.1875)*ew_m2_m1r) + tmp150)) + (tau*((-tmp107) - tmp151)) + (tau*(tmp116 + tmp149)) + (tau*(tmp187 + tmp72)) + (tau*((tau*((tau*(tmp131 + tmp29)) - tmp28)) - tmp130)) + (tau*((tau*((tau*((-tmp172) - tmp24)) - tmp23)) - tmp127)) + (tau*((tau*((tau*((tau*(((0.008333333333333333)*tau) - 0.041666666666666664)) + 0.3333333333333333)) - 0.75)) - 3.0)) + (tau*(((0.40625)*ew_1_1r) + (tau*((tau*(((-tau)*tmp136) - tmp160)) + tmp134 + tmp161)) - tmp132)) + (tau*(((-0.375)*ew_2_2i) - (0.625*ew_2_2r) + (tau*(((-0.125)*ew_2_2i) + tmp124)))) + (tau*(((0.40625)*ew_m1_m1r) + (tau*((tau*((tau*tmp140) - tmp157)) + tmp139 + tmp195)) + tmp137)) + (tau*(((0.375)*ew_m2_m2i) - (0.625*ew_m2_m2r) + (tau*(((0.125)*ew_m2_m2i) + tmp168)))) + tmp106 - tmp110 - tmp111 + tmp112 + tmp113 + tmp114 + tmp115 + tmp116 - tmp117 - tmp118 - tmp119 - tmp120 - tmp121 - tmp122 - tmp146 + tmp154 + tmp190 - tmp191 + tmp194 + (tmp59*((tau*tmp147) + tmp145)) + (tmp59*((-ctau) + stau + (tau*((tau*(tmp142 - tmp56)) - tmp141 - tmp55)))) + (tmp59*((tau*(((-1.125)*ssf) + (tau*(((-0.3333333333333333)*csf) + (tau*(((0.041666666666666664)*ssf) + tmp173)) + tmp66)) - tmp144)) - tmp143 + tmp193)) + tmp75 - (0.8125*wsf2r) + ((0.020833333333333332)*wsf3i) - 2.0;
+        const double x_3_0 = ((-3.90625)*ew_1_1i) + ((0.09375)*ew_1_3i) + ((0.84375)*ew_1_m1i) - (ew_1_m1r*tmp197) - (0.375*ew_2_1i) + (ew_2_1r*tmp198) + ((0.40625)*ew_2_2r) - (0.1875*ew_2_3i) - (0.010416666666666666*ew_3_3i) - (0.84375*ew_m1_1i) - (ew_m1_1r*tmp197) + ((3.90625)*ew_m1_m1i) - (0.09375*ew_m1_m3i) + ((0.375)*ew_m2_m1i) + (ew_m2_m1r*tmp198) + ((0.40625)*ew_m2_m2r) + ((0.1875)*ew_m2_m3i) + ((0.010416666666666666)*ew_m3_m3i) + ((10.25)*ssf) + (tau*tmp119) + (tau*tmp120) + (tau*tmp188) + (tau*tmp189) + (tau*tmp93) - (tau*tmp94) + (tau*(tmp88 + tmp90)) + (tau*((tau*tmp31) + tmp91)) + (tau*((tau*((tau*(tmp62 - 0.08333333333333333)) + 0.75)) - 2.5)) + (tau*((tau*(((1.125)*ew_1_1i) + ew_1_1r + (tau*(((-ew_1_1i)*tmp62) + ((0.16666666666666666)*ew_1_1i) - (0.3333333333333333*ew_1_1r))))) - tmp159 + tmp43)) + (tau*((tau*(((-1.125)*ew_m1_m1i) + ew_m1_m1r + (tau*(((0.041666666666666664)*ew_m1_m1i*tau) - (0.16666666666666666*ew_m1_m1i) - (0.3333333333333333*ew_m1_m1r))))) + tmp155 + tmp33)) + tmp104 - tmp194 + (tmp59*(((0.40625)*csf) + (tau*((tau*((tau*tmp99) - tmp196 + tmp66)) - tmp174)) - tmp63)) + (tmp59*((-stau) + (tau*tmp57) - tmp100)) + (tmp59*((tau*tmp103) + tmp101 + tmp82)) + (tmp73*wsf3r) - tmp77 - tmp78 + tmp79 + tmp81 + tmp83 + tmp86 + tmp92 + ((1.1875)*wsf2r) + ((0.20833333333333334)*wsf3i) + 2.0;
+        const double x_3_1 = (4.0*csf) - (6.03125*ew_1_1i) - (2.0*ew_1_1r) + ((1.15625)*ew_2_2r) + ((6.03125)*ew_m1_m1i) - (2.0*ew_m1_m1r) + ((1.15625)*ew_m2_m2r) + ((11.25)*ssf) + (tau*((tau*(((-ew_1_2i)*tmp87) - tmp91)) + tmp164)) + (tau*((tau*((tau*(tmp53 + 0.25)) + 3.75)) - 5.5)) + (tau*((-ew_1_1i) + ((2.5)*ew_1_1r) + (tau*(((-tau)*tmp50) + tmp162)))) + (tau*(ew_m1_m1i + ((2.5)*ew_m1_m1r) + (tau*(((-tau)*tmp40) + tmp195 + tmp35)))) + (tau*(((-ew_2_2r)*tmp198) + ((0.1875)*ew_2_2r) + tmp200)) + (tau*(((-ew_m2_m2r)*tmp198) + ((0.1875)*ew_m2_m2r) - tmp199)) + (tau*((tau*((ew_m1_m2i*tmp87) + tmp89)) - tmp169 + tmp170)) + tmp183 + tmp199 - tmp200 + (tmp59*(((3.53125)*csf) - ssf + (tau*((tau*((-tmp196) - tmp67)) - tmp174)))) + (tmp59*(((-tau)*tmp103) + ((0.75)*wsf2i) + ((0.1875)*wsf2r))) + (tmp59*((tau*(((-stau)*tmp87) - tmp177)) + tmp176 + tmp192)) + tmp76 + ((1.125)*wsf2i) - (3.8125*wsf2r);
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau3i*wsf3i + etau3r*wsf3r;
-    const double tmp2 = etau3i*wsf3r + etau3r*wsf3i;
-    const double tmp3 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp4 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp5 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp6 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp7 = csf*etau2r - etau2i*ssf;
-    const double tmp8 = csf*etau2i + etau2r*ssf;
-    const double tmp9 = ctau*wsf3r - stau*wsf3i;
-    const double tmp10 = ctau*wsf3i + stau*wsf3r;
-    const double tmp11 = ctau*wsf2r - stau*wsf2i;
-    const double tmp12 = ctau*wsf2i + stau*wsf2r;
-    const double tmp13 = csf*ctau;
-    const double tmp14 = ssf*stau;
-    const double tmp15 = tmp13 - tmp14;
-    const double tmp16 = csf*stau;
-    const double tmp17 = ctau*ssf;
-    const double tmp18 = tmp16 + tmp17;
-    const double tmp19 = tmp13 + tmp14;
-    const double tmp20 = tmp16 - tmp17;
-    const double ew_m3_m3r = tmp1;
-    const double ew_m3_m3i = -tmp2;
-    const double ew_m2_m3r = tmp3;
-    const double ew_m2_m3i = -tmp4;
-    const double ew_m2_m2r = tmp5;
-    const double ew_m2_m2i = -tmp6;
-    const double ew_m2_m1r = tmp7;
-    const double ew_m2_m1i = -tmp8;
-    const double ew_m1_m3r = tmp9;
-    const double ew_m1_m3i = -tmp10;
-    const double ew_m1_m2r = tmp11;
-    const double ew_m1_m2i = -tmp12;
-    const double ew_m1_m1r = tmp15;
-    const double ew_m1_m1i = -tmp18;
-    const double ew_m1_1r = tmp19;
-    const double ew_m1_1i = -tmp20;
-    const double ew_1_m1r = tmp19;
-    const double ew_1_m1i = tmp20;
-    const double ew_1_1r = tmp15;
-    const double ew_1_1i = tmp18;
-    const double ew_1_2r = tmp11;
-    const double ew_1_2i = tmp12;
-    const double ew_1_3r = tmp9;
-    const double ew_1_3i = tmp10;
-    const double ew_2_1r = tmp7;
-    const double ew_2_1i = tmp8;
-    const double ew_2_2r = tmp5;
-    const double ew_2_2i = tmp6;
-    const double ew_2_3r = tmp3;
-    const double ew_2_3i = tmp4;
-    const double ew_3_3r = tmp1;
-    const double ew_3_3i = tmp2;
-    /* the series partial sum of order 6 */
-    const double tmp21 = (0.03125)*ew_m2_m2r;
-    const double tmp22 = (0.75)*ew_m1_m2i;
-    const double tmp23 = (0.125)*ew_m1_m2r;
-    const double tmp24 = (0.041666666666666664)*ew_m1_m2i;
-    const double tmp25 = tau*tmp24;
-    const double tmp26 = -tmp23 + tmp25;
-    const double tmp27 = (0.75)*ew_1_2i;
-    const double tmp28 = (0.125)*ew_1_2r;
-    const double tmp29 = (0.041666666666666664)*ew_1_2i;
-    const double tmp30 = tau*tmp29;
-    const double tmp31 = tmp28 + tmp30;
-    const double tmp32 = 2.0*ew_m1_m1i;
-    const double tmp33 = (3.5)*ew_m1_m1r;
-    const double tmp34 = (0.875)*ew_m1_m1i;
-    const double tmp35 = (0.5)*ew_m1_m1r;
-    const double tmp36 = -tmp35;
-    const double tmp37 = (0.020833333333333332)*ew_m1_m1i;
-    const double tmp38 = (0.08333333333333333)*ew_m1_m1i;
-    const double tmp39 = (0.16666666666666666)*ew_m1_m1r + tmp38;
-    const double tmp40 = -tau*tmp37 + tmp39;
-    const double tmp41 = tau*tmp40 + tmp36;
-    const double tmp42 = 2.0*ew_1_1i;
-    const double tmp43 = (3.5)*ew_1_1r;
-    const double tmp44 = (0.875)*ew_1_1i;
-    const double tmp45 = (0.5)*ew_1_1r;
-    const double tmp46 = (0.020833333333333332)*ew_1_1i;
-    const double tmp47 = (0.08333333333333333)*ew_1_1i;
-    const double tmp48 = -tmp47;
-    const double tmp49 = (0.16666666666666666)*ew_1_1r + tmp48;
-    const double tmp50 = tau*tmp46 + tmp49;
-    const double tmp51 = -tau*tmp50 + tmp45;
-    const double tmp52 = (tau*tau);
-    const double tmp53 = tau*(tau*(0.008333333333333333 - 0.001388888888888889*tau) - 0.08333333333333333);
-    const double tmp54 = tau*(tmp53 + 0.16666666666666666) + 1.5;
-    const double tmp55 = (0.375)*ctau;
-    const double tmp56 = (0.041666666666666664)*stau;
-    const double tmp57 = tau*tmp56 + tmp55;
-    const double tmp58 = (1.75)*stau - tau*tmp57;
-    const double tmp59 = 2.0*tau;
-    const double tmp60 = (0.3125)*wsf2r;
-    const double tmp61 = -tmp60;
-    const double tmp62 = (0.041666666666666664)*tau;
-    const double tmp63 = 2.0*ssf;
-    const double tmp64 = (0.5)*csf;
-    const double tmp65 = (0.875)*ssf;
-    const double tmp66 = (0.08333333333333333)*ssf;
-    const double tmp67 = -tmp66;
-    const double tmp68 = (8.5)*ctau + (1.75)*ew_1_2r + (1.75)*ew_m1_m2r - 7.5;
-    const double tmp69 = (0.125)*ew_2_1i;
-    const double tmp70 = (0.0625)*ew_2_3i;
-    const double tmp71 = (0.125)*ew_m2_m1i;
-    const double tmp72 = (0.0625)*ew_m2_m3i;
-    const double tmp73 = (0.0625)*tau;
-    const double tmp74 = (0.03125)*tau;
-    const double tmp75 = (0.020833333333333332)*wsf3r;
-    const double tmp76 = -0.03125*ew_1_3i - ew_1_3r*tmp73 - 0.28125*ew_1_m1i + ew_1_m1r*tmp73 - ew_2_1r*tmp74 - ew_2_3r*tmp74 + (0.003472222222222222)*ew_3_3i + (0.28125)*ew_m1_1i + ew_m1_1r*tmp73 + (0.03125)*ew_m1_m3i - ew_m1_m3r*tmp73 - ew_m2_m1r*tmp74 - ew_m2_m3r*tmp74 - 0.003472222222222222*ew_m3_m3i - tau*tmp75 + tmp69 + tmp70 - tmp71 - tmp72 - 0.06944444444444445*wsf3i;
-    const double tmp77 = 5.0*ew_m1_m1r;
-    const double tmp78 = (0.1875)*ew_2_2i;
-    const double tmp79 = 2.0*stau;
-    const double tmp80 = -tmp79;
-    const double tmp81 = (0.375)*wsf2i;
-    const double tmp82 = -tmp81;
-    const double tmp83 = 10.0*csf;
-    const double tmp84 = 10.0*ctau;
-    const double tmp85 = 5.0*ew_1_1r;
-    const double tmp86 = (0.1875)*ew_m2_m2i;
-    const double tmp87 = (0.08333333333333333)*tau;
-    const double tmp88 = (0.25)*ew_m1_m2r;
-    const double tmp89 = -tmp88;
-    const double tmp90 = -tau*tmp26;
-    const double tmp91 = (0.25)*ew_1_2r;
-    const double tmp92 = -tmp85;
-    const double tmp93 = -0.03125*ew_2_2r*tau + (0.0625)*ew_2_2r + tmp78;
-    const double tmp94 = -0.0625*ew_m2_m2r + tau*tmp21 + tmp86;
-    const double tmp95 = 3.0*ssf;
-    const double tmp96 = (0.16666666666666666)*csf;
-    const double tmp97 = (0.020833333333333332)*ssf;
-    const double tmp98 = (0.004166666666666667)*tau;
-    const double tmp99 = csf*tmp98 + tmp97;
-    const double tmp100 = (0.25)*ctau;
-    const double tmp101 = (0.0625)*wsf2r;
-    const double tmp102 = (0.020833333333333332)*tau;
-    const double tmp103 = tmp102*wsf2i - 0.15625*wsf2r;
-    const double tmp104 = -ew_1_2r - ew_m1_m2r;
-    const double tmp105 = 11.0*ew_1_1i - 11.0*ew_m1_m1i - 22.0*ssf;
-    const double tmp106 = (0.09375)*ew_1_3r;
-    const double tmp107 = -tmp106;
-    const double tmp108 = -0.0625*ew_2_2i;
-    const double tmp109 = (0.0625)*ew_m2_m2i;
-    const double tmp110 = (2.46875)*ew_m1_m1r;
-    const double tmp111 = (2.46875)*ew_1_1r;
-    const double tmp112 = 5.0*stau;
-    const double tmp113 = (4.9375)*csf;
-    const double tmp114 = (0.21875)*ew_1_m1r;
-    const double tmp115 = (0.21875)*ew_m1_1r;
-    const double tmp116 = (0.09375)*ew_m1_m3r;
-    const double tmp117 = (0.010416666666666666)*ew_3_3r;
-    const double tmp118 = (0.010416666666666666)*ew_m3_m3r;
-    const double tmp119 = (0.09375)*ew_2_3r;
-    const double tmp120 = (0.09375)*ew_m2_m3r;
-    const double tmp121 = (0.21875)*ew_2_1r;
-    const double tmp122 = (0.21875)*ew_m2_m1r;
-    const double tmp123 = (0.6875)*ew_2_2i;
-    const double tmp124 = ew_2_2i*tmp102 + (0.15625)*ew_2_2r;
-    const double tmp125 = (0.6875)*ew_m2_m2i;
-    const double tmp126 = ew_m2_m2i*tmp102;
-    const double tmp127 = (0.5)*ew_m1_m2r;
-    const double tmp128 = (0.041666666666666664)*ew_m1_m2r;
-    const double tmp129 = -ew_1_2i;
-    const double tmp130 = (0.5)*ew_1_2r;
-    const double tmp131 = (0.041666666666666664)*ew_1_2r;
-    const double tmp132 = (1.75)*ew_1_1i;
-    const double tmp133 = 6.0*ew_1_1r;
-    const double tmp134 = (0.375)*ew_1_1r;
-    const double tmp135 = (0.020833333333333332)*ew_1_1r;
-    const double tmp136 = -ew_1_1r*tmp98 + tmp46;
-    const double tmp137 = (1.75)*ew_m1_m1i;
-    const double tmp138 = 6.0*ew_m1_m1r;
-    const double tmp139 = (0.375)*ew_m1_m1r;
-    const double tmp140 = ew_m1_m1r*tmp98 + tmp37;
-    const double tmp141 = (0.25)*stau;
-    const double tmp142 = (0.041666666666666664)*ctau;
-    const double tmp143 = (1.75)*ssf;
-    const double tmp144 = (0.375)*csf;
-    const double tmp145 = (0.1875)*wsf2i;
-    const double tmp146 = (0.125)*wsf2i;
-    const double tmp147 = (0.03125)*wsf2r;
-    const double tmp148 = (0.0625)*ew_1_m1i;
-    const double tmp149 = (0.0625)*ew_m1_m3i;
-    const double tmp150 = (0.0625)*ew_m2_m1i;
-    const double tmp151 = (0.0625)*ew_1_3i;
-    const double tmp152 = (0.0625)*ew_2_1i;
-    const double tmp153 = (0.0625)*ew_m1_1i;
-    const double tmp154 = ew_1_2r + ew_m1_m2i + ew_m1_m2r + tmp129;
-    const double tmp155 = 3.0*ew_m1_m1i;
-    const double tmp156 = (0.625)*ew_m1_m1i;
-    const double tmp157 = (0.041666666666666664)*ew_m1_m1r;
-    const double tmp158 = (0.020833333333333332)*ew_m1_m1r*tau + tmp38;
-    const double tmp159 = 3.0*ew_1_1i;
-    const double tmp160 = (0.041666666666666664)*ew_1_1r;
-    const double tmp161 = (0.625)*ew_1_1i;
-    const double tmp162 = tmp161 + tmp45;
-    const double tmp163 = (0.75)*ew_1_2r;
-    const double tmp164 = (1.75)*ew_1_2i + tmp163;
-    const double tmp165 = (0.3125)*ew_2_2r;
-    const double tmp166 = (0.3125)*ew_m2_m2r;
-    const double tmp167 = -tmp166;
-    const double tmp168 = (0.15625)*ew_m2_m2r - tmp126;
-    const double tmp169 = (1.75)*ew_m1_m2i;
-    const double tmp170 = (0.75)*ew_m1_m2r;
-    const double tmp171 = -tmp170;
-    const double tmp172 = -tmp128;
-    const double tmp173 = (0.020833333333333332)*csf;
-    const double tmp174 = (0.625)*ssf + tmp64;
-    const double tmp175 = (0.0625)*wsf2i;
-    const double tmp176 = (3.75)*stau;
-    const double tmp177 = (0.75)*ctau;
-    const double tmp178 = (0.0625)*ew_2_1r;
-    const double tmp179 = (0.0625)*ew_m2_m1r;
-    const double tmp180 = (0.0625)*ew_2_3r;
-    const double tmp181 = (0.03125)*ew_1_3r;
-    const double tmp182 = (0.03125)*ew_m1_1r;
-    const double tmp183 = (18.5)*ctau + 6.0*stau + tmp163 + tmp170 - 17.5;
-    const double tmp184 = (0.125)*ew_m1_1i;
-    const double tmp185 = (0.125)*ew_1_m1i;
-    const double tmp186 = (0.28125)*ew_2_1i - 0.03125*ew_2_3i - 0.034722222222222224*ew_3_3i - 0.28125*ew_m2_m1i + (0.03125)*ew_m2_m3i + (0.034722222222222224)*ew_m3_m3i + tau*tmp117 + tau*tmp118 + tmp123 - tmp125 - tmp149 + tmp151 + tmp184 - tmp185 - 1.375*wsf2i + (0.006944444444444444)*wsf3i;
-    const double tmp187 = (0.1875)*ew_m2_m3r;
-    const double tmp188 = (0.1875)*ew_1_3r;
-    const double tmp189 = (0.1875)*ew_m1_m3r;
-    const double tmp190 = (1.0625)*ew_2_2i;
-    const double tmp191 = (1.0625)*ew_m2_m2i;
-    const double tmp192 = -tmp177;
-    const double tmp193 = (3.5)*csf;
-    const double tmp194 = 2.0*ctau;
-    const double tmp195 = -tmp156;
-    const double tmp196 = (0.041666666666666664)*csf;
-    const double tmp197 = (0.1875)*tau;
-    const double tmp198 = (0.09375)*tau;
-    const double tmp199 = (0.5625)*ew_m2_m2i;
-    const double tmp200 = (0.5625)*ew_2_2i;
-    const double x_0_0 = -8.0*csf + (5.96875)*ew_1_1i + 4.0*ew_1_1r + (0.03125)*ew_2_2r - 5.96875*ew_m1_m1i + 4.0*ew_m1_m1r - 12.75*ssf + tau*(tau*tmp26 - tmp22) + tau*(-tau*tmp31 + tmp27) + tau*(tau*(tmp34 + tmp41) - tmp32 - tmp33) + tau*(tau*(-tmp44 - tmp51) + tmp42 - tmp43) + tmp21 + tmp52*tmp54 + tmp58*tmp59 + tmp59*(tau*(-tmp61 - tmp62*wsf2i) + (1.0625)*wsf2i) + tmp59*(-2.46875*csf + tau*(tau*((0.125)*csf + tmp67) + tmp64 + tmp65) + tmp63) + tmp68 + tmp76 - 3.5625*wsf2r;
-    const double x_0_1 = -0.4375*ew_2_2r - 0.4375*ew_m2_m2r - tau*tmp93 + tau*tmp94 + tau*(tau*(tmp87 - 2.25) + 2.5) + tau*(-ew_1_2i + tau*tmp31 - tmp91) + tau*(ew_m1_m2i + tmp89 + tmp90) + tau*(tau*(-ew_1_1i - tmp51) + tmp42 + tmp92) + tau*(tau*(ew_m1_m1i + tmp41) - tmp32 - tmp77) + tmp104 + tmp105 + tmp59*(-6.0*csf + tau*(csf + (1.5)*ssf + tau*(-0.16666666666666666*ssf - tau*tmp99 + tmp96)) + tmp95) + tmp59*(tau*tmp103 - tmp101 - 0.6875*wsf2i) + tmp59*(tau*tmp57 + tmp100 + tmp80) + tmp77 + tmp78 + tmp80 + tmp82 - tmp83 - tmp84 + tmp85 - tmp86 + (2.875)*wsf2r + 10.0;
-    const double x_1_0 = -1.4375*ew_2_2r - 1.4375*ew_m2_m2r - tau*tmp148 - tau*tmp149 - tau*tmp150 + tau*tmp151 + tau*tmp152 + tau*tmp153 + tau*tmp70 - tau*tmp72 + tau*(tau*tmp124 - tmp123) + tau*(tau*((0.15625)*ew_m2_m2r - tmp126) + tmp125) + tau*(tau*(tau*(-0.008333333333333333*tmp52 - 0.3333333333333333) + 2.25) + 3.0) + tau*(ew_m1_m2i + tau*(tau*(-tmp128 - tmp24) - tmp23) + tmp127) + tau*(tau*(tau*(-tmp131 + tmp29) - tmp28) + tmp129 + tmp130) + tau*(tau*(-1.5*ew_1_1i + tau*(tau*(tmp135 + tmp136) + tmp49) - tmp134) + tmp132 - tmp133) + tau*(tau*((1.5)*ew_m1_m1i + tau*(tau*((0.020833333333333332)*ew_m1_m1r - tmp140) + tmp39) - tmp139) - tmp137 - tmp138) + tmp105 + tmp107 + tmp108 + tmp109 + tmp110 + tmp111 - tmp112 - tmp113 - tmp114 - tmp115 - tmp116 + tmp117 + tmp118 + tmp119 + tmp120 + tmp121 + tmp122 + tmp154 + tmp59*(-5.0*csf + tau*(ssf + tau*(-tau*tmp97 + tmp96) + tmp144) + tmp143) + tmp59*(ctau + tau*(tau*(-tmp142 - tmp56) + tmp141 - tmp55) + tmp79) + tmp59*(tau*(-tmp146 - tmp147) - tmp145 + (0.625)*wsf2r) - tmp75 + tmp84 + (2.125)*wsf2i + (0.875)*wsf2r - 10.0;
-    const double x_1_1 = -12.0*csf + (5.625)*ew_1_1i + (0.03125)*ew_1_m1r*tau - 1.90625*ew_2_2r - 5.625*ew_m1_m1i + (0.03125)*ew_m1_m3r*tau - 1.90625*ew_m2_m2r + (0.0625)*ew_m2_m3r*tau - 12.0625*ssf - tau*tmp178 - tau*tmp179 + tau*tmp180 + tau*tmp181 + tau*tmp182 + tau*(tau*(tau*((0.08333333333333333)*ew_1_2i + tmp131) - tmp91) - tmp164) + tau*(tau*(tmp52*(-0.001388888888888889*tmp52 - 0.08333333333333333) + 3.75) - 4.5) + tau*(-3.53125*ew_1_1r + tau*(tau*(tau*tmp135 + tmp160 + tmp48) - tmp162) + tmp159) + tau*(-0.75*ew_2_2i + tau*(tmp108 + tmp124) - tmp165) + tau*(-3.53125*ew_m1_m1r + tau*(tau*(tmp157 + tmp158) + tmp156 + tmp36) - tmp155) + tau*((0.75)*ew_m2_m2i + tau*(tmp109 + tmp168) + tmp167) + tau*(tau*(tau*(-0.08333333333333333*ew_m1_m2i - tmp172) - tmp88) + tmp169 + tmp171) + tmp133 + tmp138 + tmp183 + tmp186 + tmp59*(-2.5*csf + tau*(tau*(tau*(-tmp173 - tmp97) + tmp67 + tmp96) + tmp174) + tmp95) + tmp59*(-1.25*ctau + tau*(tau*(-0.08333333333333333*stau + tmp142) - tmp141 - tmp177) + tmp176) + tmp59*(tau*(tmp175 - 0.09375*wsf2r) - tmp60 - 0.5625*wsf2i) + (2.3125)*wsf2r;
-    const double x_2_0 = (4.125)*csf - 6.375*ew_1_1i - 2.0625*ew_1_1r - 0.4375*ew_1_m1r + (0.4375)*ew_2_1r - 1.78125*ew_2_2r + (0.1875)*ew_2_3r + (0.020833333333333332)*ew_3_3r - 0.4375*ew_m1_1r + (6.375)*ew_m1_m1i - 2.0625*ew_m1_m1r + (0.4375)*ew_m2_m1r - 1.78125*ew_m2_m2r + (0.020833333333333332)*ew_m3_m3r + (11.9375)*ssf + tau*((0.125)*ew_1_3i + tmp181) + tau*((0.03125)*ew_1_m1r - tmp185) + tau*((0.125)*ew_2_3i + tmp180) + tau*(-0.125*ew_m1_m3i + (0.03125)*ew_m1_m3r) + tau*(-0.125*ew_m2_m3i + (0.0625)*ew_m2_m3r) + tau*(-tmp178 + tmp69) + tau*(-tmp179 - tmp71) + tau*(tmp182 + tmp184) + tau*(tau*tmp54 - 4.5) + tau*(-0.5*ew_1_1i + tau*((0.25)*ew_1_1r + tau*((0.020833333333333332)*ew_1_1r*tau - 0.125*ew_1_1r - tmp47) + tmp44) + tmp111) + tau*((0.5)*ew_m1_m1i + tau*((0.25)*ew_m1_m1r + tau*(-0.125*ew_m1_m1r + tmp158) - tmp34) + tmp110) + tau*(tau*(-tmp23 - tmp25) + tmp171 + tmp22) + tau*(tau*(-tmp28 + tmp30) - tmp163 - tmp27) + tau*(tau*(ew_2_2i*tmp62 + tmp108 + tmp165) - tmp165 - tmp190) + tau*(tau*(-ew_m2_m2i*tmp62 + tmp109 + tmp166) + tmp167 + tmp191) + tmp101 + tmp112 + tmp186 + tmp187 - tmp188 - tmp189 + tmp59*(tmp192 + tmp58) + tmp59*(tau*tmp175 + tmp61) + tmp59*(-0.5*ssf + tau*(-0.25*csf + tau*(tau*(-tmp173 + tmp97) - tmp66 - tmp96) - tmp65) + tmp193) + tmp68 - 0.041666666666666664*wsf3r;
-    const double x_2_1 = -5.125*ew_1_1i + (0.1875)*ew_1_3i - 0.375*ew_1_m1i + (0.84375)*ew_2_1i - 0.59375*ew_2_2r - 0.09375*ew_2_3i - 0.10416666666666667*ew_3_3i + ew_3_3r*tmp74 + (0.375)*ew_m1_1i + (5.125)*ew_m1_m1i - 0.1875*ew_m1_m3i - 0.84375*ew_m2_m1i - 0.59375*ew_m2_m2r + (0.09375)*ew_m2_m3i + (0.10416666666666667)*ew_m3_m3i + ew_m3_m3r*tmp74 + (7.8125)*ssf + tau*((0.09375)*ew_1_m1r + tmp148) + tau*(-0.1875*ew_2_1r - tmp152) + tau*((0.1875)*ew_2_3r - tmp70) + tau*((0.09375)*ew_m1_1r - tmp153) + tau*(-0.1875*ew_m2_m1r + tmp150) + tau*(-tmp107 - tmp151) + tau*(tmp116 + tmp149) + tau*(tmp187 + tmp72) + tau*(tau*(tau*(tmp131 + tmp29) - tmp28) - tmp130) + tau*(tau*(tau*(-tmp172 - tmp24) - tmp23) - tmp127) + tau*(tau*(tau*(tau*((0.008333333333333333)*tau - 0.041666666666666664) + 0.3333333333333333) - 0.75) - 3.0) + tau*((0.40625)*ew_1_1r + tau*(tau*(-tau*tmp136 - tmp160) + tmp134 + tmp161) - tmp132) + tau*(-0.375*ew_2_2i - 0.625*ew_2_2r + tau*(-0.125*ew_2_2i + tmp124)) + tau*((0.40625)*ew_m1_m1r + tau*(tau*(tau*tmp140 - tmp157) + tmp139 + tmp195) + tmp137) + tau*((0.375)*ew_m2_m2i - 0.625*ew_m2_m2r + tau*((0.125)*ew_m2_m2i + tmp168)) + tmp106 - tmp110 - tmp111 + tmp112 + tmp113 + tmp114 + tmp115 + tmp116 - tmp117 - tmp118 - tmp119 - tmp120 - tmp121 - tmp122 - tmp146 + tmp154 + tmp190 - tmp191 + tmp194 + tmp59*(tau*tmp147 + tmp145) + tmp59*(-ctau + stau + tau*(tau*(tmp142 - tmp56) - tmp141 - tmp55)) + tmp59*(tau*(-1.125*ssf + tau*(-0.3333333333333333*csf + tau*((0.041666666666666664)*ssf + tmp173) + tmp66) - tmp144) - tmp143 + tmp193) + tmp75 - 0.8125*wsf2r + (0.020833333333333332)*wsf3i - 2.0;
-    const double x_3_0 = -3.90625*ew_1_1i + (0.09375)*ew_1_3i + (0.84375)*ew_1_m1i - ew_1_m1r*tmp197 - 0.375*ew_2_1i + ew_2_1r*tmp198 + (0.40625)*ew_2_2r - 0.1875*ew_2_3i - 0.010416666666666666*ew_3_3i - 0.84375*ew_m1_1i - ew_m1_1r*tmp197 + (3.90625)*ew_m1_m1i - 0.09375*ew_m1_m3i + (0.375)*ew_m2_m1i + ew_m2_m1r*tmp198 + (0.40625)*ew_m2_m2r + (0.1875)*ew_m2_m3i + (0.010416666666666666)*ew_m3_m3i + (10.25)*ssf + tau*tmp119 + tau*tmp120 + tau*tmp188 + tau*tmp189 + tau*tmp93 - tau*tmp94 + tau*(tmp88 + tmp90) + tau*(tau*tmp31 + tmp91) + tau*(tau*(tau*(tmp62 - 0.08333333333333333) + 0.75) - 2.5) + tau*(tau*((1.125)*ew_1_1i + ew_1_1r + tau*(-ew_1_1i*tmp62 + (0.16666666666666666)*ew_1_1i - 0.3333333333333333*ew_1_1r)) - tmp159 + tmp43) + tau*(tau*(-1.125*ew_m1_m1i + ew_m1_m1r + tau*((0.041666666666666664)*ew_m1_m1i*tau - 0.16666666666666666*ew_m1_m1i - 0.3333333333333333*ew_m1_m1r)) + tmp155 + tmp33) + tmp104 - tmp194 + tmp59*((0.40625)*csf + tau*(tau*(tau*tmp99 - tmp196 + tmp66) - tmp174) - tmp63) + tmp59*(-stau + tau*tmp57 - tmp100) + tmp59*(tau*tmp103 + tmp101 + tmp82) + tmp73*wsf3r - tmp77 - tmp78 + tmp79 + tmp81 + tmp83 + tmp86 + tmp92 + (1.1875)*wsf2r + (0.20833333333333334)*wsf3i + 2.0;
-    const double x_3_1 = 4.0*csf - 6.03125*ew_1_1i - 2.0*ew_1_1r + (1.15625)*ew_2_2r + (6.03125)*ew_m1_m1i - 2.0*ew_m1_m1r + (1.15625)*ew_m2_m2r + (11.25)*ssf + tau*(tau*(-ew_1_2i*tmp87 - tmp91) + tmp164) + tau*(tau*(tau*(tmp53 + 0.25) + 3.75) - 5.5) + tau*(-ew_1_1i + (2.5)*ew_1_1r + tau*(-tau*tmp50 + tmp162)) + tau*(ew_m1_m1i + (2.5)*ew_m1_m1r + tau*(-tau*tmp40 + tmp195 + tmp35)) + tau*(-ew_2_2r*tmp198 + (0.1875)*ew_2_2r + tmp200) + tau*(-ew_m2_m2r*tmp198 + (0.1875)*ew_m2_m2r - tmp199) + tau*(tau*(ew_m1_m2i*tmp87 + tmp89) - tmp169 + tmp170) + tmp183 + tmp199 - tmp200 + tmp59*((3.53125)*csf - ssf + tau*(tau*(-tmp196 - tmp67) - tmp174)) + tmp59*(-tau*tmp103 + (0.75)*wsf2i + (0.1875)*wsf2r) + tmp59*(tau*(-stau*tmp87 - tmp177) + tmp176 + tmp192) + tmp76 + (1.125)*wsf2i - 3.8125*wsf2r;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_pi_k7: 2-DOF LTV example, Picard iteration, order 7.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 1332, mul 1120, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 1332, mul 1120, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k7(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double etau4r = (ctau*etau3r) - (etau3i*stau);
+        const double etau4i = (ctau*etau3i) + (etau3r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        const double wsf4r = (csf*wsf3r) - (ssf*wsf3i);
+        const double wsf4i = (csf*wsf3i) + (ssf*wsf3r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (etau4i*wsf4r) + (etau4r*wsf4i);
+        const double tmp2 = ((-etau3i)*wsf4i) + (etau3r*wsf4r);
+        const double tmp3 = (etau3i*wsf4r) + (etau3r*wsf4i);
+        const double tmp4 = ((-etau3i)*wsf3i) + (etau3r*wsf3r);
+        const double tmp5 = (etau3i*wsf3r) + (etau3r*wsf3i);
+        const double tmp6 = ((-etau3i)*wsf2i) + (etau3r*wsf2r);
+        const double tmp7 = (etau3i*wsf2r) + (etau3r*wsf2i);
+        const double tmp8 = ((-etau2i)*wsf4i) + (etau2r*wsf4r);
+        const double tmp9 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp10 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp11 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp12 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp13 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp14 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp15 = (ctau*wsf4r) - (stau*wsf4i);
+        const double tmp16 = (ctau*wsf4i) + (stau*wsf4r);
+        const double tmp17 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp18 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp19 = ctau*wsf2r;
+        const double tmp20 = stau*wsf2i;
+        const double tmp21 = tmp19 - tmp20;
+        const double tmp22 = ctau*wsf2i;
+        const double tmp23 = stau*wsf2r;
+        const double tmp24 = tmp22 + tmp23;
+        const double tmp25 = csf*ctau;
+        const double tmp26 = ssf*stau;
+        const double tmp27 = tmp25 - tmp26;
+        const double tmp28 = csf*stau;
+        const double tmp29 = ctau*ssf;
+        const double tmp30 = tmp28 + tmp29;
+        const double tmp31 = tmp25 + tmp26;
+        const double tmp32 = tmp28 - tmp29;
+        const double tmp33 = tmp19 + tmp20;
+        const double tmp34 = tmp22 - tmp23;
+        const double ew_m4_m4i = -tmp1;
+        const double ew_m3_m4r = tmp2;
+        const double ew_m3_m4i = -tmp3;
+        const double ew_m3_m3r = tmp4;
+        const double ew_m3_m3i = -tmp5;
+        const double ew_m3_m2r = tmp6;
+        const double ew_m3_m2i = -tmp7;
+        const double ew_m2_m4r = tmp8;
+        const double ew_m2_m3r = tmp9;
+        const double ew_m2_m3i = -tmp10;
+        const double ew_m2_m2r = tmp11;
+        const double ew_m2_m2i = -tmp12;
+        const double ew_m2_m1r = tmp13;
+        const double ew_m2_m1i = -tmp14;
+        const double ew_m1_m4r = tmp15;
+        const double ew_m1_m4i = -tmp16;
+        const double ew_m1_m3r = tmp17;
+        const double ew_m1_m3i = -tmp18;
+        const double ew_m1_m2r = tmp21;
+        const double ew_m1_m2i = -tmp24;
+        const double ew_m1_m1r = tmp27;
+        const double ew_m1_m1i = -tmp30;
+        const double ew_m1_1r = tmp31;
+        const double ew_m1_1i = -tmp32;
+        const double ew_m1_2r = tmp33;
+        const double ew_m1_2i = tmp34;
+        const double ew_1_m2r = tmp33;
+        const double ew_1_m2i = -tmp34;
+        const double ew_1_m1r = tmp31;
+        const double ew_1_m1i = tmp32;
+        const double ew_1_1r = tmp27;
+        const double ew_1_1i = tmp30;
+        const double ew_1_2r = tmp21;
+        const double ew_1_2i = tmp24;
+        const double ew_1_3r = tmp17;
+        const double ew_1_3i = tmp18;
+        const double ew_1_4r = tmp15;
+        const double ew_1_4i = tmp16;
+        const double ew_2_1r = tmp13;
+        const double ew_2_1i = tmp14;
+        const double ew_2_2r = tmp11;
+        const double ew_2_2i = tmp12;
+        const double ew_2_3r = tmp9;
+        const double ew_2_3i = tmp10;
+        const double ew_2_4r = tmp8;
+        const double ew_3_2r = tmp6;
+        const double ew_3_2i = tmp7;
+        const double ew_3_3r = tmp4;
+        const double ew_3_3i = tmp5;
+        const double ew_3_4r = tmp2;
+        const double ew_3_4i = tmp3;
+        const double ew_4_4i = tmp1;
+        /* the series partial sum of order 7 */
+        const double tmp35 = (0.03125)*ew_2_2r;
+        const double tmp36 = (0.03125)*ew_m2_m2r;
+        const double tmp37 = (tau*tau);
+        const double tmp38 = (0.4375)*ew_2_2r;
+        const double tmp39 = (0.010416666666666666)*tau;
+        const double tmp40 = ((0.09375)*ew_2_2i) - (ew_2_2r*tmp39);
+        const double tmp41 = (0.4375)*ew_m2_m2r;
+        const double tmp42 = ((0.09375)*ew_m2_m2i) + (ew_m2_m2r*tmp39);
+        const double tmp43 = (0.75)*ew_1_2i;
+        const double tmp44 = (0.125)*ew_1_2r;
+        const double tmp45 = (0.041666666666666664)*ew_1_2i;
+        const double tmp46 = (0.75)*ew_m1_m2i;
+        const double tmp47 = (0.125)*ew_m1_m2r;
+        const double tmp48 = (0.041666666666666664)*ew_m1_m2i;
+        const double tmp49 = 11.0*ew_1_1i;
+        const double tmp50 = (3.5)*ew_1_1r;
+        const double tmp51 = (0.875)*ew_1_1i;
+        const double tmp52 = (2.5)*ew_1_1r;
+        const double tmp53 = (0.3333333333333333)*ew_1_1i;
+        const double tmp54 = (0.16666666666666666)*ew_1_1r;
+        const double tmp55 = (0.020833333333333332)*ew_1_1i;
+        const double tmp56 = (0.041666666666666664)*ew_1_1r;
+        const double tmp57 = (0.004166666666666667)*ew_1_1i;
+        const double tmp58 = (tau*tmp57) + tmp56;
+        const double tmp59 = 11.0*ew_m1_m1i;
+        const double tmp60 = (3.5)*ew_m1_m1r;
+        const double tmp61 = (0.875)*ew_m1_m1i;
+        const double tmp62 = (2.5)*ew_m1_m1r;
+        const double tmp63 = (0.3333333333333333)*ew_m1_m1i;
+        const double tmp64 = (0.16666666666666666)*ew_m1_m1r;
+        const double tmp65 = (0.020833333333333332)*ew_m1_m1i;
+        const double tmp66 = (0.041666666666666664)*ew_m1_m1r;
+        const double tmp67 = (0.004166666666666667)*ew_m1_m1i;
+        const double tmp68 = tau*tmp67;
+        const double tmp69 = tmp66 - tmp68;
+        const double tmp70 = (2.5)*csf;
+        const double tmp71 = (0.875)*ssf;
+        const double tmp72 = (0.3333333333333333)*ssf;
+        const double tmp73 = (0.041666666666666664)*csf;
+        const double tmp74 = (0.004166666666666667)*ssf;
+        const double tmp75 = tau*(((-tau)*tmp74) + tmp73);
+        const double tmp76 = 2.0*tau;
+        const double tmp77 = (1.75)*stau;
+        const double tmp78 = (0.375)*ctau;
+        const double tmp79 = (0.041666666666666664)*stau;
+        const double tmp80 = -tmp79;
+        const double tmp81 = (0.09375)*wsf2i;
+        const double tmp82 = (0.010416666666666666)*wsf2r;
+        const double tmp83 = (0.0625)*ew_1_3r;
+        const double tmp84 = (0.0625)*ew_m1_m3r;
+        const double tmp85 = (0.03125)*ew_2_1r;
+        const double tmp86 = (0.03125)*ew_2_3r;
+        const double tmp87 = (0.03125)*ew_m2_m1r;
+        const double tmp88 = (0.03125)*ew_m2_m3r;
+        const double tmp89 = (0.020833333333333332)*tau;
+        const double tmp90 = (0.0625)*ew_m1_1r;
+        const double tmp91 = (1.75)*ew_1_2r;
+        const double tmp92 = (1.75)*ew_m1_m2r;
+        const double tmp93 = ((8.5)*ctau) + tmp91 + tmp92 - 7.5;
+        const double tmp94 = (0.03125)*ew_m1_m3i;
+        const double tmp95 = (0.125)*ew_2_1i;
+        const double tmp96 = (0.03125)*ew_1_3i;
+        const double tmp97 = -tmp96;
+        const double tmp98 = (0.125)*ew_m2_m1i;
+        const double tmp99 = (0.003472222222222222)*ew_m3_m3i;
+        const double tmp100 = (0.003472222222222222)*ew_3_3i;
+        const double tmp101 = ((-0.28125)*ew_1_m1i) + ((0.0625)*ew_2_3i) + ((0.28125)*ew_m1_1i) - (0.0625*ew_m2_m3i) + tmp100 + tmp94 + tmp95 + tmp97 - tmp98 - tmp99 - (0.06944444444444445*wsf3i);
+        const double tmp102 = 10.0*ctau;
+        const double tmp103 = 30.0*stau;
+        const double tmp104 = (10.65625)*ew_1_1r;
+        const double tmp105 = (10.65625)*ew_m1_m1r;
+        const double tmp106 = (0.02546296296296296)*wsf3r;
+        const double tmp107 = (0.15625)*ew_2_1r;
+        const double tmp108 = (0.15625)*ew_m2_m1r;
+        const double tmp109 = (0.03125)*ew_1_3r;
+        const double tmp110 = (0.03125)*ew_m1_m3r;
+        const double tmp111 = (0.15625)*ew_1_m1r;
+        const double tmp112 = (0.15625)*ew_m1_1r;
+        const double tmp113 = (0.01273148148148148)*ew_3_3r;
+        const double tmp114 = (0.01273148148148148)*ew_m3_m3r;
+        const double tmp115 = (21.3125)*csf;
+        const double tmp116 = ((0.0001984126984126984)*tmp37) + 0.016666666666666666;
+        const double tmp117 = (0.08333333333333333)*ew_m1_m2r;
+        const double tmp118 = -ew_1_2i;
+        const double tmp119 = (0.08333333333333333)*ew_1_2r;
+        const double tmp120 = (0.041666666666666664)*ew_1_1i;
+        const double tmp121 = (0.041666666666666664)*ew_m1_m1i;
+        const double tmp122 = (0.1875)*ew_2_2i;
+        const double tmp123 = (0.1875)*ew_m2_m2i;
+        const double tmp124 = -tmp36;
+        const double tmp125 = (0.16666666666666666)*csf;
+        const double tmp126 = (0.004166666666666667)*csf;
+        const double tmp127 = (0.020833333333333332)*ssf;
+        const double tmp128 = -tmp127;
+        const double tmp129 = tmp128 + tmp73;
+        const double tmp130 = (5.75)*ctau;
+        const double tmp131 = 2.0*stau;
+        const double tmp132 = -stau;
+        const double tmp133 = (0.08333333333333333)*ctau;
+        const double tmp134 = (0.15625)*wsf2r;
+        const double tmp135 = (0.020833333333333332)*wsf2i;
+        const double tmp136 = (0.03125)*wsf2r;
+        const double tmp137 = -tmp136;
+        const double tmp138 = (0.03125)*ew_2_1i;
+        const double tmp139 = (0.03125)*ew_m1_1i;
+        const double tmp140 = (0.03125)*ew_m2_m3i;
+        const double tmp141 = tau*tmp99;
+        const double tmp142 = (0.03125)*ew_1_m1i;
+        const double tmp143 = (0.03125)*ew_2_3i;
+        const double tmp144 = (0.03125)*ew_m2_m1i;
+        const double tmp145 = (0.006944444444444444)*wsf3i;
+        const double tmp146 = tau*tmp100;
+        const double tmp147 = ((-22.0)*ssf) + tmp49 - tmp59;
+        const double tmp148 = (-ew_1_2r) + ew_m1_m2i - ew_m1_m2r + tmp118;
+        const double tmp149 = (5.1875)*stau;
+        const double tmp150 = (0.022569444444444444)*ew_1_m2i;
+        const double tmp151 = (0.022569444444444444)*ew_3_2i;
+        const double tmp152 = (0.012152777777777778)*ew_3_4i;
+        const double tmp153 = (0.012152777777777778)*ew_m1_m4i;
+        const double tmp154 = (0.00043402777777777775)*ew_4_4i;
+        const double tmp155 = (0.0008680555555555555)*wsf4i;
+        const double tmp156 = (0.00043402777777777775)*ew_m4_m4i;
+        const double tmp157 = (0.15625)*etau2i;
+        const double tmp158 = (0.012152777777777778)*ew_1_4i;
+        const double tmp159 = (0.012152777777777778)*ew_m3_m4i;
+        const double tmp160 = (0.022569444444444444)*ew_m1_2i;
+        const double tmp161 = (0.022569444444444444)*ew_m3_m2i;
+        const double tmp162 = (ew_2_1i*tmp39) + ((0.109375)*ew_2_1r);
+        const double tmp163 = (-tau)*tmp162;
+        const double tmp164 = (0.09375)*ew_1_3r;
+        const double tmp165 = (ew_2_3i*tmp39) + ((0.046875)*ew_2_3r);
+        const double tmp166 = (ew_m2_m3i*tmp39) - (0.046875*ew_m2_m3r);
+        const double tmp167 = (-tau)*tmp166;
+        const double tmp168 = (0.09375)*ew_m1_m3r;
+        const double tmp169 = (ew_m2_m1i*tmp39) - (0.109375*ew_m2_m1r);
+        const double tmp170 = (-tau)*tmp169;
+        const double tmp171 = (0.21875)*ew_m1_m2r;
+        const double tmp172 = (0.020833333333333332)*ew_m1_m2r;
+        const double tmp173 = ((0.5)*ew_m1_m2i) - tmp47;
+        const double tmp174 = (0.21875)*ew_1_2r;
+        const double tmp175 = (0.020833333333333332)*ew_1_2r;
+        const double tmp176 = ((0.5)*ew_1_2i) + tmp44;
+        const double tmp177 = (0.020833333333333332)*ew_1_1r;
+        const double tmp178 = ((-0.0006944444444444445)*ew_1_1r*tau) + ((0.004166666666666667)*ew_1_1r) + tmp57;
+        const double tmp179 = (0.020833333333333332)*ew_m1_m1r;
+        const double tmp180 = (0.0006944444444444445)*tau;
+        const double tmp181 = (ew_m1_m1r*tmp180) - (0.004166666666666667*ew_m1_m1r) + tmp67;
+        const double tmp182 = (0.005208333333333333)*tau;
+        const double tmp183 = ((0.15625)*ew_2_2r) + (tau*(((-ew_2_2i)*tmp182) + ((0.020833333333333332)*ew_2_2i) - (0.052083333333333336*ew_2_2r)));
+        const double tmp184 = ((0.15625)*ew_m2_m2r) + (tau*(((0.005208333333333333)*ew_m2_m2i*tau) - (0.020833333333333332*ew_m2_m2i) - (0.052083333333333336*ew_m2_m2r)));
+        const double tmp185 = (0.015625)*tau;
+        const double tmp186 = (0.16666666666666666)*ssf;
+        const double tmp187 = (csf*tmp180) + tmp74;
+        const double tmp188 = (0.46875)*ctau;
+        const double tmp189 = -tmp78;
+        const double tmp190 = (0.125)*stau;
+        const double tmp191 = (0.020833333333333332)*ctau;
+        const double tmp192 = (0.1875)*wsf2i;
+        const double tmp193 = (0.75)*wsf2r;
+        const double tmp194 = (tmp182*wsf2i) - (0.052083333333333336*wsf2r);
+        const double tmp195 = (-tau)*tmp194;
+        const double tmp196 = etau2r*tau;
+        const double tmp197 = (0.03125)*tmp196;
+        const double tmp198 = ew_2_4r*tmp185;
+        const double tmp199 = ew_m2_m4r*tmp185;
+        const double tmp200 = ew_1_4r*tmp182;
+        const double tmp201 = ew_1_m2r*tmp182;
+        const double tmp202 = ew_3_2r*tmp182;
+        const double tmp203 = ew_3_4r*tmp182;
+        const double tmp204 = ew_m1_2r*tmp182;
+        const double tmp205 = ew_m1_m4r*tmp182;
+        const double tmp206 = ew_m3_m2r*tmp182;
+        const double tmp207 = ew_m3_m4r*tmp182;
+        const double tmp208 = (4.0*ew_1_2i) + ew_1_2r - (4.0*ew_m1_m2i) + ew_m1_m2r;
+        const double tmp209 = (1.90625)*ew_2_2r;
+        const double tmp210 = (1.90625)*ew_m2_m2r;
+        const double tmp211 = tau*(((0.0001984126984126984)*tau) - 0.001388888888888889);
+        const double tmp212 = (0.625)*ew_1_1i;
+        const double tmp213 = (0.625)*ew_m1_m1i;
+        const double tmp214 = -tmp66;
+        const double tmp215 = (1.75)*ew_1_2i;
+        const double tmp216 = (0.25)*ew_1_2r;
+        const double tmp217 = (0.08333333333333333)*ew_1_2i;
+        const double tmp218 = (0.0020833333333333333)*ew_1_2r*tmp37;
+        const double tmp219 = (0.03125)*ew_1_m1r;
+        const double tmp220 = (ew_1_m1i*tmp39) + ((0.109375)*ew_1_m1r);
+        const double tmp221 = tau*tmp220;
+        const double tmp222 = (0.0625)*ew_m2_m1r;
+        const double tmp223 = (ew_m1_m3i*tmp39) + ((0.046875)*ew_m1_m3r);
+        const double tmp224 = tau*tmp223;
+        const double tmp225 = (0.0625)*ew_m2_m3r;
+        const double tmp226 = (0.375)*ew_2_2i;
+        const double tmp227 = (0.0625)*ew_2_1r;
+        const double tmp228 = (0.0625)*ew_2_3r;
+        const double tmp229 = (ew_1_3i*tmp39) - (0.046875*ew_1_3r);
+        const double tmp230 = (-tau)*tmp229;
+        const double tmp231 = (0.03125)*ew_m1_1r;
+        const double tmp232 = (ew_m1_1i*tmp39) - (0.109375*ew_m1_1r);
+        const double tmp233 = (-tau)*tmp232;
+        const double tmp234 = (0.375)*ew_m2_m2i;
+        const double tmp235 = (1.75)*ew_m1_m2i;
+        const double tmp236 = (0.25)*ew_m1_m2r;
+        const double tmp237 = (0.08333333333333333)*ew_m1_m2i;
+        const double tmp238 = (-0.0020833333333333333)*ew_m1_m2r*tmp37;
+        const double tmp239 = (0.625)*ssf;
+        const double tmp240 = (0.020833333333333332)*csf;
+        const double tmp241 = (0.375)*wsf2i;
+        const double tmp242 = (3.75)*stau;
+        const double tmp243 = (-0.75)*ctau;
+        const double tmp244 = (0.08333333333333333)*stau;
+        const double tmp245 = (-tau)*(((0.0020833333333333333)*ctau*tau) - (0.020833333333333332*stau));
+        const double tmp246 = ((18.5)*ctau) + ((0.75)*ew_1_2r) + ((0.75)*ew_m1_m2r) - 17.5;
+        const double tmp247 = (0.125)*ew_m1_1i;
+        const double tmp248 = (0.034722222222222224)*ew_m3_m3i;
+        const double tmp249 = -tmp143;
+        const double tmp250 = (0.034722222222222224)*ew_3_3i;
+        const double tmp251 = (0.125)*ew_1_m1i;
+        const double tmp252 = ((0.0625)*ew_1_3i) + ((0.28125)*ew_2_1i) - (0.0625*ew_m1_m3i) - (0.28125*ew_m2_m1i) + (tau*(((-ew_3_3r)*tmp182) + ((0.010416666666666666)*ew_3_3r) + tmp250)) + (tau*(((-ew_m3_m3r)*tmp182) + ((0.010416666666666666)*ew_m3_m3r) - tmp248)) + tmp140 + tmp145 + tmp247 + tmp248 + tmp249 - tmp250 - tmp251 + (tmp76*((tmp182*wsf3r) + ((0.034722222222222224)*wsf3i)));
+        const double tmp253 = (6.375)*ew_1_1i;
+        const double tmp254 = (6.375)*ew_m1_m1i;
+        const double tmp255 = tau*((tau*(tmp211 + 0.025)) - 0.08333333333333333);
+        const double tmp256 = (3.5)*csf;
+        const double tmp257 = (0.046875)*tau;
+        const double tmp258 = (0.10416666666666667)*ew_m3_m3i;
+        const double tmp259 = 2.0*ctau;
+        const double tmp260 = (0.10416666666666667)*ew_3_3i;
+        const double tmp261 = -tmp213;
+        const double tmp262 = (0.16666666666666666)*ew_m1_m1i;
+        const double tmp263 = (0.09375)*ew_m2_m3r;
+        const double tmp264 = (0.75)*ew_2_2r;
+        const double tmp265 = (0.75)*ew_m2_m2r;
+        const double tmp266 = (0.09375)*ew_2_3r;
+        const double tmp267 = (0.16666666666666666)*ew_1_1i;
+        const double tmp268 = (0.041666666666666664)*ssf;
+        const double tmp269 = -tmp88;
+        const double tmp270 = (6.03125)*ew_m1_m1i;
+        const double tmp271 = (1.15625)*ew_2_2r;
+        const double tmp272 = (1.15625)*ew_m2_m2r;
+        const double tmp273 = (6.03125)*ew_1_1i;
+        const double tmp274 = (0.013888888888888888)*tau;
+        const double x_0_0 = (44.0*csf) + ((5.96875)*ew_1_1i) - (22.0*ew_1_1r) + ((0.0625)*ew_1_m1r*tau) - (0.9375*ew_2_2i) - (5.96875*ew_m1_m1i) - (22.0*ew_m1_m1r) + ((0.9375)*ew_m2_m2i) - (12.75*ssf) + (16.0*stau) - (tau*tmp83) - (tau*tmp84) - (tau*tmp85) - (tau*tmp86) - (tau*tmp87) - (tau*tmp88) + (tau*tmp90) + (tau*((tau*tmp40) + tmp38)) + (tau*(((-tau)*tmp42) + tmp41)) + (tau*((tau*((tau*((tau*(((-0.001388888888888889)*tmp37) - 0.08333333333333333)) + 0.75)) + 1.5)) - 10.0)) + (tau*(ew_1_2r + (tau*((tau*(((-0.041666666666666664)*ew_1_2r) - tmp45)) - tmp44)) + tmp43)) + (tau*(ew_m1_m2r + (tau*((tau*(((-0.041666666666666664)*ew_m1_m2r) + tmp48)) - tmp47)) - tmp46)) + (tau*((tau*((tau*((tau*(tmp55 - tmp58)) + tmp53 + tmp54)) - tmp51 + tmp52)) - tmp49 - tmp50)) + (tau*((tau*((tau*((tau*((-tmp65) - tmp69)) - tmp63 + tmp64)) + tmp61 + tmp62)) + tmp59 - tmp60)) + tmp101 + tmp35 + tmp36 + (tmp76*(((-2.46875)*csf) - (11.0*ssf) + (tau*((tau*(((0.125)*csf) + tmp72 + tmp75)) - tmp70 + tmp71)))) + (tmp76*(((-3.0)*ctau) + (tau*(((-0.5)*stau) + (tau*(((0.041666666666666664)*ctau) + tmp80)) - tmp78)) + tmp77)) + (tmp76*((tau*((tau*((-tmp82) - (0.041666666666666664*wsf2i))) - tmp81 + ((0.3125)*wsf2r))) + ((1.0625)*wsf2i) + ((0.4375)*wsf2r))) - (tmp89*wsf3r) + tmp93 + ((1.875)*wsf2i) - (3.5625*wsf2r);
+        const double x_0_1 = ((-1.1875)*ew_2_2i) + ((1.1875)*ew_m2_m2i) - (tau*tmp138) - (tau*tmp139) - (tau*tmp140) + (tau*tmp142) + (tau*tmp143) + (tau*tmp144) + (tau*tmp145) - (tau*tmp94) + (tau*tmp96) + (tau*((tau*((tau*(((-tmp116)*tmp37) + 1.25)) - 2.25)) - 17.5)) + (tau*(((-5.03125)*ew_1_1i) - (5.0*ew_1_1r) + (tau*((-ew_1_1i) + ((0.75)*ew_1_1r) + (tau*((tau*tmp55) + tmp120 + tmp54)))))) + (tau*(((0.46875)*ew_2_2r) + (tau*(tmp35 + tmp40)) - tmp122)) + (tau*(((5.03125)*ew_m1_m1i) - (5.0*ew_m1_m1r) + (tau*(ew_m1_m1i + ((0.75)*ew_m1_m1r) + (tau*(((-tau)*tmp65) - tmp121 + tmp64)))))) + (tau*(ew_m1_m2i + (tau*((tau*((-tmp117) - tmp48)) + tmp47)) + tmp92)) + (tau*(((0.46875)*ew_m2_m2r) + (tau*((-tmp124) - tmp42)) + tmp123)) + (tau*((tau*((tau*((-tmp119) + tmp45)) + tmp44)) + tmp118 + tmp91)) - tmp102 + tmp103 - tmp104 - tmp105 - tmp106 - tmp107 - tmp108 - tmp109 - tmp110 + tmp111 + tmp112 + tmp113 + tmp114 + tmp115 - tmp141 + tmp146 + tmp147 + tmp148 - tmp38 - tmp41 + (tmp76*(((-6.0)*csf) - (6.03125*ssf) + (tau*(((-1.25)*csf) + ((1.5)*ssf) + (tau*(((0.20833333333333334)*ssf) + (tau*((tau*((-tmp126) - tmp74)) + tmp129)) + tmp125)))))) + (tmp76*((tau*((tau*(tmp133 + tmp79)) + tmp132 + tmp78)) - tmp130 - tmp131)) + (tmp76*((tau*((tau*(tmp135 + tmp137)) - tmp134 - (0.28125*wsf2i))) - (0.6875*wsf2i) + ((1.15625)*wsf2r))) + tmp86 + tmp88 + ((4.375)*wsf2i) + ((2.875)*wsf2r) + 10.0;
+        const double x_1_0 = ((11.09375)*csf) - (6.890625*ew_1_1r) + ((0.453125)*ew_1_3r) + ((2.890625)*ew_1_m1r) - (1.546875*ew_2_1r) - (2.3350694444444446*ew_2_2i) - (1.4375*ew_2_2r) - (0.671875*ew_2_3r) - (0.008680555555555556*ew_3_3r) + ((2.890625)*ew_m1_1r) - (6.890625*ew_m1_m1r) + ((0.453125)*ew_m1_m3r) - (1.546875*ew_m2_m1r) + ((2.3350694444444446)*ew_m2_m2i) - (1.4375*ew_m2_m2r) - (0.671875*ew_m2_m3r) - (0.008680555555555556*ew_m3_m3r) + (tau*(((-0.53125)*ew_1_3i) + (tau*((ew_1_3i*tmp89) - tmp164)))) + (tau*(((1.15625)*ew_1_m1i) + (tau*(((-ew_1_m1i)*tmp89) - (0.21875*ew_1_m1r))))) + (tau*(((-0.59375)*ew_2_1i) - tmp163)) + (tau*(((-0.28125)*ew_2_3i) + (tau*tmp165))) + (tau*(((-1.15625)*ew_m1_1i) + (tau*((ew_m1_1i*tmp89) - (0.21875*ew_m1_1r))))) + (tau*(((0.53125)*ew_m1_m3i) + (tau*(((-ew_m1_m3i)*tmp89) - tmp168)))) + (tau*(((0.59375)*ew_m2_m1i) + tmp170)) + (tau*(((0.28125)*ew_m2_m3i) + tmp167)) + (tau*((tau*((tau*(((-0.004166666666666667)*tmp37) - 0.5416666666666666)) + 2.25)) + 3.96875)) + (tau*(((-6.75)*ew_1_1i) - (6.0*ew_1_1r) + (tau*(((-1.5)*ew_1_1i) + ((1.625)*ew_1_1r) + (tau*(((0.4166666666666667)*ew_1_1i) + (tau*(((-tau)*tmp178) - tmp177 + tmp55)) + tmp54)))))) + (tau*(((-0.6875)*ew_2_2i) + ((1.28125)*ew_2_2r) + (tau*(((0.3125)*ew_2_2i) + tmp183)))) + (tau*(((6.75)*ew_m1_m1i) - (6.0*ew_m1_m1r) + (tau*(((1.5)*ew_m1_m1i) + ((1.625)*ew_m1_m1r) + (tau*(((-0.4166666666666667)*ew_m1_m1i) + (tau*((tau*tmp181) - tmp179 - tmp65)) + tmp64)))))) + (tau*(ew_m1_m2i + (tau*((tau*((-tmp172) - tmp48)) + tmp173)) + tmp171)) + (tau*(((0.6875)*ew_m2_m2i) + ((1.28125)*ew_m2_m2r) + (tau*(((-0.3125)*ew_m2_m2i) + tmp184)))) + (tau*((tau*((tau*((-tmp175) + tmp45)) - tmp176)) + tmp118 + tmp174)) + tmp102 + tmp147 - tmp149 - tmp150 - tmp151 - tmp152 - tmp153 - tmp154 + tmp155 + tmp156 + tmp157 + tmp158 + tmp159 + tmp160 + tmp161 - tmp197 + tmp198 + tmp199 + tmp200 + tmp201 + tmp202 + tmp203 + tmp204 + tmp205 + tmp206 + tmp207 + tmp208 + (tmp76*(((-tmp185)*wsf3r) - (0.10416666666666667*wsf3i))) + (tmp76*(((-5.0)*csf) - (3.875*ssf) + (tau*(((0.421875)*csf) + ssf + (tau*((tau*(((-tau)*tmp187) - tmp127)) + tmp125 + tmp186)))))) + (tmp76*((tau*(tmp137 + tmp195 + ((0.21875)*wsf2i))) - tmp192 - tmp193)) + (tmp76*((tau*((tau*((-tmp191) - tmp79)) + tmp189 + tmp190)) + tmp131 + tmp188)) - (3.329861111111111*wsf2i) + ((0.875)*wsf2r) + ((0.4548611111111111)*wsf3r) - 10.0;
+        const double x_1_1 = ((37.75)*csf) + ((5.625)*ew_1_1i) - (18.875*ew_1_1r) - (0.4375*ew_1_3r) - (1.625*ew_1_m1r) + ((1.625)*ew_2_1r) - (4.28125*ew_2_2i) + ((0.4375)*ew_2_3r) + ((0.08564814814814815)*ew_3_3r) - (1.625*ew_m1_1r) - (5.625*ew_m1_m1i) - (18.875*ew_m1_m1r) - (0.4375*ew_m1_m3r) + ((1.625)*ew_m2_m1r) + ((4.28125)*ew_m2_m2i) + ((0.4375)*ew_m2_m3r) + ((0.08564814814814815)*ew_m3_m3r) - (12.0625*ssf) - (52.0*stau) + (tau*((tau*((tau*((tau*((tau*(tmp211 + 0.020833333333333332)) - 0.08333333333333333)) - 1.5833333333333333)) + 3.75)) + 28.5)) + (tau*(((-7.625)*ew_1_1i) - (3.53125*ew_1_1r) + (tau*(((2.515625)*ew_1_1r) + (tau*(((0.25)*ew_1_1i) - (tau*tmp177) + tmp56)) - tmp212)))) + (tau*(((4.75)*ew_1_2r) + (tau*((tau*(((-0.16666666666666666)*ew_1_2r) + tmp217 + tmp218)) - tmp216)) - tmp215)) + (tau*(((0.3125)*ew_1_3i) + tmp109 + tmp230)) + (tau*(((-0.625)*ew_1_m1i) + tmp219 + tmp221)) + (tau*(((0.625)*ew_2_1i) - (tau*tmp162) - tmp227)) + (tau*(((-0.75)*ew_2_2i) + (tau*(tmp183 + tmp226)) + tmp209)) + (tau*(((0.3125)*ew_2_3i) - (tau*tmp165) + tmp228)) + (tau*(((0.625)*ew_m1_1i) + tmp231 + tmp233)) + (tau*(((7.625)*ew_m1_m1i) - (3.53125*ew_m1_m1r) + (tau*(((2.515625)*ew_m1_m1r) + (tau*(((-0.25)*ew_m1_m1i) - (tau*tmp179) - tmp214)) + tmp213)))) + (tau*(((4.75)*ew_m1_m2r) + (tau*((tau*(((-0.16666666666666666)*ew_m1_m2r) - tmp237 - tmp238)) - tmp236)) + tmp235)) + (tau*(((-0.3125)*ew_m1_m3i) + tmp110 + tmp224)) + (tau*(((-0.625)*ew_m2_m1i) + (tau*tmp169) - tmp222)) + (tau*(((0.75)*ew_m2_m2i) + (tau*(tmp184 - tmp234)) + tmp210)) + (tau*(((-0.3125)*ew_m2_m3i) + (tau*tmp166) + tmp225)) - tmp209 - tmp210 + tmp246 + tmp252 + (tmp76*(((11.25)*ctau) + (tau*(((2.25)*stau) + (tau*(((-0.25)*ctau) - tmp244 - tmp245)) + tmp243)) + tmp242)) + (tmp76*(((-7.625)*ssf) + (tau*(((-2.515625)*csf) + (tau*(((0.25)*ssf) + (tau*(tmp128 + tmp240)) + tmp125)) + tmp239)) - tmp70)) + (tmp76*((tau*((tau*tmp194) - tmp241 - (0.09375*wsf2r))) - (0.5625*wsf2i) + ((1.90625)*wsf2r))) + ((8.5625)*wsf2i) + ((2.3125)*wsf2r) - (0.1712962962962963*wsf3r);
+        const double x_2_0 = ((-26.28125)*csf) + ((0.46875)*etau2i) + ((13.140625)*ew_1_1r) + ((0.234375)*ew_1_3r) + ((0.036458333333333336)*ew_1_4i) + (ew_1_4r*tmp185) + ((0.359375)*ew_1_m1r) - (0.06770833333333333*ew_1_m2i) + (ew_1_m2r*tmp185) - (0.359375*ew_2_1r) - (1.6458333333333333*ew_2_2i) - (1.78125*ew_2_2r) - (0.234375*ew_2_3r) + (ew_2_4r*tmp257) - (0.06770833333333333*ew_3_2i) + (ew_3_2r*tmp185) + ((0.08043981481481481)*ew_3_3r) - (0.036458333333333336*ew_3_4i) + (ew_3_4r*tmp185) - (0.0013020833333333333*ew_4_4i) + ((0.359375)*ew_m1_1r) + ((0.06770833333333333)*ew_m1_2i) + (ew_m1_2r*tmp185) + ((13.140625)*ew_m1_m1r) + ((0.234375)*ew_m1_m3r) - (0.036458333333333336*ew_m1_m4i) + (ew_m1_m4r*tmp185) - (0.359375*ew_m2_m1r) + ((1.6458333333333333)*ew_m2_m2i) - (1.78125*ew_m2_m2r) - (0.234375*ew_m2_m3r) + (ew_m2_m4r*tmp257) + ((0.06770833333333333)*ew_m3_m2i) + (ew_m3_m2r*tmp185) + ((0.08043981481481481)*ew_m3_m3r) + ((0.036458333333333336)*ew_m3_m4i) + (ew_m3_m4r*tmp185) + ((0.0013020833333333333)*ew_m4_m4i) + ((11.9375)*ssf) - (21.5625*stau) + (tau*((tau*((tau*(tmp255 - 0.875)) + 1.5)) + 11.40625)) + (tau*(((2.46875)*ew_1_1r) + (tau*(((-1.484375)*ew_1_1r) + (tau*(((0.041666666666666664)*ew_1_1r*tau) - (0.125*ew_1_1r) - tmp53)) + tmp51)) + tmp253)) + (tau*(((0.90625)*ew_1_2r) + (tau*((tau*(((-0.0625)*ew_1_2r) + tmp218 + tmp45)) - tmp44)) - tmp43)) + (tau*(((0.34375)*ew_1_m1i) - (tau*tmp220) + tmp219)) + (tau*(((-0.34375)*ew_2_1i) - tmp163 - tmp227)) + (tau*(((-1.0625)*ew_2_2i) + ((1.3125)*ew_2_2r) + (tau*(((0.4375)*ew_2_2i) + ((0.3125)*ew_2_2r) + (tau*(((-ew_2_2i)*tmp39) + ((0.041666666666666664)*ew_2_2i) - (0.10416666666666667*ew_2_2r))))))) + (tau*(((-0.34375)*ew_m1_1i) + (tau*tmp232) + tmp231)) + (tau*(((2.46875)*ew_m1_m1r) + (tau*(((-1.484375)*ew_m1_m1r) + (tau*(((-0.125)*ew_m1_m1r) + (tau*tmp66) + tmp63)) - tmp61)) - tmp254)) + (tau*(((0.90625)*ew_m1_m2r) + (tau*((tau*(((-0.0625)*ew_m1_m2r) - tmp238 - tmp48)) - tmp47)) + tmp46)) + (tau*(((0.34375)*ew_m2_m1i) + tmp170 - tmp222)) + (tau*(((1.0625)*ew_m2_m2i) + ((1.3125)*ew_m2_m2r) + (tau*(((-0.4375)*ew_m2_m2i) + ((0.3125)*ew_m2_m2r) + (tau*(((0.010416666666666666)*ew_m2_m2i*tau) - (0.041666666666666664*ew_m2_m2i) - (0.10416666666666667*ew_m2_m2r))))))) + (tau*(tmp140 + tmp167 + tmp225)) + (tau*((tau*tmp165) + tmp228 + tmp249)) + (tau*(((-tau)*tmp223) + tmp110 + tmp94)) + (tau*((tau*tmp229) + tmp109 + tmp97)) - (0.09375*tmp196) + tmp252 - tmp253 + tmp254 + (tmp76*((tau*((tau*((tmp39*wsf2i) - (0.10416666666666667*wsf2r))) - (0.4375*wsf2i))) + ((1.3125)*wsf2r))) + (tmp76*(((4.15625)*ctau) + (tau*(((1.125)*stau) + (tau*(((-0.14583333333333334)*ctau) - tmp245 - tmp79)) + tmp189)) + tmp77)) + (tmp76*(((6.375)*ssf) + (tau*(((1.484375)*csf) + (tau*(((-tau)*tmp129) - tmp125 - tmp72)) - tmp71)) + tmp256)) + tmp93 + ((3.2916666666666665)*wsf2i) + ((0.0625)*wsf2r) - (0.16087962962962962*wsf3r) + ((0.0026041666666666665)*wsf4i);
+        const double x_2_1 = ((-13.78125)*csf) - (5.125*ew_1_1i) + ((5.546875)*ew_1_1r) + ((0.1875)*ew_1_3i) - (0.671875*ew_1_3r) - (0.375*ew_1_m1i) - (1.546875*ew_1_m1r) + ((0.84375)*ew_2_1i) + ((2.890625)*ew_2_1r) - (1.6649305555555556*ew_2_2i) - (0.59375*ew_2_2r) - (0.09375*ew_2_3i) + ((0.453125)*ew_2_3r) + ((0.22743055555555555)*ew_3_3r) + ((0.375)*ew_m1_1i) - (1.546875*ew_m1_1r) + ((5.125)*ew_m1_m1i) + ((5.546875)*ew_m1_m1r) - (0.1875*ew_m1_m3i) - (0.671875*ew_m1_m3r) - (0.84375*ew_m2_m1i) + ((2.890625)*ew_m2_m1r) + ((1.6649305555555556)*ew_m2_m2i) - (0.59375*ew_m2_m2r) + ((0.09375)*ew_m2_m3i) + ((0.453125)*ew_m2_m3r) + ((0.22743055555555555)*ew_m3_m3r) + ((7.8125)*ssf) + (tau*((tau*((tau*(tmp172 - tmp48)) + tmp173)) - tmp171)) + (tau*((tau*((tau*(tmp175 + tmp45)) - tmp176)) - tmp174)) + (tau*((tau*((tau*((tau*(((0.004166666666666667)*tau) - 0.041666666666666664)) + 0.5416666666666666)) - 0.75)) - 3.96875)) + (tau*(((3.875)*ew_1_1i) + ((0.40625)*ew_1_1r) + (tau*(((0.421875)*ew_1_1r) + (tau*((tau*((tau*tmp178) - tmp55)) - tmp267 - tmp56)) + tmp212)))) + (tau*(((0.28125)*ew_1_3i) + tmp164 + tmp230)) + (tau*(((-0.59375)*ew_1_m1i) + ((0.09375)*ew_1_m1r) + tmp221)) + (tau*(((1.15625)*ew_2_1i) - (0.1875*ew_2_1r) + (tau*(((-ew_2_1i)*tmp89) - (0.21875*ew_2_1r))))) + (tau*(((0.53125)*ew_2_3i) + ((0.1875)*ew_2_3r) + (tau*(((-ew_2_3i)*tmp89) - tmp266)))) + (tau*(((0.59375)*ew_m1_1i) + ((0.09375)*ew_m1_1r) + tmp233)) + (tau*(((-3.875)*ew_m1_m1i) + ((0.40625)*ew_m1_m1r) + (tau*(((0.421875)*ew_m1_m1r) + (tau*((tau*(((-tau)*tmp181) + tmp65)) + tmp214 + tmp262)) + tmp261)))) + (tau*(((-0.28125)*ew_m1_m3i) + tmp168 + tmp224)) + (tau*(((-1.15625)*ew_m2_m1i) - (0.1875*ew_m2_m1r) + (tau*((ew_m2_m1i*tmp89) - (0.21875*ew_m2_m1r))))) + (tau*(((-0.53125)*ew_m2_m3i) + ((0.1875)*ew_m2_m3r) + (tau*((ew_m2_m3i*tmp89) - tmp263)))) + (tau*(((-ew_3_3r)*tmp185) + ((0.03125)*ew_3_3r) + tmp260)) + (tau*(((-ew_m3_m3r)*tmp185) + ((0.03125)*ew_m3_m3r) - tmp258)) + (tau*((tau*(((0.21875)*ew_2_2i) + tmp183)) - tmp226 + tmp264)) + (tau*((tau*(((-0.21875)*ew_m2_m2i) + tmp184)) + tmp234 + tmp265)) + tmp149 + tmp150 + tmp151 + tmp152 + tmp153 + tmp154 - tmp155 - tmp156 - tmp157 - tmp158 - tmp159 - tmp160 - tmp161 + tmp197 - tmp198 - tmp199 - tmp200 - tmp201 - tmp202 - tmp203 - tmp204 - tmp205 - tmp206 - tmp207 + tmp208 + tmp258 + tmp259 - tmp260 + (tmp76*(((6.75)*ssf) + (tau*(((1.625)*csf) - (1.125*ssf) + (tau*(((-0.3333333333333333)*csf) - (0.4166666666666667*ssf) + (tau*((tau*tmp187) - tmp240 + tmp268)))))) + tmp256)) + (tmp76*(stau + (tau*((tau*(tmp191 + tmp80)) - tmp190 - tmp78)) - tmp188)) + (tmp76*((tau*(tmp136 + tmp195 + ((0.3125)*wsf2i))) + tmp192 - (1.28125*wsf2r))) - (4.670138888888889*wsf2i) - (0.8125*wsf2r) + ((0.020833333333333332)*wsf3i) - (0.017361111111111112*wsf3r) - 2.0;
+        const double x_3_0 = ((-3.90625)*ew_1_1i) + ((0.09375)*ew_1_3i) + ((0.84375)*ew_1_m1i) - (0.375*ew_2_1i) + ((2.1875)*ew_2_2i) + ((0.40625)*ew_2_2r) - (0.1875*ew_2_3i) - (0.010416666666666666*ew_3_3i) - (0.84375*ew_m1_1i) + ((3.90625)*ew_m1_m1i) - (0.09375*ew_m1_m3i) + ((0.375)*ew_m2_m1i) - (2.1875*ew_m2_m2i) + ((0.40625)*ew_m2_m2r) + ((0.1875)*ew_m2_m3i) + ((0.010416666666666666)*ew_m3_m3i) + ((10.25)*ssf) + (tau*(((0.1875)*ew_1_3r) - tmp96)) + (tau*(((-0.1875)*ew_1_m1r) - tmp142)) + (tau*(((0.09375)*ew_2_1r) + tmp138)) + (tau*(((-0.1875)*ew_m1_1r) + tmp139)) + (tau*(((0.1875)*ew_m1_m3r) + tmp94)) + (tau*(((0.09375)*ew_m2_m1r) - tmp144)) + (tau*(tmp140 + tmp263)) + (tau*((-tmp143) + tmp266)) + (tau*((tau*((tau*(tmp117 - tmp48)) + tmp47)) - tmp92)) + (tau*((tau*((tau*(tmp119 + tmp45)) + tmp44)) - tmp91)) + (tau*((tau*((tau*((tau*((tau*tmp116) + 0.041666666666666664)) - 1.25)) + 0.75)) + 17.5)) + (tau*((tau*(((1.125)*ew_1_1i) - (1.25*ew_1_1r) + (tau*(((-0.20833333333333334)*ew_1_1i) - (0.3333333333333333*ew_1_1r) + (tau*((-tmp120) + tmp58)))))) + tmp273 + tmp50)) + (tau*((tau*(((-0.28125)*ew_2_2i) + ((0.03125)*ew_2_2r*tau) - tmp35)) + tmp122 - tmp271)) + (tau*((tau*(((-1.125)*ew_m1_m1i) - (1.25*ew_m1_m1r) + (tau*(((0.20833333333333334)*ew_m1_m1i) - (0.3333333333333333*ew_m1_m1r) + (tau*(tmp121 + tmp69)))))) - tmp270 + tmp60)) + (tau*((tau*(((0.28125)*ew_m2_m2i) + (tau*tmp36) + tmp124)) - tmp123 - tmp272)) - tmp103 + tmp104 + tmp105 + tmp106 + tmp107 + tmp108 + tmp109 + tmp110 - tmp111 - tmp112 - tmp113 - tmp114 - tmp115 + tmp141 - tmp146 + tmp148 - tmp259 + tmp269 + (tmp76*(((-0.003472222222222222)*wsf3i) + ((0.03125)*wsf3r))) + (tmp76*(((0.40625)*csf) + ((5.03125)*ssf) + (tau*(((0.75)*csf) + (tau*((tau*((tau*tmp126) + tmp127)) - tmp268 - tmp73)) - tmp239)))) + (tmp76*((tau*(stau + (tau*((-tmp133) - tmp80)) + tmp78)) + tmp130 + tmp132)) + (tmp76*((tau*((tau*(tmp135 + tmp82)) - tmp134 + tmp81)) - tmp241 - (0.46875*wsf2r))) - tmp86 - (2.375*wsf2i) + ((1.1875)*wsf2r) + ((0.20833333333333334)*wsf3i) + 2.0;
+        const double x_3_1 = ((-5.25)*csf) + ((2.625)*ew_1_1r) + ((0.125)*ew_1_3r) - (0.625*ew_1_m1r) + ((0.625)*ew_2_1r) + ((1.625)*ew_2_2i) - (0.125*ew_2_3r) - (ew_3_3i*tmp274) - (0.05092592592592592*ew_3_3r) - (0.625*ew_m1_1r) + ((2.625)*ew_m1_m1r) + ((0.125)*ew_m1_m3r) + ((0.625)*ew_m2_m1r) - (1.625*ew_m2_m2i) - (0.125*ew_m2_m3r) + (ew_m3_m3i*tmp274) - (0.05092592592592592*ew_m3_m3r) + ((11.25)*ssf) - (36.0*stau) + (tau*(((-0.125)*ew_1_3i) - tmp83)) + (tau*(((0.0625)*ew_1_m1r) - tmp251)) + (tau*(((-0.125)*ew_2_3i) - tmp86)) + (tau*(((0.125)*ew_m1_m3i) - tmp84)) + (tau*(((0.125)*ew_m2_m3i) + tmp269)) + (tau*(tmp247 + tmp90)) + (tau*((-tmp85) + tmp95)) + (tau*((-tmp87) - tmp98)) + (tau*((tau*((tau*(tmp255 - 1.0)) + 3.75)) + 19.5)) + (tau*(((2.125)*ew_1_1i) + (tau*(((0.5)*ew_1_1r) + (tau*((tau*((-tmp55) - tmp58)) + tmp267 - tmp54)) + tmp212)) + tmp52)) + (tau*(((0.5625)*ew_2_2i) + (tau*(((0.020833333333333332)*ew_2_2r*tau) - (0.09375*ew_2_2r) - tmp122)) - tmp264)) + (tau*(((-2.125)*ew_m1_m1i) + (tau*(((0.5)*ew_m1_m1r) + (tau*((tau*(tmp214 + tmp65 + tmp68)) - tmp262 - tmp64)) + tmp261)) + tmp62)) + (tau*(((-0.5625)*ew_m2_m2i) + (tau*((ew_m2_m2r*tmp89) - (0.09375*ew_m2_m2r) + tmp123)) - tmp265)) + (tau*((tau*((tau*((-tmp217) + tmp44)) - tmp216)) + tmp215 - tmp91)) + (tau*((tau*((tau*(tmp237 + tmp47)) - tmp236)) - tmp235 - tmp92)) + tmp101 + tmp246 + tmp270 + tmp271 + tmp272 - tmp273 + (tmp76*(((-0.013888888888888888)*wsf3i) - (0.010416666666666666*wsf3r))) + (tmp76*(((3.53125)*csf) + ((2.125)*ssf) + (tau*(((-0.5)*csf) + (tau*(tmp186 - tmp73 + tmp75)) - tmp239)))) + (tmp76*(((7.75)*ctau) + (tau*(((1.5)*stau) + (tau*(((-0.125)*ctau) - tmp244)) + tmp243)) + tmp242)) + (tmp76*((tau*((tau*((-tmp135) + ((0.020833333333333332)*wsf2r))) + tmp134 + tmp192)) - tmp193 + ((0.75)*wsf2i))) - (3.25*wsf2i) - (3.8125*wsf2r) + ((0.10185185185185185)*wsf3r);
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double etau4r = ctau*etau3r - etau3i*stau;
-    const double etau4i = ctau*etau3i + etau3r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    const double wsf4r = csf*wsf3r - ssf*wsf3i;
-    const double wsf4i = csf*wsf3i + ssf*wsf3r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = etau4i*wsf4r + etau4r*wsf4i;
-    const double tmp2 = -etau3i*wsf4i + etau3r*wsf4r;
-    const double tmp3 = etau3i*wsf4r + etau3r*wsf4i;
-    const double tmp4 = -etau3i*wsf3i + etau3r*wsf3r;
-    const double tmp5 = etau3i*wsf3r + etau3r*wsf3i;
-    const double tmp6 = -etau3i*wsf2i + etau3r*wsf2r;
-    const double tmp7 = etau3i*wsf2r + etau3r*wsf2i;
-    const double tmp8 = -etau2i*wsf4i + etau2r*wsf4r;
-    const double tmp9 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp10 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp11 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp12 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp13 = csf*etau2r - etau2i*ssf;
-    const double tmp14 = csf*etau2i + etau2r*ssf;
-    const double tmp15 = ctau*wsf4r - stau*wsf4i;
-    const double tmp16 = ctau*wsf4i + stau*wsf4r;
-    const double tmp17 = ctau*wsf3r - stau*wsf3i;
-    const double tmp18 = ctau*wsf3i + stau*wsf3r;
-    const double tmp19 = ctau*wsf2r;
-    const double tmp20 = stau*wsf2i;
-    const double tmp21 = tmp19 - tmp20;
-    const double tmp22 = ctau*wsf2i;
-    const double tmp23 = stau*wsf2r;
-    const double tmp24 = tmp22 + tmp23;
-    const double tmp25 = csf*ctau;
-    const double tmp26 = ssf*stau;
-    const double tmp27 = tmp25 - tmp26;
-    const double tmp28 = csf*stau;
-    const double tmp29 = ctau*ssf;
-    const double tmp30 = tmp28 + tmp29;
-    const double tmp31 = tmp25 + tmp26;
-    const double tmp32 = tmp28 - tmp29;
-    const double tmp33 = tmp19 + tmp20;
-    const double tmp34 = tmp22 - tmp23;
-    const double ew_m4_m4i = -tmp1;
-    const double ew_m3_m4r = tmp2;
-    const double ew_m3_m4i = -tmp3;
-    const double ew_m3_m3r = tmp4;
-    const double ew_m3_m3i = -tmp5;
-    const double ew_m3_m2r = tmp6;
-    const double ew_m3_m2i = -tmp7;
-    const double ew_m2_m4r = tmp8;
-    const double ew_m2_m3r = tmp9;
-    const double ew_m2_m3i = -tmp10;
-    const double ew_m2_m2r = tmp11;
-    const double ew_m2_m2i = -tmp12;
-    const double ew_m2_m1r = tmp13;
-    const double ew_m2_m1i = -tmp14;
-    const double ew_m1_m4r = tmp15;
-    const double ew_m1_m4i = -tmp16;
-    const double ew_m1_m3r = tmp17;
-    const double ew_m1_m3i = -tmp18;
-    const double ew_m1_m2r = tmp21;
-    const double ew_m1_m2i = -tmp24;
-    const double ew_m1_m1r = tmp27;
-    const double ew_m1_m1i = -tmp30;
-    const double ew_m1_1r = tmp31;
-    const double ew_m1_1i = -tmp32;
-    const double ew_m1_2r = tmp33;
-    const double ew_m1_2i = tmp34;
-    const double ew_1_m2r = tmp33;
-    const double ew_1_m2i = -tmp34;
-    const double ew_1_m1r = tmp31;
-    const double ew_1_m1i = tmp32;
-    const double ew_1_1r = tmp27;
-    const double ew_1_1i = tmp30;
-    const double ew_1_2r = tmp21;
-    const double ew_1_2i = tmp24;
-    const double ew_1_3r = tmp17;
-    const double ew_1_3i = tmp18;
-    const double ew_1_4r = tmp15;
-    const double ew_1_4i = tmp16;
-    const double ew_2_1r = tmp13;
-    const double ew_2_1i = tmp14;
-    const double ew_2_2r = tmp11;
-    const double ew_2_2i = tmp12;
-    const double ew_2_3r = tmp9;
-    const double ew_2_3i = tmp10;
-    const double ew_2_4r = tmp8;
-    const double ew_3_2r = tmp6;
-    const double ew_3_2i = tmp7;
-    const double ew_3_3r = tmp4;
-    const double ew_3_3i = tmp5;
-    const double ew_3_4r = tmp2;
-    const double ew_3_4i = tmp3;
-    const double ew_4_4i = tmp1;
-    /* the series partial sum of order 7 */
-    const double tmp35 = (0.03125)*ew_2_2r;
-    const double tmp36 = (0.03125)*ew_m2_m2r;
-    const double tmp37 = (tau*tau);
-    const double tmp38 = (0.4375)*ew_2_2r;
-    const double tmp39 = (0.010416666666666666)*tau;
-    const double tmp40 = (0.09375)*ew_2_2i - ew_2_2r*tmp39;
-    const double tmp41 = (0.4375)*ew_m2_m2r;
-    const double tmp42 = (0.09375)*ew_m2_m2i + ew_m2_m2r*tmp39;
-    const double tmp43 = (0.75)*ew_1_2i;
-    const double tmp44 = (0.125)*ew_1_2r;
-    const double tmp45 = (0.041666666666666664)*ew_1_2i;
-    const double tmp46 = (0.75)*ew_m1_m2i;
-    const double tmp47 = (0.125)*ew_m1_m2r;
-    const double tmp48 = (0.041666666666666664)*ew_m1_m2i;
-    const double tmp49 = 11.0*ew_1_1i;
-    const double tmp50 = (3.5)*ew_1_1r;
-    const double tmp51 = (0.875)*ew_1_1i;
-    const double tmp52 = (2.5)*ew_1_1r;
-    const double tmp53 = (0.3333333333333333)*ew_1_1i;
-    const double tmp54 = (0.16666666666666666)*ew_1_1r;
-    const double tmp55 = (0.020833333333333332)*ew_1_1i;
-    const double tmp56 = (0.041666666666666664)*ew_1_1r;
-    const double tmp57 = (0.004166666666666667)*ew_1_1i;
-    const double tmp58 = tau*tmp57 + tmp56;
-    const double tmp59 = 11.0*ew_m1_m1i;
-    const double tmp60 = (3.5)*ew_m1_m1r;
-    const double tmp61 = (0.875)*ew_m1_m1i;
-    const double tmp62 = (2.5)*ew_m1_m1r;
-    const double tmp63 = (0.3333333333333333)*ew_m1_m1i;
-    const double tmp64 = (0.16666666666666666)*ew_m1_m1r;
-    const double tmp65 = (0.020833333333333332)*ew_m1_m1i;
-    const double tmp66 = (0.041666666666666664)*ew_m1_m1r;
-    const double tmp67 = (0.004166666666666667)*ew_m1_m1i;
-    const double tmp68 = tau*tmp67;
-    const double tmp69 = tmp66 - tmp68;
-    const double tmp70 = (2.5)*csf;
-    const double tmp71 = (0.875)*ssf;
-    const double tmp72 = (0.3333333333333333)*ssf;
-    const double tmp73 = (0.041666666666666664)*csf;
-    const double tmp74 = (0.004166666666666667)*ssf;
-    const double tmp75 = tau*(-tau*tmp74 + tmp73);
-    const double tmp76 = 2.0*tau;
-    const double tmp77 = (1.75)*stau;
-    const double tmp78 = (0.375)*ctau;
-    const double tmp79 = (0.041666666666666664)*stau;
-    const double tmp80 = -tmp79;
-    const double tmp81 = (0.09375)*wsf2i;
-    const double tmp82 = (0.010416666666666666)*wsf2r;
-    const double tmp83 = (0.0625)*ew_1_3r;
-    const double tmp84 = (0.0625)*ew_m1_m3r;
-    const double tmp85 = (0.03125)*ew_2_1r;
-    const double tmp86 = (0.03125)*ew_2_3r;
-    const double tmp87 = (0.03125)*ew_m2_m1r;
-    const double tmp88 = (0.03125)*ew_m2_m3r;
-    const double tmp89 = (0.020833333333333332)*tau;
-    const double tmp90 = (0.0625)*ew_m1_1r;
-    const double tmp91 = (1.75)*ew_1_2r;
-    const double tmp92 = (1.75)*ew_m1_m2r;
-    const double tmp93 = (8.5)*ctau + tmp91 + tmp92 - 7.5;
-    const double tmp94 = (0.03125)*ew_m1_m3i;
-    const double tmp95 = (0.125)*ew_2_1i;
-    const double tmp96 = (0.03125)*ew_1_3i;
-    const double tmp97 = -tmp96;
-    const double tmp98 = (0.125)*ew_m2_m1i;
-    const double tmp99 = (0.003472222222222222)*ew_m3_m3i;
-    const double tmp100 = (0.003472222222222222)*ew_3_3i;
-    const double tmp101 = -0.28125*ew_1_m1i + (0.0625)*ew_2_3i + (0.28125)*ew_m1_1i - 0.0625*ew_m2_m3i + tmp100 + tmp94 + tmp95 + tmp97 - tmp98 - tmp99 - 0.06944444444444445*wsf3i;
-    const double tmp102 = 10.0*ctau;
-    const double tmp103 = 30.0*stau;
-    const double tmp104 = (10.65625)*ew_1_1r;
-    const double tmp105 = (10.65625)*ew_m1_m1r;
-    const double tmp106 = (0.02546296296296296)*wsf3r;
-    const double tmp107 = (0.15625)*ew_2_1r;
-    const double tmp108 = (0.15625)*ew_m2_m1r;
-    const double tmp109 = (0.03125)*ew_1_3r;
-    const double tmp110 = (0.03125)*ew_m1_m3r;
-    const double tmp111 = (0.15625)*ew_1_m1r;
-    const double tmp112 = (0.15625)*ew_m1_1r;
-    const double tmp113 = (0.01273148148148148)*ew_3_3r;
-    const double tmp114 = (0.01273148148148148)*ew_m3_m3r;
-    const double tmp115 = (21.3125)*csf;
-    const double tmp116 = (0.0001984126984126984)*tmp37 + 0.016666666666666666;
-    const double tmp117 = (0.08333333333333333)*ew_m1_m2r;
-    const double tmp118 = -ew_1_2i;
-    const double tmp119 = (0.08333333333333333)*ew_1_2r;
-    const double tmp120 = (0.041666666666666664)*ew_1_1i;
-    const double tmp121 = (0.041666666666666664)*ew_m1_m1i;
-    const double tmp122 = (0.1875)*ew_2_2i;
-    const double tmp123 = (0.1875)*ew_m2_m2i;
-    const double tmp124 = -tmp36;
-    const double tmp125 = (0.16666666666666666)*csf;
-    const double tmp126 = (0.004166666666666667)*csf;
-    const double tmp127 = (0.020833333333333332)*ssf;
-    const double tmp128 = -tmp127;
-    const double tmp129 = tmp128 + tmp73;
-    const double tmp130 = (5.75)*ctau;
-    const double tmp131 = 2.0*stau;
-    const double tmp132 = -stau;
-    const double tmp133 = (0.08333333333333333)*ctau;
-    const double tmp134 = (0.15625)*wsf2r;
-    const double tmp135 = (0.020833333333333332)*wsf2i;
-    const double tmp136 = (0.03125)*wsf2r;
-    const double tmp137 = -tmp136;
-    const double tmp138 = (0.03125)*ew_2_1i;
-    const double tmp139 = (0.03125)*ew_m1_1i;
-    const double tmp140 = (0.03125)*ew_m2_m3i;
-    const double tmp141 = tau*tmp99;
-    const double tmp142 = (0.03125)*ew_1_m1i;
-    const double tmp143 = (0.03125)*ew_2_3i;
-    const double tmp144 = (0.03125)*ew_m2_m1i;
-    const double tmp145 = (0.006944444444444444)*wsf3i;
-    const double tmp146 = tau*tmp100;
-    const double tmp147 = -22.0*ssf + tmp49 - tmp59;
-    const double tmp148 = -ew_1_2r + ew_m1_m2i - ew_m1_m2r + tmp118;
-    const double tmp149 = (5.1875)*stau;
-    const double tmp150 = (0.022569444444444444)*ew_1_m2i;
-    const double tmp151 = (0.022569444444444444)*ew_3_2i;
-    const double tmp152 = (0.012152777777777778)*ew_3_4i;
-    const double tmp153 = (0.012152777777777778)*ew_m1_m4i;
-    const double tmp154 = (0.00043402777777777775)*ew_4_4i;
-    const double tmp155 = (0.0008680555555555555)*wsf4i;
-    const double tmp156 = (0.00043402777777777775)*ew_m4_m4i;
-    const double tmp157 = (0.15625)*etau2i;
-    const double tmp158 = (0.012152777777777778)*ew_1_4i;
-    const double tmp159 = (0.012152777777777778)*ew_m3_m4i;
-    const double tmp160 = (0.022569444444444444)*ew_m1_2i;
-    const double tmp161 = (0.022569444444444444)*ew_m3_m2i;
-    const double tmp162 = ew_2_1i*tmp39 + (0.109375)*ew_2_1r;
-    const double tmp163 = -tau*tmp162;
-    const double tmp164 = (0.09375)*ew_1_3r;
-    const double tmp165 = ew_2_3i*tmp39 + (0.046875)*ew_2_3r;
-    const double tmp166 = ew_m2_m3i*tmp39 - 0.046875*ew_m2_m3r;
-    const double tmp167 = -tau*tmp166;
-    const double tmp168 = (0.09375)*ew_m1_m3r;
-    const double tmp169 = ew_m2_m1i*tmp39 - 0.109375*ew_m2_m1r;
-    const double tmp170 = -tau*tmp169;
-    const double tmp171 = (0.21875)*ew_m1_m2r;
-    const double tmp172 = (0.020833333333333332)*ew_m1_m2r;
-    const double tmp173 = (0.5)*ew_m1_m2i - tmp47;
-    const double tmp174 = (0.21875)*ew_1_2r;
-    const double tmp175 = (0.020833333333333332)*ew_1_2r;
-    const double tmp176 = (0.5)*ew_1_2i + tmp44;
-    const double tmp177 = (0.020833333333333332)*ew_1_1r;
-    const double tmp178 = -0.0006944444444444445*ew_1_1r*tau + (0.004166666666666667)*ew_1_1r + tmp57;
-    const double tmp179 = (0.020833333333333332)*ew_m1_m1r;
-    const double tmp180 = (0.0006944444444444445)*tau;
-    const double tmp181 = ew_m1_m1r*tmp180 - 0.004166666666666667*ew_m1_m1r + tmp67;
-    const double tmp182 = (0.005208333333333333)*tau;
-    const double tmp183 = (0.15625)*ew_2_2r + tau*(-ew_2_2i*tmp182 + (0.020833333333333332)*ew_2_2i - 0.052083333333333336*ew_2_2r);
-    const double tmp184 = (0.15625)*ew_m2_m2r + tau*((0.005208333333333333)*ew_m2_m2i*tau - 0.020833333333333332*ew_m2_m2i - 0.052083333333333336*ew_m2_m2r);
-    const double tmp185 = (0.015625)*tau;
-    const double tmp186 = (0.16666666666666666)*ssf;
-    const double tmp187 = csf*tmp180 + tmp74;
-    const double tmp188 = (0.46875)*ctau;
-    const double tmp189 = -tmp78;
-    const double tmp190 = (0.125)*stau;
-    const double tmp191 = (0.020833333333333332)*ctau;
-    const double tmp192 = (0.1875)*wsf2i;
-    const double tmp193 = (0.75)*wsf2r;
-    const double tmp194 = tmp182*wsf2i - 0.052083333333333336*wsf2r;
-    const double tmp195 = -tau*tmp194;
-    const double tmp196 = etau2r*tau;
-    const double tmp197 = (0.03125)*tmp196;
-    const double tmp198 = ew_2_4r*tmp185;
-    const double tmp199 = ew_m2_m4r*tmp185;
-    const double tmp200 = ew_1_4r*tmp182;
-    const double tmp201 = ew_1_m2r*tmp182;
-    const double tmp202 = ew_3_2r*tmp182;
-    const double tmp203 = ew_3_4r*tmp182;
-    const double tmp204 = ew_m1_2r*tmp182;
-    const double tmp205 = ew_m1_m4r*tmp182;
-    const double tmp206 = ew_m3_m2r*tmp182;
-    const double tmp207 = ew_m3_m4r*tmp182;
-    const double tmp208 = 4.0*ew_1_2i + ew_1_2r - 4.0*ew_m1_m2i + ew_m1_m2r;
-    const double tmp209 = (1.90625)*ew_2_2r;
-    const double tmp210 = (1.90625)*ew_m2_m2r;
-    const double tmp211 = tau*((0.0001984126984126984)*tau - 0.001388888888888889);
-    const double tmp212 = (0.625)*ew_1_1i;
-    const double tmp213 = (0.625)*ew_m1_m1i;
-    const double tmp214 = -tmp66;
-    const double tmp215 = (1.75)*ew_1_2i;
-    const double tmp216 = (0.25)*ew_1_2r;
-    const double tmp217 = (0.08333333333333333)*ew_1_2i;
-    const double tmp218 = (0.0020833333333333333)*ew_1_2r*tmp37;
-    const double tmp219 = (0.03125)*ew_1_m1r;
-    const double tmp220 = ew_1_m1i*tmp39 + (0.109375)*ew_1_m1r;
-    const double tmp221 = tau*tmp220;
-    const double tmp222 = (0.0625)*ew_m2_m1r;
-    const double tmp223 = ew_m1_m3i*tmp39 + (0.046875)*ew_m1_m3r;
-    const double tmp224 = tau*tmp223;
-    const double tmp225 = (0.0625)*ew_m2_m3r;
-    const double tmp226 = (0.375)*ew_2_2i;
-    const double tmp227 = (0.0625)*ew_2_1r;
-    const double tmp228 = (0.0625)*ew_2_3r;
-    const double tmp229 = ew_1_3i*tmp39 - 0.046875*ew_1_3r;
-    const double tmp230 = -tau*tmp229;
-    const double tmp231 = (0.03125)*ew_m1_1r;
-    const double tmp232 = ew_m1_1i*tmp39 - 0.109375*ew_m1_1r;
-    const double tmp233 = -tau*tmp232;
-    const double tmp234 = (0.375)*ew_m2_m2i;
-    const double tmp235 = (1.75)*ew_m1_m2i;
-    const double tmp236 = (0.25)*ew_m1_m2r;
-    const double tmp237 = (0.08333333333333333)*ew_m1_m2i;
-    const double tmp238 = -0.0020833333333333333*ew_m1_m2r*tmp37;
-    const double tmp239 = (0.625)*ssf;
-    const double tmp240 = (0.020833333333333332)*csf;
-    const double tmp241 = (0.375)*wsf2i;
-    const double tmp242 = (3.75)*stau;
-    const double tmp243 = -0.75*ctau;
-    const double tmp244 = (0.08333333333333333)*stau;
-    const double tmp245 = -tau*((0.0020833333333333333)*ctau*tau - 0.020833333333333332*stau);
-    const double tmp246 = (18.5)*ctau + (0.75)*ew_1_2r + (0.75)*ew_m1_m2r - 17.5;
-    const double tmp247 = (0.125)*ew_m1_1i;
-    const double tmp248 = (0.034722222222222224)*ew_m3_m3i;
-    const double tmp249 = -tmp143;
-    const double tmp250 = (0.034722222222222224)*ew_3_3i;
-    const double tmp251 = (0.125)*ew_1_m1i;
-    const double tmp252 = (0.0625)*ew_1_3i + (0.28125)*ew_2_1i - 0.0625*ew_m1_m3i - 0.28125*ew_m2_m1i + tau*(-ew_3_3r*tmp182 + (0.010416666666666666)*ew_3_3r + tmp250) + tau*(-ew_m3_m3r*tmp182 + (0.010416666666666666)*ew_m3_m3r - tmp248) + tmp140 + tmp145 + tmp247 + tmp248 + tmp249 - tmp250 - tmp251 + tmp76*(tmp182*wsf3r + (0.034722222222222224)*wsf3i);
-    const double tmp253 = (6.375)*ew_1_1i;
-    const double tmp254 = (6.375)*ew_m1_m1i;
-    const double tmp255 = tau*(tau*(tmp211 + 0.025) - 0.08333333333333333);
-    const double tmp256 = (3.5)*csf;
-    const double tmp257 = (0.046875)*tau;
-    const double tmp258 = (0.10416666666666667)*ew_m3_m3i;
-    const double tmp259 = 2.0*ctau;
-    const double tmp260 = (0.10416666666666667)*ew_3_3i;
-    const double tmp261 = -tmp213;
-    const double tmp262 = (0.16666666666666666)*ew_m1_m1i;
-    const double tmp263 = (0.09375)*ew_m2_m3r;
-    const double tmp264 = (0.75)*ew_2_2r;
-    const double tmp265 = (0.75)*ew_m2_m2r;
-    const double tmp266 = (0.09375)*ew_2_3r;
-    const double tmp267 = (0.16666666666666666)*ew_1_1i;
-    const double tmp268 = (0.041666666666666664)*ssf;
-    const double tmp269 = -tmp88;
-    const double tmp270 = (6.03125)*ew_m1_m1i;
-    const double tmp271 = (1.15625)*ew_2_2r;
-    const double tmp272 = (1.15625)*ew_m2_m2r;
-    const double tmp273 = (6.03125)*ew_1_1i;
-    const double tmp274 = (0.013888888888888888)*tau;
-    const double x_0_0 = 44.0*csf + (5.96875)*ew_1_1i - 22.0*ew_1_1r + (0.0625)*ew_1_m1r*tau - 0.9375*ew_2_2i - 5.96875*ew_m1_m1i - 22.0*ew_m1_m1r + (0.9375)*ew_m2_m2i - 12.75*ssf + 16.0*stau - tau*tmp83 - tau*tmp84 - tau*tmp85 - tau*tmp86 - tau*tmp87 - tau*tmp88 + tau*tmp90 + tau*(tau*tmp40 + tmp38) + tau*(-tau*tmp42 + tmp41) + tau*(tau*(tau*(tau*(-0.001388888888888889*tmp37 - 0.08333333333333333) + 0.75) + 1.5) - 10.0) + tau*(ew_1_2r + tau*(tau*(-0.041666666666666664*ew_1_2r - tmp45) - tmp44) + tmp43) + tau*(ew_m1_m2r + tau*(tau*(-0.041666666666666664*ew_m1_m2r + tmp48) - tmp47) - tmp46) + tau*(tau*(tau*(tau*(tmp55 - tmp58) + tmp53 + tmp54) - tmp51 + tmp52) - tmp49 - tmp50) + tau*(tau*(tau*(tau*(-tmp65 - tmp69) - tmp63 + tmp64) + tmp61 + tmp62) + tmp59 - tmp60) + tmp101 + tmp35 + tmp36 + tmp76*(-2.46875*csf - 11.0*ssf + tau*(tau*((0.125)*csf + tmp72 + tmp75) - tmp70 + tmp71)) + tmp76*(-3.0*ctau + tau*(-0.5*stau + tau*((0.041666666666666664)*ctau + tmp80) - tmp78) + tmp77) + tmp76*(tau*(tau*(-tmp82 - 0.041666666666666664*wsf2i) - tmp81 + (0.3125)*wsf2r) + (1.0625)*wsf2i + (0.4375)*wsf2r) - tmp89*wsf3r + tmp93 + (1.875)*wsf2i - 3.5625*wsf2r;
-    const double x_0_1 = -1.1875*ew_2_2i + (1.1875)*ew_m2_m2i - tau*tmp138 - tau*tmp139 - tau*tmp140 + tau*tmp142 + tau*tmp143 + tau*tmp144 + tau*tmp145 - tau*tmp94 + tau*tmp96 + tau*(tau*(tau*(-tmp116*tmp37 + 1.25) - 2.25) - 17.5) + tau*(-5.03125*ew_1_1i - 5.0*ew_1_1r + tau*(-ew_1_1i + (0.75)*ew_1_1r + tau*(tau*tmp55 + tmp120 + tmp54))) + tau*((0.46875)*ew_2_2r + tau*(tmp35 + tmp40) - tmp122) + tau*((5.03125)*ew_m1_m1i - 5.0*ew_m1_m1r + tau*(ew_m1_m1i + (0.75)*ew_m1_m1r + tau*(-tau*tmp65 - tmp121 + tmp64))) + tau*(ew_m1_m2i + tau*(tau*(-tmp117 - tmp48) + tmp47) + tmp92) + tau*((0.46875)*ew_m2_m2r + tau*(-tmp124 - tmp42) + tmp123) + tau*(tau*(tau*(-tmp119 + tmp45) + tmp44) + tmp118 + tmp91) - tmp102 + tmp103 - tmp104 - tmp105 - tmp106 - tmp107 - tmp108 - tmp109 - tmp110 + tmp111 + tmp112 + tmp113 + tmp114 + tmp115 - tmp141 + tmp146 + tmp147 + tmp148 - tmp38 - tmp41 + tmp76*(-6.0*csf - 6.03125*ssf + tau*(-1.25*csf + (1.5)*ssf + tau*((0.20833333333333334)*ssf + tau*(tau*(-tmp126 - tmp74) + tmp129) + tmp125))) + tmp76*(tau*(tau*(tmp133 + tmp79) + tmp132 + tmp78) - tmp130 - tmp131) + tmp76*(tau*(tau*(tmp135 + tmp137) - tmp134 - 0.28125*wsf2i) - 0.6875*wsf2i + (1.15625)*wsf2r) + tmp86 + tmp88 + (4.375)*wsf2i + (2.875)*wsf2r + 10.0;
-    const double x_1_0 = (11.09375)*csf - 6.890625*ew_1_1r + (0.453125)*ew_1_3r + (2.890625)*ew_1_m1r - 1.546875*ew_2_1r - 2.3350694444444446*ew_2_2i - 1.4375*ew_2_2r - 0.671875*ew_2_3r - 0.008680555555555556*ew_3_3r + (2.890625)*ew_m1_1r - 6.890625*ew_m1_m1r + (0.453125)*ew_m1_m3r - 1.546875*ew_m2_m1r + (2.3350694444444446)*ew_m2_m2i - 1.4375*ew_m2_m2r - 0.671875*ew_m2_m3r - 0.008680555555555556*ew_m3_m3r + tau*(-0.53125*ew_1_3i + tau*(ew_1_3i*tmp89 - tmp164)) + tau*((1.15625)*ew_1_m1i + tau*(-ew_1_m1i*tmp89 - 0.21875*ew_1_m1r)) + tau*(-0.59375*ew_2_1i - tmp163) + tau*(-0.28125*ew_2_3i + tau*tmp165) + tau*(-1.15625*ew_m1_1i + tau*(ew_m1_1i*tmp89 - 0.21875*ew_m1_1r)) + tau*((0.53125)*ew_m1_m3i + tau*(-ew_m1_m3i*tmp89 - tmp168)) + tau*((0.59375)*ew_m2_m1i + tmp170) + tau*((0.28125)*ew_m2_m3i + tmp167) + tau*(tau*(tau*(-0.004166666666666667*tmp37 - 0.5416666666666666) + 2.25) + 3.96875) + tau*(-6.75*ew_1_1i - 6.0*ew_1_1r + tau*(-1.5*ew_1_1i + (1.625)*ew_1_1r + tau*((0.4166666666666667)*ew_1_1i + tau*(-tau*tmp178 - tmp177 + tmp55) + tmp54))) + tau*(-0.6875*ew_2_2i + (1.28125)*ew_2_2r + tau*((0.3125)*ew_2_2i + tmp183)) + tau*((6.75)*ew_m1_m1i - 6.0*ew_m1_m1r + tau*((1.5)*ew_m1_m1i + (1.625)*ew_m1_m1r + tau*(-0.4166666666666667*ew_m1_m1i + tau*(tau*tmp181 - tmp179 - tmp65) + tmp64))) + tau*(ew_m1_m2i + tau*(tau*(-tmp172 - tmp48) + tmp173) + tmp171) + tau*((0.6875)*ew_m2_m2i + (1.28125)*ew_m2_m2r + tau*(-0.3125*ew_m2_m2i + tmp184)) + tau*(tau*(tau*(-tmp175 + tmp45) - tmp176) + tmp118 + tmp174) + tmp102 + tmp147 - tmp149 - tmp150 - tmp151 - tmp152 - tmp153 - tmp154 + tmp155 + tmp156 + tmp157 + tmp158 + tmp159 + tmp160 + tmp161 - tmp197 + tmp198 + tmp199 + tmp200 + tmp201 + tmp202 + tmp203 + tmp204 + tmp205 + tmp206 + tmp207 + tmp208 + tmp76*(-tmp185*wsf3r - 0.10416666666666667*wsf3i) + tmp76*(-5.0*csf - 3.875*ssf + tau*((0.421875)*csf + ssf + tau*(tau*(-tau*tmp187 - tmp127) + tmp125 + tmp186))) + tmp76*(tau*(tmp137 + tmp195 + (0.21875)*wsf2i) - tmp192 - tmp193) + tmp76*(tau*(tau*(-tmp191 - tmp79) + tmp189 + tmp190) + tmp131 + tmp188) - 3.329861111111111*wsf2i + (0.875)*wsf2r + (0.4548611111111111)*wsf3r - 10.0;
-    const double x_1_1 = (37.75)*csf + (5.625)*ew_1_1i - 18.875*ew_1_1r - 0.4375*ew_1_3r - 1.625*ew_1_m1r + (1.625)*ew_2_1r - 4.28125*ew_2_2i + (0.4375)*ew_2_3r + (0.08564814814814815)*ew_3_3r - 1.625*ew_m1_1r - 5.625*ew_m1_m1i - 18.875*ew_m1_m1r - 0.4375*ew_m1_m3r + (1.625)*ew_m2_m1r + (4.28125)*ew_m2_m2i + (0.4375)*ew_m2_m3r + (0.08564814814814815)*ew_m3_m3r - 12.0625*ssf - 52.0*stau + tau*(tau*(tau*(tau*(tau*(tmp211 + 0.020833333333333332) - 0.08333333333333333) - 1.5833333333333333) + 3.75) + 28.5) + tau*(-7.625*ew_1_1i - 3.53125*ew_1_1r + tau*((2.515625)*ew_1_1r + tau*((0.25)*ew_1_1i - tau*tmp177 + tmp56) - tmp212)) + tau*((4.75)*ew_1_2r + tau*(tau*(-0.16666666666666666*ew_1_2r + tmp217 + tmp218) - tmp216) - tmp215) + tau*((0.3125)*ew_1_3i + tmp109 + tmp230) + tau*(-0.625*ew_1_m1i + tmp219 + tmp221) + tau*((0.625)*ew_2_1i - tau*tmp162 - tmp227) + tau*(-0.75*ew_2_2i + tau*(tmp183 + tmp226) + tmp209) + tau*((0.3125)*ew_2_3i - tau*tmp165 + tmp228) + tau*((0.625)*ew_m1_1i + tmp231 + tmp233) + tau*((7.625)*ew_m1_m1i - 3.53125*ew_m1_m1r + tau*((2.515625)*ew_m1_m1r + tau*(-0.25*ew_m1_m1i - tau*tmp179 - tmp214) + tmp213)) + tau*((4.75)*ew_m1_m2r + tau*(tau*(-0.16666666666666666*ew_m1_m2r - tmp237 - tmp238) - tmp236) + tmp235) + tau*(-0.3125*ew_m1_m3i + tmp110 + tmp224) + tau*(-0.625*ew_m2_m1i + tau*tmp169 - tmp222) + tau*((0.75)*ew_m2_m2i + tau*(tmp184 - tmp234) + tmp210) + tau*(-0.3125*ew_m2_m3i + tau*tmp166 + tmp225) - tmp209 - tmp210 + tmp246 + tmp252 + tmp76*((11.25)*ctau + tau*((2.25)*stau + tau*(-0.25*ctau - tmp244 - tmp245) + tmp243) + tmp242) + tmp76*(-7.625*ssf + tau*(-2.515625*csf + tau*((0.25)*ssf + tau*(tmp128 + tmp240) + tmp125) + tmp239) - tmp70) + tmp76*(tau*(tau*tmp194 - tmp241 - 0.09375*wsf2r) - 0.5625*wsf2i + (1.90625)*wsf2r) + (8.5625)*wsf2i + (2.3125)*wsf2r - 0.1712962962962963*wsf3r;
-    const double x_2_0 = -26.28125*csf + (0.46875)*etau2i + (13.140625)*ew_1_1r + (0.234375)*ew_1_3r + (0.036458333333333336)*ew_1_4i + ew_1_4r*tmp185 + (0.359375)*ew_1_m1r - 0.06770833333333333*ew_1_m2i + ew_1_m2r*tmp185 - 0.359375*ew_2_1r - 1.6458333333333333*ew_2_2i - 1.78125*ew_2_2r - 0.234375*ew_2_3r + ew_2_4r*tmp257 - 0.06770833333333333*ew_3_2i + ew_3_2r*tmp185 + (0.08043981481481481)*ew_3_3r - 0.036458333333333336*ew_3_4i + ew_3_4r*tmp185 - 0.0013020833333333333*ew_4_4i + (0.359375)*ew_m1_1r + (0.06770833333333333)*ew_m1_2i + ew_m1_2r*tmp185 + (13.140625)*ew_m1_m1r + (0.234375)*ew_m1_m3r - 0.036458333333333336*ew_m1_m4i + ew_m1_m4r*tmp185 - 0.359375*ew_m2_m1r + (1.6458333333333333)*ew_m2_m2i - 1.78125*ew_m2_m2r - 0.234375*ew_m2_m3r + ew_m2_m4r*tmp257 + (0.06770833333333333)*ew_m3_m2i + ew_m3_m2r*tmp185 + (0.08043981481481481)*ew_m3_m3r + (0.036458333333333336)*ew_m3_m4i + ew_m3_m4r*tmp185 + (0.0013020833333333333)*ew_m4_m4i + (11.9375)*ssf - 21.5625*stau + tau*(tau*(tau*(tmp255 - 0.875) + 1.5) + 11.40625) + tau*((2.46875)*ew_1_1r + tau*(-1.484375*ew_1_1r + tau*((0.041666666666666664)*ew_1_1r*tau - 0.125*ew_1_1r - tmp53) + tmp51) + tmp253) + tau*((0.90625)*ew_1_2r + tau*(tau*(-0.0625*ew_1_2r + tmp218 + tmp45) - tmp44) - tmp43) + tau*((0.34375)*ew_1_m1i - tau*tmp220 + tmp219) + tau*(-0.34375*ew_2_1i - tmp163 - tmp227) + tau*(-1.0625*ew_2_2i + (1.3125)*ew_2_2r + tau*((0.4375)*ew_2_2i + (0.3125)*ew_2_2r + tau*(-ew_2_2i*tmp39 + (0.041666666666666664)*ew_2_2i - 0.10416666666666667*ew_2_2r))) + tau*(-0.34375*ew_m1_1i + tau*tmp232 + tmp231) + tau*((2.46875)*ew_m1_m1r + tau*(-1.484375*ew_m1_m1r + tau*(-0.125*ew_m1_m1r + tau*tmp66 + tmp63) - tmp61) - tmp254) + tau*((0.90625)*ew_m1_m2r + tau*(tau*(-0.0625*ew_m1_m2r - tmp238 - tmp48) - tmp47) + tmp46) + tau*((0.34375)*ew_m2_m1i + tmp170 - tmp222) + tau*((1.0625)*ew_m2_m2i + (1.3125)*ew_m2_m2r + tau*(-0.4375*ew_m2_m2i + (0.3125)*ew_m2_m2r + tau*((0.010416666666666666)*ew_m2_m2i*tau - 0.041666666666666664*ew_m2_m2i - 0.10416666666666667*ew_m2_m2r))) + tau*(tmp140 + tmp167 + tmp225) + tau*(tau*tmp165 + tmp228 + tmp249) + tau*(-tau*tmp223 + tmp110 + tmp94) + tau*(tau*tmp229 + tmp109 + tmp97) - 0.09375*tmp196 + tmp252 - tmp253 + tmp254 + tmp76*(tau*(tau*(tmp39*wsf2i - 0.10416666666666667*wsf2r) - 0.4375*wsf2i) + (1.3125)*wsf2r) + tmp76*((4.15625)*ctau + tau*((1.125)*stau + tau*(-0.14583333333333334*ctau - tmp245 - tmp79) + tmp189) + tmp77) + tmp76*((6.375)*ssf + tau*((1.484375)*csf + tau*(-tau*tmp129 - tmp125 - tmp72) - tmp71) + tmp256) + tmp93 + (3.2916666666666665)*wsf2i + (0.0625)*wsf2r - 0.16087962962962962*wsf3r + (0.0026041666666666665)*wsf4i;
-    const double x_2_1 = -13.78125*csf - 5.125*ew_1_1i + (5.546875)*ew_1_1r + (0.1875)*ew_1_3i - 0.671875*ew_1_3r - 0.375*ew_1_m1i - 1.546875*ew_1_m1r + (0.84375)*ew_2_1i + (2.890625)*ew_2_1r - 1.6649305555555556*ew_2_2i - 0.59375*ew_2_2r - 0.09375*ew_2_3i + (0.453125)*ew_2_3r + (0.22743055555555555)*ew_3_3r + (0.375)*ew_m1_1i - 1.546875*ew_m1_1r + (5.125)*ew_m1_m1i + (5.546875)*ew_m1_m1r - 0.1875*ew_m1_m3i - 0.671875*ew_m1_m3r - 0.84375*ew_m2_m1i + (2.890625)*ew_m2_m1r + (1.6649305555555556)*ew_m2_m2i - 0.59375*ew_m2_m2r + (0.09375)*ew_m2_m3i + (0.453125)*ew_m2_m3r + (0.22743055555555555)*ew_m3_m3r + (7.8125)*ssf + tau*(tau*(tau*(tmp172 - tmp48) + tmp173) - tmp171) + tau*(tau*(tau*(tmp175 + tmp45) - tmp176) - tmp174) + tau*(tau*(tau*(tau*((0.004166666666666667)*tau - 0.041666666666666664) + 0.5416666666666666) - 0.75) - 3.96875) + tau*((3.875)*ew_1_1i + (0.40625)*ew_1_1r + tau*((0.421875)*ew_1_1r + tau*(tau*(tau*tmp178 - tmp55) - tmp267 - tmp56) + tmp212)) + tau*((0.28125)*ew_1_3i + tmp164 + tmp230) + tau*(-0.59375*ew_1_m1i + (0.09375)*ew_1_m1r + tmp221) + tau*((1.15625)*ew_2_1i - 0.1875*ew_2_1r + tau*(-ew_2_1i*tmp89 - 0.21875*ew_2_1r)) + tau*((0.53125)*ew_2_3i + (0.1875)*ew_2_3r + tau*(-ew_2_3i*tmp89 - tmp266)) + tau*((0.59375)*ew_m1_1i + (0.09375)*ew_m1_1r + tmp233) + tau*(-3.875*ew_m1_m1i + (0.40625)*ew_m1_m1r + tau*((0.421875)*ew_m1_m1r + tau*(tau*(-tau*tmp181 + tmp65) + tmp214 + tmp262) + tmp261)) + tau*(-0.28125*ew_m1_m3i + tmp168 + tmp224) + tau*(-1.15625*ew_m2_m1i - 0.1875*ew_m2_m1r + tau*(ew_m2_m1i*tmp89 - 0.21875*ew_m2_m1r)) + tau*(-0.53125*ew_m2_m3i + (0.1875)*ew_m2_m3r + tau*(ew_m2_m3i*tmp89 - tmp263)) + tau*(-ew_3_3r*tmp185 + (0.03125)*ew_3_3r + tmp260) + tau*(-ew_m3_m3r*tmp185 + (0.03125)*ew_m3_m3r - tmp258) + tau*(tau*((0.21875)*ew_2_2i + tmp183) - tmp226 + tmp264) + tau*(tau*(-0.21875*ew_m2_m2i + tmp184) + tmp234 + tmp265) + tmp149 + tmp150 + tmp151 + tmp152 + tmp153 + tmp154 - tmp155 - tmp156 - tmp157 - tmp158 - tmp159 - tmp160 - tmp161 + tmp197 - tmp198 - tmp199 - tmp200 - tmp201 - tmp202 - tmp203 - tmp204 - tmp205 - tmp206 - tmp207 + tmp208 + tmp258 + tmp259 - tmp260 + tmp76*((6.75)*ssf + tau*((1.625)*csf - 1.125*ssf + tau*(-0.3333333333333333*csf - 0.4166666666666667*ssf + tau*(tau*tmp187 - tmp240 + tmp268))) + tmp256) + tmp76*(stau + tau*(tau*(tmp191 + tmp80) - tmp190 - tmp78) - tmp188) + tmp76*(tau*(tmp136 + tmp195 + (0.3125)*wsf2i) + tmp192 - 1.28125*wsf2r) - 4.670138888888889*wsf2i - 0.8125*wsf2r + (0.020833333333333332)*wsf3i - 0.017361111111111112*wsf3r - 2.0;
-    const double x_3_0 = -3.90625*ew_1_1i + (0.09375)*ew_1_3i + (0.84375)*ew_1_m1i - 0.375*ew_2_1i + (2.1875)*ew_2_2i + (0.40625)*ew_2_2r - 0.1875*ew_2_3i - 0.010416666666666666*ew_3_3i - 0.84375*ew_m1_1i + (3.90625)*ew_m1_m1i - 0.09375*ew_m1_m3i + (0.375)*ew_m2_m1i - 2.1875*ew_m2_m2i + (0.40625)*ew_m2_m2r + (0.1875)*ew_m2_m3i + (0.010416666666666666)*ew_m3_m3i + (10.25)*ssf + tau*((0.1875)*ew_1_3r - tmp96) + tau*(-0.1875*ew_1_m1r - tmp142) + tau*((0.09375)*ew_2_1r + tmp138) + tau*(-0.1875*ew_m1_1r + tmp139) + tau*((0.1875)*ew_m1_m3r + tmp94) + tau*((0.09375)*ew_m2_m1r - tmp144) + tau*(tmp140 + tmp263) + tau*(-tmp143 + tmp266) + tau*(tau*(tau*(tmp117 - tmp48) + tmp47) - tmp92) + tau*(tau*(tau*(tmp119 + tmp45) + tmp44) - tmp91) + tau*(tau*(tau*(tau*(tau*tmp116 + 0.041666666666666664) - 1.25) + 0.75) + 17.5) + tau*(tau*((1.125)*ew_1_1i - 1.25*ew_1_1r + tau*(-0.20833333333333334*ew_1_1i - 0.3333333333333333*ew_1_1r + tau*(-tmp120 + tmp58))) + tmp273 + tmp50) + tau*(tau*(-0.28125*ew_2_2i + (0.03125)*ew_2_2r*tau - tmp35) + tmp122 - tmp271) + tau*(tau*(-1.125*ew_m1_m1i - 1.25*ew_m1_m1r + tau*((0.20833333333333334)*ew_m1_m1i - 0.3333333333333333*ew_m1_m1r + tau*(tmp121 + tmp69))) - tmp270 + tmp60) + tau*(tau*((0.28125)*ew_m2_m2i + tau*tmp36 + tmp124) - tmp123 - tmp272) - tmp103 + tmp104 + tmp105 + tmp106 + tmp107 + tmp108 + tmp109 + tmp110 - tmp111 - tmp112 - tmp113 - tmp114 - tmp115 + tmp141 - tmp146 + tmp148 - tmp259 + tmp269 + tmp76*(-0.003472222222222222*wsf3i + (0.03125)*wsf3r) + tmp76*((0.40625)*csf + (5.03125)*ssf + tau*((0.75)*csf + tau*(tau*(tau*tmp126 + tmp127) - tmp268 - tmp73) - tmp239)) + tmp76*(tau*(stau + tau*(-tmp133 - tmp80) + tmp78) + tmp130 + tmp132) + tmp76*(tau*(tau*(tmp135 + tmp82) - tmp134 + tmp81) - tmp241 - 0.46875*wsf2r) - tmp86 - 2.375*wsf2i + (1.1875)*wsf2r + (0.20833333333333334)*wsf3i + 2.0;
-    const double x_3_1 = -5.25*csf + (2.625)*ew_1_1r + (0.125)*ew_1_3r - 0.625*ew_1_m1r + (0.625)*ew_2_1r + (1.625)*ew_2_2i - 0.125*ew_2_3r - ew_3_3i*tmp274 - 0.05092592592592592*ew_3_3r - 0.625*ew_m1_1r + (2.625)*ew_m1_m1r + (0.125)*ew_m1_m3r + (0.625)*ew_m2_m1r - 1.625*ew_m2_m2i - 0.125*ew_m2_m3r + ew_m3_m3i*tmp274 - 0.05092592592592592*ew_m3_m3r + (11.25)*ssf - 36.0*stau + tau*(-0.125*ew_1_3i - tmp83) + tau*((0.0625)*ew_1_m1r - tmp251) + tau*(-0.125*ew_2_3i - tmp86) + tau*((0.125)*ew_m1_m3i - tmp84) + tau*((0.125)*ew_m2_m3i + tmp269) + tau*(tmp247 + tmp90) + tau*(-tmp85 + tmp95) + tau*(-tmp87 - tmp98) + tau*(tau*(tau*(tmp255 - 1.0) + 3.75) + 19.5) + tau*((2.125)*ew_1_1i + tau*((0.5)*ew_1_1r + tau*(tau*(-tmp55 - tmp58) + tmp267 - tmp54) + tmp212) + tmp52) + tau*((0.5625)*ew_2_2i + tau*((0.020833333333333332)*ew_2_2r*tau - 0.09375*ew_2_2r - tmp122) - tmp264) + tau*(-2.125*ew_m1_m1i + tau*((0.5)*ew_m1_m1r + tau*(tau*(tmp214 + tmp65 + tmp68) - tmp262 - tmp64) + tmp261) + tmp62) + tau*(-0.5625*ew_m2_m2i + tau*(ew_m2_m2r*tmp89 - 0.09375*ew_m2_m2r + tmp123) - tmp265) + tau*(tau*(tau*(-tmp217 + tmp44) - tmp216) + tmp215 - tmp91) + tau*(tau*(tau*(tmp237 + tmp47) - tmp236) - tmp235 - tmp92) + tmp101 + tmp246 + tmp270 + tmp271 + tmp272 - tmp273 + tmp76*(-0.013888888888888888*wsf3i - 0.010416666666666666*wsf3r) + tmp76*((3.53125)*csf + (2.125)*ssf + tau*(-0.5*csf + tau*(tmp186 - tmp73 + tmp75) - tmp239)) + tmp76*((7.75)*ctau + tau*((1.5)*stau + tau*(-0.125*ctau - tmp244) + tmp243) + tmp242) + tmp76*(tau*(tau*(-tmp135 + (0.020833333333333332)*wsf2r) + tmp134 + tmp192) - tmp193 + (0.75)*wsf2i) - 3.25*wsf2i - 3.8125*wsf2r + (0.10185185185185185)*wsf3r;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc1_k0: 2-DOF LTV example, HC case 1, order 0.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 0
+ * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 2
  */
 int apo_lq_two_dof_hc1_k0(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* outputs */
+        S[0] = 1.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 1.0;
+        K[0] = 0.0;
+        K[1] = 1.0;
     }
-    /* outputs */
-    S[0] = 1.0;
-    S[1] = 0.0;
-    S[2] = 0.0;
-    S[3] = 1.0;
-    K[0] = 0.0;
-    K[1] = 1.0;
-    return APO_OK;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
+    }
+    return status;
 }
 
 /* apo_lq_two_dof_hc1_k1: 2-DOF LTV example, HC case 1, order 1.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 19, mul 6, div 0, sqrt 0, trig 4, other 1
+ * Operations: add 19, mul 6, div 0, sqrt 0, trig 4, other 3
  */
 int apo_lq_two_dof_hc1_k1(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (csf*ctau) - (ssf*stau);
+        const double ew_m1_m1r = tmp1;
+        const double ew_1_1r = tmp1;
+        /* the series partial sum of order 1 */
+        const double tmp2 = (0.05)*tau;
+        const double tmp3 = ((-0.05)*csf) + ((0.025)*ew_1_1r) + ((0.025)*ew_m1_m1r) - tmp2;
+        const double x_0_0 = 1.0 - tmp2;
+        const double x_0_1 = tmp3;
+        const double x_1_0 = tmp3;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = x_0_0;
+        const double s_0_1 = x_0_1;
+        const double s_1_0 = x_1_0;
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = 1.0;
+        K[0] = s_1_0;
+        K[1] = 1.0;
+        /* the outputs are finite (the state read carries no bound) */
+        if (!(isfinite((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (K[0] - K[0])))))) {
+            status = APO_ERR_RESULT;
+        } else {
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = csf*ctau - ssf*stau;
-    const double ew_m1_m1r = tmp1;
-    const double ew_1_1r = tmp1;
-    /* the series partial sum of order 1 */
-    const double tmp2 = (0.05)*tau;
-    const double tmp3 = -0.05*csf + (0.025)*ew_1_1r + (0.025)*ew_m1_m1r - tmp2;
-    const double x_0_0 = 1.0 - tmp2;
-    const double x_0_1 = tmp3;
-    const double x_1_0 = tmp3;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = x_0_0;
-    const double s_0_1 = x_0_1;
-    const double s_1_0 = x_1_0;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = 1.0;
-    K[0] = s_1_0;
-    K[1] = 1.0;
-    /* the outputs are finite */
-    if (!isfinite((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (K[0] - K[0]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc1_k2: 2-DOF LTV example, HC case 1, order 2.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 55, mul 40, div 0, sqrt 0, trig 4, other 1
+ * Operations: add 55, mul 40, div 0, sqrt 0, trig 4, other 3
  */
 int apo_lq_two_dof_hc1_k2(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp2 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp3 = (csf*ctau) - (ssf*stau);
+        const double tmp4 = (csf*stau) + (ctau*ssf);
+        const double ew_m2_m2r = tmp1;
+        const double ew_m1_m2r = tmp2;
+        const double ew_m1_m1r = tmp3;
+        const double ew_m1_m1i = -tmp4;
+        const double ew_1_1r = tmp3;
+        const double ew_1_1i = tmp4;
+        const double ew_1_2r = tmp2;
+        const double ew_2_2r = tmp1;
+        /* the series partial sum of order 2 */
+        const double tmp5 = (0.0975)*tau;
+        const double tmp6 = (0.0025)*tau;
+        const double tmp7 = ((-0.0025)*ew_1_1i) + ((0.0025)*ew_m1_m1i) + ((0.005)*ssf);
+        const double tmp8 = ((-csf)*tmp6) - (0.0975*csf) + ((0.00125)*ew_1_1i) + ((0.04875)*ew_1_1r) - (0.00125*ew_m1_m1i) + ((0.04875)*ew_m1_m1r) - (0.0025*ssf) - tmp5;
+        const double x_0_0 = ((-0.0025)*ctau) - (ew_1_1r*tmp6) - (0.00125*ew_1_2r) + ((0.000625)*ew_2_2r) - (ew_m1_m1r*tmp6) - (0.00125*ew_m1_m2r) + ((0.000625)*ew_m2_m2r) - tmp5 - tmp7 + ((0.00125)*wsf2r) + 1.0025;
+        const double x_0_1 = tmp8;
+        const double x_1_0 = tmp8;
+        const double x_1_1 = ((0.005)*csf*tau) + ((0.0025)*(tau*tau)) + tmp7 + 1.0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = x_0_0;
+        const double s_0_1 = x_0_1;
+        const double s_1_0 = x_1_0;
+        const double s_1_1 = x_1_1;
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
+        /* the outputs are finite (the state read carries no bound) */
+        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+            status = APO_ERR_RESULT;
+        } else {
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp2 = ctau*wsf2r - stau*wsf2i;
-    const double tmp3 = csf*ctau - ssf*stau;
-    const double tmp4 = csf*stau + ctau*ssf;
-    const double ew_m2_m2r = tmp1;
-    const double ew_m1_m2r = tmp2;
-    const double ew_m1_m1r = tmp3;
-    const double ew_m1_m1i = -tmp4;
-    const double ew_1_1r = tmp3;
-    const double ew_1_1i = tmp4;
-    const double ew_1_2r = tmp2;
-    const double ew_2_2r = tmp1;
-    /* the series partial sum of order 2 */
-    const double tmp5 = (0.0975)*tau;
-    const double tmp6 = (0.0025)*tau;
-    const double tmp7 = -0.0025*ew_1_1i + (0.0025)*ew_m1_m1i + (0.005)*ssf;
-    const double tmp8 = -csf*tmp6 - 0.0975*csf + (0.00125)*ew_1_1i + (0.04875)*ew_1_1r - 0.00125*ew_m1_m1i + (0.04875)*ew_m1_m1r - 0.0025*ssf - tmp5;
-    const double x_0_0 = -0.0025*ctau - ew_1_1r*tmp6 - 0.00125*ew_1_2r + (0.000625)*ew_2_2r - ew_m1_m1r*tmp6 - 0.00125*ew_m1_m2r + (0.000625)*ew_m2_m2r - tmp5 - tmp7 + (0.00125)*wsf2r + 1.0025;
-    const double x_0_1 = tmp8;
-    const double x_1_0 = tmp8;
-    const double x_1_1 = (0.005)*csf*tau + (0.0025)*(tau*tau) + tmp7 + 1.0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = x_0_0;
-    const double s_0_1 = x_0_1;
-    const double s_1_0 = x_1_0;
-    const double s_1_1 = x_1_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc1_k3: 2-DOF LTV example, HC case 1, order 3.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 105, mul 80, div 0, sqrt 0, trig 4, other 1
+ * Operations: add 105, mul 80, div 0, sqrt 0, trig 4, other 3
  */
 int apo_lq_two_dof_hc1_k3(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp2 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp3 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp4 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp5 = (csf*ctau) - (ssf*stau);
+        const double tmp6 = (csf*stau) + (ctau*ssf);
+        const double ew_m2_m2r = tmp1;
+        const double ew_m2_m2i = -tmp2;
+        const double ew_m1_m2r = tmp3;
+        const double ew_m1_m2i = -tmp4;
+        const double ew_m1_m1r = tmp5;
+        const double ew_m1_m1i = -tmp6;
+        const double ew_1_1r = tmp5;
+        const double ew_1_1i = tmp6;
+        const double ew_1_2r = tmp3;
+        const double ew_1_2i = tmp4;
+        const double ew_2_2r = tmp1;
+        const double ew_2_2i = tmp2;
+        /* the series partial sum of order 3 */
+        const double tmp7 = (0.00725)*ew_1_1i;
+        const double tmp8 = (6.25e-05)*ew_1_2i;
+        const double tmp9 = (4.6875e-05)*ew_2_2i;
+        const double tmp10 = (0.00725)*ew_m1_m1i;
+        const double tmp11 = (6.25e-05)*ew_m1_m2i;
+        const double tmp12 = (4.6875e-05)*ew_m2_m2i;
+        const double tmp13 = (0.0145)*ssf;
+        const double tmp14 = (0.000125)*stau;
+        const double tmp15 = (3.125e-05)*wsf2i;
+        const double tmp16 = (0.000125)*ctau*tau;
+        const double tmp17 = (6.25e-05)*tau;
+        const double tmp18 = ew_1_2r*tmp17;
+        const double tmp19 = ew_m1_m2r*tmp17;
+        const double tmp20 = tmp17*wsf2r;
+        const double tmp21 = (tau*tau);
+        const double tmp22 = (6.25e-05)*tmp21;
+        const double tmp23 = csf*tau;
+        const double tmp24 = 2.0*tau;
+        const double tmp25 = ((-0.14275)*csf) + ((0.003625)*ew_1_1i) + (ew_1_1r*tmp22) + ((0.071375)*ew_1_1r) - (0.003625*ew_m1_m1i) + (ew_m1_m1r*tmp22) + ((0.071375)*ew_m1_m1r) - (0.00725*ssf) - (0.142625*tau) - tmp11 + tmp12 - tmp14 - tmp15 + tmp16 + tmp18 + tmp19 - tmp20 + (tmp24*(((-0.003625)*csf) + ((6.25e-05)*ssf) - (3.125e-05*tmp23))) + tmp8 - tmp9;
+        const double x_0_0 = ((0.000125)*csf*tmp21) + ((0.00025)*csf) - (0.00725*ctau) - (0.000125*ew_1_1r) - (0.003625*ew_1_2r) + ((0.0018125)*ew_2_2r) - (0.000125*ew_m1_m1r) - (0.003625*ew_m1_m2r) + ((0.0018125)*ew_m2_m2r) + (tau*(((-0.000125)*ew_1_1i) - (0.00725*ew_1_1r))) + (tau*(((0.000125)*ew_m1_m1i) - (0.00725*ew_m1_m1r))) + (tau*(((4.1666666666666665e-05)*tmp21) - 0.142625)) - tmp10 + tmp11 - tmp12 - tmp13 + tmp14 + tmp15 - tmp16 - tmp18 - tmp19 + tmp20 + tmp7 - tmp8 + tmp9 + ((0.003625)*wsf2r) + 1.00725;
+        const double x_0_1 = tmp25;
+        const double x_1_0 = tmp25;
+        const double x_1_1 = ((-0.00075)*csf) + ((0.000375)*ew_1_1r) + ((0.000375)*ew_m1_m1r) + tmp10 + tmp13 + (tmp21*(((8.333333333333333e-05)*tau) + 0.00725)) + (tmp24*(((0.00725)*csf) + ((0.000375)*ssf) + ((0.0001875)*tmp23))) - tmp7 + 1.0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = x_0_0;
+        const double s_0_1 = x_0_1;
+        const double s_1_0 = x_1_0;
+        const double s_1_1 = x_1_1;
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
+        /* the outputs are finite (the state read carries no bound) */
+        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+            status = APO_ERR_RESULT;
+        } else {
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp2 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp3 = ctau*wsf2r - stau*wsf2i;
-    const double tmp4 = ctau*wsf2i + stau*wsf2r;
-    const double tmp5 = csf*ctau - ssf*stau;
-    const double tmp6 = csf*stau + ctau*ssf;
-    const double ew_m2_m2r = tmp1;
-    const double ew_m2_m2i = -tmp2;
-    const double ew_m1_m2r = tmp3;
-    const double ew_m1_m2i = -tmp4;
-    const double ew_m1_m1r = tmp5;
-    const double ew_m1_m1i = -tmp6;
-    const double ew_1_1r = tmp5;
-    const double ew_1_1i = tmp6;
-    const double ew_1_2r = tmp3;
-    const double ew_1_2i = tmp4;
-    const double ew_2_2r = tmp1;
-    const double ew_2_2i = tmp2;
-    /* the series partial sum of order 3 */
-    const double tmp7 = (0.00725)*ew_1_1i;
-    const double tmp8 = (6.25e-05)*ew_1_2i;
-    const double tmp9 = (4.6875e-05)*ew_2_2i;
-    const double tmp10 = (0.00725)*ew_m1_m1i;
-    const double tmp11 = (6.25e-05)*ew_m1_m2i;
-    const double tmp12 = (4.6875e-05)*ew_m2_m2i;
-    const double tmp13 = (0.0145)*ssf;
-    const double tmp14 = (0.000125)*stau;
-    const double tmp15 = (3.125e-05)*wsf2i;
-    const double tmp16 = (0.000125)*ctau*tau;
-    const double tmp17 = (6.25e-05)*tau;
-    const double tmp18 = ew_1_2r*tmp17;
-    const double tmp19 = ew_m1_m2r*tmp17;
-    const double tmp20 = tmp17*wsf2r;
-    const double tmp21 = (tau*tau);
-    const double tmp22 = (6.25e-05)*tmp21;
-    const double tmp23 = csf*tau;
-    const double tmp24 = 2.0*tau;
-    const double tmp25 = -0.14275*csf + (0.003625)*ew_1_1i + ew_1_1r*tmp22 + (0.071375)*ew_1_1r - 0.003625*ew_m1_m1i + ew_m1_m1r*tmp22 + (0.071375)*ew_m1_m1r - 0.00725*ssf - 0.142625*tau - tmp11 + tmp12 - tmp14 - tmp15 + tmp16 + tmp18 + tmp19 - tmp20 + tmp24*(-0.003625*csf + (6.25e-05)*ssf - 3.125e-05*tmp23) + tmp8 - tmp9;
-    const double x_0_0 = (0.000125)*csf*tmp21 + (0.00025)*csf - 0.00725*ctau - 0.000125*ew_1_1r - 0.003625*ew_1_2r + (0.0018125)*ew_2_2r - 0.000125*ew_m1_m1r - 0.003625*ew_m1_m2r + (0.0018125)*ew_m2_m2r + tau*(-0.000125*ew_1_1i - 0.00725*ew_1_1r) + tau*((0.000125)*ew_m1_m1i - 0.00725*ew_m1_m1r) + tau*((4.1666666666666665e-05)*tmp21 - 0.142625) - tmp10 + tmp11 - tmp12 - tmp13 + tmp14 + tmp15 - tmp16 - tmp18 - tmp19 + tmp20 + tmp7 - tmp8 + tmp9 + (0.003625)*wsf2r + 1.00725;
-    const double x_0_1 = tmp25;
-    const double x_1_0 = tmp25;
-    const double x_1_1 = -0.00075*csf + (0.000375)*ew_1_1r + (0.000375)*ew_m1_m1r + tmp10 + tmp13 + tmp21*((8.333333333333333e-05)*tau + 0.00725) + tmp24*((0.00725)*csf + (0.000375)*ssf + (0.0001875)*tmp23) - tmp7 + 1.0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = x_0_0;
-    const double s_0_1 = x_0_1;
-    const double s_1_0 = x_1_0;
-    const double s_1_1 = x_1_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc1_k4: 2-DOF LTV example, HC case 1, order 4.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 213, mul 196, div 0, sqrt 0, trig 4, other 1
+ * Operations: add 213, mul 196, div 0, sqrt 0, trig 4, other 3
  */
 int apo_lq_two_dof_hc1_k4(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (etau3i*wsf3r) + (etau3r*wsf3i);
+        const double tmp2 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp3 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp4 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp5 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp6 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp7 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp8 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp9 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp10 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp11 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp12 = csf*ctau;
+        const double tmp13 = ssf*stau;
+        const double tmp14 = tmp12 - tmp13;
+        const double tmp15 = csf*stau;
+        const double tmp16 = ctau*ssf;
+        const double tmp17 = tmp15 + tmp16;
+        const double tmp18 = tmp12 + tmp13;
+        const double tmp19 = tmp15 - tmp16;
+        const double ew_m3_m3i = -tmp1;
+        const double ew_m2_m3r = tmp2;
+        const double ew_m2_m3i = -tmp3;
+        const double ew_m2_m2r = tmp4;
+        const double ew_m2_m2i = -tmp5;
+        const double ew_m2_m1r = tmp6;
+        const double ew_m2_m1i = -tmp7;
+        const double ew_m1_m3r = tmp8;
+        const double ew_m1_m3i = -tmp9;
+        const double ew_m1_m2r = tmp10;
+        const double ew_m1_m2i = -tmp11;
+        const double ew_m1_m1r = tmp14;
+        const double ew_m1_m1i = -tmp17;
+        const double ew_m1_1r = tmp18;
+        const double ew_m1_1i = -tmp19;
+        const double ew_1_m1r = tmp18;
+        const double ew_1_m1i = tmp19;
+        const double ew_1_1r = tmp14;
+        const double ew_1_1i = tmp17;
+        const double ew_1_2r = tmp10;
+        const double ew_1_2i = tmp11;
+        const double ew_1_3r = tmp8;
+        const double ew_1_3i = tmp9;
+        const double ew_2_1r = tmp6;
+        const double ew_2_1i = tmp7;
+        const double ew_2_2r = tmp4;
+        const double ew_2_2i = tmp5;
+        const double ew_2_3r = tmp2;
+        const double ew_2_3i = tmp3;
+        const double ew_3_3i = tmp1;
+        /* the series partial sum of order 4 */
+        const double tmp20 = (0.000240625)*ew_1_2i;
+        const double tmp21 = (0.00018046875)*ew_2_2i;
+        const double tmp22 = (0.000240625)*ew_m1_m2i;
+        const double tmp23 = (0.00018046875)*ew_m2_m2i;
+        const double tmp24 = (0.00048125)*stau;
+        const double tmp25 = (0.0001203125)*wsf2i;
+        const double tmp26 = (1.5625e-06)*tau;
+        const double tmp27 = (0.000240625)*ew_1_2r;
+        const double tmp28 = (0.000240625)*ew_m1_m2r;
+        const double tmp29 = (0.000240625)*ctau;
+        const double tmp30 = 2.0*tau;
+        const double tmp31 = (0.0001203125)*wsf2r;
+        const double tmp32 = tmp26*wsf2r;
+        const double tmp33 = (tau*tau);
+        const double tmp34 = (2.0833333333333334e-06)*tau;
+        const double tmp35 = (-2.5e-05)*ctau;
+        const double tmp36 = (4.6875e-06)*tau;
+        const double tmp37 = (1.25e-05)*ew_1_1r;
+        const double tmp38 = (1.25e-05)*ew_m1_m1r;
+        const double tmp39 = ((-0.185975)*csf) + ((0.00703125)*ew_1_1i) + ((0.0929875)*ew_1_1r) - (1.25e-05*ew_1_2r) + ((8.59375e-06)*ew_2_2r) - (0.00703125*ew_m1_m1i) + ((0.0929875)*ew_m1_m1r) - (1.25e-05*ew_m1_m2r) + ((8.59375e-06)*ew_m2_m2r) - (0.0140625*ssf) + (tau*((tau*(((-2.0833333333333334e-06)*tmp33) - 3.125e-06)) - 0.18549375)) + (tau*((tau*((ew_1_1r*tmp34) + ((0.000240625)*ew_1_1r))) - tmp37)) + (tau*((tau*((ew_m1_m1r*tmp34) + ((0.000240625)*ew_m1_m1r))) - tmp38)) + (tau*(((9.375e-06)*ew_1_2i) + (ew_1_2r*tmp36) + tmp27)) + (tau*(((-9.375e-06)*ew_m1_m2i) + (ew_m1_m2r*tmp36) + tmp28)) + tmp20 - tmp21 - tmp22 + tmp23 - tmp24 - tmp25 + (tmp30*(((-0.00701875)*csf) + ((0.000240625)*ssf) + (tau*(((-csf)*tmp36) - (0.0001203125*csf) - (1.5625e-06*ssf))))) + (tmp30*((ctau*tmp36) - (9.375e-06*stau) + tmp29)) + (tmp30*(((-3.125e-06)*tau*wsf2r) - tmp31 - (4.6875e-06*wsf2i))) + tmp35 + ((7.8125e-06)*wsf2r) + 2.5e-05;
+        const double tmp40 = (6.25e-06)*tau;
+        const double x_0_0 = ((0.0009625)*csf) - (0.01403125*ctau) + ((0.01401484375)*ew_1_1i) - (0.00048125*ew_1_1r) - (0.007003125*ew_1_2r) + ((7.8125e-07)*ew_1_3i) - (ew_1_3r*tmp26) + ((2.34375e-06)*ew_1_m1i) - (ew_1_m1r*tmp26) - (2.34375e-06*ew_2_1i) + (ew_2_1r*tmp26) + ((0.00350390625)*ew_2_2r) + ((7.8125e-07)*ew_2_3i) + (ew_2_3r*tmp26) - (7.8125e-07*ew_3_3i) - (2.34375e-06*ew_m1_1i) - (ew_m1_1r*tmp26) - (0.01401484375*ew_m1_m1i) - (0.00048125*ew_m1_m1r) - (0.007003125*ew_m1_m2r) - (7.8125e-07*ew_m1_m3i) - (ew_m1_m3r*tmp26) + ((2.34375e-06)*ew_m2_m1i) + (ew_m2_m1r*tmp26) + ((0.00350390625)*ew_m2_m2r) - (7.8125e-07*ew_m2_m3i) + (ew_m2_m3r*tmp26) + ((7.8125e-07)*ew_m3_m3i) - (0.0280203125*ssf) + (tau*(((-0.00048125)*ew_1_1i) - (0.0140125*ew_1_1r))) + (tau*(((-1.5625e-06)*ew_2_2i) + ((1.5625e-06)*ew_2_2r*tau))) + (tau*(((0.00048125)*ew_m1_m1i) - (0.0140125*ew_m1_m1r))) + (tau*(((1.5625e-06)*ew_m2_m2i) + (ew_m2_m2r*tmp26))) + (tau*((tau*(((0.00016041666666666667)*tau) + 3.125e-06)) - 0.18549375)) + (tau*(((3.125e-06)*ew_1_2i) - (ew_1_2r*tmp26) - tmp27)) + (tau*(((-3.125e-06)*ew_m1_m2i) - (ew_m1_m2r*tmp26) - tmp28)) - tmp20 + tmp21 + tmp22 - tmp23 + tmp24 + tmp25 + (tmp30*(tmp31 + tmp32 + ((3.125e-06)*wsf2i))) + (tmp30*(((-ctau)*tmp26) - (3.125e-06*stau) - tmp29)) + (2.0*tmp33*((csf*tmp34) + ((0.000240625)*csf) + ((3.125e-06)*ssf))) + ((0.0069984375)*wsf2r) - (1.5625e-06*wsf3i) + 1.01403125;
+        const double x_0_1 = tmp39;
+        const double x_1_0 = tmp39;
+        const double x_1_1 = ((-0.0028875)*csf) - (0.013975*ew_1_1i) + ((0.00144375)*ew_1_1r) - (ew_1_2i*tmp40) - (2.34375e-06*ew_2_2r) + ((0.013975)*ew_m1_m1i) + ((0.00144375)*ew_m1_m1r) + (ew_m1_m2i*tmp40) - (2.34375e-06*ew_m2_m2r) + ((0.02795)*ssf) - (1.25e-05*stau*tau) + (tau*(((-ew_1_1i)*tmp40) - tmp37)) + (tau*((ew_m1_m1i*tmp40) - tmp38)) + (tmp30*(tmp32 + ((1.5625e-06)*wsf2i))) + (tmp30*(((0.0139875)*csf) + ((0.00144375)*ssf) + (tau*(((7.291666666666667e-06)*csf*tau) + ((0.000721875)*csf) + ((1.5625e-05)*ssf))))) + (tmp33*((tau*(tmp34 + 0.00032083333333333334)) + 0.01401875)) + tmp35 + ((4.6875e-06)*wsf2r) + 1.000025;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = x_0_0;
+        const double s_0_1 = x_0_1;
+        const double s_1_0 = x_1_0;
+        const double s_1_1 = x_1_1;
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
+        /* the outputs are finite (the state read carries no bound) */
+        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+            status = APO_ERR_RESULT;
+        } else {
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = etau3i*wsf3r + etau3r*wsf3i;
-    const double tmp2 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp3 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp4 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp5 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp6 = csf*etau2r - etau2i*ssf;
-    const double tmp7 = csf*etau2i + etau2r*ssf;
-    const double tmp8 = ctau*wsf3r - stau*wsf3i;
-    const double tmp9 = ctau*wsf3i + stau*wsf3r;
-    const double tmp10 = ctau*wsf2r - stau*wsf2i;
-    const double tmp11 = ctau*wsf2i + stau*wsf2r;
-    const double tmp12 = csf*ctau;
-    const double tmp13 = ssf*stau;
-    const double tmp14 = tmp12 - tmp13;
-    const double tmp15 = csf*stau;
-    const double tmp16 = ctau*ssf;
-    const double tmp17 = tmp15 + tmp16;
-    const double tmp18 = tmp12 + tmp13;
-    const double tmp19 = tmp15 - tmp16;
-    const double ew_m3_m3i = -tmp1;
-    const double ew_m2_m3r = tmp2;
-    const double ew_m2_m3i = -tmp3;
-    const double ew_m2_m2r = tmp4;
-    const double ew_m2_m2i = -tmp5;
-    const double ew_m2_m1r = tmp6;
-    const double ew_m2_m1i = -tmp7;
-    const double ew_m1_m3r = tmp8;
-    const double ew_m1_m3i = -tmp9;
-    const double ew_m1_m2r = tmp10;
-    const double ew_m1_m2i = -tmp11;
-    const double ew_m1_m1r = tmp14;
-    const double ew_m1_m1i = -tmp17;
-    const double ew_m1_1r = tmp18;
-    const double ew_m1_1i = -tmp19;
-    const double ew_1_m1r = tmp18;
-    const double ew_1_m1i = tmp19;
-    const double ew_1_1r = tmp14;
-    const double ew_1_1i = tmp17;
-    const double ew_1_2r = tmp10;
-    const double ew_1_2i = tmp11;
-    const double ew_1_3r = tmp8;
-    const double ew_1_3i = tmp9;
-    const double ew_2_1r = tmp6;
-    const double ew_2_1i = tmp7;
-    const double ew_2_2r = tmp4;
-    const double ew_2_2i = tmp5;
-    const double ew_2_3r = tmp2;
-    const double ew_2_3i = tmp3;
-    const double ew_3_3i = tmp1;
-    /* the series partial sum of order 4 */
-    const double tmp20 = (0.000240625)*ew_1_2i;
-    const double tmp21 = (0.00018046875)*ew_2_2i;
-    const double tmp22 = (0.000240625)*ew_m1_m2i;
-    const double tmp23 = (0.00018046875)*ew_m2_m2i;
-    const double tmp24 = (0.00048125)*stau;
-    const double tmp25 = (0.0001203125)*wsf2i;
-    const double tmp26 = (1.5625e-06)*tau;
-    const double tmp27 = (0.000240625)*ew_1_2r;
-    const double tmp28 = (0.000240625)*ew_m1_m2r;
-    const double tmp29 = (0.000240625)*ctau;
-    const double tmp30 = 2.0*tau;
-    const double tmp31 = (0.0001203125)*wsf2r;
-    const double tmp32 = tmp26*wsf2r;
-    const double tmp33 = (tau*tau);
-    const double tmp34 = (2.0833333333333334e-06)*tau;
-    const double tmp35 = -2.5e-05*ctau;
-    const double tmp36 = (4.6875e-06)*tau;
-    const double tmp37 = (1.25e-05)*ew_1_1r;
-    const double tmp38 = (1.25e-05)*ew_m1_m1r;
-    const double tmp39 = -0.185975*csf + (0.00703125)*ew_1_1i + (0.0929875)*ew_1_1r - 1.25e-05*ew_1_2r + (8.59375e-06)*ew_2_2r - 0.00703125*ew_m1_m1i + (0.0929875)*ew_m1_m1r - 1.25e-05*ew_m1_m2r + (8.59375e-06)*ew_m2_m2r - 0.0140625*ssf + tau*(tau*(-2.0833333333333334e-06*tmp33 - 3.125e-06) - 0.18549375) + tau*(tau*(ew_1_1r*tmp34 + (0.000240625)*ew_1_1r) - tmp37) + tau*(tau*(ew_m1_m1r*tmp34 + (0.000240625)*ew_m1_m1r) - tmp38) + tau*((9.375e-06)*ew_1_2i + ew_1_2r*tmp36 + tmp27) + tau*(-9.375e-06*ew_m1_m2i + ew_m1_m2r*tmp36 + tmp28) + tmp20 - tmp21 - tmp22 + tmp23 - tmp24 - tmp25 + tmp30*(-0.00701875*csf + (0.000240625)*ssf + tau*(-csf*tmp36 - 0.0001203125*csf - 1.5625e-06*ssf)) + tmp30*(ctau*tmp36 - 9.375e-06*stau + tmp29) + tmp30*(-3.125e-06*tau*wsf2r - tmp31 - 4.6875e-06*wsf2i) + tmp35 + (7.8125e-06)*wsf2r + 2.5e-05;
-    const double tmp40 = (6.25e-06)*tau;
-    const double x_0_0 = (0.0009625)*csf - 0.01403125*ctau + (0.01401484375)*ew_1_1i - 0.00048125*ew_1_1r - 0.007003125*ew_1_2r + (7.8125e-07)*ew_1_3i - ew_1_3r*tmp26 + (2.34375e-06)*ew_1_m1i - ew_1_m1r*tmp26 - 2.34375e-06*ew_2_1i + ew_2_1r*tmp26 + (0.00350390625)*ew_2_2r + (7.8125e-07)*ew_2_3i + ew_2_3r*tmp26 - 7.8125e-07*ew_3_3i - 2.34375e-06*ew_m1_1i - ew_m1_1r*tmp26 - 0.01401484375*ew_m1_m1i - 0.00048125*ew_m1_m1r - 0.007003125*ew_m1_m2r - 7.8125e-07*ew_m1_m3i - ew_m1_m3r*tmp26 + (2.34375e-06)*ew_m2_m1i + ew_m2_m1r*tmp26 + (0.00350390625)*ew_m2_m2r - 7.8125e-07*ew_m2_m3i + ew_m2_m3r*tmp26 + (7.8125e-07)*ew_m3_m3i - 0.0280203125*ssf + tau*(-0.00048125*ew_1_1i - 0.0140125*ew_1_1r) + tau*(-1.5625e-06*ew_2_2i + (1.5625e-06)*ew_2_2r*tau) + tau*((0.00048125)*ew_m1_m1i - 0.0140125*ew_m1_m1r) + tau*((1.5625e-06)*ew_m2_m2i + ew_m2_m2r*tmp26) + tau*(tau*((0.00016041666666666667)*tau + 3.125e-06) - 0.18549375) + tau*((3.125e-06)*ew_1_2i - ew_1_2r*tmp26 - tmp27) + tau*(-3.125e-06*ew_m1_m2i - ew_m1_m2r*tmp26 - tmp28) - tmp20 + tmp21 + tmp22 - tmp23 + tmp24 + tmp25 + tmp30*(tmp31 + tmp32 + (3.125e-06)*wsf2i) + tmp30*(-ctau*tmp26 - 3.125e-06*stau - tmp29) + 2.0*tmp33*(csf*tmp34 + (0.000240625)*csf + (3.125e-06)*ssf) + (0.0069984375)*wsf2r - 1.5625e-06*wsf3i + 1.01403125;
-    const double x_0_1 = tmp39;
-    const double x_1_0 = tmp39;
-    const double x_1_1 = -0.0028875*csf - 0.013975*ew_1_1i + (0.00144375)*ew_1_1r - ew_1_2i*tmp40 - 2.34375e-06*ew_2_2r + (0.013975)*ew_m1_m1i + (0.00144375)*ew_m1_m1r + ew_m1_m2i*tmp40 - 2.34375e-06*ew_m2_m2r + (0.02795)*ssf - 1.25e-05*stau*tau + tau*(-ew_1_1i*tmp40 - tmp37) + tau*(ew_m1_m1i*tmp40 - tmp38) + tmp30*(tmp32 + (1.5625e-06)*wsf2i) + tmp30*((0.0139875)*csf + (0.00144375)*ssf + tau*((7.291666666666667e-06)*csf*tau + (0.000721875)*csf + (1.5625e-05)*ssf)) + tmp33*(tau*(tmp34 + 0.00032083333333333334) + 0.01401875) + tmp35 + (4.6875e-06)*wsf2r + 1.000025;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = x_0_0;
-    const double s_0_1 = x_0_1;
-    const double s_1_0 = x_1_0;
-    const double s_1_1 = x_1_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc1_k5: 2-DOF LTV example, HC case 1, order 5.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 327, mul 371, div 0, sqrt 0, trig 4, other 1
+ * Operations: add 327, mul 371, div 0, sqrt 0, trig 4, other 3
  */
 int apo_lq_two_dof_hc1_k5(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau3i)*wsf3i) + (etau3r*wsf3r);
+        const double tmp2 = (etau3i*wsf3r) + (etau3r*wsf3i);
+        const double tmp3 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp4 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp5 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp6 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp7 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp8 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp9 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp10 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp11 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp12 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp13 = csf*ctau;
+        const double tmp14 = ssf*stau;
+        const double tmp15 = tmp13 - tmp14;
+        const double tmp16 = csf*stau;
+        const double tmp17 = ctau*ssf;
+        const double tmp18 = tmp16 + tmp17;
+        const double tmp19 = tmp13 + tmp14;
+        const double tmp20 = tmp16 - tmp17;
+        const double ew_m3_m3r = tmp1;
+        const double ew_m3_m3i = -tmp2;
+        const double ew_m2_m3r = tmp3;
+        const double ew_m2_m3i = -tmp4;
+        const double ew_m2_m2r = tmp5;
+        const double ew_m2_m2i = -tmp6;
+        const double ew_m2_m1r = tmp7;
+        const double ew_m2_m1i = -tmp8;
+        const double ew_m1_m3r = tmp9;
+        const double ew_m1_m3i = -tmp10;
+        const double ew_m1_m2r = tmp11;
+        const double ew_m1_m2i = -tmp12;
+        const double ew_m1_m1r = tmp15;
+        const double ew_m1_m1i = -tmp18;
+        const double ew_m1_1r = tmp19;
+        const double ew_m1_1i = -tmp20;
+        const double ew_1_m1r = tmp19;
+        const double ew_1_m1i = tmp20;
+        const double ew_1_1r = tmp15;
+        const double ew_1_1i = tmp18;
+        const double ew_1_2r = tmp11;
+        const double ew_1_2i = tmp12;
+        const double ew_1_3r = tmp9;
+        const double ew_1_3i = tmp10;
+        const double ew_2_1r = tmp7;
+        const double ew_2_1i = tmp8;
+        const double ew_2_2r = tmp5;
+        const double ew_2_2i = tmp6;
+        const double ew_2_3r = tmp3;
+        const double ew_2_3i = tmp4;
+        const double ew_3_3r = tmp1;
+        const double ew_3_3i = tmp2;
+        /* the series partial sum of order 5 */
+        const double tmp21 = (-1.3020833333333334e-07)*wsf3r;
+        const double tmp22 = (3.90625e-08)*tau;
+        const double tmp23 = 2.0*tau;
+        const double tmp24 = (1.5625e-07)*tau;
+        const double tmp25 = (1.171875e-07)*tau;
+        const double tmp26 = (5.208333333333333e-08)*tau;
+        const double tmp27 = (2.34375e-07)*tau;
+        const double tmp28 = (7.5e-06)*wsf2r;
+        const double tmp29 = (1.0416666666666667e-07)*tau;
+        const double tmp30 = (-0.00012)*ctau;
+        const double tmp31 = (1.8229166666666666e-07)*tau;
+        const double tmp32 = (2.0833333333333333e-07)*tau;
+        const double tmp33 = (6.0e-05)*ew_1_1r;
+        const double tmp34 = (-6.0e-05)*ew_m1_m1r;
+        const double tmp35 = csf*tau;
+        const double tmp36 = ((-0.227372578125)*csf) + ((0.01140125)*ew_1_1i) + ((0.11368642578125)*ew_1_1r) + ((0.000576875)*ew_1_2i) - (6.0e-05*ew_1_2r) + ((1.3671875e-07)*ew_1_3r) + ((1.3671875e-07)*ew_1_m1r) - (ew_2_1i*tmp25) - (2.734375e-07*ew_2_1r) - (0.000433046875*ew_2_2i) + ((4.125e-05)*ew_2_2r) - (ew_2_3i*tmp25) - (3.90625e-08*ew_2_3r) - (3.2552083333333335e-08*ew_3_3r) + ((1.3671875e-07)*ew_m1_1r) - (0.01140125*ew_m1_m1i) + ((0.11368642578125)*ew_m1_m1r) - (0.000576875*ew_m1_m2i) - (6.0e-05*ew_m1_m2r) + ((1.3671875e-07)*ew_m1_m3r) + (ew_m2_m1i*tmp25) - (2.734375e-07*ew_m2_m1r) + ((0.000433046875)*ew_m2_m2i) + ((4.125e-05)*ew_m2_m2r) + (ew_m2_m3i*tmp25) - (3.90625e-08*ew_m2_m3r) - (3.2552083333333335e-08*ew_m3_m3r) - (0.0228025*ssf) - (0.001155625*stau) + ((7.8125e-08)*tau*wsf3i) + (tau*(((3.90625e-08)*ew_1_3i) + (ew_1_3r*tmp22))) + (tau*(((-3.90625e-08)*ew_1_m1i) + ((3.90625e-08)*ew_1_m1r*tau))) + (tau*(((3.90625e-08)*ew_m1_1i) + (ew_m1_1r*tmp22))) + (tau*(((-3.90625e-08)*ew_m1_m3i) + ((3.90625e-08)*ew_m1_m3r*tau))) + (tau*(((-ew_2_2i)*tmp25) - (3.125e-07*ew_2_2r))) + (tau*((ew_m2_m2i*tmp25) - (3.125e-07*ew_m2_m2r))) + (tau*((tau*((tau*((tau*(((-6.25e-08)*tau) - 1.0e-05)) - 2.604166666666667e-07)) - 1.5e-05)) - 0.226219375)) + (tau*(((-1.5625e-06)*ew_1_1i) + (tau*(((0.00057890625)*ew_1_1r) + (tau*((ew_1_1r*tmp26) + ((1.0e-05)*ew_1_1r))))) - tmp33)) + (tau*(((4.5e-05)*ew_1_2i) + ((0.00057796875)*ew_1_2r) + (tau*(((3.90625e-07)*ew_1_2i) + (ew_1_2r*tmp31) + ((2.25e-05)*ew_1_2r))))) + (tau*(((1.5625e-06)*ew_m1_m1i) + (tau*(((0.00057890625)*ew_m1_m1r) + (tau*((ew_m1_m1r*tmp26) + ((1.0e-05)*ew_m1_m1r))))) + tmp34)) + (tau*(((-4.5e-05)*ew_m1_m2i) + ((0.00057796875)*ew_m1_m2r) + (tau*(((-3.90625e-07)*ew_m1_m2i) + (ew_m1_m2r*tmp31) + ((2.25e-05)*ew_m1_m2r))))) + tmp21 + (tmp23*(((-0.01134125)*csf) + ((0.0005778515625)*ssf) + (tau*(((-0.000289140625)*csf) - (7.5e-06*ssf) + (tau*(((-2.25e-05)*csf) - (4.427083333333333e-07*ssf) - (2.6692708333333333e-07*tmp35))))))) + (tmp23*(((0.00057796875)*ctau) - (4.5e-05*stau) + (tau*((ctau*tmp31) + ((2.25e-05)*ctau) - (3.90625e-07*stau))))) + (tmp23*((tau*(((-tmp32)*wsf2r) - (5.859375e-07*wsf2i) - (1.5e-05*wsf2r))) - (2.25e-05*wsf2i) - (0.0002884375*wsf2r))) + tmp30 - (0.00028765625*wsf2i) + ((3.75e-05)*wsf2r) + 0.00012;
+        const double tmp37 = (4.6875e-07)*tau;
+        const double x_0_0 = ((0.002316484375)*csf) - (0.0226525*ctau) + ((0.02257375)*ew_1_1i) - (0.001158125*ew_1_1r) - (0.0005803125*ew_1_2i) - (0.01126625*ew_1_2r) + ((3.75e-06)*ew_1_3i) + ((2.34375e-07)*ew_1_3r) + ((1.125e-05)*ew_1_m1i) + ((3.125e-07)*ew_1_m1r) - (1.125e-05*ew_2_1i) - (4.296875e-07*ew_2_1r) + ((0.00043509765625)*ew_2_2i) + ((0.005644375)*ew_2_2r) + ((3.75e-06)*ew_2_3i) - (3.515625e-07*ew_2_3r) - (3.75e-06*ew_3_3i) + ((1.8229166666666666e-07)*ew_3_3r) - (1.125e-05*ew_m1_1i) + ((3.125e-07)*ew_m1_1r) - (0.02257375*ew_m1_m1i) - (0.001158125*ew_m1_m1r) + ((0.0005803125)*ew_m1_m2i) - (0.01126625*ew_m1_m2r) - (3.75e-06*ew_m1_m3i) + ((2.34375e-07)*ew_m1_m3r) + ((1.125e-05)*ew_m2_m1i) - (4.296875e-07*ew_m2_m1r) - (0.00043509765625*ew_m2_m2i) + ((0.005644375)*ew_m2_m2r) - (3.75e-06*ew_m2_m3i) - (3.515625e-07*ew_m2_m3r) + ((3.75e-06)*ew_m3_m3i) + ((1.8229166666666666e-07)*ew_m3_m3r) - (0.0451025*ssf) + ((0.001159375)*stau) + (tau*((tau*(((0.00038625)*tau) + 1.5e-05)) - 0.2262203125)) + (tau*(((-0.0011590625)*ew_1_1i) - (0.0225625*ew_1_1r) + (tau*(((1.5625e-07)*ew_1_1r) + (tau*(((1.0416666666666667e-07)*ew_1_1i) - (ew_1_1r*tmp29))))))) + (tau*(((1.5e-05)*ew_1_2i) - (0.0005790625*ew_1_2r) + (tau*(((7.8125e-08)*ew_1_2i) - (ew_1_2r*tmp27) - (7.5e-06*ew_1_2r))))) + (tau*(((-1.5625e-07)*ew_1_3i) - (ew_1_3r*tmp24) - (7.5e-06*ew_1_3r))) + (tau*(((3.125e-07)*ew_1_m1i) - (ew_1_m1r*tmp24) - (7.5e-06*ew_1_m1r))) + (tau*(((-2.734375e-07)*ew_2_1i) + (ew_2_1r*tmp25) + ((7.5e-06)*ew_2_1r))) + (tau*(((-7.5e-06)*ew_2_2i) - (4.296875e-07*ew_2_2r) + (tau*((ew_2_2r*tmp26) + ((7.5e-06)*ew_2_2r))))) + (tau*(((1.953125e-07)*ew_2_3i) + (ew_2_3r*tmp25) + ((7.5e-06)*ew_2_3r))) + (tau*(((-3.125e-07)*ew_m1_1i) - (ew_m1_1r*tmp24) - (7.5e-06*ew_m1_1r))) + (tau*(((0.0011590625)*ew_m1_m1i) - (0.0225625*ew_m1_m1r) + (tau*(((1.5625e-07)*ew_m1_m1r) + (tau*(((-1.0416666666666667e-07)*ew_m1_m1i) - (ew_m1_m1r*tmp29))))))) + (tau*(((-1.5e-05)*ew_m1_m2i) - (0.0005790625*ew_m1_m2r) + (tau*(((-7.8125e-08)*ew_m1_m2i) - (ew_m1_m2r*tmp27) - (7.5e-06*ew_m1_m2r))))) + (tau*(((1.5625e-07)*ew_m1_m3i) - (ew_m1_m3r*tmp24) - (7.5e-06*ew_m1_m3r))) + (tau*(((2.734375e-07)*ew_m2_m1i) + (ew_m2_m1r*tmp25) + ((7.5e-06)*ew_m2_m1r))) + (tau*(((7.5e-06)*ew_m2_m2i) - (4.296875e-07*ew_m2_m2r) + (tau*((ew_m2_m2r*tmp26) + ((7.5e-06)*ew_m2_m2r))))) + (tau*(((-1.953125e-07)*ew_m2_m3i) + (ew_m2_m3r*tmp25) + ((7.5e-06)*ew_m2_m3r))) + tmp21 + (tmp23*(((3.515625e-07)*ssf) + (tau*(((0.0005794140625)*csf) + ((1.5e-05)*ssf) + (tau*((csf*tmp22) + ((1.0e-05)*csf) - (1.0416666666666667e-07*ssf))))))) + (tmp23*((tmp22*wsf3r) + ((3.90625e-08)*wsf3i))) + (tmp23*(((-0.0005790625)*ctau) - (1.5e-05*stau) + (tau*(((-ctau)*tmp27) - (7.5e-06*ctau) + ((2.34375e-07)*stau))))) + (tmp23*((tau*(tmp28 + (tmp29*wsf2r) + ((3.90625e-08)*wsf2i))) + ((1.5e-05)*wsf2i) + ((0.000289609375)*wsf2r))) + ((0.0002904296875)*wsf2i) + ((0.01124375)*wsf2r) - (7.5e-06*wsf3i) + 1.0226525;
+        const double x_0_1 = tmp36;
+        const double x_1_0 = tmp36;
+        const double x_1_1 = ((-0.006941875)*csf) - (0.0223825*ew_1_1i) + ((0.0034709375)*ew_1_1r) + ((6.25e-07)*ew_1_2i) - (7.03125e-07*ew_2_2i) - (1.125e-05*ew_2_2r) + ((0.0223825)*ew_m1_m1i) + ((0.0034709375)*ew_m1_m1r) - (6.25e-07*ew_m1_m2i) + ((7.03125e-07)*ew_m2_m2i) - (1.125e-05*ew_m2_m2r) + ((0.044765)*ssf) + (tau*((tau*((tau*((tau*(((1.4583333333333332e-07)*tau) + 1.0e-05)) + 0.0007723958333333334)) + 0.0225925)) + 1.25e-06)) + (tau*(((-1.25e-06)*ew_1_1i) + (tau*(((-ew_1_1i)*tmp32) - (3.0e-05*ew_1_1i) + ((6.25e-07)*ew_1_1r))) - tmp33)) + (tau*(((1.25e-06)*ew_m1_m1i) + (tau*((ew_m1_m1i*tmp32) + ((3.0e-05)*ew_m1_m1i) + ((6.25e-07)*ew_m1_m1r))) + tmp34)) + (tau*(((-ew_1_2i)*tmp37) - (3.0e-05*ew_1_2i) + ((1.25e-06)*ew_1_2r))) + (tau*((ew_m1_m2i*tmp37) + ((3.0e-05)*ew_m1_m2i) + ((1.25e-06)*ew_m1_m2r))) + (tmp23*(((0.0224425)*csf) + ((0.0034721875)*ssf) + (tau*(((0.00173609375)*csf) + ((7.5e-05)*ssf) + (tau*(((3.5e-05)*csf) + ((7.8125e-07)*ssf) + ((4.5572916666666666e-07)*tmp35))))))) + (tmp23*(((-6.25e-07)*ctau) - (stau*tmp37) - (3.0e-05*stau))) + (tmp23*((tau*(((2.604166666666667e-07)*tau*wsf2r) + tmp28 + ((6.25e-07)*wsf2i))) + ((7.5e-06)*wsf2i) - (4.6875e-07*wsf2r))) + tmp30 + ((1.5625e-07)*wsf2i) + ((2.25e-05)*wsf2r) + 1.00012;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = x_0_0;
+        const double s_0_1 = x_0_1;
+        const double s_1_0 = x_1_0;
+        const double s_1_1 = x_1_1;
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
+        /* the outputs are finite (the state read carries no bound) */
+        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+            status = APO_ERR_RESULT;
+        } else {
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau3i*wsf3i + etau3r*wsf3r;
-    const double tmp2 = etau3i*wsf3r + etau3r*wsf3i;
-    const double tmp3 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp4 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp5 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp6 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp7 = csf*etau2r - etau2i*ssf;
-    const double tmp8 = csf*etau2i + etau2r*ssf;
-    const double tmp9 = ctau*wsf3r - stau*wsf3i;
-    const double tmp10 = ctau*wsf3i + stau*wsf3r;
-    const double tmp11 = ctau*wsf2r - stau*wsf2i;
-    const double tmp12 = ctau*wsf2i + stau*wsf2r;
-    const double tmp13 = csf*ctau;
-    const double tmp14 = ssf*stau;
-    const double tmp15 = tmp13 - tmp14;
-    const double tmp16 = csf*stau;
-    const double tmp17 = ctau*ssf;
-    const double tmp18 = tmp16 + tmp17;
-    const double tmp19 = tmp13 + tmp14;
-    const double tmp20 = tmp16 - tmp17;
-    const double ew_m3_m3r = tmp1;
-    const double ew_m3_m3i = -tmp2;
-    const double ew_m2_m3r = tmp3;
-    const double ew_m2_m3i = -tmp4;
-    const double ew_m2_m2r = tmp5;
-    const double ew_m2_m2i = -tmp6;
-    const double ew_m2_m1r = tmp7;
-    const double ew_m2_m1i = -tmp8;
-    const double ew_m1_m3r = tmp9;
-    const double ew_m1_m3i = -tmp10;
-    const double ew_m1_m2r = tmp11;
-    const double ew_m1_m2i = -tmp12;
-    const double ew_m1_m1r = tmp15;
-    const double ew_m1_m1i = -tmp18;
-    const double ew_m1_1r = tmp19;
-    const double ew_m1_1i = -tmp20;
-    const double ew_1_m1r = tmp19;
-    const double ew_1_m1i = tmp20;
-    const double ew_1_1r = tmp15;
-    const double ew_1_1i = tmp18;
-    const double ew_1_2r = tmp11;
-    const double ew_1_2i = tmp12;
-    const double ew_1_3r = tmp9;
-    const double ew_1_3i = tmp10;
-    const double ew_2_1r = tmp7;
-    const double ew_2_1i = tmp8;
-    const double ew_2_2r = tmp5;
-    const double ew_2_2i = tmp6;
-    const double ew_2_3r = tmp3;
-    const double ew_2_3i = tmp4;
-    const double ew_3_3r = tmp1;
-    const double ew_3_3i = tmp2;
-    /* the series partial sum of order 5 */
-    const double tmp21 = -1.3020833333333334e-07*wsf3r;
-    const double tmp22 = (3.90625e-08)*tau;
-    const double tmp23 = 2.0*tau;
-    const double tmp24 = (1.5625e-07)*tau;
-    const double tmp25 = (1.171875e-07)*tau;
-    const double tmp26 = (5.208333333333333e-08)*tau;
-    const double tmp27 = (2.34375e-07)*tau;
-    const double tmp28 = (7.5e-06)*wsf2r;
-    const double tmp29 = (1.0416666666666667e-07)*tau;
-    const double tmp30 = -0.00012*ctau;
-    const double tmp31 = (1.8229166666666666e-07)*tau;
-    const double tmp32 = (2.0833333333333333e-07)*tau;
-    const double tmp33 = (6.0e-05)*ew_1_1r;
-    const double tmp34 = -6.0e-05*ew_m1_m1r;
-    const double tmp35 = csf*tau;
-    const double tmp36 = -0.227372578125*csf + (0.01140125)*ew_1_1i + (0.11368642578125)*ew_1_1r + (0.000576875)*ew_1_2i - 6.0e-05*ew_1_2r + (1.3671875e-07)*ew_1_3r + (1.3671875e-07)*ew_1_m1r - ew_2_1i*tmp25 - 2.734375e-07*ew_2_1r - 0.000433046875*ew_2_2i + (4.125e-05)*ew_2_2r - ew_2_3i*tmp25 - 3.90625e-08*ew_2_3r - 3.2552083333333335e-08*ew_3_3r + (1.3671875e-07)*ew_m1_1r - 0.01140125*ew_m1_m1i + (0.11368642578125)*ew_m1_m1r - 0.000576875*ew_m1_m2i - 6.0e-05*ew_m1_m2r + (1.3671875e-07)*ew_m1_m3r + ew_m2_m1i*tmp25 - 2.734375e-07*ew_m2_m1r + (0.000433046875)*ew_m2_m2i + (4.125e-05)*ew_m2_m2r + ew_m2_m3i*tmp25 - 3.90625e-08*ew_m2_m3r - 3.2552083333333335e-08*ew_m3_m3r - 0.0228025*ssf - 0.001155625*stau + (7.8125e-08)*tau*wsf3i + tau*((3.90625e-08)*ew_1_3i + ew_1_3r*tmp22) + tau*(-3.90625e-08*ew_1_m1i + (3.90625e-08)*ew_1_m1r*tau) + tau*((3.90625e-08)*ew_m1_1i + ew_m1_1r*tmp22) + tau*(-3.90625e-08*ew_m1_m3i + (3.90625e-08)*ew_m1_m3r*tau) + tau*(-ew_2_2i*tmp25 - 3.125e-07*ew_2_2r) + tau*(ew_m2_m2i*tmp25 - 3.125e-07*ew_m2_m2r) + tau*(tau*(tau*(tau*(-6.25e-08*tau - 1.0e-05) - 2.604166666666667e-07) - 1.5e-05) - 0.226219375) + tau*(-1.5625e-06*ew_1_1i + tau*((0.00057890625)*ew_1_1r + tau*(ew_1_1r*tmp26 + (1.0e-05)*ew_1_1r)) - tmp33) + tau*((4.5e-05)*ew_1_2i + (0.00057796875)*ew_1_2r + tau*((3.90625e-07)*ew_1_2i + ew_1_2r*tmp31 + (2.25e-05)*ew_1_2r)) + tau*((1.5625e-06)*ew_m1_m1i + tau*((0.00057890625)*ew_m1_m1r + tau*(ew_m1_m1r*tmp26 + (1.0e-05)*ew_m1_m1r)) + tmp34) + tau*(-4.5e-05*ew_m1_m2i + (0.00057796875)*ew_m1_m2r + tau*(-3.90625e-07*ew_m1_m2i + ew_m1_m2r*tmp31 + (2.25e-05)*ew_m1_m2r)) + tmp21 + tmp23*(-0.01134125*csf + (0.0005778515625)*ssf + tau*(-0.000289140625*csf - 7.5e-06*ssf + tau*(-2.25e-05*csf - 4.427083333333333e-07*ssf - 2.6692708333333333e-07*tmp35))) + tmp23*((0.00057796875)*ctau - 4.5e-05*stau + tau*(ctau*tmp31 + (2.25e-05)*ctau - 3.90625e-07*stau)) + tmp23*(tau*(-tmp32*wsf2r - 5.859375e-07*wsf2i - 1.5e-05*wsf2r) - 2.25e-05*wsf2i - 0.0002884375*wsf2r) + tmp30 - 0.00028765625*wsf2i + (3.75e-05)*wsf2r + 0.00012;
-    const double tmp37 = (4.6875e-07)*tau;
-    const double x_0_0 = (0.002316484375)*csf - 0.0226525*ctau + (0.02257375)*ew_1_1i - 0.001158125*ew_1_1r - 0.0005803125*ew_1_2i - 0.01126625*ew_1_2r + (3.75e-06)*ew_1_3i + (2.34375e-07)*ew_1_3r + (1.125e-05)*ew_1_m1i + (3.125e-07)*ew_1_m1r - 1.125e-05*ew_2_1i - 4.296875e-07*ew_2_1r + (0.00043509765625)*ew_2_2i + (0.005644375)*ew_2_2r + (3.75e-06)*ew_2_3i - 3.515625e-07*ew_2_3r - 3.75e-06*ew_3_3i + (1.8229166666666666e-07)*ew_3_3r - 1.125e-05*ew_m1_1i + (3.125e-07)*ew_m1_1r - 0.02257375*ew_m1_m1i - 0.001158125*ew_m1_m1r + (0.0005803125)*ew_m1_m2i - 0.01126625*ew_m1_m2r - 3.75e-06*ew_m1_m3i + (2.34375e-07)*ew_m1_m3r + (1.125e-05)*ew_m2_m1i - 4.296875e-07*ew_m2_m1r - 0.00043509765625*ew_m2_m2i + (0.005644375)*ew_m2_m2r - 3.75e-06*ew_m2_m3i - 3.515625e-07*ew_m2_m3r + (3.75e-06)*ew_m3_m3i + (1.8229166666666666e-07)*ew_m3_m3r - 0.0451025*ssf + (0.001159375)*stau + tau*(tau*((0.00038625)*tau + 1.5e-05) - 0.2262203125) + tau*(-0.0011590625*ew_1_1i - 0.0225625*ew_1_1r + tau*((1.5625e-07)*ew_1_1r + tau*((1.0416666666666667e-07)*ew_1_1i - ew_1_1r*tmp29))) + tau*((1.5e-05)*ew_1_2i - 0.0005790625*ew_1_2r + tau*((7.8125e-08)*ew_1_2i - ew_1_2r*tmp27 - 7.5e-06*ew_1_2r)) + tau*(-1.5625e-07*ew_1_3i - ew_1_3r*tmp24 - 7.5e-06*ew_1_3r) + tau*((3.125e-07)*ew_1_m1i - ew_1_m1r*tmp24 - 7.5e-06*ew_1_m1r) + tau*(-2.734375e-07*ew_2_1i + ew_2_1r*tmp25 + (7.5e-06)*ew_2_1r) + tau*(-7.5e-06*ew_2_2i - 4.296875e-07*ew_2_2r + tau*(ew_2_2r*tmp26 + (7.5e-06)*ew_2_2r)) + tau*((1.953125e-07)*ew_2_3i + ew_2_3r*tmp25 + (7.5e-06)*ew_2_3r) + tau*(-3.125e-07*ew_m1_1i - ew_m1_1r*tmp24 - 7.5e-06*ew_m1_1r) + tau*((0.0011590625)*ew_m1_m1i - 0.0225625*ew_m1_m1r + tau*((1.5625e-07)*ew_m1_m1r + tau*(-1.0416666666666667e-07*ew_m1_m1i - ew_m1_m1r*tmp29))) + tau*(-1.5e-05*ew_m1_m2i - 0.0005790625*ew_m1_m2r + tau*(-7.8125e-08*ew_m1_m2i - ew_m1_m2r*tmp27 - 7.5e-06*ew_m1_m2r)) + tau*((1.5625e-07)*ew_m1_m3i - ew_m1_m3r*tmp24 - 7.5e-06*ew_m1_m3r) + tau*((2.734375e-07)*ew_m2_m1i + ew_m2_m1r*tmp25 + (7.5e-06)*ew_m2_m1r) + tau*((7.5e-06)*ew_m2_m2i - 4.296875e-07*ew_m2_m2r + tau*(ew_m2_m2r*tmp26 + (7.5e-06)*ew_m2_m2r)) + tau*(-1.953125e-07*ew_m2_m3i + ew_m2_m3r*tmp25 + (7.5e-06)*ew_m2_m3r) + tmp21 + tmp23*((3.515625e-07)*ssf + tau*((0.0005794140625)*csf + (1.5e-05)*ssf + tau*(csf*tmp22 + (1.0e-05)*csf - 1.0416666666666667e-07*ssf))) + tmp23*(tmp22*wsf3r + (3.90625e-08)*wsf3i) + tmp23*(-0.0005790625*ctau - 1.5e-05*stau + tau*(-ctau*tmp27 - 7.5e-06*ctau + (2.34375e-07)*stau)) + tmp23*(tau*(tmp28 + tmp29*wsf2r + (3.90625e-08)*wsf2i) + (1.5e-05)*wsf2i + (0.000289609375)*wsf2r) + (0.0002904296875)*wsf2i + (0.01124375)*wsf2r - 7.5e-06*wsf3i + 1.0226525;
-    const double x_0_1 = tmp36;
-    const double x_1_0 = tmp36;
-    const double x_1_1 = -0.006941875*csf - 0.0223825*ew_1_1i + (0.0034709375)*ew_1_1r + (6.25e-07)*ew_1_2i - 7.03125e-07*ew_2_2i - 1.125e-05*ew_2_2r + (0.0223825)*ew_m1_m1i + (0.0034709375)*ew_m1_m1r - 6.25e-07*ew_m1_m2i + (7.03125e-07)*ew_m2_m2i - 1.125e-05*ew_m2_m2r + (0.044765)*ssf + tau*(tau*(tau*(tau*((1.4583333333333332e-07)*tau + 1.0e-05) + 0.0007723958333333334) + 0.0225925) + 1.25e-06) + tau*(-1.25e-06*ew_1_1i + tau*(-ew_1_1i*tmp32 - 3.0e-05*ew_1_1i + (6.25e-07)*ew_1_1r) - tmp33) + tau*((1.25e-06)*ew_m1_m1i + tau*(ew_m1_m1i*tmp32 + (3.0e-05)*ew_m1_m1i + (6.25e-07)*ew_m1_m1r) + tmp34) + tau*(-ew_1_2i*tmp37 - 3.0e-05*ew_1_2i + (1.25e-06)*ew_1_2r) + tau*(ew_m1_m2i*tmp37 + (3.0e-05)*ew_m1_m2i + (1.25e-06)*ew_m1_m2r) + tmp23*((0.0224425)*csf + (0.0034721875)*ssf + tau*((0.00173609375)*csf + (7.5e-05)*ssf + tau*((3.5e-05)*csf + (7.8125e-07)*ssf + (4.5572916666666666e-07)*tmp35))) + tmp23*(-6.25e-07*ctau - stau*tmp37 - 3.0e-05*stau) + tmp23*(tau*((2.604166666666667e-07)*tau*wsf2r + tmp28 + (6.25e-07)*wsf2i) + (7.5e-06)*wsf2i - 4.6875e-07*wsf2r) + tmp30 + (1.5625e-07)*wsf2i + (2.25e-05)*wsf2r + 1.00012;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = x_0_0;
-    const double s_0_1 = x_0_1;
-    const double s_1_0 = x_1_0;
-    const double s_1_1 = x_1_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc1_k6: 2-DOF LTV example, HC case 1, order 6.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 537, mul 626, div 0, sqrt 0, trig 4, other 1
+ * Operations: add 537, mul 626, div 0, sqrt 0, trig 4, other 3
  */
 int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double etau4r = (ctau*etau3r) - (etau3i*stau);
+        const double etau4i = (ctau*etau3i) + (etau3r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        const double wsf4r = (csf*wsf3r) - (ssf*wsf3i);
+        const double wsf4i = (csf*wsf3i) + (ssf*wsf3r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau4i)*wsf4i) + (etau4r*wsf4r);
+        const double tmp2 = ((-etau3i)*wsf4i) + (etau3r*wsf4r);
+        const double tmp3 = (etau3i*wsf4r) + (etau3r*wsf4i);
+        const double tmp4 = ((-etau3i)*wsf3i) + (etau3r*wsf3r);
+        const double tmp5 = (etau3i*wsf3r) + (etau3r*wsf3i);
+        const double tmp6 = ((-etau3i)*wsf2i) + (etau3r*wsf2r);
+        const double tmp7 = (etau3i*wsf2r) + (etau3r*wsf2i);
+        const double tmp8 = ((-etau2i)*wsf4i) + (etau2r*wsf4r);
+        const double tmp9 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp10 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp11 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp12 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp13 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp14 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp15 = (ctau*wsf4r) - (stau*wsf4i);
+        const double tmp16 = (ctau*wsf4i) + (stau*wsf4r);
+        const double tmp17 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp18 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp19 = ctau*wsf2r;
+        const double tmp20 = stau*wsf2i;
+        const double tmp21 = tmp19 - tmp20;
+        const double tmp22 = ctau*wsf2i;
+        const double tmp23 = stau*wsf2r;
+        const double tmp24 = tmp22 + tmp23;
+        const double tmp25 = csf*ctau;
+        const double tmp26 = ssf*stau;
+        const double tmp27 = tmp25 - tmp26;
+        const double tmp28 = csf*stau;
+        const double tmp29 = ctau*ssf;
+        const double tmp30 = tmp28 + tmp29;
+        const double tmp31 = tmp25 + tmp26;
+        const double tmp32 = tmp28 - tmp29;
+        const double tmp33 = tmp19 + tmp20;
+        const double tmp34 = tmp22 - tmp23;
+        const double ew_m4_m4r = tmp1;
+        const double ew_m3_m4r = tmp2;
+        const double ew_m3_m4i = -tmp3;
+        const double ew_m3_m3r = tmp4;
+        const double ew_m3_m3i = -tmp5;
+        const double ew_m3_m2r = tmp6;
+        const double ew_m3_m2i = -tmp7;
+        const double ew_m2_m4r = tmp8;
+        const double ew_m2_m3r = tmp9;
+        const double ew_m2_m3i = -tmp10;
+        const double ew_m2_m2r = tmp11;
+        const double ew_m2_m2i = -tmp12;
+        const double ew_m2_m1r = tmp13;
+        const double ew_m2_m1i = -tmp14;
+        const double ew_m1_m4r = tmp15;
+        const double ew_m1_m4i = -tmp16;
+        const double ew_m1_m3r = tmp17;
+        const double ew_m1_m3i = -tmp18;
+        const double ew_m1_m2r = tmp21;
+        const double ew_m1_m2i = -tmp24;
+        const double ew_m1_m1r = tmp27;
+        const double ew_m1_m1i = -tmp30;
+        const double ew_m1_1r = tmp31;
+        const double ew_m1_1i = -tmp32;
+        const double ew_m1_2r = tmp33;
+        const double ew_m1_2i = tmp34;
+        const double ew_1_m2r = tmp33;
+        const double ew_1_m2i = -tmp34;
+        const double ew_1_m1r = tmp31;
+        const double ew_1_m1i = tmp32;
+        const double ew_1_1r = tmp27;
+        const double ew_1_1i = tmp30;
+        const double ew_1_2r = tmp21;
+        const double ew_1_2i = tmp24;
+        const double ew_1_3r = tmp17;
+        const double ew_1_3i = tmp18;
+        const double ew_1_4r = tmp15;
+        const double ew_1_4i = tmp16;
+        const double ew_2_1r = tmp13;
+        const double ew_2_1i = tmp14;
+        const double ew_2_2r = tmp11;
+        const double ew_2_2i = tmp12;
+        const double ew_2_3r = tmp9;
+        const double ew_2_3i = tmp10;
+        const double ew_2_4r = tmp8;
+        const double ew_3_2r = tmp6;
+        const double ew_3_2i = tmp7;
+        const double ew_3_3r = tmp4;
+        const double ew_3_3i = tmp5;
+        const double ew_3_4r = tmp2;
+        const double ew_3_4i = tmp3;
+        const double ew_4_4r = tmp1;
+        /* the series partial sum of order 6 */
+        const double tmp35 = (-7.486979166666667e-07)*wsf3r;
+        const double tmp36 = (1.953125e-09)*tau;
+        const double tmp37 = (tau*tau);
+        const double tmp38 = (9.765625e-10)*tmp37;
+        const double tmp39 = 2.0*tau;
+        const double tmp40 = (1.0416666666666667e-08)*tau;
+        const double tmp41 = (4.557291666666666e-09)*tau;
+        const double tmp42 = (8.7890625e-09)*ew_2_3i;
+        const double tmp43 = (8.7890625e-09)*ew_m2_m3i;
+        const double tmp44 = (2.24609375e-07)*wsf3i;
+        const double tmp45 = (3.90625e-09)*tau;
+        const double tmp46 = (1.3020833333333334e-09)*tau;
+        const double tmp47 = (1.3346354166666667e-08)*tau;
+        const double tmp48 = tau*wsf2r;
+        const double tmp49 = (3.125e-09)*tau;
+        const double tmp50 = csf*tau;
+        const double tmp51 = (9.765625e-09)*ew_1_3i;
+        const double tmp52 = (9.765625e-09)*ew_m1_m3i;
+        const double tmp53 = (8.7890625e-09)*tau;
+        const double tmp54 = (6.510416666666667e-09)*tau;
+        const double tmp55 = (1.1393229166666666e-08)*tau;
+        const double tmp56 = (3.6458333333333333e-09)*tau;
+        const double tmp57 = ((-0.26711144921875)*csf) - (0.000345265625*ctau) + ((0.016689029296875)*ew_1_1i) + ((0.1335565107421875)*ew_1_1r) + ((0.00110234375)*ew_1_2i) - (0.0001725859375*ew_1_2r) + ((7.861328125e-07)*ew_1_3r) + ((2.1484375e-08)*ew_1_m1i) + ((7.861328125e-07)*ew_1_m1r) - (4.39453125e-09*ew_2_1i) - (1.572265625e-06*ew_2_1r) - (0.00082900390625*ew_2_2i) + ((0.00011870263671875)*ew_2_2r) + ((1.123046875e-08)*ew_2_3i) - (2.24609375e-07*ew_2_3r) - (1.2369791666666667e-08*ew_3_3i) - (1.8717447916666667e-07*ew_3_3r) - (2.1484375e-08*ew_m1_1i) + ((7.861328125e-07)*ew_m1_1r) - (0.016689029296875*ew_m1_m1i) + ((0.1335565107421875)*ew_m1_m1r) - (0.00110234375*ew_m1_m2i) - (0.0001725859375*ew_m1_m2r) + ((7.861328125e-07)*ew_m1_m3r) + ((4.39453125e-09)*ew_m2_m1i) - (1.572265625e-06*ew_m2_m1r) + ((0.00082900390625)*ew_m2_m2i) + ((0.00011870263671875)*ew_m2_m2r) - (1.123046875e-08*ew_m2_m3i) - (2.24609375e-07*ew_m2_m3r) + ((1.2369791666666667e-08)*ew_m3_m3i) - (1.8717447916666667e-07*ew_m3_m3r) - (0.0333780068359375*ssf) - (0.00221546875*stau) + (tau*((tau*((tau*((tau*((tau*(((-1.388888888888889e-09)*tau) - 3.59375e-07)) - 2.8817708333333332e-05)) - 1.4973958333333334e-06)) - 4.315625e-05)) - 0.26490990625)) + (tau*(((-8.984375e-06)*ew_1_1i) - (0.00017253125*ew_1_1r) + (tau*(((6.25e-08)*ew_1_1i) + ((0.0011140234375)*ew_1_1r) + (tau*(((2.8794270833333332e-05)*ew_1_1r) + (tau*((ew_1_1r*tmp56) + ((2.994791666666667e-07)*ew_1_1r))))))))) + (tau*(((0.0001295625)*ew_1_2i) + ((0.0011086328125)*ew_1_2r) + (tau*(((2.24609375e-06)*ew_1_2i) + ((6.474609375e-05)*ew_1_2r) + (tau*(((1.953125e-08)*ew_1_2i) + (ew_1_2r*tmp55) + ((1.0481770833333333e-06)*ew_1_2r))))))) + (tau*(((2.24609375e-07)*ew_1_3i) - (1.953125e-08*ew_1_3r) + (tau*(((1.5625e-08)*ew_1_3i) + (ew_1_3r*tmp54) + ((2.24609375e-07)*ew_1_3r))))) + (tau*(((-2.24609375e-07)*ew_1_m1i) - (1.953125e-08*ew_1_m1r) + (tau*(((-1.5625e-08)*ew_1_m1i) + (ew_1_m1r*tmp54) + ((2.24609375e-07)*ew_1_m1r))))) + (tau*(((-3.3203125e-08)*ew_2_2i) - (1.796875e-06*ew_2_2r) + (tau*(((-ew_2_2i)*tmp45) - (6.73828125e-07*ew_2_2i) + ((1.5625e-08)*ew_2_2r))))) + (tau*(((-6.73828125e-07)*ew_2_3i) + ((2.5390625e-08)*ew_2_3r) - (tau*tmp42))) + (tau*(((2.24609375e-07)*ew_m1_1i) - (1.953125e-08*ew_m1_1r) + (tau*(((1.5625e-08)*ew_m1_1i) + (ew_m1_1r*tmp54) + ((2.24609375e-07)*ew_m1_1r))))) + (tau*(((8.984375e-06)*ew_m1_m1i) - (0.00017253125*ew_m1_m1r) + (tau*(((-6.25e-08)*ew_m1_m1i) + ((0.0011140234375)*ew_m1_m1r) + (tau*(((2.8794270833333332e-05)*ew_m1_m1r) + (tau*((ew_m1_m1r*tmp56) + ((2.994791666666667e-07)*ew_m1_m1r))))))))) + (tau*(((-0.0001295625)*ew_m1_m2i) + ((0.0011086328125)*ew_m1_m2r) + (tau*(((-2.24609375e-06)*ew_m1_m2i) + ((6.474609375e-05)*ew_m1_m2r) + (tau*(((-1.953125e-08)*ew_m1_m2i) + (ew_m1_m2r*tmp55) + ((1.0481770833333333e-06)*ew_m1_m2r))))))) + (tau*(((-2.24609375e-07)*ew_m1_m3i) - (1.953125e-08*ew_m1_m3r) + (tau*(((-1.5625e-08)*ew_m1_m3i) + (ew_m1_m3r*tmp54) + ((2.24609375e-07)*ew_m1_m3r))))) + (tau*(((3.3203125e-08)*ew_m2_m2i) - (1.796875e-06*ew_m2_m2r) + (tau*((ew_m2_m2i*tmp45) + ((6.73828125e-07)*ew_m2_m2i) + ((1.5625e-08)*ew_m2_m2r))))) + (tau*(((6.73828125e-07)*ew_m2_m3i) + ((2.5390625e-08)*ew_m2_m3r) + (tau*tmp43))) + (tau*(((-ew_2_1i)*tmp53) - (6.73828125e-07*ew_2_1i) - (9.765625e-09*ew_2_1r))) + (tau*((ew_m2_m1i*tmp53) + ((6.73828125e-07)*ew_m2_m1i) - (9.765625e-09*ew_m2_m1r))) + tmp35 + (tmp39*(((-0.0165164814453125)*csf) + ((0.001107958984375)*ssf) + (tau*(((-0.00055521484375)*csf) - (2.15625e-05*ssf) + (tau*(((-6.477473958333334e-05)*csf) - (2.545572916666667e-06*ssf) + (tau*(((-1.5348307291666667e-06)*csf) - (1.3346354166666667e-08*ssf) - (9.049479166666667e-09*tmp50))))))))) + (tmp39*(((0.0011086328125)*ctau) - (0.000129484375*stau) + (tau*(((6.474609375e-05)*ctau) - (2.24609375e-06*stau) + (tau*((ctau*tmp55) + ((1.0481770833333333e-06)*ctau) - (1.953125e-08*stau))))))) + (tmp39*((tau*(((-2.604166666666667e-09)*tau*wsf3r) - (3.90625e-09*wsf3i))) + tmp44 - (9.765625e-10*wsf3r))) + (tmp39*((tau*((tau*(((-1.2044270833333333e-08)*tmp48) - (2.9296875e-08*wsf2i) - (1.1979166666666667e-06*wsf2r))) - (3.369140625e-06*wsf2i) - (4.31455078125e-05*wsf2r))) - (6.47099609375e-05*wsf2i) - (0.000551171875*wsf2r))) + tmp51 - tmp52 - (0.0005466796875*wsf2i) + ((0.0001077666015625)*wsf2r) - (1.7252604166666668e-08*wsf3i) + 0.000345265625;
+        const double tmp58 = (5.859375e-09)*tau;
+        const double tmp59 = (1.8229166666666665e-08)*tau;
+        const double tmp60 = (5.208333333333334e-09)*tau;
+        const double x_0_0 = ((0.00446103515625)*csf) - (0.032946296875*ctau) + ((4.8828125e-09)*etau2r) + ((0.03271965625)*ew_1_1i) - (0.00222984375*ew_1_1r) - (0.001122109375*ew_1_2i) - (0.016300328125*ew_1_2r) + ((1.083984375e-05)*ew_1_3i) + ((1.34765625e-06)*ew_1_3r) + (ew_1_4i*tmp36) - (1.3020833333333334e-09*ew_1_4r) + ((3.2328125e-05)*ew_1_m1i) + ((1.796875e-06)*ew_1_m1r) - (ew_1_m2i*tmp36) - (5.208333333333334e-09*ew_1_m2r) - (3.23740234375e-05*ew_2_1i) - (2.470703125e-06*ew_2_1r) + ((0.0008407958984375)*ew_2_2i) + ((0.008182537434895833)*ew_2_2r) + ((1.07314453125e-05)*ew_2_3i) - (2.021484375e-06*ew_2_3r) + (ew_2_4r*tmp38) + ((3.41796875e-09)*ew_2_4r) - (ew_3_2i*tmp36) - (5.208333333333334e-09*ew_3_2r) - (1.0768663194444444e-05*ew_3_3i) + ((1.0481770833333333e-06)*ew_3_3r) - (ew_3_4i*tmp36) - (1.3020833333333334e-09*ew_3_4r) - (4.0690104166666667e-10*ew_4_4r) - (3.2328125e-05*ew_m1_1i) + ((1.796875e-06)*ew_m1_1r) + (ew_m1_2i*tmp36) - (5.208333333333334e-09*ew_m1_2r) - (0.03271965625*ew_m1_m1i) - (0.00222984375*ew_m1_m1r) + ((0.001122109375)*ew_m1_m2i) - (0.016300328125*ew_m1_m2r) - (1.083984375e-05*ew_m1_m3i) + ((1.34765625e-06)*ew_m1_m3r) - (ew_m1_m4i*tmp36) - (1.3020833333333334e-09*ew_m1_m4r) + ((3.23740234375e-05)*ew_m2_m1i) - (2.470703125e-06*ew_m2_m1r) - (0.0008407958984375*ew_m2_m2i) + ((0.008182537434895833)*ew_m2_m2r) - (1.07314453125e-05*ew_m2_m3i) - (2.021484375e-06*ew_m2_m3r) + (ew_m2_m4r*tmp38) + ((3.41796875e-09)*ew_m2_m4r) + (ew_m3_m2i*tmp36) - (5.208333333333334e-09*ew_m3_m2r) + ((1.0768663194444444e-05)*ew_m3_m3i) + ((1.0481770833333333e-06)*ew_m3_m3r) + (ew_m3_m4i*tmp36) - (1.3020833333333334e-09*ew_m3_m4r) - (4.0690104166666667e-10*ew_m4_m4r) - (0.065309908203125*ssf) + ((0.00223703125)*stau) + (tau*(((-ew_3_3i)*tmp36) - (6.510416666666667e-09*ew_3_3r))) + (tau*((ew_m3_m3i*tmp36) - (6.510416666666667e-09*ew_m3_m3r))) + (tau*((tau*((tau*((tau*(((1.736111111111111e-09)*tmp37) + 1.4322916666666666e-08)) + 0.0007444791666666666)) + 4.32109375e-05)) - 0.264915296875)) + (tau*(((-0.002235234375)*ew_1_1i) - (0.03268719140625*ew_1_1r) + (tau*(((6.0546875e-08)*ew_1_1i) + ((8.984375e-07)*ew_1_1r) + (tau*(((5.989583333333334e-07)*ew_1_1i) - (1.3020833333333333e-08*ew_1_1r) + (tau*(((-ew_1_1r)*tmp49) - (5.989583333333334e-07*ew_1_1r))))))))) + (tau*(((4.3140625e-05)*ew_1_2i) - (0.001114921875*ew_1_2r) + (tau*(((4.4921875e-07)*ew_1_2i) - (2.15703125e-05*ew_1_2r) + (tau*(((-1.6927083333333332e-08)*ew_1_2i) - (ew_1_2r*tmp47) - (1.34765625e-06*ew_1_2r))))))) + (tau*(((-8.984375e-07)*ew_1_3i) - (2.154296875e-05*ew_1_3r) + (tau*(((-2.5390625e-08)*ew_1_3i) - (ew_1_3r*tmp40) - (8.984375e-07*ew_1_3r))))) + (tau*(((1.796875e-06)*ew_1_m1i) - (2.152734375e-05*ew_1_m1r) + (tau*(((3.3203125e-08)*ew_1_m1i) - (ew_1_m1r*tmp40) - (8.984375e-07*ew_1_m1r))))) + (tau*(((-1.572265625e-06)*ew_2_1i) + ((2.1568359375e-05)*ew_2_1r) + (tau*(((-1.07421875e-08)*ew_2_1i) + (ew_2_1r*tmp41) + ((6.73828125e-07)*ew_2_1r))))) + (tau*(((-2.1669921875e-05)*ew_2_2i) - (2.470703125e-06*ew_2_2r) + (tau*(((2.159375e-05)*ew_2_2r) + (tau*((ew_2_2r*tmp46) + ((2.994791666666667e-07)*ew_2_2r))))))) + (tau*(((1.123046875e-06)*ew_2_3i) + ((2.1564453125e-05)*ew_2_3r) + (tau*((ew_2_3r*tmp41) + ((6.73828125e-07)*ew_2_3r) + tmp42)))) + (tau*(((-1.796875e-06)*ew_m1_1i) - (2.152734375e-05*ew_m1_1r) + (tau*(((-3.3203125e-08)*ew_m1_1i) - (ew_m1_1r*tmp40) - (8.984375e-07*ew_m1_1r))))) + (tau*(((0.002235234375)*ew_m1_m1i) - (0.03268719140625*ew_m1_m1r) + (tau*(((-6.0546875e-08)*ew_m1_m1i) + ((8.984375e-07)*ew_m1_m1r) + (tau*(((-5.989583333333334e-07)*ew_m1_m1i) - (1.3020833333333333e-08*ew_m1_m1r) + (tau*(((-ew_m1_m1r)*tmp49) - (5.989583333333334e-07*ew_m1_m1r))))))))) + (tau*(((-4.3140625e-05)*ew_m1_m2i) - (0.001114921875*ew_m1_m2r) + (tau*(((-4.4921875e-07)*ew_m1_m2i) - (2.15703125e-05*ew_m1_m2r) + (tau*(((1.6927083333333332e-08)*ew_m1_m2i) - (ew_m1_m2r*tmp47) - (1.34765625e-06*ew_m1_m2r))))))) + (tau*(((8.984375e-07)*ew_m1_m3i) - (2.154296875e-05*ew_m1_m3r) + (tau*(((2.5390625e-08)*ew_m1_m3i) - (ew_m1_m3r*tmp40) - (8.984375e-07*ew_m1_m3r))))) + (tau*(((1.572265625e-06)*ew_m2_m1i) + ((2.1568359375e-05)*ew_m2_m1r) + (tau*(((1.07421875e-08)*ew_m2_m1i) + (ew_m2_m1r*tmp41) + ((6.73828125e-07)*ew_m2_m1r))))) + (tau*(((2.1669921875e-05)*ew_m2_m2i) - (2.470703125e-06*ew_m2_m2r) + (tau*(((2.159375e-05)*ew_m2_m2r) + (tau*((ew_m2_m2r*tmp46) + ((2.994791666666667e-07)*ew_m2_m2r))))))) + (tau*(((-1.123046875e-06)*ew_m2_m3i) + ((2.1564453125e-05)*ew_m2_m3r) + (tau*((ew_m2_m3r*tmp41) + ((6.73828125e-07)*ew_m2_m3r) - tmp43)))) + tmp35 + (tmp39*(((-1.953125e-09)*etau2i) + ((9.765625e-10)*etau2r*tau))) + (tmp39*(((-8.59375e-08)*csf) + ((2.021484375e-06)*ssf) + (tau*(((0.001116943359375)*csf) + ((4.32861328125e-05)*ssf) + (tau*(((2.883203125e-05)*csf) - (5.989583333333334e-07*ssf) + (tau*(((2.24609375e-07)*csf) + ((1.953125e-09)*ssf) + ((5.729166666666667e-09)*tmp50))))))))) + (tmp39*(((-0.001114921875)*ctau) - (4.316015625e-05*stau) + (tau*(((-2.15546875e-05)*ctau) + ((1.34765625e-06)*stau) + (tau*(((-ctau)*tmp47) - (1.34765625e-06*ctau) + ((2.734375e-08)*stau))))))) + (tmp39*((tau*((tau*(((7.8125e-09)*tmp48) + ((7.8125e-09)*wsf2i) + ((5.989583333333334e-07)*wsf2r))) + ((2.24609375e-07)*wsf2i) + ((2.1611328125e-05)*wsf2r))) + ((4.3265625e-05)*wsf2i) + ((0.00055791015625)*wsf2r))) + (tmp39*((tau*((tmp45*wsf3r) + ((8.7890625e-09)*wsf3i) + ((2.24609375e-07)*wsf3r))) + tmp44 - (1.171875e-08*wsf3r))) + ((0.000562626953125)*wsf2i) + ((0.016235602213541665)*wsf2r) - (2.160525173611111e-05*wsf3i) - (8.138020833333333e-10*wsf4r) + 1.0329462919921875;
+        const double x_0_1 = tmp57;
+        const double x_1_0 = tmp57;
+        const double x_1_1 = ((-0.01333953125)*csf) - (0.00034528125*ctau) - (0.032169298828125*ew_1_1i) + ((0.006669765625)*ew_1_1r) + ((3.59375e-06)*ew_1_2i) - (2.03125e-07*ew_1_2r) - (1.953125e-09*ew_1_m1i) + ((1.66015625e-08)*ew_2_1i) - (ew_2_1r*tmp58) - (4.04296875e-06*ew_2_2i) - (3.22470703125e-05*ew_2_2r) + ((4.8828125e-09)*ew_2_3i) - (ew_2_3r*tmp58) + ((1.0850694444444444e-09)*ew_3_3i) + ((1.953125e-09)*ew_m1_1i) + ((0.032169298828125)*ew_m1_m1i) + ((0.006669765625)*ew_m1_m1r) - (3.59375e-06*ew_m1_m2i) - (2.03125e-07*ew_m1_m2r) - (1.66015625e-08*ew_m2_m1i) - (ew_m2_m1r*tmp58) + ((4.04296875e-06)*ew_m2_m2i) - (3.22470703125e-05*ew_m2_m2r) - (4.8828125e-09*ew_m2_m3i) - (ew_m2_m3r*tmp58) - (1.0850694444444444e-09*ew_m3_m3i) + ((0.064338560546875)*ssf) + (tau*(((2.1484375e-08)*ew_2_2i) - (ew_2_2r*tmp58))) + (tau*(((-2.1484375e-08)*ew_m2_m2i) - (ew_m2_m2r*tmp58))) + (tau*(((-ew_1_3i)*tmp45) - (3.90625e-09*ew_1_3r))) + (tau*(((-ew_1_m1i)*tmp45) - (1.171875e-08*ew_1_m1r))) + (tau*((ew_m1_1i*tmp45) - (1.171875e-08*ew_m1_1r))) + (tau*((ew_m1_m3i*tmp45) - (3.90625e-09*ew_m1_m3r))) + (tau*((tau*((tau*((tau*((tau*(((6.944444444444444e-09)*tau) + 8.385416666666666e-07)) + 2.883984375e-05)) + 0.001488359375)) + 0.03277390625)) + 7.1875e-06)) + (tau*(((-7.1875e-06)*ew_1_1i) - (0.000172625*ew_1_1r) + (tau*(((-8.6296875e-05)*ew_1_1i) + ((3.59375e-06)*ew_1_1r) + (tau*(((-ew_1_1i)*tmp60) - (1.1979166666666667e-06*ew_1_1i) + ((2.0833333333333335e-08)*ew_1_1r))))))) + (tau*(((-8.6140625e-05)*ew_1_2i) + ((7.1875e-06)*ew_1_2r) + (tau*(((-ew_1_2i)*tmp59) - (2.6953125e-06*ew_1_2i) + ((7.8125e-08)*ew_1_2r))))) + (tau*(((7.1875e-06)*ew_m1_m1i) - (0.000172625*ew_m1_m1r) + (tau*(((8.6296875e-05)*ew_m1_m1i) + ((3.59375e-06)*ew_m1_m1r) + (tau*((ew_m1_m1i*tmp60) + ((1.1979166666666667e-06)*ew_m1_m1i) + ((2.0833333333333335e-08)*ew_m1_m1r))))))) + (tau*(((8.6140625e-05)*ew_m1_m2i) + ((7.1875e-06)*ew_m1_m2r) + (tau*((ew_m1_m2i*tmp59) + ((2.6953125e-06)*ew_m1_m2i) + ((7.8125e-08)*ew_m1_m2r))))) + (tmp39*(((-tmp36)*wsf3i) + ((6.510416666666667e-09)*wsf3r))) + (tmp39*(((0.03234191015625)*csf) + ((0.006676953125)*ssf) + (tau*(((0.0033384765625)*csf) + ((0.000215966796875)*ssf) + (tau*(((0.0001007265625)*csf) + ((4.4921875e-06)*ssf) + (tau*(((2.620442708333333e-06)*csf) + ((5.9244791666666666e-08)*ssf) + ((2.7994791666666668e-08)*tmp50))))))))) + (tmp39*(((-3.59375e-06)*ctau) - (8.6359375e-05*stau) + (tau*(((-stau)*tmp59) - (2.6953125e-06*stau))))) + (tmp39*((tau*((tau*(((2.34375e-08)*tmp48) + ((8.723958333333333e-08)*wsf2i) + ((1.4973958333333334e-06)*wsf2r))) + ((3.59375e-06)*wsf2i) + ((2.14296875e-05)*wsf2r))) + ((2.1421875e-05)*wsf2i) - (2.6953125e-06*wsf2r))) - tmp51 + tmp52 + ((8.984375e-07)*wsf2i) + ((6.4900390625e-05)*wsf2r) + ((7.59548611111111e-09)*wsf3i) + 1.00034528125;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = x_0_0;
+        const double s_0_1 = x_0_1;
+        const double s_1_0 = x_1_0;
+        const double s_1_1 = x_1_1;
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
+        /* the outputs are finite (the state read carries no bound) */
+        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+            status = APO_ERR_RESULT;
+        } else {
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double etau4r = ctau*etau3r - etau3i*stau;
-    const double etau4i = ctau*etau3i + etau3r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    const double wsf4r = csf*wsf3r - ssf*wsf3i;
-    const double wsf4i = csf*wsf3i + ssf*wsf3r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau4i*wsf4i + etau4r*wsf4r;
-    const double tmp2 = -etau3i*wsf4i + etau3r*wsf4r;
-    const double tmp3 = etau3i*wsf4r + etau3r*wsf4i;
-    const double tmp4 = -etau3i*wsf3i + etau3r*wsf3r;
-    const double tmp5 = etau3i*wsf3r + etau3r*wsf3i;
-    const double tmp6 = -etau3i*wsf2i + etau3r*wsf2r;
-    const double tmp7 = etau3i*wsf2r + etau3r*wsf2i;
-    const double tmp8 = -etau2i*wsf4i + etau2r*wsf4r;
-    const double tmp9 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp10 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp11 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp12 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp13 = csf*etau2r - etau2i*ssf;
-    const double tmp14 = csf*etau2i + etau2r*ssf;
-    const double tmp15 = ctau*wsf4r - stau*wsf4i;
-    const double tmp16 = ctau*wsf4i + stau*wsf4r;
-    const double tmp17 = ctau*wsf3r - stau*wsf3i;
-    const double tmp18 = ctau*wsf3i + stau*wsf3r;
-    const double tmp19 = ctau*wsf2r;
-    const double tmp20 = stau*wsf2i;
-    const double tmp21 = tmp19 - tmp20;
-    const double tmp22 = ctau*wsf2i;
-    const double tmp23 = stau*wsf2r;
-    const double tmp24 = tmp22 + tmp23;
-    const double tmp25 = csf*ctau;
-    const double tmp26 = ssf*stau;
-    const double tmp27 = tmp25 - tmp26;
-    const double tmp28 = csf*stau;
-    const double tmp29 = ctau*ssf;
-    const double tmp30 = tmp28 + tmp29;
-    const double tmp31 = tmp25 + tmp26;
-    const double tmp32 = tmp28 - tmp29;
-    const double tmp33 = tmp19 + tmp20;
-    const double tmp34 = tmp22 - tmp23;
-    const double ew_m4_m4r = tmp1;
-    const double ew_m3_m4r = tmp2;
-    const double ew_m3_m4i = -tmp3;
-    const double ew_m3_m3r = tmp4;
-    const double ew_m3_m3i = -tmp5;
-    const double ew_m3_m2r = tmp6;
-    const double ew_m3_m2i = -tmp7;
-    const double ew_m2_m4r = tmp8;
-    const double ew_m2_m3r = tmp9;
-    const double ew_m2_m3i = -tmp10;
-    const double ew_m2_m2r = tmp11;
-    const double ew_m2_m2i = -tmp12;
-    const double ew_m2_m1r = tmp13;
-    const double ew_m2_m1i = -tmp14;
-    const double ew_m1_m4r = tmp15;
-    const double ew_m1_m4i = -tmp16;
-    const double ew_m1_m3r = tmp17;
-    const double ew_m1_m3i = -tmp18;
-    const double ew_m1_m2r = tmp21;
-    const double ew_m1_m2i = -tmp24;
-    const double ew_m1_m1r = tmp27;
-    const double ew_m1_m1i = -tmp30;
-    const double ew_m1_1r = tmp31;
-    const double ew_m1_1i = -tmp32;
-    const double ew_m1_2r = tmp33;
-    const double ew_m1_2i = tmp34;
-    const double ew_1_m2r = tmp33;
-    const double ew_1_m2i = -tmp34;
-    const double ew_1_m1r = tmp31;
-    const double ew_1_m1i = tmp32;
-    const double ew_1_1r = tmp27;
-    const double ew_1_1i = tmp30;
-    const double ew_1_2r = tmp21;
-    const double ew_1_2i = tmp24;
-    const double ew_1_3r = tmp17;
-    const double ew_1_3i = tmp18;
-    const double ew_1_4r = tmp15;
-    const double ew_1_4i = tmp16;
-    const double ew_2_1r = tmp13;
-    const double ew_2_1i = tmp14;
-    const double ew_2_2r = tmp11;
-    const double ew_2_2i = tmp12;
-    const double ew_2_3r = tmp9;
-    const double ew_2_3i = tmp10;
-    const double ew_2_4r = tmp8;
-    const double ew_3_2r = tmp6;
-    const double ew_3_2i = tmp7;
-    const double ew_3_3r = tmp4;
-    const double ew_3_3i = tmp5;
-    const double ew_3_4r = tmp2;
-    const double ew_3_4i = tmp3;
-    const double ew_4_4r = tmp1;
-    /* the series partial sum of order 6 */
-    const double tmp35 = -7.486979166666667e-07*wsf3r;
-    const double tmp36 = (1.953125e-09)*tau;
-    const double tmp37 = (tau*tau);
-    const double tmp38 = (9.765625e-10)*tmp37;
-    const double tmp39 = 2.0*tau;
-    const double tmp40 = (1.0416666666666667e-08)*tau;
-    const double tmp41 = (4.557291666666666e-09)*tau;
-    const double tmp42 = (8.7890625e-09)*ew_2_3i;
-    const double tmp43 = (8.7890625e-09)*ew_m2_m3i;
-    const double tmp44 = (2.24609375e-07)*wsf3i;
-    const double tmp45 = (3.90625e-09)*tau;
-    const double tmp46 = (1.3020833333333334e-09)*tau;
-    const double tmp47 = (1.3346354166666667e-08)*tau;
-    const double tmp48 = tau*wsf2r;
-    const double tmp49 = (3.125e-09)*tau;
-    const double tmp50 = csf*tau;
-    const double tmp51 = (9.765625e-09)*ew_1_3i;
-    const double tmp52 = (9.765625e-09)*ew_m1_m3i;
-    const double tmp53 = (8.7890625e-09)*tau;
-    const double tmp54 = (6.510416666666667e-09)*tau;
-    const double tmp55 = (1.1393229166666666e-08)*tau;
-    const double tmp56 = (3.6458333333333333e-09)*tau;
-    const double tmp57 = -0.26711144921875*csf - 0.000345265625*ctau + (0.016689029296875)*ew_1_1i + (0.1335565107421875)*ew_1_1r + (0.00110234375)*ew_1_2i - 0.0001725859375*ew_1_2r + (7.861328125e-07)*ew_1_3r + (2.1484375e-08)*ew_1_m1i + (7.861328125e-07)*ew_1_m1r - 4.39453125e-09*ew_2_1i - 1.572265625e-06*ew_2_1r - 0.00082900390625*ew_2_2i + (0.00011870263671875)*ew_2_2r + (1.123046875e-08)*ew_2_3i - 2.24609375e-07*ew_2_3r - 1.2369791666666667e-08*ew_3_3i - 1.8717447916666667e-07*ew_3_3r - 2.1484375e-08*ew_m1_1i + (7.861328125e-07)*ew_m1_1r - 0.016689029296875*ew_m1_m1i + (0.1335565107421875)*ew_m1_m1r - 0.00110234375*ew_m1_m2i - 0.0001725859375*ew_m1_m2r + (7.861328125e-07)*ew_m1_m3r + (4.39453125e-09)*ew_m2_m1i - 1.572265625e-06*ew_m2_m1r + (0.00082900390625)*ew_m2_m2i + (0.00011870263671875)*ew_m2_m2r - 1.123046875e-08*ew_m2_m3i - 2.24609375e-07*ew_m2_m3r + (1.2369791666666667e-08)*ew_m3_m3i - 1.8717447916666667e-07*ew_m3_m3r - 0.0333780068359375*ssf - 0.00221546875*stau + tau*(tau*(tau*(tau*(tau*(-1.388888888888889e-09*tau - 3.59375e-07) - 2.8817708333333332e-05) - 1.4973958333333334e-06) - 4.315625e-05) - 0.26490990625) + tau*(-8.984375e-06*ew_1_1i - 0.00017253125*ew_1_1r + tau*((6.25e-08)*ew_1_1i + (0.0011140234375)*ew_1_1r + tau*((2.8794270833333332e-05)*ew_1_1r + tau*(ew_1_1r*tmp56 + (2.994791666666667e-07)*ew_1_1r)))) + tau*((0.0001295625)*ew_1_2i + (0.0011086328125)*ew_1_2r + tau*((2.24609375e-06)*ew_1_2i + (6.474609375e-05)*ew_1_2r + tau*((1.953125e-08)*ew_1_2i + ew_1_2r*tmp55 + (1.0481770833333333e-06)*ew_1_2r))) + tau*((2.24609375e-07)*ew_1_3i - 1.953125e-08*ew_1_3r + tau*((1.5625e-08)*ew_1_3i + ew_1_3r*tmp54 + (2.24609375e-07)*ew_1_3r)) + tau*(-2.24609375e-07*ew_1_m1i - 1.953125e-08*ew_1_m1r + tau*(-1.5625e-08*ew_1_m1i + ew_1_m1r*tmp54 + (2.24609375e-07)*ew_1_m1r)) + tau*(-3.3203125e-08*ew_2_2i - 1.796875e-06*ew_2_2r + tau*(-ew_2_2i*tmp45 - 6.73828125e-07*ew_2_2i + (1.5625e-08)*ew_2_2r)) + tau*(-6.73828125e-07*ew_2_3i + (2.5390625e-08)*ew_2_3r - tau*tmp42) + tau*((2.24609375e-07)*ew_m1_1i - 1.953125e-08*ew_m1_1r + tau*((1.5625e-08)*ew_m1_1i + ew_m1_1r*tmp54 + (2.24609375e-07)*ew_m1_1r)) + tau*((8.984375e-06)*ew_m1_m1i - 0.00017253125*ew_m1_m1r + tau*(-6.25e-08*ew_m1_m1i + (0.0011140234375)*ew_m1_m1r + tau*((2.8794270833333332e-05)*ew_m1_m1r + tau*(ew_m1_m1r*tmp56 + (2.994791666666667e-07)*ew_m1_m1r)))) + tau*(-0.0001295625*ew_m1_m2i + (0.0011086328125)*ew_m1_m2r + tau*(-2.24609375e-06*ew_m1_m2i + (6.474609375e-05)*ew_m1_m2r + tau*(-1.953125e-08*ew_m1_m2i + ew_m1_m2r*tmp55 + (1.0481770833333333e-06)*ew_m1_m2r))) + tau*(-2.24609375e-07*ew_m1_m3i - 1.953125e-08*ew_m1_m3r + tau*(-1.5625e-08*ew_m1_m3i + ew_m1_m3r*tmp54 + (2.24609375e-07)*ew_m1_m3r)) + tau*((3.3203125e-08)*ew_m2_m2i - 1.796875e-06*ew_m2_m2r + tau*(ew_m2_m2i*tmp45 + (6.73828125e-07)*ew_m2_m2i + (1.5625e-08)*ew_m2_m2r)) + tau*((6.73828125e-07)*ew_m2_m3i + (2.5390625e-08)*ew_m2_m3r + tau*tmp43) + tau*(-ew_2_1i*tmp53 - 6.73828125e-07*ew_2_1i - 9.765625e-09*ew_2_1r) + tau*(ew_m2_m1i*tmp53 + (6.73828125e-07)*ew_m2_m1i - 9.765625e-09*ew_m2_m1r) + tmp35 + tmp39*(-0.0165164814453125*csf + (0.001107958984375)*ssf + tau*(-0.00055521484375*csf - 2.15625e-05*ssf + tau*(-6.477473958333334e-05*csf - 2.545572916666667e-06*ssf + tau*(-1.5348307291666667e-06*csf - 1.3346354166666667e-08*ssf - 9.049479166666667e-09*tmp50)))) + tmp39*((0.0011086328125)*ctau - 0.000129484375*stau + tau*((6.474609375e-05)*ctau - 2.24609375e-06*stau + tau*(ctau*tmp55 + (1.0481770833333333e-06)*ctau - 1.953125e-08*stau))) + tmp39*(tau*(-2.604166666666667e-09*tau*wsf3r - 3.90625e-09*wsf3i) + tmp44 - 9.765625e-10*wsf3r) + tmp39*(tau*(tau*(-1.2044270833333333e-08*tmp48 - 2.9296875e-08*wsf2i - 1.1979166666666667e-06*wsf2r) - 3.369140625e-06*wsf2i - 4.31455078125e-05*wsf2r) - 6.47099609375e-05*wsf2i - 0.000551171875*wsf2r) + tmp51 - tmp52 - 0.0005466796875*wsf2i + (0.0001077666015625)*wsf2r - 1.7252604166666668e-08*wsf3i + 0.000345265625;
-    const double tmp58 = (5.859375e-09)*tau;
-    const double tmp59 = (1.8229166666666665e-08)*tau;
-    const double tmp60 = (5.208333333333334e-09)*tau;
-    const double x_0_0 = (0.00446103515625)*csf - 0.032946296875*ctau + (4.8828125e-09)*etau2r + (0.03271965625)*ew_1_1i - 0.00222984375*ew_1_1r - 0.001122109375*ew_1_2i - 0.016300328125*ew_1_2r + (1.083984375e-05)*ew_1_3i + (1.34765625e-06)*ew_1_3r + ew_1_4i*tmp36 - 1.3020833333333334e-09*ew_1_4r + (3.2328125e-05)*ew_1_m1i + (1.796875e-06)*ew_1_m1r - ew_1_m2i*tmp36 - 5.208333333333334e-09*ew_1_m2r - 3.23740234375e-05*ew_2_1i - 2.470703125e-06*ew_2_1r + (0.0008407958984375)*ew_2_2i + (0.008182537434895833)*ew_2_2r + (1.07314453125e-05)*ew_2_3i - 2.021484375e-06*ew_2_3r + ew_2_4r*tmp38 + (3.41796875e-09)*ew_2_4r - ew_3_2i*tmp36 - 5.208333333333334e-09*ew_3_2r - 1.0768663194444444e-05*ew_3_3i + (1.0481770833333333e-06)*ew_3_3r - ew_3_4i*tmp36 - 1.3020833333333334e-09*ew_3_4r - 4.0690104166666667e-10*ew_4_4r - 3.2328125e-05*ew_m1_1i + (1.796875e-06)*ew_m1_1r + ew_m1_2i*tmp36 - 5.208333333333334e-09*ew_m1_2r - 0.03271965625*ew_m1_m1i - 0.00222984375*ew_m1_m1r + (0.001122109375)*ew_m1_m2i - 0.016300328125*ew_m1_m2r - 1.083984375e-05*ew_m1_m3i + (1.34765625e-06)*ew_m1_m3r - ew_m1_m4i*tmp36 - 1.3020833333333334e-09*ew_m1_m4r + (3.23740234375e-05)*ew_m2_m1i - 2.470703125e-06*ew_m2_m1r - 0.0008407958984375*ew_m2_m2i + (0.008182537434895833)*ew_m2_m2r - 1.07314453125e-05*ew_m2_m3i - 2.021484375e-06*ew_m2_m3r + ew_m2_m4r*tmp38 + (3.41796875e-09)*ew_m2_m4r + ew_m3_m2i*tmp36 - 5.208333333333334e-09*ew_m3_m2r + (1.0768663194444444e-05)*ew_m3_m3i + (1.0481770833333333e-06)*ew_m3_m3r + ew_m3_m4i*tmp36 - 1.3020833333333334e-09*ew_m3_m4r - 4.0690104166666667e-10*ew_m4_m4r - 0.065309908203125*ssf + (0.00223703125)*stau + tau*(-ew_3_3i*tmp36 - 6.510416666666667e-09*ew_3_3r) + tau*(ew_m3_m3i*tmp36 - 6.510416666666667e-09*ew_m3_m3r) + tau*(tau*(tau*(tau*((1.736111111111111e-09)*tmp37 + 1.4322916666666666e-08) + 0.0007444791666666666) + 4.32109375e-05) - 0.264915296875) + tau*(-0.002235234375*ew_1_1i - 0.03268719140625*ew_1_1r + tau*((6.0546875e-08)*ew_1_1i + (8.984375e-07)*ew_1_1r + tau*((5.989583333333334e-07)*ew_1_1i - 1.3020833333333333e-08*ew_1_1r + tau*(-ew_1_1r*tmp49 - 5.989583333333334e-07*ew_1_1r)))) + tau*((4.3140625e-05)*ew_1_2i - 0.001114921875*ew_1_2r + tau*((4.4921875e-07)*ew_1_2i - 2.15703125e-05*ew_1_2r + tau*(-1.6927083333333332e-08*ew_1_2i - ew_1_2r*tmp47 - 1.34765625e-06*ew_1_2r))) + tau*(-8.984375e-07*ew_1_3i - 2.154296875e-05*ew_1_3r + tau*(-2.5390625e-08*ew_1_3i - ew_1_3r*tmp40 - 8.984375e-07*ew_1_3r)) + tau*((1.796875e-06)*ew_1_m1i - 2.152734375e-05*ew_1_m1r + tau*((3.3203125e-08)*ew_1_m1i - ew_1_m1r*tmp40 - 8.984375e-07*ew_1_m1r)) + tau*(-1.572265625e-06*ew_2_1i + (2.1568359375e-05)*ew_2_1r + tau*(-1.07421875e-08*ew_2_1i + ew_2_1r*tmp41 + (6.73828125e-07)*ew_2_1r)) + tau*(-2.1669921875e-05*ew_2_2i - 2.470703125e-06*ew_2_2r + tau*((2.159375e-05)*ew_2_2r + tau*(ew_2_2r*tmp46 + (2.994791666666667e-07)*ew_2_2r))) + tau*((1.123046875e-06)*ew_2_3i + (2.1564453125e-05)*ew_2_3r + tau*(ew_2_3r*tmp41 + (6.73828125e-07)*ew_2_3r + tmp42)) + tau*(-1.796875e-06*ew_m1_1i - 2.152734375e-05*ew_m1_1r + tau*(-3.3203125e-08*ew_m1_1i - ew_m1_1r*tmp40 - 8.984375e-07*ew_m1_1r)) + tau*((0.002235234375)*ew_m1_m1i - 0.03268719140625*ew_m1_m1r + tau*(-6.0546875e-08*ew_m1_m1i + (8.984375e-07)*ew_m1_m1r + tau*(-5.989583333333334e-07*ew_m1_m1i - 1.3020833333333333e-08*ew_m1_m1r + tau*(-ew_m1_m1r*tmp49 - 5.989583333333334e-07*ew_m1_m1r)))) + tau*(-4.3140625e-05*ew_m1_m2i - 0.001114921875*ew_m1_m2r + tau*(-4.4921875e-07*ew_m1_m2i - 2.15703125e-05*ew_m1_m2r + tau*((1.6927083333333332e-08)*ew_m1_m2i - ew_m1_m2r*tmp47 - 1.34765625e-06*ew_m1_m2r))) + tau*((8.984375e-07)*ew_m1_m3i - 2.154296875e-05*ew_m1_m3r + tau*((2.5390625e-08)*ew_m1_m3i - ew_m1_m3r*tmp40 - 8.984375e-07*ew_m1_m3r)) + tau*((1.572265625e-06)*ew_m2_m1i + (2.1568359375e-05)*ew_m2_m1r + tau*((1.07421875e-08)*ew_m2_m1i + ew_m2_m1r*tmp41 + (6.73828125e-07)*ew_m2_m1r)) + tau*((2.1669921875e-05)*ew_m2_m2i - 2.470703125e-06*ew_m2_m2r + tau*((2.159375e-05)*ew_m2_m2r + tau*(ew_m2_m2r*tmp46 + (2.994791666666667e-07)*ew_m2_m2r))) + tau*(-1.123046875e-06*ew_m2_m3i + (2.1564453125e-05)*ew_m2_m3r + tau*(ew_m2_m3r*tmp41 + (6.73828125e-07)*ew_m2_m3r - tmp43)) + tmp35 + tmp39*(-1.953125e-09*etau2i + (9.765625e-10)*etau2r*tau) + tmp39*(-8.59375e-08*csf + (2.021484375e-06)*ssf + tau*((0.001116943359375)*csf + (4.32861328125e-05)*ssf + tau*((2.883203125e-05)*csf - 5.989583333333334e-07*ssf + tau*((2.24609375e-07)*csf + (1.953125e-09)*ssf + (5.729166666666667e-09)*tmp50)))) + tmp39*(-0.001114921875*ctau - 4.316015625e-05*stau + tau*(-2.15546875e-05*ctau + (1.34765625e-06)*stau + tau*(-ctau*tmp47 - 1.34765625e-06*ctau + (2.734375e-08)*stau))) + tmp39*(tau*(tau*((7.8125e-09)*tmp48 + (7.8125e-09)*wsf2i + (5.989583333333334e-07)*wsf2r) + (2.24609375e-07)*wsf2i + (2.1611328125e-05)*wsf2r) + (4.3265625e-05)*wsf2i + (0.00055791015625)*wsf2r) + tmp39*(tau*(tmp45*wsf3r + (8.7890625e-09)*wsf3i + (2.24609375e-07)*wsf3r) + tmp44 - 1.171875e-08*wsf3r) + (0.000562626953125)*wsf2i + (0.016235602213541665)*wsf2r - 2.160525173611111e-05*wsf3i - 8.138020833333333e-10*wsf4r + 1.0329462919921875;
-    const double x_0_1 = tmp57;
-    const double x_1_0 = tmp57;
-    const double x_1_1 = -0.01333953125*csf - 0.00034528125*ctau - 0.032169298828125*ew_1_1i + (0.006669765625)*ew_1_1r + (3.59375e-06)*ew_1_2i - 2.03125e-07*ew_1_2r - 1.953125e-09*ew_1_m1i + (1.66015625e-08)*ew_2_1i - ew_2_1r*tmp58 - 4.04296875e-06*ew_2_2i - 3.22470703125e-05*ew_2_2r + (4.8828125e-09)*ew_2_3i - ew_2_3r*tmp58 + (1.0850694444444444e-09)*ew_3_3i + (1.953125e-09)*ew_m1_1i + (0.032169298828125)*ew_m1_m1i + (0.006669765625)*ew_m1_m1r - 3.59375e-06*ew_m1_m2i - 2.03125e-07*ew_m1_m2r - 1.66015625e-08*ew_m2_m1i - ew_m2_m1r*tmp58 + (4.04296875e-06)*ew_m2_m2i - 3.22470703125e-05*ew_m2_m2r - 4.8828125e-09*ew_m2_m3i - ew_m2_m3r*tmp58 - 1.0850694444444444e-09*ew_m3_m3i + (0.064338560546875)*ssf + tau*((2.1484375e-08)*ew_2_2i - ew_2_2r*tmp58) + tau*(-2.1484375e-08*ew_m2_m2i - ew_m2_m2r*tmp58) + tau*(-ew_1_3i*tmp45 - 3.90625e-09*ew_1_3r) + tau*(-ew_1_m1i*tmp45 - 1.171875e-08*ew_1_m1r) + tau*(ew_m1_1i*tmp45 - 1.171875e-08*ew_m1_1r) + tau*(ew_m1_m3i*tmp45 - 3.90625e-09*ew_m1_m3r) + tau*(tau*(tau*(tau*(tau*((6.944444444444444e-09)*tau + 8.385416666666666e-07) + 2.883984375e-05) + 0.001488359375) + 0.03277390625) + 7.1875e-06) + tau*(-7.1875e-06*ew_1_1i - 0.000172625*ew_1_1r + tau*(-8.6296875e-05*ew_1_1i + (3.59375e-06)*ew_1_1r + tau*(-ew_1_1i*tmp60 - 1.1979166666666667e-06*ew_1_1i + (2.0833333333333335e-08)*ew_1_1r))) + tau*(-8.6140625e-05*ew_1_2i + (7.1875e-06)*ew_1_2r + tau*(-ew_1_2i*tmp59 - 2.6953125e-06*ew_1_2i + (7.8125e-08)*ew_1_2r)) + tau*((7.1875e-06)*ew_m1_m1i - 0.000172625*ew_m1_m1r + tau*((8.6296875e-05)*ew_m1_m1i + (3.59375e-06)*ew_m1_m1r + tau*(ew_m1_m1i*tmp60 + (1.1979166666666667e-06)*ew_m1_m1i + (2.0833333333333335e-08)*ew_m1_m1r))) + tau*((8.6140625e-05)*ew_m1_m2i + (7.1875e-06)*ew_m1_m2r + tau*(ew_m1_m2i*tmp59 + (2.6953125e-06)*ew_m1_m2i + (7.8125e-08)*ew_m1_m2r)) + tmp39*(-tmp36*wsf3i + (6.510416666666667e-09)*wsf3r) + tmp39*((0.03234191015625)*csf + (0.006676953125)*ssf + tau*((0.0033384765625)*csf + (0.000215966796875)*ssf + tau*((0.0001007265625)*csf + (4.4921875e-06)*ssf + tau*((2.620442708333333e-06)*csf + (5.9244791666666666e-08)*ssf + (2.7994791666666668e-08)*tmp50)))) + tmp39*(-3.59375e-06*ctau - 8.6359375e-05*stau + tau*(-stau*tmp59 - 2.6953125e-06*stau)) + tmp39*(tau*(tau*((2.34375e-08)*tmp48 + (8.723958333333333e-08)*wsf2i + (1.4973958333333334e-06)*wsf2r) + (3.59375e-06)*wsf2i + (2.14296875e-05)*wsf2r) + (2.1421875e-05)*wsf2i - 2.6953125e-06*wsf2r) - tmp51 + tmp52 + (8.984375e-07)*wsf2i + (6.4900390625e-05)*wsf2r + (7.59548611111111e-09)*wsf3i + 1.00034528125;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = x_0_0;
-    const double s_0_1 = x_0_1;
-    const double s_1_0 = x_1_0;
-    const double s_1_1 = x_1_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc2_k0: 2-DOF LTV example, HC case 2, order 0.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 0
+ * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 2
  */
 int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* outputs */
+        S[0] = 1.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 1.0;
+        K[0] = 0.0;
+        K[1] = 1.0;
     }
-    /* outputs */
-    S[0] = 1.0;
-    S[1] = 0.0;
-    S[2] = 0.0;
-    S[3] = 1.0;
-    K[0] = 0.0;
-    K[1] = 1.0;
-    return APO_OK;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
+    }
+    return status;
 }
 
 /* apo_lq_two_dof_hc2_k1: 2-DOF LTV example, HC case 2, order 1.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 34, mul 25, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 34, mul 25, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k1(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (csf*ctau) - (ssf*stau);
+        const double ew_m1_m1r = tmp1;
+        const double ew_1_1r = tmp1;
+        /* the series partial sum of order 1 */
+        const double tmp2 = (0.5)*tau;
+        const double tmp3 = ((-0.5)*csf) + ((0.25)*ew_1_1r) + ((0.25)*ew_m1_m1r);
+        const double tmp4 = 1.0 - tmp2;
+        const double x_0_1 = tmp2;
+        const double x_1_0 = -tmp3;
+        const double x_1_1 = tmp4;
+        const double x_2_0 = tmp4;
+        const double x_2_1 = tmp3;
+        const double x_3_0 = -tmp2;
+        const double x_3_1 = tmp4;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = ((-x_0_1)*x_1_0) + x_1_1;
+        const double uinv_scale = ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1)) + 0.5;
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = csf*ctau - ssf*stau;
-    const double ew_m1_m1r = tmp1;
-    const double ew_1_1r = tmp1;
-    /* the series partial sum of order 1 */
-    const double tmp2 = (0.5)*tau;
-    const double tmp3 = -0.5*csf + (0.25)*ew_1_1r + (0.25)*ew_m1_m1r;
-    const double tmp4 = 1.0 - tmp2;
-    const double x_0_1 = tmp2;
-    const double x_1_0 = -tmp3;
-    const double x_1_1 = tmp4;
-    const double x_2_0 = tmp4;
-    const double x_2_1 = tmp3;
-    const double x_3_0 = -tmp2;
-    const double x_3_1 = tmp4;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = -x_0_1*x_1_0 + x_1_1;
-    const double uinv_scale = (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1) + 0.5;
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc2_k2: 2-DOF LTV example, HC case 2, order 2.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 55, mul 44, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 55, mul 44, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k2(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (csf*ctau) - (ssf*stau);
+        const double tmp2 = (csf*stau) + (ctau*ssf);
+        const double ew_m1_m1r = tmp1;
+        const double ew_m1_m1i = -tmp2;
+        const double ew_1_1r = tmp1;
+        const double ew_1_1i = tmp2;
+        /* the series partial sum of order 2 */
+        const double tmp3 = ((-0.125)*ew_1_1i) + ((0.125)*ew_m1_m1i) + ((0.25)*ssf);
+        const double tmp4 = ((0.25)*csf*tau) + tmp3;
+        const double tmp5 = tmp4 + 1.0;
+        const double tmp6 = (0.125)*tau;
+        const double tmp7 = tmp6 - 0.75;
+        const double tmp8 = ((0.75)*csf) - (0.375*ew_1_1r) - (0.375*ew_m1_m1r) + ((0.125)*(tau*tau));
+        const double tmp9 = (-tau)*tmp7;
+        const double tmp10 = (ew_1_1r*tmp6) + (ew_m1_m1r*tmp6) + tmp3;
+        const double tmp11 = tmp10 - 1.0;
+        const double x_0_0 = tmp5;
+        const double x_0_1 = (-tau)*tmp7;
+        const double x_1_0 = tmp8;
+        const double x_1_1 = (-tmp11) - tmp9;
+        const double x_2_0 = ((-0.75)*tau) - tmp11;
+        const double x_2_1 = (-tmp10) - tmp8;
+        const double x_3_0 = (-tmp4) - tmp9;
+        const double x_3_1 = (tau*tmp7) + tmp5;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = csf*ctau - ssf*stau;
-    const double tmp2 = csf*stau + ctau*ssf;
-    const double ew_m1_m1r = tmp1;
-    const double ew_m1_m1i = -tmp2;
-    const double ew_1_1r = tmp1;
-    const double ew_1_1i = tmp2;
-    /* the series partial sum of order 2 */
-    const double tmp3 = -0.125*ew_1_1i + (0.125)*ew_m1_m1i + (0.25)*ssf;
-    const double tmp4 = (0.25)*csf*tau + tmp3;
-    const double tmp5 = tmp4 + 1.0;
-    const double tmp6 = (0.125)*tau;
-    const double tmp7 = tmp6 - 0.75;
-    const double tmp8 = (0.75)*csf - 0.375*ew_1_1r - 0.375*ew_m1_m1r + (0.125)*(tau*tau);
-    const double tmp9 = -tau*tmp7;
-    const double tmp10 = ew_1_1r*tmp6 + ew_m1_m1r*tmp6 + tmp3;
-    const double tmp11 = tmp10 - 1.0;
-    const double x_0_0 = tmp5;
-    const double x_0_1 = -tau*tmp7;
-    const double x_1_0 = tmp8;
-    const double x_1_1 = -tmp11 - tmp9;
-    const double x_2_0 = -0.75*tau - tmp11;
-    const double x_2_1 = -tmp10 - tmp8;
-    const double x_3_0 = -tmp4 - tmp9;
-    const double x_3_1 = tau*tmp7 + tmp5;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc2_k3: 2-DOF LTV example, HC case 2, order 3.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 123, mul 100, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 123, mul 100, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k3(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp2 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp3 = (csf*ctau) - (ssf*stau);
+        const double tmp4 = (csf*stau) + (ctau*ssf);
+        const double ew_m2_m2i = -tmp1;
+        const double ew_m1_m2r = tmp2;
+        const double ew_m1_m1r = tmp3;
+        const double ew_m1_m1i = -tmp4;
+        const double ew_1_1r = tmp3;
+        const double ew_1_1i = tmp4;
+        const double ew_1_2r = tmp2;
+        const double ew_2_2i = tmp1;
+        /* the series partial sum of order 3 */
+        const double tmp5 = (0.5)*csf;
+        const double tmp6 = (0.5)*ssf;
+        const double tmp7 = (0.25)*ew_1_1i;
+        const double tmp8 = (0.25)*ew_m1_m1i;
+        const double tmp9 = tmp6 - tmp7 + tmp8;
+        const double tmp10 = tmp9 + 1.0;
+        const double tmp11 = ((0.020833333333333332)*tau) - 0.25;
+        const double tmp12 = tau*tmp11;
+        const double tmp13 = (0.125)*ssf;
+        const double tmp14 = (0.0625)*ew_m1_m1i;
+        const double tmp15 = (0.0625)*ew_1_1i;
+        const double tmp16 = (0.25)*csf;
+        const double tmp17 = (0.125)*ew_1_1r;
+        const double tmp18 = (0.125)*ew_m1_m1r;
+        const double tmp19 = (-tmp16) + tmp17 + tmp18;
+        const double tmp20 = ((-tau)*tmp14) + (tau*tmp15) + tmp19;
+        const double tmp21 = (-tau)*tmp11;
+        const double tmp22 = (0.0625)*ssf;
+        const double tmp23 = (0.03125)*tau;
+        const double tmp24 = (csf*tmp23) + tmp22;
+        const double tmp25 = ((0.0625)*ctau*tau) + (ew_1_2r*tmp23) - (0.015625*ew_2_2i) + (ew_m1_m2r*tmp23) + ((0.015625)*ew_m2_m2i) - (0.125*stau) + ((0.03125)*wsf2i);
+        const double tmp26 = ((-0.75)*csf) + ((0.375)*ew_1_1r) + ((0.375)*ew_m1_m1r) + tmp25;
+        const double tmp27 = -tmp24;
+        const double tmp28 = 2.0*tau;
+        const double tmp29 = (-tmp6) + tmp7 - tmp8;
+        const double tmp30 = (tau*(tmp21 - 0.875)) + tmp29;
+        const double tmp31 = (0.25)*ew_1_1r;
+        const double tmp32 = ((0.03125)*ew_1_1r*tau) - tmp15 - tmp31;
+        const double tmp33 = (0.25)*ew_m1_m1r;
+        const double tmp34 = (ew_m1_m1r*tmp23) + tmp14 - tmp33;
+        const double tmp35 = (tau*tmp32) + (tau*tmp34);
+        const double tmp36 = (0.125)*tau;
+        const double x_0_0 = ((0.020833333333333332)*(tau*tau*tau)) + (tau*tmp5) + tmp10;
+        const double x_0_1 = ((-tau)*tmp13) + (tau*(tmp12 + 0.875)) - tmp20;
+        const double x_1_0 = (2.0*tau*tmp24) + (tau*(tmp21 - 0.0625)) - tmp26;
+        const double x_1_1 = tmp16 - tmp17 - tmp18 + (tmp27*tmp28) + tmp30 + tmp35 + 1.0;
+        const double x_2_0 = (2.0*tau*tmp27) + (tau*tmp32) + (tau*tmp34) - (0.9375*tau) - tmp19 - tmp25 - tmp9 + 1.0;
+        const double x_2_1 = (tau*(tmp12 + 0.0625)) + tmp26 + tmp29 + tmp35;
+        const double x_3_0 = tmp20 + (tmp28*((-tmp16) + tmp22)) + tmp30;
+        const double x_3_1 = (ew_1_1i*tmp36) - (ew_m1_m1i*tmp36) + (tau*(((0.25)*tau) - 0.875)) + tmp10 + (tmp28*(tmp13 + tmp16)) + tmp31 + tmp33 - tmp5;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp2 = ctau*wsf2r - stau*wsf2i;
-    const double tmp3 = csf*ctau - ssf*stau;
-    const double tmp4 = csf*stau + ctau*ssf;
-    const double ew_m2_m2i = -tmp1;
-    const double ew_m1_m2r = tmp2;
-    const double ew_m1_m1r = tmp3;
-    const double ew_m1_m1i = -tmp4;
-    const double ew_1_1r = tmp3;
-    const double ew_1_1i = tmp4;
-    const double ew_1_2r = tmp2;
-    const double ew_2_2i = tmp1;
-    /* the series partial sum of order 3 */
-    const double tmp5 = (0.5)*csf;
-    const double tmp6 = (0.5)*ssf;
-    const double tmp7 = (0.25)*ew_1_1i;
-    const double tmp8 = (0.25)*ew_m1_m1i;
-    const double tmp9 = tmp6 - tmp7 + tmp8;
-    const double tmp10 = tmp9 + 1.0;
-    const double tmp11 = (0.020833333333333332)*tau - 0.25;
-    const double tmp12 = tau*tmp11;
-    const double tmp13 = (0.125)*ssf;
-    const double tmp14 = (0.0625)*ew_m1_m1i;
-    const double tmp15 = (0.0625)*ew_1_1i;
-    const double tmp16 = (0.25)*csf;
-    const double tmp17 = (0.125)*ew_1_1r;
-    const double tmp18 = (0.125)*ew_m1_m1r;
-    const double tmp19 = -tmp16 + tmp17 + tmp18;
-    const double tmp20 = -tau*tmp14 + tau*tmp15 + tmp19;
-    const double tmp21 = -tau*tmp11;
-    const double tmp22 = (0.0625)*ssf;
-    const double tmp23 = (0.03125)*tau;
-    const double tmp24 = csf*tmp23 + tmp22;
-    const double tmp25 = (0.0625)*ctau*tau + ew_1_2r*tmp23 - 0.015625*ew_2_2i + ew_m1_m2r*tmp23 + (0.015625)*ew_m2_m2i - 0.125*stau + (0.03125)*wsf2i;
-    const double tmp26 = -0.75*csf + (0.375)*ew_1_1r + (0.375)*ew_m1_m1r + tmp25;
-    const double tmp27 = -tmp24;
-    const double tmp28 = 2.0*tau;
-    const double tmp29 = -tmp6 + tmp7 - tmp8;
-    const double tmp30 = tau*(tmp21 - 0.875) + tmp29;
-    const double tmp31 = (0.25)*ew_1_1r;
-    const double tmp32 = (0.03125)*ew_1_1r*tau - tmp15 - tmp31;
-    const double tmp33 = (0.25)*ew_m1_m1r;
-    const double tmp34 = ew_m1_m1r*tmp23 + tmp14 - tmp33;
-    const double tmp35 = tau*tmp32 + tau*tmp34;
-    const double tmp36 = (0.125)*tau;
-    const double x_0_0 = (0.020833333333333332)*(tau*tau*tau) + tau*tmp5 + tmp10;
-    const double x_0_1 = -tau*tmp13 + tau*(tmp12 + 0.875) - tmp20;
-    const double x_1_0 = 2.0*tau*tmp24 + tau*(tmp21 - 0.0625) - tmp26;
-    const double x_1_1 = tmp16 - tmp17 - tmp18 + tmp27*tmp28 + tmp30 + tmp35 + 1.0;
-    const double x_2_0 = 2.0*tau*tmp27 + tau*tmp32 + tau*tmp34 - 0.9375*tau - tmp19 - tmp25 - tmp9 + 1.0;
-    const double x_2_1 = tau*(tmp12 + 0.0625) + tmp26 + tmp29 + tmp35;
-    const double x_3_0 = tmp20 + tmp28*(-tmp16 + tmp22) + tmp30;
-    const double x_3_1 = ew_1_1i*tmp36 - ew_m1_m1i*tmp36 + tau*((0.25)*tau - 0.875) + tmp10 + tmp28*(tmp13 + tmp16) + tmp31 + tmp33 - tmp5;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc2_k4: 2-DOF LTV example, HC case 2, order 4.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 285, mul 209, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 285, mul 209, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k4(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp2 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp3 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp4 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp5 = (csf*ctau) - (ssf*stau);
+        const double tmp6 = (csf*stau) + (ctau*ssf);
+        const double ew_m2_m2r = tmp1;
+        const double ew_m2_m2i = -tmp2;
+        const double ew_m1_m2r = tmp3;
+        const double ew_m1_m2i = -tmp4;
+        const double ew_m1_m1r = tmp5;
+        const double ew_m1_m1i = -tmp6;
+        const double ew_1_1r = tmp5;
+        const double ew_1_1i = tmp6;
+        const double ew_1_2r = tmp3;
+        const double ew_1_2i = tmp4;
+        const double ew_2_2r = tmp1;
+        const double ew_2_2i = tmp2;
+        /* the series partial sum of order 4 */
+        const double tmp7 = (0.015625)*ew_1_2r;
+        const double tmp8 = (0.015625)*ew_m1_m2r;
+        const double tmp9 = (0.00390625)*ew_2_2r;
+        const double tmp10 = (0.00390625)*ew_m2_m2r;
+        const double tmp11 = (0.09375)*ctau;
+        const double tmp12 = (tau*tau);
+        const double tmp13 = ((0.0026041666666666665)*tau) - 0.052083333333333336;
+        const double tmp14 = (-tau)*tmp13;
+        const double tmp15 = (0.015625)*ssf;
+        const double tmp16 = (0.005208333333333333)*tau;
+        const double tmp17 = (csf*tmp16) + tmp15;
+        const double tmp18 = tau*tmp17;
+        const double tmp19 = (0.03125)*stau;
+        const double tmp20 = tau*tmp19;
+        const double tmp21 = (0.015625)*tau;
+        const double tmp22 = tmp21*wsf2i;
+        const double tmp23 = (0.015625)*ew_m1_m2i;
+        const double tmp24 = tau*tmp23;
+        const double tmp25 = (0.015625)*ew_1_2i;
+        const double tmp26 = tau*tmp25;
+        const double tmp27 = (-tmp24) + tmp26;
+        const double tmp28 = (0.3125)*ew_m1_m1i;
+        const double tmp29 = (0.3125)*ew_1_1i;
+        const double tmp30 = ((-0.625)*ssf) - tmp28 + tmp29;
+        const double tmp31 = (0.15625)*ew_1_1i;
+        const double tmp32 = (0.0625)*ew_1_1r;
+        const double tmp33 = (0.015625)*ew_1_1i;
+        const double tmp34 = (tau*tmp33) - tmp31 + tmp32;
+        const double tmp35 = (0.15625)*ew_m1_m1i;
+        const double tmp36 = (0.0625)*ew_m1_m1r;
+        const double tmp37 = (0.015625)*ew_m1_m1i;
+        const double tmp38 = ((-tau)*tmp37) + tmp35 + tmp36;
+        const double tmp39 = (0.0625)*csf;
+        const double tmp40 = (0.15625)*ssf;
+        const double tmp41 = -tmp40;
+        const double tmp42 = 2.0*tau;
+        const double tmp43 = (0.125)*ew_1_1i;
+        const double tmp44 = (0.25)*ssf;
+        const double tmp45 = (0.125)*ew_m1_m1i;
+        const double tmp46 = (-tmp43) + tmp44 + tmp45;
+        const double tmp47 = (0.3125)*ew_m1_m1r;
+        const double tmp48 = -tmp47;
+        const double tmp49 = (0.3125)*ew_1_1r;
+        const double tmp50 = (0.625)*csf;
+        const double tmp51 = tmp48 - tmp49 + tmp50;
+        const double tmp52 = tmp46 + tmp51;
+        const double tmp53 = tau*tmp13;
+        const double tmp54 = ((-ew_1_1r)*tmp16) + tmp33;
+        const double tmp55 = (ew_m1_m1r*tmp16) + tmp37;
+        const double tmp56 = (0.078125)*csf;
+        const double tmp57 = (0.078125)*ew_1_2r;
+        const double tmp58 = (0.078125)*ew_m1_m2r;
+        const double tmp59 = (0.078125)*wsf2i;
+        const double tmp60 = (0.0390625)*ew_m2_m2i;
+        const double tmp61 = (0.3125)*stau;
+        const double tmp62 = (0.0390625)*ew_2_2i;
+        const double tmp63 = (-tmp59) - tmp60 + tmp61 + tmp62;
+        const double tmp64 = ((-tau)*(((0.078125)*ew_1_1r) + tmp54)) + tmp31;
+        const double tmp65 = (tau*(((0.078125)*ew_m1_m1r) - tmp55)) + tmp35;
+        const double tmp66 = (-tmp11) - tmp7 - tmp8 + 1.09375;
+        const double tmp67 = (-tmp20) + tmp66;
+        const double tmp68 = (0.0078125)*tau;
+        const double tmp69 = (ew_2_2i*tmp68) + ((0.01953125)*ew_2_2r) - (ew_m2_m2i*tmp68) + ((0.01953125)*ew_m2_m2r) + tmp51 - (0.0078125*wsf2r);
+        const double tmp70 = (0.078125)*ctau;
+        const double tmp71 = (0.1875)*ctau;
+        const double tmp72 = (0.03125)*ew_1_2r;
+        const double tmp73 = (0.03125)*ew_m1_m2r;
+        const double tmp74 = (0.03125)*ew_m1_m2i;
+        const double tmp75 = (0.03125)*ew_1_2i;
+        const double tmp76 = ((0.4375)*ew_1_1i) - (0.4375*ew_m1_m1i) - (0.875*ssf) + tmp47 + tmp49 - tmp50;
+        const double tmp77 = (0.03125)*tau;
+        const double x_0_0 = (2.0*tau*(((0.3125)*csf) + tmp18)) - tmp10 - tmp11 + (tmp12*(tmp14 - 0.015625)) - tmp20 - tmp22 - tmp27 - tmp30 - tmp7 - tmp8 - tmp9 + ((0.0390625)*wsf2r) + 1.09375;
+        const double x_0_1 = (tau*tmp34) + (tau*tmp38) + (tau*((tau*(tmp14 - 0.34375)) + 0.9375)) + (tmp42*(((-tau)*tmp17) + tmp39 + tmp41)) + tmp52;
+        const double x_1_0 = ((-0.15625)*ctau*tau) - (tau*tmp57) - (tau*tmp58) + (tau*((tau*tmp54) + tmp32)) + (tau*(((-tau)*tmp55) + tmp36)) + (tau*((tau*(tmp53 + 0.34375)) - 0.15625)) + (tmp42*((tau*((-tmp15) + tmp56)) + tmp39 + tmp40)) + tmp52 + tmp63;
+        const double x_1_1 = (tau*(((-0.25)*ew_1_1r) - tmp64)) + (tau*(((-0.25)*ew_m1_m1r) + tmp65)) + (tau*((tau*(0.328125 - (0.052083333333333336*tau))) - 0.9375)) + tmp27 + (tmp42*(((0.125)*csf) + (tau*(((-0.03125)*ssf) - tmp56)) + tmp41)) + tmp43 - tmp44 - tmp45 + tmp67 + tmp69;
+        const double x_2_0 = (tau*((-tmp23) - tmp58)) + (tau*(tmp25 - tmp57)) + (tau*(tmp48 + tmp65)) + (tau*((-tmp49) - tmp64)) + (tau*((tau*(((-0.0026041666666666665)*tmp12) - 0.015625)) - 1.09375)) + tmp30 + (tmp42*(((-0.015625)*stau) - tmp70)) + (tmp42*(((-tau)*tmp56) - tmp40)) + tmp63 + tmp66 + tmp69;
+        const double x_2_1 = (ew_2_2i*tmp21) + ((0.0390625)*ew_2_2r) - (ew_m2_m2i*tmp21) + ((0.0390625)*ew_m2_m2r) + (tau*(tmp57 + tmp75)) + (tau*(tmp58 - tmp74)) + (tau*((tau*(tmp14 - 0.375)) + 0.15625)) + (tau*(((0.078125)*ew_1_1r*tau) - (0.375*ew_1_1r) - tmp31)) + (tau*(((0.078125)*ew_m1_m1r*tau) - (0.375*ew_m1_m1r) + tmp35)) + (tmp42*((-tmp19) + tmp70)) + (tmp42*(((0.015625)*ssf*tau) - tmp39)) + tmp59 + tmp60 - tmp61 - tmp62 - tmp71 - tmp72 - tmp73 + tmp76 - (0.015625*wsf2r) + 0.1875;
+        const double x_3_0 = ((0.0078125)*ew_2_2r) + ((0.0078125)*ew_m2_m2r) + ((0.0625)*stau*tau) - (tau*tmp34) - (tau*tmp38) - (tau*tmp74) + (tau*tmp75) + (tau*((tau*(tmp53 + 0.375)) - 0.9375)) + (tmp42*(((-0.375)*csf) - tmp41)) + tmp71 + tmp72 + tmp73 + tmp76 + (tmp77*wsf2i) - (0.078125*wsf2r) - 0.1875;
+        const double x_3_1 = ((-1.25)*csf) + ((0.625)*ew_1_1r) + ((0.625)*ew_m1_m1r) + (tau*(((0.328125)*tau) - 0.9375)) + (tau*(((-ew_1_1i)*tmp77) - (0.125*ew_1_1r) + tmp29)) + (tau*(((0.03125)*ew_m1_m1i*tau) - (0.125*ew_m1_m1r) - tmp28)) - tmp10 - tmp22 + tmp24 - tmp26 + (tmp42*(((0.25)*csf) + ((0.3125)*ssf) + tmp18)) + tmp46 + tmp67 - tmp9 + ((0.0390625)*wsf2r);
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp2 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp3 = ctau*wsf2r - stau*wsf2i;
-    const double tmp4 = ctau*wsf2i + stau*wsf2r;
-    const double tmp5 = csf*ctau - ssf*stau;
-    const double tmp6 = csf*stau + ctau*ssf;
-    const double ew_m2_m2r = tmp1;
-    const double ew_m2_m2i = -tmp2;
-    const double ew_m1_m2r = tmp3;
-    const double ew_m1_m2i = -tmp4;
-    const double ew_m1_m1r = tmp5;
-    const double ew_m1_m1i = -tmp6;
-    const double ew_1_1r = tmp5;
-    const double ew_1_1i = tmp6;
-    const double ew_1_2r = tmp3;
-    const double ew_1_2i = tmp4;
-    const double ew_2_2r = tmp1;
-    const double ew_2_2i = tmp2;
-    /* the series partial sum of order 4 */
-    const double tmp7 = (0.015625)*ew_1_2r;
-    const double tmp8 = (0.015625)*ew_m1_m2r;
-    const double tmp9 = (0.00390625)*ew_2_2r;
-    const double tmp10 = (0.00390625)*ew_m2_m2r;
-    const double tmp11 = (0.09375)*ctau;
-    const double tmp12 = (tau*tau);
-    const double tmp13 = (0.0026041666666666665)*tau - 0.052083333333333336;
-    const double tmp14 = -tau*tmp13;
-    const double tmp15 = (0.015625)*ssf;
-    const double tmp16 = (0.005208333333333333)*tau;
-    const double tmp17 = csf*tmp16 + tmp15;
-    const double tmp18 = tau*tmp17;
-    const double tmp19 = (0.03125)*stau;
-    const double tmp20 = tau*tmp19;
-    const double tmp21 = (0.015625)*tau;
-    const double tmp22 = tmp21*wsf2i;
-    const double tmp23 = (0.015625)*ew_m1_m2i;
-    const double tmp24 = tau*tmp23;
-    const double tmp25 = (0.015625)*ew_1_2i;
-    const double tmp26 = tau*tmp25;
-    const double tmp27 = -tmp24 + tmp26;
-    const double tmp28 = (0.3125)*ew_m1_m1i;
-    const double tmp29 = (0.3125)*ew_1_1i;
-    const double tmp30 = -0.625*ssf - tmp28 + tmp29;
-    const double tmp31 = (0.15625)*ew_1_1i;
-    const double tmp32 = (0.0625)*ew_1_1r;
-    const double tmp33 = (0.015625)*ew_1_1i;
-    const double tmp34 = tau*tmp33 - tmp31 + tmp32;
-    const double tmp35 = (0.15625)*ew_m1_m1i;
-    const double tmp36 = (0.0625)*ew_m1_m1r;
-    const double tmp37 = (0.015625)*ew_m1_m1i;
-    const double tmp38 = -tau*tmp37 + tmp35 + tmp36;
-    const double tmp39 = (0.0625)*csf;
-    const double tmp40 = (0.15625)*ssf;
-    const double tmp41 = -tmp40;
-    const double tmp42 = 2.0*tau;
-    const double tmp43 = (0.125)*ew_1_1i;
-    const double tmp44 = (0.25)*ssf;
-    const double tmp45 = (0.125)*ew_m1_m1i;
-    const double tmp46 = -tmp43 + tmp44 + tmp45;
-    const double tmp47 = (0.3125)*ew_m1_m1r;
-    const double tmp48 = -tmp47;
-    const double tmp49 = (0.3125)*ew_1_1r;
-    const double tmp50 = (0.625)*csf;
-    const double tmp51 = tmp48 - tmp49 + tmp50;
-    const double tmp52 = tmp46 + tmp51;
-    const double tmp53 = tau*tmp13;
-    const double tmp54 = -ew_1_1r*tmp16 + tmp33;
-    const double tmp55 = ew_m1_m1r*tmp16 + tmp37;
-    const double tmp56 = (0.078125)*csf;
-    const double tmp57 = (0.078125)*ew_1_2r;
-    const double tmp58 = (0.078125)*ew_m1_m2r;
-    const double tmp59 = (0.078125)*wsf2i;
-    const double tmp60 = (0.0390625)*ew_m2_m2i;
-    const double tmp61 = (0.3125)*stau;
-    const double tmp62 = (0.0390625)*ew_2_2i;
-    const double tmp63 = -tmp59 - tmp60 + tmp61 + tmp62;
-    const double tmp64 = -tau*((0.078125)*ew_1_1r + tmp54) + tmp31;
-    const double tmp65 = tau*((0.078125)*ew_m1_m1r - tmp55) + tmp35;
-    const double tmp66 = -tmp11 - tmp7 - tmp8 + 1.09375;
-    const double tmp67 = -tmp20 + tmp66;
-    const double tmp68 = (0.0078125)*tau;
-    const double tmp69 = ew_2_2i*tmp68 + (0.01953125)*ew_2_2r - ew_m2_m2i*tmp68 + (0.01953125)*ew_m2_m2r + tmp51 - 0.0078125*wsf2r;
-    const double tmp70 = (0.078125)*ctau;
-    const double tmp71 = (0.1875)*ctau;
-    const double tmp72 = (0.03125)*ew_1_2r;
-    const double tmp73 = (0.03125)*ew_m1_m2r;
-    const double tmp74 = (0.03125)*ew_m1_m2i;
-    const double tmp75 = (0.03125)*ew_1_2i;
-    const double tmp76 = (0.4375)*ew_1_1i - 0.4375*ew_m1_m1i - 0.875*ssf + tmp47 + tmp49 - tmp50;
-    const double tmp77 = (0.03125)*tau;
-    const double x_0_0 = 2.0*tau*((0.3125)*csf + tmp18) - tmp10 - tmp11 + tmp12*(tmp14 - 0.015625) - tmp20 - tmp22 - tmp27 - tmp30 - tmp7 - tmp8 - tmp9 + (0.0390625)*wsf2r + 1.09375;
-    const double x_0_1 = tau*tmp34 + tau*tmp38 + tau*(tau*(tmp14 - 0.34375) + 0.9375) + tmp42*(-tau*tmp17 + tmp39 + tmp41) + tmp52;
-    const double x_1_0 = -0.15625*ctau*tau - tau*tmp57 - tau*tmp58 + tau*(tau*tmp54 + tmp32) + tau*(-tau*tmp55 + tmp36) + tau*(tau*(tmp53 + 0.34375) - 0.15625) + tmp42*(tau*(-tmp15 + tmp56) + tmp39 + tmp40) + tmp52 + tmp63;
-    const double x_1_1 = tau*(-0.25*ew_1_1r - tmp64) + tau*(-0.25*ew_m1_m1r + tmp65) + tau*(tau*(0.328125 - 0.052083333333333336*tau) - 0.9375) + tmp27 + tmp42*((0.125)*csf + tau*(-0.03125*ssf - tmp56) + tmp41) + tmp43 - tmp44 - tmp45 + tmp67 + tmp69;
-    const double x_2_0 = tau*(-tmp23 - tmp58) + tau*(tmp25 - tmp57) + tau*(tmp48 + tmp65) + tau*(-tmp49 - tmp64) + tau*(tau*(-0.0026041666666666665*tmp12 - 0.015625) - 1.09375) + tmp30 + tmp42*(-0.015625*stau - tmp70) + tmp42*(-tau*tmp56 - tmp40) + tmp63 + tmp66 + tmp69;
-    const double x_2_1 = ew_2_2i*tmp21 + (0.0390625)*ew_2_2r - ew_m2_m2i*tmp21 + (0.0390625)*ew_m2_m2r + tau*(tmp57 + tmp75) + tau*(tmp58 - tmp74) + tau*(tau*(tmp14 - 0.375) + 0.15625) + tau*((0.078125)*ew_1_1r*tau - 0.375*ew_1_1r - tmp31) + tau*((0.078125)*ew_m1_m1r*tau - 0.375*ew_m1_m1r + tmp35) + tmp42*(-tmp19 + tmp70) + tmp42*((0.015625)*ssf*tau - tmp39) + tmp59 + tmp60 - tmp61 - tmp62 - tmp71 - tmp72 - tmp73 + tmp76 - 0.015625*wsf2r + 0.1875;
-    const double x_3_0 = (0.0078125)*ew_2_2r + (0.0078125)*ew_m2_m2r + (0.0625)*stau*tau - tau*tmp34 - tau*tmp38 - tau*tmp74 + tau*tmp75 + tau*(tau*(tmp53 + 0.375) - 0.9375) + tmp42*(-0.375*csf - tmp41) + tmp71 + tmp72 + tmp73 + tmp76 + tmp77*wsf2i - 0.078125*wsf2r - 0.1875;
-    const double x_3_1 = -1.25*csf + (0.625)*ew_1_1r + (0.625)*ew_m1_m1r + tau*((0.328125)*tau - 0.9375) + tau*(-ew_1_1i*tmp77 - 0.125*ew_1_1r + tmp29) + tau*((0.03125)*ew_m1_m1i*tau - 0.125*ew_m1_m1r - tmp28) - tmp10 - tmp22 + tmp24 - tmp26 + tmp42*((0.25)*csf + (0.3125)*ssf + tmp18) + tmp46 + tmp67 - tmp9 + (0.0390625)*wsf2r;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc2_k5: 2-DOF LTV example, HC case 2, order 5.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 519, mul 423, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 519, mul 423, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k5(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau3i)*wsf3i) + (etau3r*wsf3r);
+        const double tmp2 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp3 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp4 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp5 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp6 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp7 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp8 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp9 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp10 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp11 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp12 = csf*ctau;
+        const double tmp13 = ssf*stau;
+        const double tmp14 = tmp12 - tmp13;
+        const double tmp15 = csf*stau;
+        const double tmp16 = ctau*ssf;
+        const double tmp17 = tmp15 + tmp16;
+        const double tmp18 = tmp12 + tmp13;
+        const double tmp19 = tmp15 - tmp16;
+        const double ew_m3_m3r = tmp1;
+        const double ew_m2_m3r = tmp2;
+        const double ew_m2_m3i = -tmp3;
+        const double ew_m2_m2r = tmp4;
+        const double ew_m2_m2i = -tmp5;
+        const double ew_m2_m1r = tmp6;
+        const double ew_m2_m1i = -tmp7;
+        const double ew_m1_m3r = tmp8;
+        const double ew_m1_m3i = -tmp9;
+        const double ew_m1_m2r = tmp10;
+        const double ew_m1_m2i = -tmp11;
+        const double ew_m1_m1r = tmp14;
+        const double ew_m1_m1i = -tmp17;
+        const double ew_m1_1r = tmp18;
+        const double ew_m1_1i = -tmp19;
+        const double ew_1_m1r = tmp18;
+        const double ew_1_m1i = tmp19;
+        const double ew_1_1r = tmp14;
+        const double ew_1_1i = tmp17;
+        const double ew_1_2r = tmp10;
+        const double ew_1_2i = tmp11;
+        const double ew_1_3r = tmp8;
+        const double ew_1_3i = tmp9;
+        const double ew_2_1r = tmp6;
+        const double ew_2_1i = tmp7;
+        const double ew_2_2r = tmp4;
+        const double ew_2_2i = tmp5;
+        const double ew_2_3r = tmp2;
+        const double ew_2_3i = tmp3;
+        const double ew_3_3r = tmp1;
+        /* the series partial sum of order 5 */
+        const double tmp20 = (0.125)*ew_1_1r;
+        const double tmp21 = (0.125)*ew_m1_m1r;
+        const double tmp22 = (0.3125)*ew_1_1i;
+        const double tmp23 = (0.625)*ssf;
+        const double tmp24 = (0.3125)*ew_m1_m1i;
+        const double tmp25 = (0.015625)*ew_m1_m1r;
+        const double tmp26 = -tmp25;
+        const double tmp27 = (0.0026041666666666665)*ew_m1_m1i;
+        const double tmp28 = tau*tmp27;
+        const double tmp29 = (0.015625)*ew_1_1r;
+        const double tmp30 = (0.0026041666666666665)*ew_1_1i;
+        const double tmp31 = (tau*tmp30) + tmp29;
+        const double tmp32 = (tau*tau);
+        const double tmp33 = ((0.00026041666666666666)*tau) - 0.0078125;
+        const double tmp34 = tau*tmp33;
+        const double tmp35 = (0.015625)*csf;
+        const double tmp36 = (0.046875)*ssf;
+        const double tmp37 = (0.0026041666666666665)*ssf;
+        const double tmp38 = 2.0*tau;
+        const double tmp39 = (0.09375)*stau;
+        const double tmp40 = (0.046875)*ew_1_2i;
+        const double tmp41 = (0.046875)*wsf2i;
+        const double tmp42 = (0.046875)*ew_m1_m2i;
+        const double tmp43 = ((-0.28125)*ctau) - (0.046875*ew_1_2r) - (0.046875*ew_m1_m2r) + 1.28125;
+        const double tmp44 = ((-0.01171875)*ew_2_2r) - (0.01171875*ew_m2_m2r) + tmp43 + ((0.1171875)*wsf2r);
+        const double tmp45 = (0.375)*ew_1_1i;
+        const double tmp46 = (0.0078125)*tau;
+        const double tmp47 = tmp46 - 0.08072916666666667;
+        const double tmp48 = (0.1875)*ew_1_1r;
+        const double tmp49 = (0.046875)*ew_1_1i;
+        const double tmp50 = -tmp49;
+        const double tmp51 = (0.1875)*ew_m1_m1r;
+        const double tmp52 = (0.046875)*ew_m1_m1i;
+        const double tmp53 = tmp25 - tmp28;
+        const double tmp54 = (0.1875)*csf;
+        const double tmp55 = (-0.140625)*ssf;
+        const double tmp56 = -tmp36;
+        const double tmp57 = (0.00390625)*tau;
+        const double tmp58 = (0.3125)*ew_1_1r;
+        const double tmp59 = (0.3125)*ew_m1_m1r;
+        const double tmp60 = (0.001953125)*tau;
+        const double tmp61 = ((-0.625)*csf) - (0.005859375*ew_2_2i) + (ew_2_2r*tmp60) + ((0.005859375)*ew_m2_m2i) + (ew_m2_m2r*tmp60) + ((0.0625)*stau) + tmp58 + tmp59 + ((0.01171875)*wsf2i);
+        const double tmp62 = (0.1572265625)*ew_1_1r;
+        const double tmp63 = (0.1572265625)*ew_m1_m1r;
+        const double tmp64 = (0.0068359375)*ew_1_m1r;
+        const double tmp65 = (0.0068359375)*ew_m1_1r;
+        const double tmp66 = (0.0029296875)*ew_1_3r;
+        const double tmp67 = (0.0029296875)*ew_m1_m3r;
+        const double tmp68 = (0.0006510416666666666)*wsf3r;
+        const double tmp69 = (0.0003255208333333333)*ew_3_3r;
+        const double tmp70 = (0.0003255208333333333)*ew_m3_m3r;
+        const double tmp71 = (0.0029296875)*ew_2_3r;
+        const double tmp72 = (0.0029296875)*ew_m2_m3r;
+        const double tmp73 = (0.3125)*stau;
+        const double tmp74 = (0.0068359375)*ew_2_1r;
+        const double tmp75 = (0.0068359375)*ew_m2_m1r;
+        const double tmp76 = (0.314453125)*csf;
+        const double tmp77 = (0.0013020833333333333)*tmp32;
+        const double tmp78 = ew_1_2r*tmp77;
+        const double tmp79 = ((0.1015625)*ew_1_2r) + tmp78;
+        const double tmp80 = ew_m1_m2r*tmp77;
+        const double tmp81 = ((0.1015625)*ew_m1_m2r) + tmp80;
+        const double tmp82 = (0.0006510416666666666)*tau;
+        const double tmp83 = (ew_m1_m1r*tmp82) + tmp26 + tmp27;
+        const double tmp84 = (tau*(((0.0006510416666666666)*ew_1_1r*tau) - tmp29 - tmp30)) + tmp49;
+        const double tmp85 = (0.0859375)*ctau;
+        const double tmp86 = ((0.0013020833333333333)*ctau*tau) - (0.0078125*stau);
+        const double tmp87 = ew_1_m1i*tmp60;
+        const double tmp88 = ew_m1_m3i*tmp60;
+        const double tmp89 = ew_m2_m1i*tmp60;
+        const double tmp90 = ew_m2_m3i*tmp60;
+        const double tmp91 = ew_1_3i*tmp60;
+        const double tmp92 = ew_2_1i*tmp60;
+        const double tmp93 = ew_2_3i*tmp60;
+        const double tmp94 = ew_m1_1i*tmp60;
+        const double tmp95 = ((-0.03125)*ew_1_2i) + ((0.03125)*ew_m1_m2i);
+        const double tmp96 = (0.25)*ew_m1_m1i;
+        const double tmp97 = (0.5)*ssf;
+        const double tmp98 = (0.25)*ew_1_1i;
+        const double tmp99 = (0.1875)*stau;
+        const double tmp100 = (0.140625)*ew_1_1i;
+        const double tmp101 = ((0.0234375)*ew_m1_m2r) + tmp42;
+        const double tmp102 = ((-0.0234375)*ew_1_2r) + tmp40;
+        const double tmp103 = (0.140625)*ew_m1_m1i;
+        const double tmp104 = (tau*tmp83) - tmp52;
+        const double tmp105 = (csf*tmp82) + tmp37;
+        const double tmp106 = tau*tmp105;
+        const double tmp107 = (0.046875)*stau;
+        const double tmp108 = ((0.05859375)*ew_2_2r) + ((0.05859375)*ew_m2_m2r) + (tau*(((-ew_2_2i)*tmp60) + ((0.0234375)*ew_2_2i) - (0.009765625*ew_2_2r))) + (tau*(((0.001953125)*ew_m2_m2i*tau) - (0.0234375*ew_m2_m2i) - (0.009765625*ew_m2_m2r))) + (tmp38*((tmp60*wsf2i) - (0.009765625*wsf2r))) + tmp43 - (0.0234375*wsf2r);
+        const double tmp109 = (0.125)*csf;
+        const double tmp110 = (0.5625)*ctau;
+        const double tmp111 = (0.09375)*ew_1_2r;
+        const double tmp112 = (0.09375)*ew_m1_m2r;
+        const double tmp113 = (0.09375)*ew_m1_m2i;
+        const double tmp114 = (0.09375)*ew_1_2i;
+        const double tmp115 = -tmp39;
+        const double tmp116 = ((0.6875)*ew_1_1i) - (0.6875*ew_m1_m1i) - (1.375*ssf);
+        const double tmp117 = (0.005208333333333333)*tau;
+        const double tmp118 = (0.005859375)*tau;
+        const double x_0_0 = ((-0.25)*csf) - (tau*tmp39) - (tau*tmp40) - (tau*tmp41) + (tau*tmp42) + (tau*(((0.0625)*ew_1_1i) - (tau*tmp31))) + (tau*(((-0.0625)*ew_m1_m1i) + (tau*(tmp26 + tmp28)))) + tmp20 + tmp21 - tmp22 + tmp23 + tmp24 + (tmp32*((tau*(tmp34 + 0.08333333333333333)) - 0.046875)) + (tmp38*(((0.3125)*csf) + ((0.0625)*ssf) + (tau*((tau*(tmp35 - tmp37)) + tmp35 + tmp36)))) + tmp44;
+        const double x_0_1 = ((0.015625)*ctau*tau) - (ew_1_2r*tmp46) + ((0.375)*ew_m1_m1i) - (ew_m1_m2r*tmp46) + ((0.75)*ssf) + (tau*((tau*(((-tau)*tmp47) - 0.40625)) + 1.015625)) + (tau*(((-0.171875)*ew_1_1i) + (tau*((-tmp31) - tmp50)) + tmp48)) + (tau*(((0.171875)*ew_m1_m1i) + (tau*((-tmp52) - tmp53)) + tmp51)) + (2.0*tau*((tau*(((0.03125)*csf) + (tau*(((-0.005208333333333333)*ssf) - tmp35)) + tmp56)) + tmp54 + tmp55)) - tmp45 - (tmp57*wsf2r) - tmp61;
+        const double x_1_0 = ((0.056640625)*ew_2_2i) + ((0.375)*ew_m1_m1i) - (0.056640625*ew_m2_m2i) + ((0.75)*ssf) - (tau*tmp79) - (tau*tmp81) + (tau*((tau*((tau*(((-tau)*tmp33) - 0.08854166666666667)) + 0.40625)) - 0.140625)) + (tau*(((0.0546875)*ew_1_1i) + (tau*(((-0.01171875)*ew_1_1r) + tmp84)) + tmp48)) + (tau*(((-0.0546875)*ew_m1_m1i) + (tau*(((-0.01171875)*ew_m1_m1r) + (tau*tmp83) - tmp52)) + tmp51)) + (tmp38*(((-tau)*tmp86) - tmp85)) + (tmp38*(((-tmp57)*wsf2i) + ((0.01953125)*wsf2r))) + (tmp38*(((0.2890625)*ssf) + (tau*(((0.12890625)*csf) + tmp56)) + tmp54)) - tmp45 - tmp62 - tmp63 - tmp64 - tmp65 - tmp66 - tmp67 - tmp68 + tmp69 + tmp70 + tmp71 + tmp72 + tmp73 + tmp74 + tmp75 + tmp76 - tmp87 - tmp88 - tmp89 - tmp90 + tmp91 + tmp92 + tmp93 + tmp94 + tmp95 - (0.05078125*wsf2i);
+        const double x_1_1 = ((0.5625)*csf) - (0.28125*ew_1_1r) + ((0.021484375)*ew_2_2i) - (0.28125*ew_m1_m1r) - (0.021484375*ew_m2_m2i) + (tau*((-tmp101) + tmp80)) + (tau*(tmp102 + tmp78)) + (tau*((tau*(0.359375 - (0.078125*tau))) - 1.078125)) + (tau*((tau*(((0.1015625)*ew_1_1r) + tmp84)) - tmp100 - tmp20)) + (tau*((tau*(((0.1015625)*ew_m1_m1r) + tmp104)) + tmp103 - tmp21)) + tmp108 + (tmp38*(((0.375)*csf) + (tau*(((-0.1015625)*csf) - (0.09375*ssf) - tmp106)) + tmp55)) + (tmp38*(((-0.0390625)*ctau) + (tau*tmp86) - tmp107)) + tmp96 + tmp97 - tmp98 + tmp99 - (0.04296875*wsf2i);
+        const double x_2_0 = ((1.06640625)*csf) - (0.533203125*ew_1_1r) + (ew_1_3i*tmp57) - (0.005859375*ew_1_3r) - (ew_1_m1i*tmp57) - (0.013671875*ew_1_m1r) + (ew_2_1i*tmp57) + ((0.013671875)*ew_2_1r) + ((0.080078125)*ew_2_2i) + (ew_2_3i*tmp57) + ((0.005859375)*ew_2_3r) + ((0.0006510416666666666)*ew_3_3r) + (ew_m1_1i*tmp57) - (0.013671875*ew_m1_1r) - (0.533203125*ew_m1_m1r) - (ew_m1_m3i*tmp57) - (0.005859375*ew_m1_m3r) - (ew_m2_m1i*tmp57) + ((0.013671875)*ew_m2_m1r) - (0.080078125*ew_m2_m2i) - (ew_m2_m3i*tmp57) + ((0.005859375)*ew_m2_m3r) + ((0.0006510416666666666)*ew_m3_m3r) + ((0.625)*stau) + (tau*(((-0.140625)*ew_1_2r) + tmp40)) + (tau*(((-0.140625)*ew_m1_m2r) - tmp42)) + (tau*((tau*((tau*(tmp34 + 0.005208333333333333)) - 0.046875)) - 1.3125)) + (tau*((tau*(tmp104 + tmp21)) - tmp59 + tmp96)) + (tau*((tau*(tmp20 + tmp84)) - tmp58 - tmp98)) + tmp108 + tmp22 - tmp23 - tmp24 + (tmp38*(((-0.140625)*ctau) - tmp107)) + (tmp38*(((-0.25)*ssf) + (tau*((-tmp106) - tmp109)))) - (0.16015625*wsf2i) - (0.0013020833333333333*wsf3r);
+        const double x_2_1 = ((-0.025390625)*ew_2_2i) + ((0.1171875)*ew_2_2r) + ((0.025390625)*ew_m2_m2i) + ((0.1171875)*ew_m2_m2r) + (tau*((-tmp113) + tmp81)) + (tau*(tmp114 + tmp79)) + (tau*((tau*((tau*(tmp34 + 0.08854166666666667)) - 0.5)) + 0.140625)) + (tau*(((-0.2890625)*ew_1_1i) + ((0.12890625)*ew_1_1r*tau) - (0.5*ew_1_1r))) + (tau*(((0.2890625)*ew_m1_m1i) + ((0.12890625)*ew_m1_m1r*tau) - (0.5*ew_m1_m1r))) + (tau*(((-ew_2_2i)*tmp57) + ((0.046875)*ew_2_2i) - (0.01953125*ew_2_2r))) + (tau*(((0.00390625)*ew_m2_m2i*tau) - (0.046875*ew_m2_m2i) - (0.01953125*ew_m2_m2r))) - tmp110 - tmp111 - tmp112 + tmp116 + (tmp38*(((-0.0546875)*ssf) + (tau*(((-0.01171875)*csf) + (tau*tmp105) + tmp36)) - tmp54)) + (tmp38*((tau*tmp86) + tmp115 + tmp85)) + tmp62 + tmp63 + tmp64 + tmp65 + tmp66 + tmp67 + tmp68 - tmp69 - tmp70 - tmp71 - tmp72 - tmp73 - tmp74 - tmp75 - tmp76 + tmp87 + tmp88 + tmp89 + tmp90 - tmp91 - tmp92 - tmp93 - tmp94 + tmp95 + ((0.11328125)*wsf2i) - (0.046875*wsf2r) + 0.5625;
+        const double x_3_0 = ((0.0234375)*ew_2_2r) + ((0.0234375)*ew_m2_m2r) + (tau*(((0.0078125)*ew_1_2r) + tmp114)) + (tau*(((0.0078125)*ew_m1_m2r) - tmp113)) + (tau*((tau*((tau*tmp47) + 0.5)) - 1.015625)) + (tau*((tau*((ew_1_1i*tmp117) + ((0.03125)*ew_1_1r) + tmp50)) + tmp100 - tmp48)) + (tau*((tau*(((-ew_m1_m1i)*tmp117) + ((0.03125)*ew_m1_m1r) + tmp52)) - tmp103 - tmp51)) + tmp110 + tmp111 + tmp112 + tmp116 + (tmp38*(((-0.0078125)*ctau) - tmp115)) + (tmp38*(tmp41 + ((0.001953125)*wsf2r))) + (tmp38*(((-0.5)*csf) + ((0.171875)*ssf) + (tau*(((0.0026041666666666665)*ssf*tau) - tmp35)))) + tmp61 - (0.234375*wsf2r) - 0.5625;
+        const double x_3_1 = ((-1.75)*csf) + ((0.875)*ew_1_1r) - (0.017578125*ew_2_2i) + (ew_2_2r*tmp118) + ((0.875)*ew_m1_m1r) + ((0.017578125)*ew_m2_m2i) + (ew_m2_m2r*tmp118) + (tau*tmp101) - (tau*tmp102) + (tau*((tau*((tau*(((0.00026041666666666666)*tmp32) + 0.0078125)) + 0.359375)) - 1.109375)) + (tau*(((0.4375)*ew_1_1i) - (0.375*ew_1_1r) + (tau*(((-0.09375)*ew_1_1i) + tmp31)))) + (tau*(((-0.4375)*ew_m1_m1i) - (0.375*ew_m1_m1r) + (tau*(((0.09375)*ew_m1_m1i) + tmp53)))) + (tmp38*(((-0.0234375)*ctau) - tmp107)) + (tmp38*(((-0.0234375)*wsf2i) + ((0.005859375)*wsf2r))) + (tmp38*(((0.4375)*ssf) + (tau*((tau*(tmp35 + tmp37)) - tmp35 + tmp36)) + tmp109)) + tmp44 - tmp96 - tmp97 + tmp98 + tmp99 + ((0.03515625)*wsf2i);
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau3i*wsf3i + etau3r*wsf3r;
-    const double tmp2 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp3 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp4 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp5 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp6 = csf*etau2r - etau2i*ssf;
-    const double tmp7 = csf*etau2i + etau2r*ssf;
-    const double tmp8 = ctau*wsf3r - stau*wsf3i;
-    const double tmp9 = ctau*wsf3i + stau*wsf3r;
-    const double tmp10 = ctau*wsf2r - stau*wsf2i;
-    const double tmp11 = ctau*wsf2i + stau*wsf2r;
-    const double tmp12 = csf*ctau;
-    const double tmp13 = ssf*stau;
-    const double tmp14 = tmp12 - tmp13;
-    const double tmp15 = csf*stau;
-    const double tmp16 = ctau*ssf;
-    const double tmp17 = tmp15 + tmp16;
-    const double tmp18 = tmp12 + tmp13;
-    const double tmp19 = tmp15 - tmp16;
-    const double ew_m3_m3r = tmp1;
-    const double ew_m2_m3r = tmp2;
-    const double ew_m2_m3i = -tmp3;
-    const double ew_m2_m2r = tmp4;
-    const double ew_m2_m2i = -tmp5;
-    const double ew_m2_m1r = tmp6;
-    const double ew_m2_m1i = -tmp7;
-    const double ew_m1_m3r = tmp8;
-    const double ew_m1_m3i = -tmp9;
-    const double ew_m1_m2r = tmp10;
-    const double ew_m1_m2i = -tmp11;
-    const double ew_m1_m1r = tmp14;
-    const double ew_m1_m1i = -tmp17;
-    const double ew_m1_1r = tmp18;
-    const double ew_m1_1i = -tmp19;
-    const double ew_1_m1r = tmp18;
-    const double ew_1_m1i = tmp19;
-    const double ew_1_1r = tmp14;
-    const double ew_1_1i = tmp17;
-    const double ew_1_2r = tmp10;
-    const double ew_1_2i = tmp11;
-    const double ew_1_3r = tmp8;
-    const double ew_1_3i = tmp9;
-    const double ew_2_1r = tmp6;
-    const double ew_2_1i = tmp7;
-    const double ew_2_2r = tmp4;
-    const double ew_2_2i = tmp5;
-    const double ew_2_3r = tmp2;
-    const double ew_2_3i = tmp3;
-    const double ew_3_3r = tmp1;
-    /* the series partial sum of order 5 */
-    const double tmp20 = (0.125)*ew_1_1r;
-    const double tmp21 = (0.125)*ew_m1_m1r;
-    const double tmp22 = (0.3125)*ew_1_1i;
-    const double tmp23 = (0.625)*ssf;
-    const double tmp24 = (0.3125)*ew_m1_m1i;
-    const double tmp25 = (0.015625)*ew_m1_m1r;
-    const double tmp26 = -tmp25;
-    const double tmp27 = (0.0026041666666666665)*ew_m1_m1i;
-    const double tmp28 = tau*tmp27;
-    const double tmp29 = (0.015625)*ew_1_1r;
-    const double tmp30 = (0.0026041666666666665)*ew_1_1i;
-    const double tmp31 = tau*tmp30 + tmp29;
-    const double tmp32 = (tau*tau);
-    const double tmp33 = (0.00026041666666666666)*tau - 0.0078125;
-    const double tmp34 = tau*tmp33;
-    const double tmp35 = (0.015625)*csf;
-    const double tmp36 = (0.046875)*ssf;
-    const double tmp37 = (0.0026041666666666665)*ssf;
-    const double tmp38 = 2.0*tau;
-    const double tmp39 = (0.09375)*stau;
-    const double tmp40 = (0.046875)*ew_1_2i;
-    const double tmp41 = (0.046875)*wsf2i;
-    const double tmp42 = (0.046875)*ew_m1_m2i;
-    const double tmp43 = -0.28125*ctau - 0.046875*ew_1_2r - 0.046875*ew_m1_m2r + 1.28125;
-    const double tmp44 = -0.01171875*ew_2_2r - 0.01171875*ew_m2_m2r + tmp43 + (0.1171875)*wsf2r;
-    const double tmp45 = (0.375)*ew_1_1i;
-    const double tmp46 = (0.0078125)*tau;
-    const double tmp47 = tmp46 - 0.08072916666666667;
-    const double tmp48 = (0.1875)*ew_1_1r;
-    const double tmp49 = (0.046875)*ew_1_1i;
-    const double tmp50 = -tmp49;
-    const double tmp51 = (0.1875)*ew_m1_m1r;
-    const double tmp52 = (0.046875)*ew_m1_m1i;
-    const double tmp53 = tmp25 - tmp28;
-    const double tmp54 = (0.1875)*csf;
-    const double tmp55 = -0.140625*ssf;
-    const double tmp56 = -tmp36;
-    const double tmp57 = (0.00390625)*tau;
-    const double tmp58 = (0.3125)*ew_1_1r;
-    const double tmp59 = (0.3125)*ew_m1_m1r;
-    const double tmp60 = (0.001953125)*tau;
-    const double tmp61 = -0.625*csf - 0.005859375*ew_2_2i + ew_2_2r*tmp60 + (0.005859375)*ew_m2_m2i + ew_m2_m2r*tmp60 + (0.0625)*stau + tmp58 + tmp59 + (0.01171875)*wsf2i;
-    const double tmp62 = (0.1572265625)*ew_1_1r;
-    const double tmp63 = (0.1572265625)*ew_m1_m1r;
-    const double tmp64 = (0.0068359375)*ew_1_m1r;
-    const double tmp65 = (0.0068359375)*ew_m1_1r;
-    const double tmp66 = (0.0029296875)*ew_1_3r;
-    const double tmp67 = (0.0029296875)*ew_m1_m3r;
-    const double tmp68 = (0.0006510416666666666)*wsf3r;
-    const double tmp69 = (0.0003255208333333333)*ew_3_3r;
-    const double tmp70 = (0.0003255208333333333)*ew_m3_m3r;
-    const double tmp71 = (0.0029296875)*ew_2_3r;
-    const double tmp72 = (0.0029296875)*ew_m2_m3r;
-    const double tmp73 = (0.3125)*stau;
-    const double tmp74 = (0.0068359375)*ew_2_1r;
-    const double tmp75 = (0.0068359375)*ew_m2_m1r;
-    const double tmp76 = (0.314453125)*csf;
-    const double tmp77 = (0.0013020833333333333)*tmp32;
-    const double tmp78 = ew_1_2r*tmp77;
-    const double tmp79 = (0.1015625)*ew_1_2r + tmp78;
-    const double tmp80 = ew_m1_m2r*tmp77;
-    const double tmp81 = (0.1015625)*ew_m1_m2r + tmp80;
-    const double tmp82 = (0.0006510416666666666)*tau;
-    const double tmp83 = ew_m1_m1r*tmp82 + tmp26 + tmp27;
-    const double tmp84 = tau*((0.0006510416666666666)*ew_1_1r*tau - tmp29 - tmp30) + tmp49;
-    const double tmp85 = (0.0859375)*ctau;
-    const double tmp86 = (0.0013020833333333333)*ctau*tau - 0.0078125*stau;
-    const double tmp87 = ew_1_m1i*tmp60;
-    const double tmp88 = ew_m1_m3i*tmp60;
-    const double tmp89 = ew_m2_m1i*tmp60;
-    const double tmp90 = ew_m2_m3i*tmp60;
-    const double tmp91 = ew_1_3i*tmp60;
-    const double tmp92 = ew_2_1i*tmp60;
-    const double tmp93 = ew_2_3i*tmp60;
-    const double tmp94 = ew_m1_1i*tmp60;
-    const double tmp95 = -0.03125*ew_1_2i + (0.03125)*ew_m1_m2i;
-    const double tmp96 = (0.25)*ew_m1_m1i;
-    const double tmp97 = (0.5)*ssf;
-    const double tmp98 = (0.25)*ew_1_1i;
-    const double tmp99 = (0.1875)*stau;
-    const double tmp100 = (0.140625)*ew_1_1i;
-    const double tmp101 = (0.0234375)*ew_m1_m2r + tmp42;
-    const double tmp102 = -0.0234375*ew_1_2r + tmp40;
-    const double tmp103 = (0.140625)*ew_m1_m1i;
-    const double tmp104 = tau*tmp83 - tmp52;
-    const double tmp105 = csf*tmp82 + tmp37;
-    const double tmp106 = tau*tmp105;
-    const double tmp107 = (0.046875)*stau;
-    const double tmp108 = (0.05859375)*ew_2_2r + (0.05859375)*ew_m2_m2r + tau*(-ew_2_2i*tmp60 + (0.0234375)*ew_2_2i - 0.009765625*ew_2_2r) + tau*((0.001953125)*ew_m2_m2i*tau - 0.0234375*ew_m2_m2i - 0.009765625*ew_m2_m2r) + tmp38*(tmp60*wsf2i - 0.009765625*wsf2r) + tmp43 - 0.0234375*wsf2r;
-    const double tmp109 = (0.125)*csf;
-    const double tmp110 = (0.5625)*ctau;
-    const double tmp111 = (0.09375)*ew_1_2r;
-    const double tmp112 = (0.09375)*ew_m1_m2r;
-    const double tmp113 = (0.09375)*ew_m1_m2i;
-    const double tmp114 = (0.09375)*ew_1_2i;
-    const double tmp115 = -tmp39;
-    const double tmp116 = (0.6875)*ew_1_1i - 0.6875*ew_m1_m1i - 1.375*ssf;
-    const double tmp117 = (0.005208333333333333)*tau;
-    const double tmp118 = (0.005859375)*tau;
-    const double x_0_0 = -0.25*csf - tau*tmp39 - tau*tmp40 - tau*tmp41 + tau*tmp42 + tau*((0.0625)*ew_1_1i - tau*tmp31) + tau*(-0.0625*ew_m1_m1i + tau*(tmp26 + tmp28)) + tmp20 + tmp21 - tmp22 + tmp23 + tmp24 + tmp32*(tau*(tmp34 + 0.08333333333333333) - 0.046875) + tmp38*((0.3125)*csf + (0.0625)*ssf + tau*(tau*(tmp35 - tmp37) + tmp35 + tmp36)) + tmp44;
-    const double x_0_1 = (0.015625)*ctau*tau - ew_1_2r*tmp46 + (0.375)*ew_m1_m1i - ew_m1_m2r*tmp46 + (0.75)*ssf + tau*(tau*(-tau*tmp47 - 0.40625) + 1.015625) + tau*(-0.171875*ew_1_1i + tau*(-tmp31 - tmp50) + tmp48) + tau*((0.171875)*ew_m1_m1i + tau*(-tmp52 - tmp53) + tmp51) + 2.0*tau*(tau*((0.03125)*csf + tau*(-0.005208333333333333*ssf - tmp35) + tmp56) + tmp54 + tmp55) - tmp45 - tmp57*wsf2r - tmp61;
-    const double x_1_0 = (0.056640625)*ew_2_2i + (0.375)*ew_m1_m1i - 0.056640625*ew_m2_m2i + (0.75)*ssf - tau*tmp79 - tau*tmp81 + tau*(tau*(tau*(-tau*tmp33 - 0.08854166666666667) + 0.40625) - 0.140625) + tau*((0.0546875)*ew_1_1i + tau*(-0.01171875*ew_1_1r + tmp84) + tmp48) + tau*(-0.0546875*ew_m1_m1i + tau*(-0.01171875*ew_m1_m1r + tau*tmp83 - tmp52) + tmp51) + tmp38*(-tau*tmp86 - tmp85) + tmp38*(-tmp57*wsf2i + (0.01953125)*wsf2r) + tmp38*((0.2890625)*ssf + tau*((0.12890625)*csf + tmp56) + tmp54) - tmp45 - tmp62 - tmp63 - tmp64 - tmp65 - tmp66 - tmp67 - tmp68 + tmp69 + tmp70 + tmp71 + tmp72 + tmp73 + tmp74 + tmp75 + tmp76 - tmp87 - tmp88 - tmp89 - tmp90 + tmp91 + tmp92 + tmp93 + tmp94 + tmp95 - 0.05078125*wsf2i;
-    const double x_1_1 = (0.5625)*csf - 0.28125*ew_1_1r + (0.021484375)*ew_2_2i - 0.28125*ew_m1_m1r - 0.021484375*ew_m2_m2i + tau*(-tmp101 + tmp80) + tau*(tmp102 + tmp78) + tau*(tau*(0.359375 - 0.078125*tau) - 1.078125) + tau*(tau*((0.1015625)*ew_1_1r + tmp84) - tmp100 - tmp20) + tau*(tau*((0.1015625)*ew_m1_m1r + tmp104) + tmp103 - tmp21) + tmp108 + tmp38*((0.375)*csf + tau*(-0.1015625*csf - 0.09375*ssf - tmp106) + tmp55) + tmp38*(-0.0390625*ctau + tau*tmp86 - tmp107) + tmp96 + tmp97 - tmp98 + tmp99 - 0.04296875*wsf2i;
-    const double x_2_0 = (1.06640625)*csf - 0.533203125*ew_1_1r + ew_1_3i*tmp57 - 0.005859375*ew_1_3r - ew_1_m1i*tmp57 - 0.013671875*ew_1_m1r + ew_2_1i*tmp57 + (0.013671875)*ew_2_1r + (0.080078125)*ew_2_2i + ew_2_3i*tmp57 + (0.005859375)*ew_2_3r + (0.0006510416666666666)*ew_3_3r + ew_m1_1i*tmp57 - 0.013671875*ew_m1_1r - 0.533203125*ew_m1_m1r - ew_m1_m3i*tmp57 - 0.005859375*ew_m1_m3r - ew_m2_m1i*tmp57 + (0.013671875)*ew_m2_m1r - 0.080078125*ew_m2_m2i - ew_m2_m3i*tmp57 + (0.005859375)*ew_m2_m3r + (0.0006510416666666666)*ew_m3_m3r + (0.625)*stau + tau*(-0.140625*ew_1_2r + tmp40) + tau*(-0.140625*ew_m1_m2r - tmp42) + tau*(tau*(tau*(tmp34 + 0.005208333333333333) - 0.046875) - 1.3125) + tau*(tau*(tmp104 + tmp21) - tmp59 + tmp96) + tau*(tau*(tmp20 + tmp84) - tmp58 - tmp98) + tmp108 + tmp22 - tmp23 - tmp24 + tmp38*(-0.140625*ctau - tmp107) + tmp38*(-0.25*ssf + tau*(-tmp106 - tmp109)) - 0.16015625*wsf2i - 0.0013020833333333333*wsf3r;
-    const double x_2_1 = -0.025390625*ew_2_2i + (0.1171875)*ew_2_2r + (0.025390625)*ew_m2_m2i + (0.1171875)*ew_m2_m2r + tau*(-tmp113 + tmp81) + tau*(tmp114 + tmp79) + tau*(tau*(tau*(tmp34 + 0.08854166666666667) - 0.5) + 0.140625) + tau*(-0.2890625*ew_1_1i + (0.12890625)*ew_1_1r*tau - 0.5*ew_1_1r) + tau*((0.2890625)*ew_m1_m1i + (0.12890625)*ew_m1_m1r*tau - 0.5*ew_m1_m1r) + tau*(-ew_2_2i*tmp57 + (0.046875)*ew_2_2i - 0.01953125*ew_2_2r) + tau*((0.00390625)*ew_m2_m2i*tau - 0.046875*ew_m2_m2i - 0.01953125*ew_m2_m2r) - tmp110 - tmp111 - tmp112 + tmp116 + tmp38*(-0.0546875*ssf + tau*(-0.01171875*csf + tau*tmp105 + tmp36) - tmp54) + tmp38*(tau*tmp86 + tmp115 + tmp85) + tmp62 + tmp63 + tmp64 + tmp65 + tmp66 + tmp67 + tmp68 - tmp69 - tmp70 - tmp71 - tmp72 - tmp73 - tmp74 - tmp75 - tmp76 + tmp87 + tmp88 + tmp89 + tmp90 - tmp91 - tmp92 - tmp93 - tmp94 + tmp95 + (0.11328125)*wsf2i - 0.046875*wsf2r + 0.5625;
-    const double x_3_0 = (0.0234375)*ew_2_2r + (0.0234375)*ew_m2_m2r + tau*((0.0078125)*ew_1_2r + tmp114) + tau*((0.0078125)*ew_m1_m2r - tmp113) + tau*(tau*(tau*tmp47 + 0.5) - 1.015625) + tau*(tau*(ew_1_1i*tmp117 + (0.03125)*ew_1_1r + tmp50) + tmp100 - tmp48) + tau*(tau*(-ew_m1_m1i*tmp117 + (0.03125)*ew_m1_m1r + tmp52) - tmp103 - tmp51) + tmp110 + tmp111 + tmp112 + tmp116 + tmp38*(-0.0078125*ctau - tmp115) + tmp38*(tmp41 + (0.001953125)*wsf2r) + tmp38*(-0.5*csf + (0.171875)*ssf + tau*((0.0026041666666666665)*ssf*tau - tmp35)) + tmp61 - 0.234375*wsf2r - 0.5625;
-    const double x_3_1 = -1.75*csf + (0.875)*ew_1_1r - 0.017578125*ew_2_2i + ew_2_2r*tmp118 + (0.875)*ew_m1_m1r + (0.017578125)*ew_m2_m2i + ew_m2_m2r*tmp118 + tau*tmp101 - tau*tmp102 + tau*(tau*(tau*((0.00026041666666666666)*tmp32 + 0.0078125) + 0.359375) - 1.109375) + tau*((0.4375)*ew_1_1i - 0.375*ew_1_1r + tau*(-0.09375*ew_1_1i + tmp31)) + tau*(-0.4375*ew_m1_m1i - 0.375*ew_m1_m1r + tau*((0.09375)*ew_m1_m1i + tmp53)) + tmp38*(-0.0234375*ctau - tmp107) + tmp38*(-0.0234375*wsf2i + (0.005859375)*wsf2r) + tmp38*((0.4375)*ssf + tau*(tau*(tmp35 + tmp37) - tmp35 + tmp36) + tmp109) + tmp44 - tmp96 - tmp97 + tmp98 + tmp99 + (0.03515625)*wsf2i;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc2_k6: 2-DOF LTV example, HC case 2, order 6.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 842, mul 749, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 842, mul 749, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau3i)*wsf3i) + (etau3r*wsf3r);
+        const double tmp2 = (etau3i*wsf3r) + (etau3r*wsf3i);
+        const double tmp3 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp4 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp5 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp6 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp7 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp8 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp9 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp10 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp11 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp12 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp13 = csf*ctau;
+        const double tmp14 = ssf*stau;
+        const double tmp15 = tmp13 - tmp14;
+        const double tmp16 = csf*stau;
+        const double tmp17 = ctau*ssf;
+        const double tmp18 = tmp16 + tmp17;
+        const double tmp19 = tmp13 + tmp14;
+        const double tmp20 = tmp16 - tmp17;
+        const double ew_m3_m3r = tmp1;
+        const double ew_m3_m3i = -tmp2;
+        const double ew_m2_m3r = tmp3;
+        const double ew_m2_m3i = -tmp4;
+        const double ew_m2_m2r = tmp5;
+        const double ew_m2_m2i = -tmp6;
+        const double ew_m2_m1r = tmp7;
+        const double ew_m2_m1i = -tmp8;
+        const double ew_m1_m3r = tmp9;
+        const double ew_m1_m3i = -tmp10;
+        const double ew_m1_m2r = tmp11;
+        const double ew_m1_m2i = -tmp12;
+        const double ew_m1_m1r = tmp15;
+        const double ew_m1_m1i = -tmp18;
+        const double ew_m1_1r = tmp19;
+        const double ew_m1_1i = -tmp20;
+        const double ew_1_m1r = tmp19;
+        const double ew_1_m1i = tmp20;
+        const double ew_1_1r = tmp15;
+        const double ew_1_1i = tmp18;
+        const double ew_1_2r = tmp11;
+        const double ew_1_2i = tmp12;
+        const double ew_1_3r = tmp9;
+        const double ew_1_3i = tmp10;
+        const double ew_2_1r = tmp7;
+        const double ew_2_1i = tmp8;
+        const double ew_2_2r = tmp5;
+        const double ew_2_2i = tmp6;
+        const double ew_2_3r = tmp3;
+        const double ew_2_3i = tmp4;
+        const double ew_3_3r = tmp1;
+        const double ew_3_3i = tmp2;
+        /* the series partial sum of order 6 */
+        const double tmp21 = (0.0703125)*ew_1_2i;
+        const double tmp22 = (0.001953125)*ew_1_2r;
+        const double tmp23 = (0.0006510416666666666)*ew_1_2i;
+        const double tmp24 = tau*tmp23;
+        const double tmp25 = tmp22 + tmp24;
+        const double tmp26 = (0.0703125)*ew_m1_m2i;
+        const double tmp27 = (0.001953125)*ew_m1_m2r;
+        const double tmp28 = (0.0006510416666666666)*ew_m1_m2i;
+        const double tmp29 = tau*tmp28;
+        const double tmp30 = (-tmp27) + tmp29;
+        const double tmp31 = (0.0546875)*ew_m1_m1r;
+        const double tmp32 = (0.009114583333333334)*ew_m1_m1i;
+        const double tmp33 = (0.0003255208333333333)*ew_m1_m1i;
+        const double tmp34 = ((0.0026041666666666665)*ew_m1_m1r) - (tau*tmp33) + tmp32;
+        const double tmp35 = (0.0546875)*ew_1_1r;
+        const double tmp36 = -tmp35;
+        const double tmp37 = (0.009114583333333334)*ew_1_1i;
+        const double tmp38 = (0.0003255208333333333)*ew_1_1i;
+        const double tmp39 = ((0.0026041666666666665)*ew_1_1r) + (tau*tmp38) - tmp37;
+        const double tmp40 = (tau*tau);
+        const double tmp41 = tau*(0.0009114583333333333 - (2.170138888888889e-05*tau));
+        const double tmp42 = tau*(tmp41 - 0.014973958333333334);
+        const double tmp43 = (-0.0048828125)*wsf2r;
+        const double tmp44 = tau*wsf2i;
+        const double tmp45 = 2.0*tau;
+        const double tmp46 = (0.005859375)*ctau;
+        const double tmp47 = (0.0006510416666666666)*stau;
+        const double tmp48 = (tau*tmp47) + tmp46;
+        const double tmp49 = ((0.0546875)*stau) + (tau*tmp48);
+        const double tmp50 = (0.0546875)*csf;
+        const double tmp51 = (0.009114583333333334)*ssf;
+        const double tmp52 = -tmp51;
+        const double tmp53 = ((-0.359375)*ctau) - (0.0546875*ew_1_2r) - (0.0546875*ew_m1_m2r) + 1.359375;
+        const double tmp54 = (0.0009765625)*tau;
+        const double tmp55 = (0.00048828125)*tau;
+        const double tmp56 = (0.0003255208333333333)*tau;
+        const double tmp57 = ((-0.00048828125)*ew_1_3i) - (ew_1_3r*tmp54) - (0.00439453125*ew_1_m1i) + (ew_1_m1r*tmp54) + ((0.001953125)*ew_2_1i) - (ew_2_1r*tmp55) + ((0.0009765625)*ew_2_3i) - (ew_2_3r*tmp55) + ((5.425347222222222e-05)*ew_3_3i) + ((0.00439453125)*ew_m1_1i) + (ew_m1_1r*tmp54) + ((0.00048828125)*ew_m1_m3i) - (ew_m1_m3r*tmp54) - (0.001953125*ew_m2_m1i) - (ew_m2_m1r*tmp55) - (0.0009765625*ew_m2_m3i) - (ew_m2_m3r*tmp55) - (5.425347222222222e-05*ew_m3_m3i) - (tmp56*wsf3r) - (0.0010850694444444445*wsf3i);
+        const double tmp58 = (-0.0068359375)*ew_m2_m2r;
+        const double tmp59 = (0.041015625)*wsf2i;
+        const double tmp60 = (0.0205078125)*ew_m2_m2i;
+        const double tmp61 = (0.21875)*stau;
+        const double tmp62 = (0.0068359375)*ew_2_2r;
+        const double tmp63 = (0.15625)*ctau;
+        const double tmp64 = (0.015625)*ew_1_2r;
+        const double tmp65 = (0.015625)*ew_m1_m2r;
+        const double tmp66 = (0.0205078125)*ew_2_2i;
+        const double tmp67 = (0.0546875)*ew_1_1i;
+        const double tmp68 = (0.015625)*ew_1_2i;
+        const double tmp69 = (0.02734375)*ew_1_2r;
+        const double tmp70 = (0.015625)*ew_m1_m2i;
+        const double tmp71 = (0.02734375)*ew_m1_m2r;
+        const double tmp72 = (-tau)*tmp30;
+        const double tmp73 = ((0.0029296875)*ew_2_2i) - (0.00048828125*ew_2_2r*tau) + tmp62;
+        const double tmp74 = ((0.0029296875)*ew_m2_m2i) + (ew_m2_m2r*tmp55) + tmp58;
+        const double tmp75 = (0.0546875)*ew_m1_m1i;
+        const double tmp76 = (0.0068359375)*wsf2r;
+        const double tmp77 = ((0.0003255208333333333)*tmp44) - (0.00244140625*wsf2r);
+        const double tmp78 = (0.02734375)*ctau;
+        const double tmp79 = (0.03125)*stau;
+        const double tmp80 = tau*tmp48;
+        const double tmp81 = (0.0546875)*ssf;
+        const double tmp82 = (0.0003255208333333333)*ssf;
+        const double tmp83 = (6.510416666666667e-05)*tau;
+        const double tmp84 = (csf*tmp83) + tmp82;
+        const double tmp85 = ((-0.484375)*ew_1_1i) + ((0.484375)*ew_m1_m1i) + ((0.96875)*ssf);
+        const double tmp86 = (0.2119140625)*csf;
+        const double tmp87 = (0.0615234375)*ew_m2_m2i;
+        const double tmp88 = (0.02392578125)*ew_1_m1r;
+        const double tmp89 = (0.02392578125)*ew_m1_1r;
+        const double tmp90 = (0.01025390625)*ew_1_3r;
+        const double tmp91 = (0.01025390625)*ew_m1_m3r;
+        const double tmp92 = (0.0022786458333333335)*wsf3r;
+        const double tmp93 = (0.0011393229166666667)*ew_3_3r;
+        const double tmp94 = (0.0011393229166666667)*ew_m3_m3r;
+        const double tmp95 = (0.01025390625)*ew_2_3r;
+        const double tmp96 = (0.01025390625)*ew_m2_m3r;
+        const double tmp97 = (0.02392578125)*ew_2_1r;
+        const double tmp98 = (0.02392578125)*ew_m2_m1r;
+        const double tmp99 = (0.0615234375)*ew_2_2i;
+        const double tmp100 = (0.10595703125)*ew_1_1r;
+        const double tmp101 = (0.10595703125)*ew_m1_m1r;
+        const double tmp102 = (0.0009114583333333333)*tau;
+        const double tmp103 = (0.00244140625)*ew_2_2r;
+        const double tmp104 = (ew_2_2i*tmp56) + tmp103;
+        const double tmp105 = (0.00244140625)*ew_m2_m2r;
+        const double tmp106 = -tmp105;
+        const double tmp107 = ew_m2_m2i*tmp56;
+        const double tmp108 = (ew_m1_m1r*tmp83) + tmp33;
+        const double tmp109 = (0.08203125)*ew_1_2r;
+        const double tmp110 = (0.004557291666666667)*ew_1_2r;
+        const double tmp111 = (0.08203125)*ew_m1_m2r;
+        const double tmp112 = (0.004557291666666667)*ew_m1_m2r;
+        const double tmp113 = ((-ew_1_1r)*tmp83) + tmp38;
+        const double tmp114 = -tmp78;
+        const double tmp115 = (0.02734375)*stau;
+        const double tmp116 = (0.004557291666666667)*ctau;
+        const double tmp117 = (0.0029296875)*wsf2i;
+        const double tmp118 = (0.00048828125)*wsf2r;
+        const double tmp119 = (0.0026041666666666665)*csf;
+        const double tmp120 = (0.0068359375)*ew_1_m1i;
+        const double tmp121 = (0.0068359375)*ew_m1_m3i;
+        const double tmp122 = (0.0068359375)*ew_m2_m1i;
+        const double tmp123 = (0.0068359375)*ew_m2_m3i;
+        const double tmp124 = (0.0068359375)*ew_1_3i;
+        const double tmp125 = (0.0068359375)*ew_2_1i;
+        const double tmp126 = (0.0068359375)*ew_2_3i;
+        const double tmp127 = (0.0068359375)*ew_m1_1i;
+        const double tmp128 = ((-0.109375)*ew_1_2i) + ((0.109375)*ew_m1_m2i);
+        const double tmp129 = (0.109375)*ew_1_1r;
+        const double tmp130 = (0.109375)*ew_m1_m1r;
+        const double tmp131 = (-0.0341796875)*ew_2_2r;
+        const double tmp132 = (-0.0068359375)*ew_2_2i;
+        const double tmp133 = (0.0341796875)*ew_m2_m2r;
+        const double tmp134 = (0.0068359375)*ew_m2_m2i;
+        const double tmp135 = tmp105 - tmp107;
+        const double tmp136 = (0.0546875)*ew_1_2i;
+        const double tmp137 = (0.00390625)*ew_1_2r;
+        const double tmp138 = (0.0013020833333333333)*ew_1_2i;
+        const double tmp139 = (0.00390625)*ew_m1_m2r;
+        const double tmp140 = (0.0013020833333333333)*ew_m1_m2i;
+        const double tmp141 = -tmp112;
+        const double tmp142 = ((0.0546875)*ew_m1_m2i) + tmp111;
+        const double tmp143 = ((0.0022786458333333335)*ew_m1_m1r*tau) + tmp32;
+        const double tmp144 = ((-0.0022786458333333335)*ew_1_1r*tau) + tmp37;
+        const double tmp145 = (0.0234375)*stau;
+        const double tmp146 = (0.01171875)*ctau;
+        const double tmp147 = (0.0013020833333333333)*stau;
+        const double tmp148 = (0.0341796875)*wsf2r;
+        const double tmp149 = (0.0068359375)*wsf2i;
+        const double tmp150 = (0.0022786458333333335)*csf;
+        const double tmp151 = (0.0009765625)*ew_2_1r;
+        const double tmp152 = (0.0009765625)*ew_m2_m1r;
+        const double tmp153 = (0.0009765625)*ew_2_3r;
+        const double tmp154 = (0.00048828125)*ew_1_3r;
+        const double tmp155 = (0.00048828125)*ew_m1_1r;
+        const double tmp156 = ((-0.203125)*ctau) - (0.0703125*ew_1_2r) - (0.0703125*ew_m1_m2r) + ((0.65625)*stau) + 1.203125;
+        const double tmp157 = (0.00016276041666666666)*tau;
+        const double tmp158 = ((0.0009765625)*ew_1_3i) - (0.001953125*ew_1_m1i) + ((0.00439453125)*ew_2_1i) - (0.00048828125*ew_2_3i) - (0.0005425347222222222*ew_3_3i) + (ew_3_3r*tmp157) + ((0.001953125)*ew_m1_1i) - (0.0009765625*ew_m1_m3i) - (0.00439453125*ew_m2_m1i) + ((0.00048828125)*ew_m2_m3i) + ((0.0005425347222222222)*ew_m3_m3i) + (ew_m3_m3r*tmp157) + ((0.00010850694444444444)*wsf3i);
+        const double tmp159 = (0.0006510416666666666)*tau;
+        const double tmp160 = (0.123046875)*wsf2i;
+        const double tmp161 = (0.953125)*ctau;
+        const double tmp162 = (0.1484375)*ew_1_2r;
+        const double tmp163 = (0.1484375)*ew_m1_m2r;
+        const double tmp164 = (-0.1640625)*ew_m1_m2i;
+        const double tmp165 = (0.1640625)*ew_1_2i;
+        const double tmp166 = (0.1484375)*stau;
+        const double tmp167 = (0.0029296875)*tau;
+        const double tmp168 = (0.00146484375)*tau;
+        const double x_0_0 = ((-0.875)*csf) - (0.18017578125*ew_1_1i) + ((0.4375)*ew_1_1r) - (0.02001953125*ew_2_2r) + ((0.18017578125)*ew_m1_m1i) + ((0.4375)*ew_m1_m1r) - (0.02001953125*ew_m2_m2r) + ((0.34765625)*ssf) + (tau*(((-tau)*tmp25) - tmp21)) + (tau*((tau*tmp30) + tmp26)) + (tau*(((0.21875)*ew_1_1i) + (tau*(((-0.013671875)*ew_1_1i) + (tau*tmp39) - tmp35)) + tmp36)) + (tau*(((-0.21875)*ew_m1_m1i) + (tau*(((0.013671875)*ew_m1_m1i) + (tau*tmp34) - tmp31)) - tmp31)) + (tmp40*((tau*(tmp42 + 0.109375)) - 0.05859375)) - (tmp45*tmp49) + (tmp45*((tau*((-tmp43) - (0.0006510416666666666*tmp44))) - (0.0244140625*wsf2i))) + (tmp45*(((0.23486328125)*csf) + ((0.21875)*ssf) + (tau*(((0.095703125)*ssf) + (tau*(((0.029296875)*csf) + tmp52)) + tmp50)))) + tmp53 + tmp57 + ((0.1494140625)*wsf2r);
+        const double x_0_1 = ((-tau)*tmp73) + (tau*tmp74) + (tau*((tau*((tau*(0.10026041666666667 - (0.013671875*tau))) - 0.47265625)) + 1.1484375)) + (tau*(((0.25)*ew_1_1r) + (tau*(((0.06640625)*ew_1_1i) + (tau*tmp39) + tmp36)) - tmp67)) + (tau*(((0.25)*ew_m1_m1r) + (tau*(((-0.06640625)*ew_m1_m1i) + (tau*tmp34) - tmp31)) + tmp75)) + (tau*(tmp70 - tmp71 + tmp72)) + (tau*((tau*tmp25) - tmp68 - tmp69)) + (tmp45*(((0.234375)*csf) + (tau*(((0.109375)*csf) - (0.05859375*ssf) + (tau*(((-0.024739583333333332)*csf) - (0.018229166666666668*ssf) - (tau*tmp84))))) + tmp81)) + (tmp45*(tmp78 - tmp79 + tmp80)) + (tmp45*((tau*tmp77) - tmp76 - (0.0107421875*wsf2i))) + tmp58 - tmp59 - tmp60 - tmp61 - tmp62 - tmp63 - tmp64 - tmp65 + tmp66 + tmp85 + ((0.044921875)*wsf2r) + 0.15625;
+        const double x_1_0 = ((-0.0224609375)*ew_2_2r) - (0.0224609375*ew_m2_m2r) - (tau*tmp120) - (tau*tmp121) - (tau*tmp122) - (tau*tmp123) + (tau*tmp124) + (tau*tmp125) + (tau*tmp126) + (tau*tmp127) + (tau*(((-0.0107421875)*ew_2_2i) + (tau*tmp104))) + (tau*(((0.0107421875)*ew_m2_m2i) + (tau*((-tmp106) - tmp107)))) + (tau*((tau*((tau*((tau*(0.013671875 - tmp102)) - 0.12760416666666666)) + 0.47265625)) + 0.0546875)) + (tau*(((0.19140625)*ew_1_1i) + ((0.234375)*ew_1_1r) + (tau*(((0.05859375)*ew_1_1i) - (0.041015625*ew_1_1r) + (tau*(((-0.024739583333333332)*ew_1_1r) + (tau*(((0.0022786458333333335)*ew_1_1r) + tmp113)) - tmp37)))))) + (tau*(((-0.19140625)*ew_m1_m1i) + ((0.234375)*ew_m1_m1r) + (tau*(((-0.05859375)*ew_m1_m1i) - (0.041015625*ew_m1_m1r) + (tau*(((-0.024739583333333332)*ew_m1_m1r) + (tau*(((0.0022786458333333335)*ew_m1_m1r) - tmp108)) + tmp32)))))) + (tau*((tau*((tau*((-tmp110) + tmp23)) - tmp22)) - tmp109 - tmp68)) + (tau*((tau*((tau*((-tmp112) - tmp28)) - tmp27)) - tmp111 + tmp70)) + tmp100 + tmp101 + tmp128 + (tmp45*(((0.25)*csf) + ((0.46484375)*ssf) + (tau*(((0.177734375)*csf) - (0.06640625*ssf) + (tau*(((-tau)*tmp82) + tmp119)))))) + (tmp45*((tau*((-tmp118) - (0.013671875*wsf2i))) - tmp117 + ((0.068359375)*wsf2r))) + (tmp45*((tau*((tau*((-tmp116) - tmp47)) + tmp115 - tmp46)) + tmp114 + tmp79)) + tmp63 + tmp64 + tmp65 + tmp85 - tmp86 - tmp87 - tmp88 - tmp89 - tmp90 - tmp91 - tmp92 + tmp93 + tmp94 + tmp95 + tmp96 + tmp97 + tmp98 + tmp99 + ((0.095703125)*wsf2i) + ((0.013671875)*wsf2r) - 0.15625;
+        const double x_1_1 = ((-0.21875)*csf) - (0.623046875*ew_1_1i) + ((0.00048828125)*ew_1_m1r*tau) + ((0.0751953125)*ew_2_2i) + ((0.07275390625)*ew_2_2r) + ((0.623046875)*ew_m1_m1i) + ((0.00048828125)*ew_m1_m3r*tau) - (0.0751953125*ew_m2_m2i) + ((0.07275390625)*ew_m2_m2r) + ((0.0009765625)*ew_m2_m3r*tau) + ((1.2333984375)*ssf) - (tau*tmp151) - (tau*tmp152) + (tau*tmp153) + (tau*tmp154) + (tau*tmp155) + (tau*((tau*((tau*((-tmp140) - tmp141)) - tmp139)) - tmp142)) + (tau*((tau*((tau*((tau*(((-2.170138888888889e-05)*tmp40) - 0.0013020833333333333)) - 0.09114583333333333)) + 0.4140625)) - 1.3671875)) + (tau*(((-0.00048828125)*ew_1_1r) + (tau*(((0.072265625)*ew_1_1i) + ((0.08203125)*ew_1_1r) + (tau*(((-0.026692708333333332)*ew_1_1r) - tmp144)))) + tmp67)) + (tau*(((0.029296875)*ew_2_2i) + (tau*(tmp104 + tmp132)) + tmp131)) + (tau*(((-0.00048828125)*ew_m1_m1r) + (tau*(((-0.072265625)*ew_m1_m1i) + ((0.08203125)*ew_m1_m1r) + (tau*(((-0.026692708333333332)*ew_m1_m1r) + tmp143)))) - tmp75)) + (tau*(((-0.029296875)*ew_m2_m2i) + (tau*(tmp134 + tmp135)) - tmp133)) + (tau*((tau*((tau*(tmp110 + tmp138)) - tmp137)) - tmp109 + tmp136)) + tmp129 + tmp130 + tmp156 + tmp158 + tmp43 + (tmp45*(((0.6171875)*csf) + (tau*(((-0.08203125)*csf) - (0.154296875*ssf) + (tau*((tau*((-tmp150) - tmp82)) + tmp119 + tmp52)))) + tmp81)) + (tmp45*(((-0.13671875)*ctau) + (tau*((tau*(tmp116 - tmp147)) - tmp115 - tmp146)) - tmp145)) + (tmp45*((tau*(tmp149 - (0.00146484375*wsf2r))) - tmp148 - (0.0087890625*wsf2i))) - (0.150390625*wsf2i);
+        const double x_2_0 = ((1.544921875)*csf) + ((0.173828125)*ew_1_1i) - (0.7724609375*ew_1_1r) - (0.0205078125*ew_1_3r) - (0.0478515625*ew_1_m1r) + ((0.0478515625)*ew_2_1r) + ((0.1435546875)*ew_2_2i) + ((0.07470703125)*ew_2_2r) + ((0.0205078125)*ew_2_3r) + ((0.0022786458333333335)*ew_3_3r) - (0.0478515625*ew_m1_1r) - (0.173828125*ew_m1_m1i) - (0.7724609375*ew_m1_m1r) - (0.0205078125*ew_m1_m3r) + ((0.0478515625)*ew_m2_m1r) - (0.1435546875*ew_m2_m2i) + ((0.07470703125)*ew_m2_m2r) + ((0.0205078125)*ew_m2_m3r) + ((0.0022786458333333335)*ew_m3_m3r) - (0.3603515625*ssf) + ((1.09375)*stau) + (tau*(((0.013671875)*ew_1_3i) + tmp154)) + (tau*(((-0.013671875)*ew_1_m1i) + ((0.00048828125)*ew_1_m1r))) + (tau*(((0.013671875)*ew_2_1i) - tmp151)) + (tau*(((0.013671875)*ew_2_3i) + tmp153)) + (tau*(((0.013671875)*ew_m1_1i) + tmp155)) + (tau*(((-0.013671875)*ew_m1_m3i) + ((0.00048828125)*ew_m1_m3r))) + (tau*(((-0.013671875)*ew_m2_m1i) - tmp152)) + (tau*(((-0.013671875)*ew_m2_m3i) + ((0.0009765625)*ew_m2_m3r))) + (tau*((tau*((tau*(tmp42 + 0.018229166666666668)) - 0.05859375)) - 1.640625)) + (tau*(((-0.328125)*ew_1_1i) - (0.23486328125*ew_1_1r) + (tau*(((0.095703125)*ew_1_1i) + ((0.1640625)*ew_1_1r) + (tau*(((-0.029296875)*ew_1_1r) - tmp144)))))) + (tau*(((-0.21875)*ew_1_2r) + (tau*((-tmp22) + tmp24)) + tmp21)) + (tau*(((0.0244140625)*ew_2_2i) + (tau*((ew_2_2i*tmp159) + ((0.0048828125)*ew_2_2r) + tmp132)) + tmp131)) + (tau*(((0.328125)*ew_m1_m1i) - (0.23486328125*ew_m1_m1r) + (tau*(((-0.095703125)*ew_m1_m1i) + ((0.1640625)*ew_m1_m1r) + (tau*(((-0.029296875)*ew_m1_m1r) + tmp143)))))) + (tau*(((-0.21875)*ew_m1_m2r) + (tau*((-tmp27) - tmp29)) - tmp26)) + (tau*(((-0.0244140625)*ew_m2_m2i) + (tau*(((-ew_m2_m2i)*tmp159) + ((0.0048828125)*ew_m2_m2r) + tmp134)) - tmp133)) + tmp158 + (tmp45*(((-0.21875)*ctau) - tmp49)) + (tmp45*((tau*tmp149) - tmp148)) + (tmp45*(((-0.328125)*ssf) + (tau*(((-0.1640625)*csf) - (0.013671875*ssf) + (tau*((tau*((-tmp150) + tmp82)) - tmp119 - tmp51)))) + tmp50)) + tmp53 - (0.287109375*wsf2i) - (0.0400390625*wsf2r) - (0.004557291666666667*wsf3r);
+        const double x_2_1 = ((0.849609375)*ew_1_1i) + ((0.0029296875)*ew_1_3i) - (0.005859375*ew_1_m1i) + ((0.01318359375)*ew_2_1i) + ((0.0478515625)*ew_2_2i) + ((0.19580078125)*ew_2_2r) - (0.00146484375*ew_2_3i) - (0.0016276041666666667*ew_3_3i) + (ew_3_3r*tmp55) + ((0.005859375)*ew_m1_1i) - (0.849609375*ew_m1_m1i) - (0.0029296875*ew_m1_m3i) - (0.01318359375*ew_m2_m1i) - (0.0478515625*ew_m2_m2i) + ((0.19580078125)*ew_m2_m2r) + ((0.00146484375)*ew_m2_m3i) + ((0.0016276041666666667)*ew_m3_m3i) + (ew_m3_m3r*tmp55) - (1.7373046875*ssf) + (tau*(((0.00146484375)*ew_1_3r) - tmp124)) + (tau*(((0.00146484375)*ew_1_m1r) + tmp120)) + (tau*(((-0.0029296875)*ew_2_1r) - tmp125)) + (tau*(((0.0029296875)*ew_2_3r) - tmp126)) + (tau*(((0.00146484375)*ew_m1_1r) - tmp127)) + (tau*(((0.00146484375)*ew_m1_m3r) + tmp121)) + (tau*(((-0.0029296875)*ew_m2_m1r) + tmp122)) + (tau*(((0.0029296875)*ew_m2_m3r) + tmp123)) + (tau*((tau*((tau*((tau*(tmp102 - 0.014322916666666666)) + 0.12760416666666666)) - 0.61328125)) - 0.0546875)) + (tau*(((-0.46484375)*ew_1_1i) - (0.59521484375*ew_1_1r) + (tau*(((0.009765625)*ew_1_1i) + ((0.177734375)*ew_1_1r) + (tau*(((-0.0006510416666666666)*ew_1_1r) - (tau*tmp113))))))) + (tau*(((0.076171875)*ew_2_2i) - (0.068359375*ew_2_2r) + (tau*(((-0.013671875)*ew_2_2i) + tmp104)))) + (tau*(((0.46484375)*ew_m1_m1i) - (0.59521484375*ew_m1_m1r) + (tau*(((-0.009765625)*ew_m1_m1i) + ((0.177734375)*ew_m1_m1r) + (tau*(((-0.0006510416666666666)*ew_m1_m1r) + (tau*tmp108))))))) + (tau*(((-0.076171875)*ew_m2_m2i) - (0.068359375*ew_m2_m2r) + (tau*(((0.013671875)*ew_m2_m2i) + tmp135)))) + (tau*((tau*((tau*(tmp110 + tmp23)) - tmp22)) + tmp109 + tmp165)) + (tau*((tau*((tau*((-tmp141) - tmp28)) - tmp27)) + tmp111 + tmp164)) - tmp100 - tmp101 + tmp128 + tmp160 - tmp161 - tmp162 - tmp163 + (tmp45*((tau*tmp118) + tmp117)) + (tmp45*(((-0.2734375)*csf) - (0.19140625*ssf) + (tau*(((-0.041015625)*csf) + ((0.064453125)*ssf) + (tau*(((-0.005208333333333333)*csf) + (tau*(((0.0006510416666666666)*ssf) + tmp150)) + tmp51)))))) + (tmp45*((tau*((tau*(tmp116 - tmp47)) - tmp115 - tmp46)) - tmp166 + tmp78)) + tmp86 + tmp88 + tmp89 + tmp90 + tmp91 + tmp92 - tmp93 - tmp94 - tmp95 - tmp96 - tmp97 - tmp98 - (0.0947265625*wsf2r) + ((0.0003255208333333333)*wsf3i) + 0.953125;
+        const double x_3_0 = ((0.86865234375)*ew_1_1i) + ((0.00146484375)*ew_1_3i) + (ew_1_3r*tmp167) + ((0.01318359375)*ew_1_m1i) - (ew_1_m1r*tmp167) - (0.005859375*ew_2_1i) + (ew_2_1r*tmp168) + ((0.04736328125)*ew_2_2r) - (0.0029296875*ew_2_3i) + (ew_2_3r*tmp168) - (0.00016276041666666666*ew_3_3i) - (0.01318359375*ew_m1_1i) - (ew_m1_1r*tmp167) - (0.86865234375*ew_m1_m1i) - (0.00146484375*ew_m1_m3i) + (ew_m1_m3r*tmp167) + ((0.005859375)*ew_m2_m1i) + (ew_m2_m1r*tmp168) + ((0.04736328125)*ew_m2_m2r) + ((0.0029296875)*ew_m2_m3i) + (ew_m2_m3r*tmp168) + ((0.00016276041666666666)*ew_m3_m3i) - (1.69921875*ssf) + (tau*tmp73) - (tau*tmp74) + (tau*((tau*((tau*(((0.014322916666666666)*tau) - 0.10026041666666667)) + 0.61328125)) - 1.1484375)) + (tau*(((-0.2734375)*ew_1_1r) + (tau*(((-0.064453125)*ew_1_1i) + (tau*(((-ew_1_1i)*tmp159) + ((0.018229166666666668)*ew_1_1i) - (0.005208333333333333*ew_1_1r))) + tmp129)) - tmp67)) + (tau*(((-0.2734375)*ew_m1_m1r) + (tau*(((0.064453125)*ew_m1_m1i) + (tau*(((0.0006510416666666666)*ew_m1_m1i*tau) - (0.018229166666666668*ew_m1_m1i) - (0.005208333333333333*ew_m1_m1r))) + tmp130)) + tmp75)) + (tau*(tmp164 + tmp71 + tmp72)) + (tau*((tau*tmp25) + tmp165 + tmp69)) + tmp161 + tmp162 + tmp163 + (tmp45*(((-0.59521484375)*csf) + (tau*(((-0.009765625)*ssf) + (tau*(((-0.0006510416666666666)*csf) + (tau*tmp84) + tmp51)) - tmp50)) + tmp81)) + (tmp45*(tmp114 + tmp166 + tmp80)) + (tmp45*((tau*tmp77) + tmp76 + ((0.076171875)*wsf2i))) + (tmp54*wsf3r) + tmp59 + tmp60 + tmp61 - tmp66 - (0.3916015625*wsf2r) + ((0.0032552083333333335)*wsf3i) - 0.953125;
+        const double x_3_1 = ((-1.75)*csf) + ((0.61669921875)*ew_1_1i) + ((0.875)*ew_1_1r) - (0.61669921875*ew_m1_m1i) + ((0.875)*ew_m1_m1r) - (1.24609375*ssf) + (tau*((tau*((tau*tmp140) - tmp139)) + tmp142)) + (tau*((tau*((tau*((tau*(tmp41 - 0.0013020833333333333)) + 0.02734375)) + 0.4140625)) - 1.4765625)) + (tau*(((0.4375)*ew_1_1i) - (0.6171875*ew_1_1r) + (tau*(((-0.154296875)*ew_1_1i) - (tau*tmp39) + tmp35)))) + (tau*(((0.0087890625)*ew_2_2i) - (ew_2_2r*tmp168) + ((0.0205078125)*ew_2_2r))) + (tau*(((-0.4375)*ew_m1_m1i) - (0.6171875*ew_m1_m1r) + (tau*(((0.154296875)*ew_m1_m1i) - (tau*tmp34) + tmp31)))) + (tau*(((-0.0087890625)*ew_m2_m2i) - (ew_m2_m2r*tmp168) + ((0.0205078125)*ew_m2_m2r))) + (tau*((tau*(((-tau)*tmp138) - tmp137)) + tmp109 - tmp136)) - tmp103 + tmp106 + tmp156 + tmp160 + (tmp45*(((0.00048828125)*csf) + ((0.4375)*ssf) + (tau*(((0.072265625)*ssf) + (tau*(((0.026692708333333332)*csf) + tmp51)) - tmp50)))) + (tmp45*(((-0.08203125)*ctau) + (tau*(((-tau)*tmp147) - tmp146)) - tmp145)) + (tmp45*(((-tau)*tmp77) - (0.029296875*wsf2i) + ((0.0205078125)*wsf2r))) + tmp57 + tmp87 - tmp99 + ((0.1455078125)*wsf2r);
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau3i*wsf3i + etau3r*wsf3r;
-    const double tmp2 = etau3i*wsf3r + etau3r*wsf3i;
-    const double tmp3 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp4 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp5 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp6 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp7 = csf*etau2r - etau2i*ssf;
-    const double tmp8 = csf*etau2i + etau2r*ssf;
-    const double tmp9 = ctau*wsf3r - stau*wsf3i;
-    const double tmp10 = ctau*wsf3i + stau*wsf3r;
-    const double tmp11 = ctau*wsf2r - stau*wsf2i;
-    const double tmp12 = ctau*wsf2i + stau*wsf2r;
-    const double tmp13 = csf*ctau;
-    const double tmp14 = ssf*stau;
-    const double tmp15 = tmp13 - tmp14;
-    const double tmp16 = csf*stau;
-    const double tmp17 = ctau*ssf;
-    const double tmp18 = tmp16 + tmp17;
-    const double tmp19 = tmp13 + tmp14;
-    const double tmp20 = tmp16 - tmp17;
-    const double ew_m3_m3r = tmp1;
-    const double ew_m3_m3i = -tmp2;
-    const double ew_m2_m3r = tmp3;
-    const double ew_m2_m3i = -tmp4;
-    const double ew_m2_m2r = tmp5;
-    const double ew_m2_m2i = -tmp6;
-    const double ew_m2_m1r = tmp7;
-    const double ew_m2_m1i = -tmp8;
-    const double ew_m1_m3r = tmp9;
-    const double ew_m1_m3i = -tmp10;
-    const double ew_m1_m2r = tmp11;
-    const double ew_m1_m2i = -tmp12;
-    const double ew_m1_m1r = tmp15;
-    const double ew_m1_m1i = -tmp18;
-    const double ew_m1_1r = tmp19;
-    const double ew_m1_1i = -tmp20;
-    const double ew_1_m1r = tmp19;
-    const double ew_1_m1i = tmp20;
-    const double ew_1_1r = tmp15;
-    const double ew_1_1i = tmp18;
-    const double ew_1_2r = tmp11;
-    const double ew_1_2i = tmp12;
-    const double ew_1_3r = tmp9;
-    const double ew_1_3i = tmp10;
-    const double ew_2_1r = tmp7;
-    const double ew_2_1i = tmp8;
-    const double ew_2_2r = tmp5;
-    const double ew_2_2i = tmp6;
-    const double ew_2_3r = tmp3;
-    const double ew_2_3i = tmp4;
-    const double ew_3_3r = tmp1;
-    const double ew_3_3i = tmp2;
-    /* the series partial sum of order 6 */
-    const double tmp21 = (0.0703125)*ew_1_2i;
-    const double tmp22 = (0.001953125)*ew_1_2r;
-    const double tmp23 = (0.0006510416666666666)*ew_1_2i;
-    const double tmp24 = tau*tmp23;
-    const double tmp25 = tmp22 + tmp24;
-    const double tmp26 = (0.0703125)*ew_m1_m2i;
-    const double tmp27 = (0.001953125)*ew_m1_m2r;
-    const double tmp28 = (0.0006510416666666666)*ew_m1_m2i;
-    const double tmp29 = tau*tmp28;
-    const double tmp30 = -tmp27 + tmp29;
-    const double tmp31 = (0.0546875)*ew_m1_m1r;
-    const double tmp32 = (0.009114583333333334)*ew_m1_m1i;
-    const double tmp33 = (0.0003255208333333333)*ew_m1_m1i;
-    const double tmp34 = (0.0026041666666666665)*ew_m1_m1r - tau*tmp33 + tmp32;
-    const double tmp35 = (0.0546875)*ew_1_1r;
-    const double tmp36 = -tmp35;
-    const double tmp37 = (0.009114583333333334)*ew_1_1i;
-    const double tmp38 = (0.0003255208333333333)*ew_1_1i;
-    const double tmp39 = (0.0026041666666666665)*ew_1_1r + tau*tmp38 - tmp37;
-    const double tmp40 = (tau*tau);
-    const double tmp41 = tau*(0.0009114583333333333 - 2.170138888888889e-05*tau);
-    const double tmp42 = tau*(tmp41 - 0.014973958333333334);
-    const double tmp43 = -0.0048828125*wsf2r;
-    const double tmp44 = tau*wsf2i;
-    const double tmp45 = 2.0*tau;
-    const double tmp46 = (0.005859375)*ctau;
-    const double tmp47 = (0.0006510416666666666)*stau;
-    const double tmp48 = tau*tmp47 + tmp46;
-    const double tmp49 = (0.0546875)*stau + tau*tmp48;
-    const double tmp50 = (0.0546875)*csf;
-    const double tmp51 = (0.009114583333333334)*ssf;
-    const double tmp52 = -tmp51;
-    const double tmp53 = -0.359375*ctau - 0.0546875*ew_1_2r - 0.0546875*ew_m1_m2r + 1.359375;
-    const double tmp54 = (0.0009765625)*tau;
-    const double tmp55 = (0.00048828125)*tau;
-    const double tmp56 = (0.0003255208333333333)*tau;
-    const double tmp57 = -0.00048828125*ew_1_3i - ew_1_3r*tmp54 - 0.00439453125*ew_1_m1i + ew_1_m1r*tmp54 + (0.001953125)*ew_2_1i - ew_2_1r*tmp55 + (0.0009765625)*ew_2_3i - ew_2_3r*tmp55 + (5.425347222222222e-05)*ew_3_3i + (0.00439453125)*ew_m1_1i + ew_m1_1r*tmp54 + (0.00048828125)*ew_m1_m3i - ew_m1_m3r*tmp54 - 0.001953125*ew_m2_m1i - ew_m2_m1r*tmp55 - 0.0009765625*ew_m2_m3i - ew_m2_m3r*tmp55 - 5.425347222222222e-05*ew_m3_m3i - tmp56*wsf3r - 0.0010850694444444445*wsf3i;
-    const double tmp58 = -0.0068359375*ew_m2_m2r;
-    const double tmp59 = (0.041015625)*wsf2i;
-    const double tmp60 = (0.0205078125)*ew_m2_m2i;
-    const double tmp61 = (0.21875)*stau;
-    const double tmp62 = (0.0068359375)*ew_2_2r;
-    const double tmp63 = (0.15625)*ctau;
-    const double tmp64 = (0.015625)*ew_1_2r;
-    const double tmp65 = (0.015625)*ew_m1_m2r;
-    const double tmp66 = (0.0205078125)*ew_2_2i;
-    const double tmp67 = (0.0546875)*ew_1_1i;
-    const double tmp68 = (0.015625)*ew_1_2i;
-    const double tmp69 = (0.02734375)*ew_1_2r;
-    const double tmp70 = (0.015625)*ew_m1_m2i;
-    const double tmp71 = (0.02734375)*ew_m1_m2r;
-    const double tmp72 = -tau*tmp30;
-    const double tmp73 = (0.0029296875)*ew_2_2i - 0.00048828125*ew_2_2r*tau + tmp62;
-    const double tmp74 = (0.0029296875)*ew_m2_m2i + ew_m2_m2r*tmp55 + tmp58;
-    const double tmp75 = (0.0546875)*ew_m1_m1i;
-    const double tmp76 = (0.0068359375)*wsf2r;
-    const double tmp77 = (0.0003255208333333333)*tmp44 - 0.00244140625*wsf2r;
-    const double tmp78 = (0.02734375)*ctau;
-    const double tmp79 = (0.03125)*stau;
-    const double tmp80 = tau*tmp48;
-    const double tmp81 = (0.0546875)*ssf;
-    const double tmp82 = (0.0003255208333333333)*ssf;
-    const double tmp83 = (6.510416666666667e-05)*tau;
-    const double tmp84 = csf*tmp83 + tmp82;
-    const double tmp85 = -0.484375*ew_1_1i + (0.484375)*ew_m1_m1i + (0.96875)*ssf;
-    const double tmp86 = (0.2119140625)*csf;
-    const double tmp87 = (0.0615234375)*ew_m2_m2i;
-    const double tmp88 = (0.02392578125)*ew_1_m1r;
-    const double tmp89 = (0.02392578125)*ew_m1_1r;
-    const double tmp90 = (0.01025390625)*ew_1_3r;
-    const double tmp91 = (0.01025390625)*ew_m1_m3r;
-    const double tmp92 = (0.0022786458333333335)*wsf3r;
-    const double tmp93 = (0.0011393229166666667)*ew_3_3r;
-    const double tmp94 = (0.0011393229166666667)*ew_m3_m3r;
-    const double tmp95 = (0.01025390625)*ew_2_3r;
-    const double tmp96 = (0.01025390625)*ew_m2_m3r;
-    const double tmp97 = (0.02392578125)*ew_2_1r;
-    const double tmp98 = (0.02392578125)*ew_m2_m1r;
-    const double tmp99 = (0.0615234375)*ew_2_2i;
-    const double tmp100 = (0.10595703125)*ew_1_1r;
-    const double tmp101 = (0.10595703125)*ew_m1_m1r;
-    const double tmp102 = (0.0009114583333333333)*tau;
-    const double tmp103 = (0.00244140625)*ew_2_2r;
-    const double tmp104 = ew_2_2i*tmp56 + tmp103;
-    const double tmp105 = (0.00244140625)*ew_m2_m2r;
-    const double tmp106 = -tmp105;
-    const double tmp107 = ew_m2_m2i*tmp56;
-    const double tmp108 = ew_m1_m1r*tmp83 + tmp33;
-    const double tmp109 = (0.08203125)*ew_1_2r;
-    const double tmp110 = (0.004557291666666667)*ew_1_2r;
-    const double tmp111 = (0.08203125)*ew_m1_m2r;
-    const double tmp112 = (0.004557291666666667)*ew_m1_m2r;
-    const double tmp113 = -ew_1_1r*tmp83 + tmp38;
-    const double tmp114 = -tmp78;
-    const double tmp115 = (0.02734375)*stau;
-    const double tmp116 = (0.004557291666666667)*ctau;
-    const double tmp117 = (0.0029296875)*wsf2i;
-    const double tmp118 = (0.00048828125)*wsf2r;
-    const double tmp119 = (0.0026041666666666665)*csf;
-    const double tmp120 = (0.0068359375)*ew_1_m1i;
-    const double tmp121 = (0.0068359375)*ew_m1_m3i;
-    const double tmp122 = (0.0068359375)*ew_m2_m1i;
-    const double tmp123 = (0.0068359375)*ew_m2_m3i;
-    const double tmp124 = (0.0068359375)*ew_1_3i;
-    const double tmp125 = (0.0068359375)*ew_2_1i;
-    const double tmp126 = (0.0068359375)*ew_2_3i;
-    const double tmp127 = (0.0068359375)*ew_m1_1i;
-    const double tmp128 = -0.109375*ew_1_2i + (0.109375)*ew_m1_m2i;
-    const double tmp129 = (0.109375)*ew_1_1r;
-    const double tmp130 = (0.109375)*ew_m1_m1r;
-    const double tmp131 = -0.0341796875*ew_2_2r;
-    const double tmp132 = -0.0068359375*ew_2_2i;
-    const double tmp133 = (0.0341796875)*ew_m2_m2r;
-    const double tmp134 = (0.0068359375)*ew_m2_m2i;
-    const double tmp135 = tmp105 - tmp107;
-    const double tmp136 = (0.0546875)*ew_1_2i;
-    const double tmp137 = (0.00390625)*ew_1_2r;
-    const double tmp138 = (0.0013020833333333333)*ew_1_2i;
-    const double tmp139 = (0.00390625)*ew_m1_m2r;
-    const double tmp140 = (0.0013020833333333333)*ew_m1_m2i;
-    const double tmp141 = -tmp112;
-    const double tmp142 = (0.0546875)*ew_m1_m2i + tmp111;
-    const double tmp143 = (0.0022786458333333335)*ew_m1_m1r*tau + tmp32;
-    const double tmp144 = -0.0022786458333333335*ew_1_1r*tau + tmp37;
-    const double tmp145 = (0.0234375)*stau;
-    const double tmp146 = (0.01171875)*ctau;
-    const double tmp147 = (0.0013020833333333333)*stau;
-    const double tmp148 = (0.0341796875)*wsf2r;
-    const double tmp149 = (0.0068359375)*wsf2i;
-    const double tmp150 = (0.0022786458333333335)*csf;
-    const double tmp151 = (0.0009765625)*ew_2_1r;
-    const double tmp152 = (0.0009765625)*ew_m2_m1r;
-    const double tmp153 = (0.0009765625)*ew_2_3r;
-    const double tmp154 = (0.00048828125)*ew_1_3r;
-    const double tmp155 = (0.00048828125)*ew_m1_1r;
-    const double tmp156 = -0.203125*ctau - 0.0703125*ew_1_2r - 0.0703125*ew_m1_m2r + (0.65625)*stau + 1.203125;
-    const double tmp157 = (0.00016276041666666666)*tau;
-    const double tmp158 = (0.0009765625)*ew_1_3i - 0.001953125*ew_1_m1i + (0.00439453125)*ew_2_1i - 0.00048828125*ew_2_3i - 0.0005425347222222222*ew_3_3i + ew_3_3r*tmp157 + (0.001953125)*ew_m1_1i - 0.0009765625*ew_m1_m3i - 0.00439453125*ew_m2_m1i + (0.00048828125)*ew_m2_m3i + (0.0005425347222222222)*ew_m3_m3i + ew_m3_m3r*tmp157 + (0.00010850694444444444)*wsf3i;
-    const double tmp159 = (0.0006510416666666666)*tau;
-    const double tmp160 = (0.123046875)*wsf2i;
-    const double tmp161 = (0.953125)*ctau;
-    const double tmp162 = (0.1484375)*ew_1_2r;
-    const double tmp163 = (0.1484375)*ew_m1_m2r;
-    const double tmp164 = -0.1640625*ew_m1_m2i;
-    const double tmp165 = (0.1640625)*ew_1_2i;
-    const double tmp166 = (0.1484375)*stau;
-    const double tmp167 = (0.0029296875)*tau;
-    const double tmp168 = (0.00146484375)*tau;
-    const double x_0_0 = -0.875*csf - 0.18017578125*ew_1_1i + (0.4375)*ew_1_1r - 0.02001953125*ew_2_2r + (0.18017578125)*ew_m1_m1i + (0.4375)*ew_m1_m1r - 0.02001953125*ew_m2_m2r + (0.34765625)*ssf + tau*(-tau*tmp25 - tmp21) + tau*(tau*tmp30 + tmp26) + tau*((0.21875)*ew_1_1i + tau*(-0.013671875*ew_1_1i + tau*tmp39 - tmp35) + tmp36) + tau*(-0.21875*ew_m1_m1i + tau*((0.013671875)*ew_m1_m1i + tau*tmp34 - tmp31) - tmp31) + tmp40*(tau*(tmp42 + 0.109375) - 0.05859375) - tmp45*tmp49 + tmp45*(tau*(-tmp43 - 0.0006510416666666666*tmp44) - 0.0244140625*wsf2i) + tmp45*((0.23486328125)*csf + (0.21875)*ssf + tau*((0.095703125)*ssf + tau*((0.029296875)*csf + tmp52) + tmp50)) + tmp53 + tmp57 + (0.1494140625)*wsf2r;
-    const double x_0_1 = -tau*tmp73 + tau*tmp74 + tau*(tau*(tau*(0.10026041666666667 - 0.013671875*tau) - 0.47265625) + 1.1484375) + tau*((0.25)*ew_1_1r + tau*((0.06640625)*ew_1_1i + tau*tmp39 + tmp36) - tmp67) + tau*((0.25)*ew_m1_m1r + tau*(-0.06640625*ew_m1_m1i + tau*tmp34 - tmp31) + tmp75) + tau*(tmp70 - tmp71 + tmp72) + tau*(tau*tmp25 - tmp68 - tmp69) + tmp45*((0.234375)*csf + tau*((0.109375)*csf - 0.05859375*ssf + tau*(-0.024739583333333332*csf - 0.018229166666666668*ssf - tau*tmp84)) + tmp81) + tmp45*(tmp78 - tmp79 + tmp80) + tmp45*(tau*tmp77 - tmp76 - 0.0107421875*wsf2i) + tmp58 - tmp59 - tmp60 - tmp61 - tmp62 - tmp63 - tmp64 - tmp65 + tmp66 + tmp85 + (0.044921875)*wsf2r + 0.15625;
-    const double x_1_0 = -0.0224609375*ew_2_2r - 0.0224609375*ew_m2_m2r - tau*tmp120 - tau*tmp121 - tau*tmp122 - tau*tmp123 + tau*tmp124 + tau*tmp125 + tau*tmp126 + tau*tmp127 + tau*(-0.0107421875*ew_2_2i + tau*tmp104) + tau*((0.0107421875)*ew_m2_m2i + tau*(-tmp106 - tmp107)) + tau*(tau*(tau*(tau*(0.013671875 - tmp102) - 0.12760416666666666) + 0.47265625) + 0.0546875) + tau*((0.19140625)*ew_1_1i + (0.234375)*ew_1_1r + tau*((0.05859375)*ew_1_1i - 0.041015625*ew_1_1r + tau*(-0.024739583333333332*ew_1_1r + tau*((0.0022786458333333335)*ew_1_1r + tmp113) - tmp37))) + tau*(-0.19140625*ew_m1_m1i + (0.234375)*ew_m1_m1r + tau*(-0.05859375*ew_m1_m1i - 0.041015625*ew_m1_m1r + tau*(-0.024739583333333332*ew_m1_m1r + tau*((0.0022786458333333335)*ew_m1_m1r - tmp108) + tmp32))) + tau*(tau*(tau*(-tmp110 + tmp23) - tmp22) - tmp109 - tmp68) + tau*(tau*(tau*(-tmp112 - tmp28) - tmp27) - tmp111 + tmp70) + tmp100 + tmp101 + tmp128 + tmp45*((0.25)*csf + (0.46484375)*ssf + tau*((0.177734375)*csf - 0.06640625*ssf + tau*(-tau*tmp82 + tmp119))) + tmp45*(tau*(-tmp118 - 0.013671875*wsf2i) - tmp117 + (0.068359375)*wsf2r) + tmp45*(tau*(tau*(-tmp116 - tmp47) + tmp115 - tmp46) + tmp114 + tmp79) + tmp63 + tmp64 + tmp65 + tmp85 - tmp86 - tmp87 - tmp88 - tmp89 - tmp90 - tmp91 - tmp92 + tmp93 + tmp94 + tmp95 + tmp96 + tmp97 + tmp98 + tmp99 + (0.095703125)*wsf2i + (0.013671875)*wsf2r - 0.15625;
-    const double x_1_1 = -0.21875*csf - 0.623046875*ew_1_1i + (0.00048828125)*ew_1_m1r*tau + (0.0751953125)*ew_2_2i + (0.07275390625)*ew_2_2r + (0.623046875)*ew_m1_m1i + (0.00048828125)*ew_m1_m3r*tau - 0.0751953125*ew_m2_m2i + (0.07275390625)*ew_m2_m2r + (0.0009765625)*ew_m2_m3r*tau + (1.2333984375)*ssf - tau*tmp151 - tau*tmp152 + tau*tmp153 + tau*tmp154 + tau*tmp155 + tau*(tau*(tau*(-tmp140 - tmp141) - tmp139) - tmp142) + tau*(tau*(tau*(tau*(-2.170138888888889e-05*tmp40 - 0.0013020833333333333) - 0.09114583333333333) + 0.4140625) - 1.3671875) + tau*(-0.00048828125*ew_1_1r + tau*((0.072265625)*ew_1_1i + (0.08203125)*ew_1_1r + tau*(-0.026692708333333332*ew_1_1r - tmp144)) + tmp67) + tau*((0.029296875)*ew_2_2i + tau*(tmp104 + tmp132) + tmp131) + tau*(-0.00048828125*ew_m1_m1r + tau*(-0.072265625*ew_m1_m1i + (0.08203125)*ew_m1_m1r + tau*(-0.026692708333333332*ew_m1_m1r + tmp143)) - tmp75) + tau*(-0.029296875*ew_m2_m2i + tau*(tmp134 + tmp135) - tmp133) + tau*(tau*(tau*(tmp110 + tmp138) - tmp137) - tmp109 + tmp136) + tmp129 + tmp130 + tmp156 + tmp158 + tmp43 + tmp45*((0.6171875)*csf + tau*(-0.08203125*csf - 0.154296875*ssf + tau*(tau*(-tmp150 - tmp82) + tmp119 + tmp52)) + tmp81) + tmp45*(-0.13671875*ctau + tau*(tau*(tmp116 - tmp147) - tmp115 - tmp146) - tmp145) + tmp45*(tau*(tmp149 - 0.00146484375*wsf2r) - tmp148 - 0.0087890625*wsf2i) - 0.150390625*wsf2i;
-    const double x_2_0 = (1.544921875)*csf + (0.173828125)*ew_1_1i - 0.7724609375*ew_1_1r - 0.0205078125*ew_1_3r - 0.0478515625*ew_1_m1r + (0.0478515625)*ew_2_1r + (0.1435546875)*ew_2_2i + (0.07470703125)*ew_2_2r + (0.0205078125)*ew_2_3r + (0.0022786458333333335)*ew_3_3r - 0.0478515625*ew_m1_1r - 0.173828125*ew_m1_m1i - 0.7724609375*ew_m1_m1r - 0.0205078125*ew_m1_m3r + (0.0478515625)*ew_m2_m1r - 0.1435546875*ew_m2_m2i + (0.07470703125)*ew_m2_m2r + (0.0205078125)*ew_m2_m3r + (0.0022786458333333335)*ew_m3_m3r - 0.3603515625*ssf + (1.09375)*stau + tau*((0.013671875)*ew_1_3i + tmp154) + tau*(-0.013671875*ew_1_m1i + (0.00048828125)*ew_1_m1r) + tau*((0.013671875)*ew_2_1i - tmp151) + tau*((0.013671875)*ew_2_3i + tmp153) + tau*((0.013671875)*ew_m1_1i + tmp155) + tau*(-0.013671875*ew_m1_m3i + (0.00048828125)*ew_m1_m3r) + tau*(-0.013671875*ew_m2_m1i - tmp152) + tau*(-0.013671875*ew_m2_m3i + (0.0009765625)*ew_m2_m3r) + tau*(tau*(tau*(tmp42 + 0.018229166666666668) - 0.05859375) - 1.640625) + tau*(-0.328125*ew_1_1i - 0.23486328125*ew_1_1r + tau*((0.095703125)*ew_1_1i + (0.1640625)*ew_1_1r + tau*(-0.029296875*ew_1_1r - tmp144))) + tau*(-0.21875*ew_1_2r + tau*(-tmp22 + tmp24) + tmp21) + tau*((0.0244140625)*ew_2_2i + tau*(ew_2_2i*tmp159 + (0.0048828125)*ew_2_2r + tmp132) + tmp131) + tau*((0.328125)*ew_m1_m1i - 0.23486328125*ew_m1_m1r + tau*(-0.095703125*ew_m1_m1i + (0.1640625)*ew_m1_m1r + tau*(-0.029296875*ew_m1_m1r + tmp143))) + tau*(-0.21875*ew_m1_m2r + tau*(-tmp27 - tmp29) - tmp26) + tau*(-0.0244140625*ew_m2_m2i + tau*(-ew_m2_m2i*tmp159 + (0.0048828125)*ew_m2_m2r + tmp134) - tmp133) + tmp158 + tmp45*(-0.21875*ctau - tmp49) + tmp45*(tau*tmp149 - tmp148) + tmp45*(-0.328125*ssf + tau*(-0.1640625*csf - 0.013671875*ssf + tau*(tau*(-tmp150 + tmp82) - tmp119 - tmp51)) + tmp50) + tmp53 - 0.287109375*wsf2i - 0.0400390625*wsf2r - 0.004557291666666667*wsf3r;
-    const double x_2_1 = (0.849609375)*ew_1_1i + (0.0029296875)*ew_1_3i - 0.005859375*ew_1_m1i + (0.01318359375)*ew_2_1i + (0.0478515625)*ew_2_2i + (0.19580078125)*ew_2_2r - 0.00146484375*ew_2_3i - 0.0016276041666666667*ew_3_3i + ew_3_3r*tmp55 + (0.005859375)*ew_m1_1i - 0.849609375*ew_m1_m1i - 0.0029296875*ew_m1_m3i - 0.01318359375*ew_m2_m1i - 0.0478515625*ew_m2_m2i + (0.19580078125)*ew_m2_m2r + (0.00146484375)*ew_m2_m3i + (0.0016276041666666667)*ew_m3_m3i + ew_m3_m3r*tmp55 - 1.7373046875*ssf + tau*((0.00146484375)*ew_1_3r - tmp124) + tau*((0.00146484375)*ew_1_m1r + tmp120) + tau*(-0.0029296875*ew_2_1r - tmp125) + tau*((0.0029296875)*ew_2_3r - tmp126) + tau*((0.00146484375)*ew_m1_1r - tmp127) + tau*((0.00146484375)*ew_m1_m3r + tmp121) + tau*(-0.0029296875*ew_m2_m1r + tmp122) + tau*((0.0029296875)*ew_m2_m3r + tmp123) + tau*(tau*(tau*(tau*(tmp102 - 0.014322916666666666) + 0.12760416666666666) - 0.61328125) - 0.0546875) + tau*(-0.46484375*ew_1_1i - 0.59521484375*ew_1_1r + tau*((0.009765625)*ew_1_1i + (0.177734375)*ew_1_1r + tau*(-0.0006510416666666666*ew_1_1r - tau*tmp113))) + tau*((0.076171875)*ew_2_2i - 0.068359375*ew_2_2r + tau*(-0.013671875*ew_2_2i + tmp104)) + tau*((0.46484375)*ew_m1_m1i - 0.59521484375*ew_m1_m1r + tau*(-0.009765625*ew_m1_m1i + (0.177734375)*ew_m1_m1r + tau*(-0.0006510416666666666*ew_m1_m1r + tau*tmp108))) + tau*(-0.076171875*ew_m2_m2i - 0.068359375*ew_m2_m2r + tau*((0.013671875)*ew_m2_m2i + tmp135)) + tau*(tau*(tau*(tmp110 + tmp23) - tmp22) + tmp109 + tmp165) + tau*(tau*(tau*(-tmp141 - tmp28) - tmp27) + tmp111 + tmp164) - tmp100 - tmp101 + tmp128 + tmp160 - tmp161 - tmp162 - tmp163 + tmp45*(tau*tmp118 + tmp117) + tmp45*(-0.2734375*csf - 0.19140625*ssf + tau*(-0.041015625*csf + (0.064453125)*ssf + tau*(-0.005208333333333333*csf + tau*((0.0006510416666666666)*ssf + tmp150) + tmp51))) + tmp45*(tau*(tau*(tmp116 - tmp47) - tmp115 - tmp46) - tmp166 + tmp78) + tmp86 + tmp88 + tmp89 + tmp90 + tmp91 + tmp92 - tmp93 - tmp94 - tmp95 - tmp96 - tmp97 - tmp98 - 0.0947265625*wsf2r + (0.0003255208333333333)*wsf3i + 0.953125;
-    const double x_3_0 = (0.86865234375)*ew_1_1i + (0.00146484375)*ew_1_3i + ew_1_3r*tmp167 + (0.01318359375)*ew_1_m1i - ew_1_m1r*tmp167 - 0.005859375*ew_2_1i + ew_2_1r*tmp168 + (0.04736328125)*ew_2_2r - 0.0029296875*ew_2_3i + ew_2_3r*tmp168 - 0.00016276041666666666*ew_3_3i - 0.01318359375*ew_m1_1i - ew_m1_1r*tmp167 - 0.86865234375*ew_m1_m1i - 0.00146484375*ew_m1_m3i + ew_m1_m3r*tmp167 + (0.005859375)*ew_m2_m1i + ew_m2_m1r*tmp168 + (0.04736328125)*ew_m2_m2r + (0.0029296875)*ew_m2_m3i + ew_m2_m3r*tmp168 + (0.00016276041666666666)*ew_m3_m3i - 1.69921875*ssf + tau*tmp73 - tau*tmp74 + tau*(tau*(tau*((0.014322916666666666)*tau - 0.10026041666666667) + 0.61328125) - 1.1484375) + tau*(-0.2734375*ew_1_1r + tau*(-0.064453125*ew_1_1i + tau*(-ew_1_1i*tmp159 + (0.018229166666666668)*ew_1_1i - 0.005208333333333333*ew_1_1r) + tmp129) - tmp67) + tau*(-0.2734375*ew_m1_m1r + tau*((0.064453125)*ew_m1_m1i + tau*((0.0006510416666666666)*ew_m1_m1i*tau - 0.018229166666666668*ew_m1_m1i - 0.005208333333333333*ew_m1_m1r) + tmp130) + tmp75) + tau*(tmp164 + tmp71 + tmp72) + tau*(tau*tmp25 + tmp165 + tmp69) + tmp161 + tmp162 + tmp163 + tmp45*(-0.59521484375*csf + tau*(-0.009765625*ssf + tau*(-0.0006510416666666666*csf + tau*tmp84 + tmp51) - tmp50) + tmp81) + tmp45*(tmp114 + tmp166 + tmp80) + tmp45*(tau*tmp77 + tmp76 + (0.076171875)*wsf2i) + tmp54*wsf3r + tmp59 + tmp60 + tmp61 - tmp66 - 0.3916015625*wsf2r + (0.0032552083333333335)*wsf3i - 0.953125;
-    const double x_3_1 = -1.75*csf + (0.61669921875)*ew_1_1i + (0.875)*ew_1_1r - 0.61669921875*ew_m1_m1i + (0.875)*ew_m1_m1r - 1.24609375*ssf + tau*(tau*(tau*tmp140 - tmp139) + tmp142) + tau*(tau*(tau*(tau*(tmp41 - 0.0013020833333333333) + 0.02734375) + 0.4140625) - 1.4765625) + tau*((0.4375)*ew_1_1i - 0.6171875*ew_1_1r + tau*(-0.154296875*ew_1_1i - tau*tmp39 + tmp35)) + tau*((0.0087890625)*ew_2_2i - ew_2_2r*tmp168 + (0.0205078125)*ew_2_2r) + tau*(-0.4375*ew_m1_m1i - 0.6171875*ew_m1_m1r + tau*((0.154296875)*ew_m1_m1i - tau*tmp34 + tmp31)) + tau*(-0.0087890625*ew_m2_m2i - ew_m2_m2r*tmp168 + (0.0205078125)*ew_m2_m2r) + tau*(tau*(-tau*tmp138 - tmp137) + tmp109 - tmp136) - tmp103 + tmp106 + tmp156 + tmp160 + tmp45*((0.00048828125)*csf + (0.4375)*ssf + tau*((0.072265625)*ssf + tau*((0.026692708333333332)*csf + tmp51) - tmp50)) + tmp45*(-0.08203125*ctau + tau*(-tau*tmp147 - tmp146) - tmp145) + tmp45*(-tau*tmp77 - 0.029296875*wsf2i + (0.0205078125)*wsf2r) + tmp57 + tmp87 - tmp99 + (0.1455078125)*wsf2r;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc3_k0: 2-DOF LTV example, HC case 3, order 0.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 0
+ * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 2
  */
 int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* outputs */
+        S[0] = 1.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 1.0;
+        K[0] = 0.0;
+        K[1] = 1.0;
     }
-    /* outputs */
-    S[0] = 1.0;
-    S[1] = 0.0;
-    S[2] = 0.0;
-    S[3] = 1.0;
-    K[0] = 0.0;
-    K[1] = 1.0;
-    return APO_OK;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
+    }
+    return status;
 }
 
 /* apo_lq_two_dof_hc3_k1: 2-DOF LTV example, HC case 3, order 1.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 36, mul 29, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 36, mul 29, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k1(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (csf*ctau) - (ssf*stau);
+        const double ew_m1_m1r = tmp1;
+        const double ew_1_1r = tmp1;
+        /* the series partial sum of order 1 */
+        const double tmp2 = (0.5)*tau;
+        const double tmp3 = ((-0.5)*csf) + ((0.25)*ew_1_1r) + ((0.25)*ew_m1_m1r);
+        const double tmp4 = 1.0 - tau;
+        const double x_0_0 = 1.0 - tmp2;
+        const double x_0_1 = tmp2;
+        const double x_1_0 = -tmp3;
+        const double x_1_1 = tmp4;
+        const double x_2_0 = tmp4;
+        const double x_2_1 = tmp3;
+        const double x_3_0 = -tmp2;
+        const double x_3_1 = tmp4;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = csf*ctau - ssf*stau;
-    const double ew_m1_m1r = tmp1;
-    const double ew_1_1r = tmp1;
-    /* the series partial sum of order 1 */
-    const double tmp2 = (0.5)*tau;
-    const double tmp3 = -0.5*csf + (0.25)*ew_1_1r + (0.25)*ew_m1_m1r;
-    const double tmp4 = 1.0 - tau;
-    const double x_0_0 = 1.0 - tmp2;
-    const double x_0_1 = tmp2;
-    const double x_1_0 = -tmp3;
-    const double x_1_1 = tmp4;
-    const double x_2_0 = tmp4;
-    const double x_2_1 = tmp3;
-    const double x_3_0 = -tmp2;
-    const double x_3_1 = tmp4;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc3_k2: 2-DOF LTV example, HC case 3, order 2.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 63, mul 50, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 63, mul 50, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k2(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (csf*ctau) - (ssf*stau);
+        const double tmp2 = (csf*stau) + (ctau*ssf);
+        const double ew_m1_m1r = tmp1;
+        const double ew_m1_m1i = -tmp2;
+        const double ew_1_1r = tmp1;
+        const double ew_1_1i = tmp2;
+        /* the series partial sum of order 2 */
+        const double tmp3 = (0.125)*tau;
+        const double tmp4 = (0.25)*tau;
+        const double tmp5 = csf*tmp4;
+        const double tmp6 = ((-0.125)*ew_1_1i) + ((0.125)*ew_m1_m1i) + ((0.25)*ssf);
+        const double tmp7 = tmp5 + tmp6;
+        const double tmp8 = tmp7 + 1.0;
+        const double tmp9 = (0.375)*tau;
+        const double tmp10 = tmp9 - 0.75;
+        const double tmp11 = (ew_1_1r*tmp3) + (ew_m1_m1r*tmp3);
+        const double tmp12 = ((0.75)*csf) - (0.375*ew_1_1r) - (0.375*ew_m1_m1r) + ((0.125)*(tau*tau)) - tmp5;
+        const double tmp13 = ((0.5)*tau) - 1.5;
+        const double tmp14 = tmp11 + tmp6 - 1.0;
+        const double x_0_0 = (tau*(tmp3 - 0.75)) + tmp8;
+        const double x_0_1 = (-tau)*tmp10;
+        const double x_1_0 = tmp11 + tmp12;
+        const double x_1_1 = (tau*tmp13) - tmp14;
+        const double x_2_0 = (tau*(tmp9 - 1.5)) - tmp14;
+        const double x_2_1 = ((-ew_1_1r)*tmp4) - (ew_m1_m1r*tmp4) - tmp12 - tmp6;
+        const double x_3_0 = (tau*tmp10) - tmp7;
+        const double x_3_1 = (tau*tmp13) + tmp8;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = csf*ctau - ssf*stau;
-    const double tmp2 = csf*stau + ctau*ssf;
-    const double ew_m1_m1r = tmp1;
-    const double ew_m1_m1i = -tmp2;
-    const double ew_1_1r = tmp1;
-    const double ew_1_1i = tmp2;
-    /* the series partial sum of order 2 */
-    const double tmp3 = (0.125)*tau;
-    const double tmp4 = (0.25)*tau;
-    const double tmp5 = csf*tmp4;
-    const double tmp6 = -0.125*ew_1_1i + (0.125)*ew_m1_m1i + (0.25)*ssf;
-    const double tmp7 = tmp5 + tmp6;
-    const double tmp8 = tmp7 + 1.0;
-    const double tmp9 = (0.375)*tau;
-    const double tmp10 = tmp9 - 0.75;
-    const double tmp11 = ew_1_1r*tmp3 + ew_m1_m1r*tmp3;
-    const double tmp12 = (0.75)*csf - 0.375*ew_1_1r - 0.375*ew_m1_m1r + (0.125)*(tau*tau) - tmp5;
-    const double tmp13 = (0.5)*tau - 1.5;
-    const double tmp14 = tmp11 + tmp6 - 1.0;
-    const double x_0_0 = tau*(tmp3 - 0.75) + tmp8;
-    const double x_0_1 = -tau*tmp10;
-    const double x_1_0 = tmp11 + tmp12;
-    const double x_1_1 = tau*tmp13 - tmp14;
-    const double x_2_0 = tau*(tmp9 - 1.5) - tmp14;
-    const double x_2_1 = -ew_1_1r*tmp4 - ew_m1_m1r*tmp4 - tmp12 - tmp6;
-    const double x_3_0 = tau*tmp10 - tmp7;
-    const double x_3_1 = tau*tmp13 + tmp8;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc3_k3: 2-DOF LTV example, HC case 3, order 3.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 173, mul 119, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 173, mul 119, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k3(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp2 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp3 = (csf*ctau) - (ssf*stau);
+        const double tmp4 = (csf*stau) + (ctau*ssf);
+        const double ew_m2_m2i = -tmp1;
+        const double ew_m1_m2r = tmp2;
+        const double ew_m1_m1r = tmp3;
+        const double ew_m1_m1i = -tmp4;
+        const double ew_1_1r = tmp3;
+        const double ew_1_1i = tmp4;
+        const double ew_1_2r = tmp2;
+        const double ew_2_2i = tmp1;
+        /* the series partial sum of order 3 */
+        const double tmp5 = (0.0625)*ssf;
+        const double tmp6 = (0.25)*csf;
+        const double tmp7 = -tmp6;
+        const double tmp8 = (0.0625)*tau;
+        const double tmp9 = csf*tmp8;
+        const double tmp10 = tmp7 + tmp9;
+        const double tmp11 = tmp10 + tmp5;
+        const double tmp12 = 2.0*tau;
+        const double tmp13 = (ew_1_1i*tmp8) - (ew_m1_m1i*tmp8);
+        const double tmp14 = (0.5)*ssf;
+        const double tmp15 = (0.25)*ew_1_1i;
+        const double tmp16 = (0.25)*ew_m1_m1i;
+        const double tmp17 = tmp14 - tmp15 + tmp16;
+        const double tmp18 = tmp17 + 1.0;
+        const double tmp19 = (0.14583333333333334)*tau;
+        const double tmp20 = tmp19 - 0.75;
+        const double tmp21 = (0.125)*ssf;
+        const double tmp22 = (0.125)*ew_1_1r;
+        const double tmp23 = (0.125)*ew_m1_m1r;
+        const double tmp24 = tmp22 + tmp23 + tmp7;
+        const double tmp25 = (0.75)*csf;
+        const double tmp26 = (0.375)*ew_1_1r;
+        const double tmp27 = (0.015625)*ew_2_2i;
+        const double tmp28 = (0.375)*ew_m1_m1r;
+        const double tmp29 = (0.015625)*ew_m2_m2i;
+        const double tmp30 = (0.125)*stau;
+        const double tmp31 = (0.03125)*wsf2i;
+        const double tmp32 = ctau*tmp8;
+        const double tmp33 = (0.03125)*tau;
+        const double tmp34 = ew_1_2r*tmp33;
+        const double tmp35 = ew_m1_m2r*tmp33;
+        const double tmp36 = (0.25)*ew_1_1r;
+        const double tmp37 = (0.25)*ew_m1_m1r;
+        const double tmp38 = -tmp37;
+        const double tmp39 = (0.08333333333333333)*tau;
+        const double tmp40 = tmp39 - 0.25;
+        const double tmp41 = (0.125)*ew_1_1i;
+        const double tmp42 = ((0.09375)*ew_1_1r*tau) - tmp36 - tmp41;
+        const double tmp43 = (0.125)*ew_m1_m1i;
+        const double tmp44 = ((0.09375)*ew_m1_m1r*tau) + tmp38 + tmp43;
+        const double tmp45 = (0.0625)*csf*(tau*tau);
+        const double tmp46 = (-tmp14) + tmp15 - tmp16;
+        const double tmp47 = (-tmp27) + tmp29 - tmp30 + tmp31 + tmp32 + tmp34 + tmp35;
+        const double tmp48 = tmp5 + tmp6;
+        const double tmp49 = (0.1875)*tau;
+        const double x_0_0 = (tau*(((0.25)*tau) - 0.875)) - (tmp11*tmp12) + tmp13 + tmp18;
+        const double x_0_1 = ((-tau)*tmp21) + (tau*((tau*tmp20) + 0.875)) - tmp13 - tmp24;
+        const double x_1_0 = (tau*(((-ew_1_1r)*tmp33) + tmp36)) + (tau*(((-ew_m1_m1r)*tmp33) - tmp38)) + (tau*(((-tau)*tmp40) - 0.0625)) + (tmp11*tmp12) + tmp25 - tmp26 + tmp27 - tmp28 - tmp29 + tmp30 - tmp31 - tmp32 - tmp34 - tmp35;
+        const double x_1_1 = (tau*tmp42) + (tau*tmp44) + (tau*((tau*(1.0 - (0.16666666666666666*tau))) - 1.75)) - tmp22 - tmp23 - tmp45 + tmp46 + tmp6 + 1.0;
+        const double x_2_0 = (tau*tmp42) + (tau*tmp44) + (tau*((tau*(0.75 - tmp39)) - 1.8125)) - tmp17 - tmp24 - tmp45 - tmp47 + 1.0;
+        const double x_2_1 = (tau*((tau*tmp40) + 0.0625)) + (tau*(((-0.5)*ew_m1_m1r) + (tau*tmp23) + tmp43)) + (tau*(((0.125)*ew_1_1r*tau) - (0.5*ew_1_1r) - tmp41)) + (tmp12*(((-csf)*tmp33) + tmp48)) - tmp25 + tmp26 + tmp28 + tmp46 + tmp47;
+        const double x_3_0 = (tau*(((-tau)*tmp20) - 0.875)) + (tmp12*(tmp10 + tmp21)) + tmp24 + tmp46;
+        const double x_3_1 = ((-0.5)*csf) + (ew_1_1i*tmp49) - (ew_m1_m1i*tmp49) + (tau*((tau*(1.0 - tmp19)) - 1.75)) + (tmp12*(tmp48 - tmp9)) + tmp18 + tmp36 + tmp37;
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp2 = ctau*wsf2r - stau*wsf2i;
-    const double tmp3 = csf*ctau - ssf*stau;
-    const double tmp4 = csf*stau + ctau*ssf;
-    const double ew_m2_m2i = -tmp1;
-    const double ew_m1_m2r = tmp2;
-    const double ew_m1_m1r = tmp3;
-    const double ew_m1_m1i = -tmp4;
-    const double ew_1_1r = tmp3;
-    const double ew_1_1i = tmp4;
-    const double ew_1_2r = tmp2;
-    const double ew_2_2i = tmp1;
-    /* the series partial sum of order 3 */
-    const double tmp5 = (0.0625)*ssf;
-    const double tmp6 = (0.25)*csf;
-    const double tmp7 = -tmp6;
-    const double tmp8 = (0.0625)*tau;
-    const double tmp9 = csf*tmp8;
-    const double tmp10 = tmp7 + tmp9;
-    const double tmp11 = tmp10 + tmp5;
-    const double tmp12 = 2.0*tau;
-    const double tmp13 = ew_1_1i*tmp8 - ew_m1_m1i*tmp8;
-    const double tmp14 = (0.5)*ssf;
-    const double tmp15 = (0.25)*ew_1_1i;
-    const double tmp16 = (0.25)*ew_m1_m1i;
-    const double tmp17 = tmp14 - tmp15 + tmp16;
-    const double tmp18 = tmp17 + 1.0;
-    const double tmp19 = (0.14583333333333334)*tau;
-    const double tmp20 = tmp19 - 0.75;
-    const double tmp21 = (0.125)*ssf;
-    const double tmp22 = (0.125)*ew_1_1r;
-    const double tmp23 = (0.125)*ew_m1_m1r;
-    const double tmp24 = tmp22 + tmp23 + tmp7;
-    const double tmp25 = (0.75)*csf;
-    const double tmp26 = (0.375)*ew_1_1r;
-    const double tmp27 = (0.015625)*ew_2_2i;
-    const double tmp28 = (0.375)*ew_m1_m1r;
-    const double tmp29 = (0.015625)*ew_m2_m2i;
-    const double tmp30 = (0.125)*stau;
-    const double tmp31 = (0.03125)*wsf2i;
-    const double tmp32 = ctau*tmp8;
-    const double tmp33 = (0.03125)*tau;
-    const double tmp34 = ew_1_2r*tmp33;
-    const double tmp35 = ew_m1_m2r*tmp33;
-    const double tmp36 = (0.25)*ew_1_1r;
-    const double tmp37 = (0.25)*ew_m1_m1r;
-    const double tmp38 = -tmp37;
-    const double tmp39 = (0.08333333333333333)*tau;
-    const double tmp40 = tmp39 - 0.25;
-    const double tmp41 = (0.125)*ew_1_1i;
-    const double tmp42 = (0.09375)*ew_1_1r*tau - tmp36 - tmp41;
-    const double tmp43 = (0.125)*ew_m1_m1i;
-    const double tmp44 = (0.09375)*ew_m1_m1r*tau + tmp38 + tmp43;
-    const double tmp45 = (0.0625)*csf*(tau*tau);
-    const double tmp46 = -tmp14 + tmp15 - tmp16;
-    const double tmp47 = -tmp27 + tmp29 - tmp30 + tmp31 + tmp32 + tmp34 + tmp35;
-    const double tmp48 = tmp5 + tmp6;
-    const double tmp49 = (0.1875)*tau;
-    const double x_0_0 = tau*((0.25)*tau - 0.875) - tmp11*tmp12 + tmp13 + tmp18;
-    const double x_0_1 = -tau*tmp21 + tau*(tau*tmp20 + 0.875) - tmp13 - tmp24;
-    const double x_1_0 = tau*(-ew_1_1r*tmp33 + tmp36) + tau*(-ew_m1_m1r*tmp33 - tmp38) + tau*(-tau*tmp40 - 0.0625) + tmp11*tmp12 + tmp25 - tmp26 + tmp27 - tmp28 - tmp29 + tmp30 - tmp31 - tmp32 - tmp34 - tmp35;
-    const double x_1_1 = tau*tmp42 + tau*tmp44 + tau*(tau*(1.0 - 0.16666666666666666*tau) - 1.75) - tmp22 - tmp23 - tmp45 + tmp46 + tmp6 + 1.0;
-    const double x_2_0 = tau*tmp42 + tau*tmp44 + tau*(tau*(0.75 - tmp39) - 1.8125) - tmp17 - tmp24 - tmp45 - tmp47 + 1.0;
-    const double x_2_1 = tau*(tau*tmp40 + 0.0625) + tau*(-0.5*ew_m1_m1r + tau*tmp23 + tmp43) + tau*((0.125)*ew_1_1r*tau - 0.5*ew_1_1r - tmp41) + tmp12*(-csf*tmp33 + tmp48) - tmp25 + tmp26 + tmp28 + tmp46 + tmp47;
-    const double x_3_0 = tau*(-tau*tmp20 - 0.875) + tmp12*(tmp10 + tmp21) + tmp24 + tmp46;
-    const double x_3_1 = -0.5*csf + ew_1_1i*tmp49 - ew_m1_m1i*tmp49 + tau*(tau*(1.0 - tmp19) - 1.75) + tmp12*(tmp48 - tmp9) + tmp18 + tmp36 + tmp37;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc3_k4: 2-DOF LTV example, HC case 3, order 4.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 345, mul 239, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 345, mul 239, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k4(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp2 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp3 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp4 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp5 = (csf*ctau) - (ssf*stau);
+        const double tmp6 = (csf*stau) + (ctau*ssf);
+        const double ew_m2_m2r = tmp1;
+        const double ew_m2_m2i = -tmp2;
+        const double ew_m1_m2r = tmp3;
+        const double ew_m1_m2i = -tmp4;
+        const double ew_m1_m1r = tmp5;
+        const double ew_m1_m1i = -tmp6;
+        const double ew_1_1r = tmp5;
+        const double ew_1_1i = tmp6;
+        const double ew_1_2r = tmp3;
+        const double ew_1_2i = tmp4;
+        const double ew_2_2r = tmp1;
+        const double ew_2_2i = tmp2;
+        /* the series partial sum of order 4 */
+        const double tmp7 = (0.015625)*ew_1_2r;
+        const double tmp8 = (0.015625)*ew_m1_m2r;
+        const double tmp9 = (0.00390625)*ew_2_2r;
+        const double tmp10 = (0.00390625)*ew_m2_m2r;
+        const double tmp11 = (0.09375)*ctau;
+        const double tmp12 = (0.15625)*ew_m1_m1i;
+        const double tmp13 = (0.015625)*ew_m1_m1i;
+        const double tmp14 = (-0.15625)*ew_1_1i;
+        const double tmp15 = (0.015625)*ew_1_1i;
+        const double tmp16 = (0.3125)*csf;
+        const double tmp17 = (0.15625)*ssf;
+        const double tmp18 = (0.03125)*ssf;
+        const double tmp19 = (0.15625)*csf;
+        const double tmp20 = -tmp19;
+        const double tmp21 = csf*tau;
+        const double tmp22 = (0.020833333333333332)*tmp21;
+        const double tmp23 = tmp20 + tmp22;
+        const double tmp24 = (0.03125)*stau;
+        const double tmp25 = tau*tmp24;
+        const double tmp26 = (0.015625)*ew_m1_m2i;
+        const double tmp27 = tau*tmp26;
+        const double tmp28 = (0.015625)*ew_1_2i;
+        const double tmp29 = tau*tmp28;
+        const double tmp30 = (-tmp27) + tmp29;
+        const double tmp31 = (0.3125)*ew_1_1i;
+        const double tmp32 = (0.3125)*ew_m1_m1i;
+        const double tmp33 = (0.015625)*tau;
+        const double tmp34 = tmp33*wsf2i;
+        const double tmp35 = ((-0.625)*ssf) + tmp31 - tmp32 + tmp34;
+        const double tmp36 = (0.0390625)*tau;
+        const double tmp37 = tmp36 - 0.3645833333333333;
+        const double tmp38 = (0.125)*ew_1_1r;
+        const double tmp39 = (0.046875)*ew_1_1i;
+        const double tmp40 = (0.125)*ew_m1_m1r;
+        const double tmp41 = (0.046875)*ew_m1_m1i;
+        const double tmp42 = (0.015625)*ssf;
+        const double tmp43 = (0.005208333333333333)*tmp21;
+        const double tmp44 = 2.0*tau;
+        const double tmp45 = (0.125)*ew_1_1i;
+        const double tmp46 = (0.25)*ssf;
+        const double tmp47 = (0.125)*ew_m1_m1i;
+        const double tmp48 = (-tmp45) + tmp46 + tmp47;
+        const double tmp49 = (0.3125)*ew_m1_m1r;
+        const double tmp50 = -tmp49;
+        const double tmp51 = (0.3125)*ew_1_1r;
+        const double tmp52 = (0.625)*csf;
+        const double tmp53 = tmp50 - tmp51 + tmp52;
+        const double tmp54 = tmp48 + tmp53;
+        const double tmp55 = (0.028645833333333332)*tau;
+        const double tmp56 = tmp55 - 0.20833333333333334;
+        const double tmp57 = (0.078125)*ew_1_2r;
+        const double tmp58 = tau*tmp7;
+        const double tmp59 = (-tmp57) + tmp58;
+        const double tmp60 = (0.078125)*ew_m1_m2r;
+        const double tmp61 = tau*tmp8;
+        const double tmp62 = (-tmp60) + tmp61;
+        const double tmp63 = (0.078125)*ctau;
+        const double tmp64 = ctau*tmp33;
+        const double tmp65 = tmp63 - tmp64;
+        const double tmp66 = (0.25)*csf;
+        const double tmp67 = (0.046875)*ssf;
+        const double tmp68 = (0.0078125)*tau;
+        const double tmp69 = ew_2_2i*tmp68;
+        const double tmp70 = ew_m2_m2i*tmp68;
+        const double tmp71 = (0.078125)*wsf2i;
+        const double tmp72 = (0.0390625)*ew_m2_m2i;
+        const double tmp73 = (0.3125)*stau;
+        const double tmp74 = (0.0390625)*ew_2_2i;
+        const double tmp75 = (-tmp71) - tmp72 + tmp73 + tmp74;
+        const double tmp76 = (0.036458333333333336)*tau;
+        const double tmp77 = (-ew_1_1r)*tmp76;
+        const double tmp78 = ((-tau)*(((0.0625)*ew_1_1i) + ((0.234375)*ew_1_1r) + tmp77)) + tmp31;
+        const double tmp79 = ew_m1_m1r*tmp76;
+        const double tmp80 = (tau*(((-0.0625)*ew_m1_m1i) + ((0.234375)*ew_m1_m1r) - tmp79)) + tmp32;
+        const double tmp81 = (0.0625)*csf;
+        const double tmp82 = (0.078125)*csf;
+        const double tmp83 = (0.015625)*tmp21;
+        const double tmp84 = (-tmp11) - tmp7 - tmp8 + 1.09375;
+        const double tmp85 = (-tmp25) + tmp84;
+        const double tmp86 = ((0.01953125)*ew_2_2r) + ((0.01953125)*ew_m2_m2r) + tmp53 - (0.0078125*wsf2r);
+        const double tmp87 = (0.25)*ew_1_1r;
+        const double tmp88 = (0.25)*ew_m1_m1r;
+        const double tmp89 = -tmp82;
+        const double tmp90 = -tmp34;
+        const double tmp91 = (0.1875)*ctau;
+        const double tmp92 = (0.03125)*ew_1_2r;
+        const double tmp93 = (0.03125)*ew_m1_m2r;
+        const double tmp94 = (0.03125)*ew_m1_m2i;
+        const double tmp95 = (0.03125)*ew_1_2i;
+        const double tmp96 = (0.0234375)*tau;
+        const double tmp97 = ((0.4375)*ew_1_1i) - (0.4375*ew_m1_m1i) - (0.875*ssf) + tmp49 + tmp51 - tmp52;
+        const double tmp98 = (0.03125)*tau;
+        const double x_0_0 = (tau*((tau*tmp13) - tmp12)) + (tau*(((-tau)*tmp15) - tmp14)) + (tau*((tau*(0.328125 - (0.010416666666666666*(tau*tau)))) - 0.9375)) + (2.0*tau*((tau*(tmp18 + tmp23)) + tmp16 - tmp17)) - tmp10 - tmp11 - tmp25 - tmp30 - tmp35 - tmp7 - tmp8 - tmp9 + ((0.0390625)*wsf2r) + 1.09375;
+        const double x_0_1 = (tau*((tau*(((-tau)*tmp37) - 1.03125)) + 0.9375)) + (tau*((tau*tmp39) + tmp14 + tmp38)) + (tau*(((-tau)*tmp41) + tmp12 + tmp40)) + (tmp44*((tau*(tmp42 - tmp43)) - tmp17)) + tmp54;
+        const double x_1_0 = (tau*tmp59) + (tau*tmp62) + (tau*(((0.375)*ew_1_1r) + (tau*(((-0.078125)*ew_1_1r) + tmp15)))) + (tau*(((0.375)*ew_m1_m1r) + (tau*(((-0.078125)*ew_m1_m1r) - tmp13)))) + (tau*((tau*((tau*tmp56) + 0.375)) - 0.15625)) + tmp34 + (tmp44*((-tmp24) - tmp65)) + (tmp44*((tau*((-tmp23) - tmp67)) + tmp17 - tmp66)) + tmp54 - tmp69 + tmp70 + tmp75;
+        const double x_1_1 = (tau*(((-0.1875)*ew_1_1r) - tmp78)) + (tau*(((-0.1875)*ew_m1_m1r) + tmp80)) + (tau*((tau*((tau*(tmp36 - 0.4166666666666667)) + 1.359375)) - 1.875)) + tmp30 + (tmp44*((tau*((-tmp42) - tmp82 + tmp83)) + tmp81)) + tmp45 - tmp46 - tmp47 + tmp69 - tmp70 + tmp85 + tmp86;
+        const double x_2_0 = (tau*(tmp28 + tmp59)) + (tau*((-tmp78) - tmp87)) + (tau*(tmp80 - tmp88)) + (tau*((tau*((tau*(((0.010416666666666666)*tau) - 0.20833333333333334)) + 1.046875)) - 2.03125)) + (tau*((-tmp26) - tmp60 + tmp61)) + tmp35 + (tmp44*(((-0.046875)*stau) - tmp65)) + (tmp44*((tau*(tmp42 + tmp83 + tmp89)) - tmp81)) + tmp75 + tmp84 + tmp86;
+        const double x_2_1 = (ew_2_2i*tmp96) + ((0.0390625)*ew_2_2r) - (ew_m2_m2i*tmp96) + ((0.0390625)*ew_m2_m2r) + (tau*((-tmp62) - tmp94)) + (tau*((tau*(((-tau)*tmp56) - 0.40625)) + 0.15625)) + (tau*(((-0.6875)*ew_1_1r) + (tau*(tmp39 + tmp51 + tmp77)) - tmp31)) + (tau*(((-0.6875)*ew_m1_m1r) + (tau*((-tmp41) - tmp50 - tmp79)) + tmp32)) + (tau*(tmp57 - tmp58 + tmp95)) + (tmp44*(tmp63 - tmp64)) + (tmp44*((tau*(tmp43 + tmp89)) + tmp17 + tmp66)) + tmp71 + tmp72 - tmp73 - tmp74 + tmp90 - tmp91 - tmp92 - tmp93 + tmp97 - (0.015625*wsf2r) + 0.1875;
+        const double x_3_0 = ((0.0078125)*ew_2_2r) + ((0.0078125)*ew_m2_m2r) + ((0.0625)*stau*tau) - (tau*tmp94) + (tau*tmp95) + (tau*(((-ew_1_1i)*tmp98) - tmp38)) + (tau*((ew_m1_m1i*tmp98) - tmp40)) + (tau*((tau*((tau*tmp37) + 1.0625)) - 0.9375)) + (tmp44*(((0.3125)*ssf) + (tau*((-tmp20) - tmp67 - tmp83)) - tmp16)) + tmp91 + tmp92 + tmp93 + tmp97 + (tmp98*wsf2i) - (0.078125*wsf2r) - 0.1875;
+        const double x_3_1 = ((-1.25)*csf) + ((0.625)*ew_1_1r) + ((0.625)*ew_m1_m1r) + (tau*((tau*((tau*(tmp55 - 0.3645833333333333)) + 1.359375)) - 1.875)) + (tau*(((-0.109375)*ew_1_1i*tau) + ((0.46875)*ew_1_1i) - tmp87)) + (tau*(((0.109375)*ew_m1_m1i*tau) - (0.46875*ew_m1_m1i) - tmp88)) - tmp10 + tmp27 - tmp29 + (tmp44*(((0.375)*csf) + (tau*((-tmp18) - tmp19 + tmp22)) + tmp17)) + tmp48 + tmp85 - tmp9 + tmp90 + ((0.0390625)*wsf2r);
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp2 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp3 = ctau*wsf2r - stau*wsf2i;
-    const double tmp4 = ctau*wsf2i + stau*wsf2r;
-    const double tmp5 = csf*ctau - ssf*stau;
-    const double tmp6 = csf*stau + ctau*ssf;
-    const double ew_m2_m2r = tmp1;
-    const double ew_m2_m2i = -tmp2;
-    const double ew_m1_m2r = tmp3;
-    const double ew_m1_m2i = -tmp4;
-    const double ew_m1_m1r = tmp5;
-    const double ew_m1_m1i = -tmp6;
-    const double ew_1_1r = tmp5;
-    const double ew_1_1i = tmp6;
-    const double ew_1_2r = tmp3;
-    const double ew_1_2i = tmp4;
-    const double ew_2_2r = tmp1;
-    const double ew_2_2i = tmp2;
-    /* the series partial sum of order 4 */
-    const double tmp7 = (0.015625)*ew_1_2r;
-    const double tmp8 = (0.015625)*ew_m1_m2r;
-    const double tmp9 = (0.00390625)*ew_2_2r;
-    const double tmp10 = (0.00390625)*ew_m2_m2r;
-    const double tmp11 = (0.09375)*ctau;
-    const double tmp12 = (0.15625)*ew_m1_m1i;
-    const double tmp13 = (0.015625)*ew_m1_m1i;
-    const double tmp14 = -0.15625*ew_1_1i;
-    const double tmp15 = (0.015625)*ew_1_1i;
-    const double tmp16 = (0.3125)*csf;
-    const double tmp17 = (0.15625)*ssf;
-    const double tmp18 = (0.03125)*ssf;
-    const double tmp19 = (0.15625)*csf;
-    const double tmp20 = -tmp19;
-    const double tmp21 = csf*tau;
-    const double tmp22 = (0.020833333333333332)*tmp21;
-    const double tmp23 = tmp20 + tmp22;
-    const double tmp24 = (0.03125)*stau;
-    const double tmp25 = tau*tmp24;
-    const double tmp26 = (0.015625)*ew_m1_m2i;
-    const double tmp27 = tau*tmp26;
-    const double tmp28 = (0.015625)*ew_1_2i;
-    const double tmp29 = tau*tmp28;
-    const double tmp30 = -tmp27 + tmp29;
-    const double tmp31 = (0.3125)*ew_1_1i;
-    const double tmp32 = (0.3125)*ew_m1_m1i;
-    const double tmp33 = (0.015625)*tau;
-    const double tmp34 = tmp33*wsf2i;
-    const double tmp35 = -0.625*ssf + tmp31 - tmp32 + tmp34;
-    const double tmp36 = (0.0390625)*tau;
-    const double tmp37 = tmp36 - 0.3645833333333333;
-    const double tmp38 = (0.125)*ew_1_1r;
-    const double tmp39 = (0.046875)*ew_1_1i;
-    const double tmp40 = (0.125)*ew_m1_m1r;
-    const double tmp41 = (0.046875)*ew_m1_m1i;
-    const double tmp42 = (0.015625)*ssf;
-    const double tmp43 = (0.005208333333333333)*tmp21;
-    const double tmp44 = 2.0*tau;
-    const double tmp45 = (0.125)*ew_1_1i;
-    const double tmp46 = (0.25)*ssf;
-    const double tmp47 = (0.125)*ew_m1_m1i;
-    const double tmp48 = -tmp45 + tmp46 + tmp47;
-    const double tmp49 = (0.3125)*ew_m1_m1r;
-    const double tmp50 = -tmp49;
-    const double tmp51 = (0.3125)*ew_1_1r;
-    const double tmp52 = (0.625)*csf;
-    const double tmp53 = tmp50 - tmp51 + tmp52;
-    const double tmp54 = tmp48 + tmp53;
-    const double tmp55 = (0.028645833333333332)*tau;
-    const double tmp56 = tmp55 - 0.20833333333333334;
-    const double tmp57 = (0.078125)*ew_1_2r;
-    const double tmp58 = tau*tmp7;
-    const double tmp59 = -tmp57 + tmp58;
-    const double tmp60 = (0.078125)*ew_m1_m2r;
-    const double tmp61 = tau*tmp8;
-    const double tmp62 = -tmp60 + tmp61;
-    const double tmp63 = (0.078125)*ctau;
-    const double tmp64 = ctau*tmp33;
-    const double tmp65 = tmp63 - tmp64;
-    const double tmp66 = (0.25)*csf;
-    const double tmp67 = (0.046875)*ssf;
-    const double tmp68 = (0.0078125)*tau;
-    const double tmp69 = ew_2_2i*tmp68;
-    const double tmp70 = ew_m2_m2i*tmp68;
-    const double tmp71 = (0.078125)*wsf2i;
-    const double tmp72 = (0.0390625)*ew_m2_m2i;
-    const double tmp73 = (0.3125)*stau;
-    const double tmp74 = (0.0390625)*ew_2_2i;
-    const double tmp75 = -tmp71 - tmp72 + tmp73 + tmp74;
-    const double tmp76 = (0.036458333333333336)*tau;
-    const double tmp77 = -ew_1_1r*tmp76;
-    const double tmp78 = -tau*((0.0625)*ew_1_1i + (0.234375)*ew_1_1r + tmp77) + tmp31;
-    const double tmp79 = ew_m1_m1r*tmp76;
-    const double tmp80 = tau*(-0.0625*ew_m1_m1i + (0.234375)*ew_m1_m1r - tmp79) + tmp32;
-    const double tmp81 = (0.0625)*csf;
-    const double tmp82 = (0.078125)*csf;
-    const double tmp83 = (0.015625)*tmp21;
-    const double tmp84 = -tmp11 - tmp7 - tmp8 + 1.09375;
-    const double tmp85 = -tmp25 + tmp84;
-    const double tmp86 = (0.01953125)*ew_2_2r + (0.01953125)*ew_m2_m2r + tmp53 - 0.0078125*wsf2r;
-    const double tmp87 = (0.25)*ew_1_1r;
-    const double tmp88 = (0.25)*ew_m1_m1r;
-    const double tmp89 = -tmp82;
-    const double tmp90 = -tmp34;
-    const double tmp91 = (0.1875)*ctau;
-    const double tmp92 = (0.03125)*ew_1_2r;
-    const double tmp93 = (0.03125)*ew_m1_m2r;
-    const double tmp94 = (0.03125)*ew_m1_m2i;
-    const double tmp95 = (0.03125)*ew_1_2i;
-    const double tmp96 = (0.0234375)*tau;
-    const double tmp97 = (0.4375)*ew_1_1i - 0.4375*ew_m1_m1i - 0.875*ssf + tmp49 + tmp51 - tmp52;
-    const double tmp98 = (0.03125)*tau;
-    const double x_0_0 = tau*(tau*tmp13 - tmp12) + tau*(-tau*tmp15 - tmp14) + tau*(tau*(0.328125 - 0.010416666666666666*(tau*tau)) - 0.9375) + 2.0*tau*(tau*(tmp18 + tmp23) + tmp16 - tmp17) - tmp10 - tmp11 - tmp25 - tmp30 - tmp35 - tmp7 - tmp8 - tmp9 + (0.0390625)*wsf2r + 1.09375;
-    const double x_0_1 = tau*(tau*(-tau*tmp37 - 1.03125) + 0.9375) + tau*(tau*tmp39 + tmp14 + tmp38) + tau*(-tau*tmp41 + tmp12 + tmp40) + tmp44*(tau*(tmp42 - tmp43) - tmp17) + tmp54;
-    const double x_1_0 = tau*tmp59 + tau*tmp62 + tau*((0.375)*ew_1_1r + tau*(-0.078125*ew_1_1r + tmp15)) + tau*((0.375)*ew_m1_m1r + tau*(-0.078125*ew_m1_m1r - tmp13)) + tau*(tau*(tau*tmp56 + 0.375) - 0.15625) + tmp34 + tmp44*(-tmp24 - tmp65) + tmp44*(tau*(-tmp23 - tmp67) + tmp17 - tmp66) + tmp54 - tmp69 + tmp70 + tmp75;
-    const double x_1_1 = tau*(-0.1875*ew_1_1r - tmp78) + tau*(-0.1875*ew_m1_m1r + tmp80) + tau*(tau*(tau*(tmp36 - 0.4166666666666667) + 1.359375) - 1.875) + tmp30 + tmp44*(tau*(-tmp42 - tmp82 + tmp83) + tmp81) + tmp45 - tmp46 - tmp47 + tmp69 - tmp70 + tmp85 + tmp86;
-    const double x_2_0 = tau*(tmp28 + tmp59) + tau*(-tmp78 - tmp87) + tau*(tmp80 - tmp88) + tau*(tau*(tau*((0.010416666666666666)*tau - 0.20833333333333334) + 1.046875) - 2.03125) + tau*(-tmp26 - tmp60 + tmp61) + tmp35 + tmp44*(-0.046875*stau - tmp65) + tmp44*(tau*(tmp42 + tmp83 + tmp89) - tmp81) + tmp75 + tmp84 + tmp86;
-    const double x_2_1 = ew_2_2i*tmp96 + (0.0390625)*ew_2_2r - ew_m2_m2i*tmp96 + (0.0390625)*ew_m2_m2r + tau*(-tmp62 - tmp94) + tau*(tau*(-tau*tmp56 - 0.40625) + 0.15625) + tau*(-0.6875*ew_1_1r + tau*(tmp39 + tmp51 + tmp77) - tmp31) + tau*(-0.6875*ew_m1_m1r + tau*(-tmp41 - tmp50 - tmp79) + tmp32) + tau*(tmp57 - tmp58 + tmp95) + tmp44*(tmp63 - tmp64) + tmp44*(tau*(tmp43 + tmp89) + tmp17 + tmp66) + tmp71 + tmp72 - tmp73 - tmp74 + tmp90 - tmp91 - tmp92 - tmp93 + tmp97 - 0.015625*wsf2r + 0.1875;
-    const double x_3_0 = (0.0078125)*ew_2_2r + (0.0078125)*ew_m2_m2r + (0.0625)*stau*tau - tau*tmp94 + tau*tmp95 + tau*(-ew_1_1i*tmp98 - tmp38) + tau*(ew_m1_m1i*tmp98 - tmp40) + tau*(tau*(tau*tmp37 + 1.0625) - 0.9375) + tmp44*((0.3125)*ssf + tau*(-tmp20 - tmp67 - tmp83) - tmp16) + tmp91 + tmp92 + tmp93 + tmp97 + tmp98*wsf2i - 0.078125*wsf2r - 0.1875;
-    const double x_3_1 = -1.25*csf + (0.625)*ew_1_1r + (0.625)*ew_m1_m1r + tau*(tau*(tau*(tmp55 - 0.3645833333333333) + 1.359375) - 1.875) + tau*(-0.109375*ew_1_1i*tau + (0.46875)*ew_1_1i - tmp87) + tau*((0.109375)*ew_m1_m1i*tau - 0.46875*ew_m1_m1i - tmp88) - tmp10 + tmp27 - tmp29 + tmp44*((0.375)*csf + tau*(-tmp18 - tmp19 + tmp22) + tmp17) + tmp48 + tmp85 - tmp9 + tmp90 + (0.0390625)*wsf2r;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }
 
 /* apo_lq_two_dof_hc3_k5: 2-DOF LTV example, HC case 3, order 5.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 636, mul 524, div 1, sqrt 0, trig 4, other 3
+ * Operations: add 636, mul 524, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k5(double t, double tf, double S[4], double K[2])
 {
+    int status = APO_OK;
+    /* the inputs are finite */
     if (!(isfinite(t) && isfinite(tf))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_NONFINITE;
+        status = APO_ERR_NONFINITE;
+    } else {
+        /* tau = t - t_f (negative before the end) */
+        const double tau = t - tf;
+        /* cos, sin of the time to go tau = t - t_f and of t_f */
+        const double tmp0 = t - tf;
+        const double ctau = cos(tmp0);
+        const double stau = sin(tmp0);
+        const double csf = cos(tf);
+        const double ssf = sin(tf);
+        /* e^{i k tau}, e^{i k t_f} by complex multiplication */
+        const double etau2r = (ctau*ctau) - (stau*stau);
+        const double etau2i = 2.0*ctau*stau;
+        const double etau3r = (ctau*etau2r) - (etau2i*stau);
+        const double etau3i = (ctau*etau2i) + (etau2r*stau);
+        const double wsf2r = (csf*csf) - (ssf*ssf);
+        const double wsf2i = 2.0*csf*ssf;
+        const double wsf3r = (csf*wsf2r) - (ssf*wsf2i);
+        const double wsf3i = (csf*wsf2i) + (ssf*wsf2r);
+        /* e^{i (m tau + p t_f)} */
+        const double tmp1 = ((-etau3i)*wsf3i) + (etau3r*wsf3r);
+        const double tmp2 = ((-etau2i)*wsf3i) + (etau2r*wsf3r);
+        const double tmp3 = (etau2i*wsf3r) + (etau2r*wsf3i);
+        const double tmp4 = ((-etau2i)*wsf2i) + (etau2r*wsf2r);
+        const double tmp5 = (etau2i*wsf2r) + (etau2r*wsf2i);
+        const double tmp6 = (csf*etau2r) - (etau2i*ssf);
+        const double tmp7 = (csf*etau2i) + (etau2r*ssf);
+        const double tmp8 = (ctau*wsf3r) - (stau*wsf3i);
+        const double tmp9 = (ctau*wsf3i) + (stau*wsf3r);
+        const double tmp10 = (ctau*wsf2r) - (stau*wsf2i);
+        const double tmp11 = (ctau*wsf2i) + (stau*wsf2r);
+        const double tmp12 = csf*ctau;
+        const double tmp13 = ssf*stau;
+        const double tmp14 = tmp12 - tmp13;
+        const double tmp15 = csf*stau;
+        const double tmp16 = ctau*ssf;
+        const double tmp17 = tmp15 + tmp16;
+        const double tmp18 = tmp12 + tmp13;
+        const double tmp19 = tmp15 - tmp16;
+        const double ew_m3_m3r = tmp1;
+        const double ew_m2_m3r = tmp2;
+        const double ew_m2_m3i = -tmp3;
+        const double ew_m2_m2r = tmp4;
+        const double ew_m2_m2i = -tmp5;
+        const double ew_m2_m1r = tmp6;
+        const double ew_m2_m1i = -tmp7;
+        const double ew_m1_m3r = tmp8;
+        const double ew_m1_m3i = -tmp9;
+        const double ew_m1_m2r = tmp10;
+        const double ew_m1_m2i = -tmp11;
+        const double ew_m1_m1r = tmp14;
+        const double ew_m1_m1i = -tmp17;
+        const double ew_m1_1r = tmp18;
+        const double ew_m1_1i = -tmp19;
+        const double ew_1_m1r = tmp18;
+        const double ew_1_m1i = tmp19;
+        const double ew_1_1r = tmp14;
+        const double ew_1_1i = tmp17;
+        const double ew_1_2r = tmp10;
+        const double ew_1_2i = tmp11;
+        const double ew_1_3r = tmp8;
+        const double ew_1_3i = tmp9;
+        const double ew_2_1r = tmp6;
+        const double ew_2_1i = tmp7;
+        const double ew_2_2r = tmp4;
+        const double ew_2_2i = tmp5;
+        const double ew_2_3r = tmp2;
+        const double ew_2_3i = tmp3;
+        const double ew_3_3r = tmp1;
+        /* the series partial sum of order 5 */
+        const double tmp20 = (0.125)*ew_1_1r;
+        const double tmp21 = (0.3125)*ew_1_1i;
+        const double tmp22 = (0.25)*csf;
+        const double tmp23 = (0.125)*ew_m1_m1r;
+        const double tmp24 = (0.625)*ssf;
+        const double tmp25 = (0.3125)*ew_m1_m1i;
+        const double tmp26 = (0.00390625)*tau;
+        const double tmp27 = (0.046875)*ew_m1_m1i;
+        const double tmp28 = (0.046875)*ew_1_1i;
+        const double tmp29 = (0.0078125)*ew_1_2r;
+        const double tmp30 = (0.046875)*ew_1_2i;
+        const double tmp31 = (0.0078125)*tau;
+        const double tmp32 = (ew_1_2i*tmp31) - tmp30;
+        const double tmp33 = (0.0078125)*ew_m1_m2r;
+        const double tmp34 = (0.046875)*ew_m1_m2i;
+        const double tmp35 = ((-ew_m1_m2i)*tmp31) + tmp34;
+        const double tmp36 = (0.3125)*csf;
+        const double tmp37 = (0.09375)*ssf;
+        const double tmp38 = (0.0625)*csf;
+        const double tmp39 = -tmp38;
+        const double tmp40 = (0.013020833333333334)*ssf;
+        const double tmp41 = csf*tau;
+        const double tmp42 = (0.005208333333333333)*tmp41;
+        const double tmp43 = 2.0*tau;
+        const double tmp44 = (0.0234375)*wsf2i;
+        const double tmp45 = ((-0.00390625)*tau*wsf2i) + tmp44;
+        const double tmp46 = (0.046875)*stau;
+        const double tmp47 = (stau*tmp31) - tmp46;
+        const double tmp48 = (0.001953125)*tau;
+        const double tmp49 = ew_2_2r*tmp48;
+        const double tmp50 = ew_m2_m2r*tmp48;
+        const double tmp51 = tmp49 + tmp50;
+        const double tmp52 = (0.046875)*ew_1_2r;
+        const double tmp53 = -tmp52;
+        const double tmp54 = (0.046875)*ew_m1_m2r;
+        const double tmp55 = -tmp54;
+        const double tmp56 = ((-0.28125)*ctau) + tmp53 + tmp55 + 1.28125;
+        const double tmp57 = ((-0.01171875)*ew_2_2r) - (0.01171875*ew_m2_m2r) + tmp56 + ((0.1171875)*wsf2r);
+        const double tmp58 = (0.375)*ew_1_1i;
+        const double tmp59 = tmp31 - 0.1171875;
+        const double tmp60 = (0.375)*ew_1_1r;
+        const double tmp61 = (0.0625)*ew_1_1r;
+        const double tmp62 = (0.018229166666666668)*tau;
+        const double tmp63 = ew_1_1i*tmp62;
+        const double tmp64 = (0.375)*ew_m1_m1r;
+        const double tmp65 = (0.140625)*ew_m1_m1i;
+        const double tmp66 = (0.0625)*ew_m1_m1r;
+        const double tmp67 = (-ew_m1_m1i)*tmp62;
+        const double tmp68 = (0.015625)*csf;
+        const double tmp69 = (0.046875)*ssf;
+        const double tmp70 = (0.005859375)*ew_2_2i;
+        const double tmp71 = ((-0.625)*csf) + ((0.3125)*ew_1_1r) + ((0.3125)*ew_m1_m1r) + ((0.005859375)*ew_m2_m2i) + ((0.0625)*stau) - tmp70 + ((0.01171875)*wsf2i);
+        const double tmp72 = (0.1572265625)*ew_1_1r;
+        const double tmp73 = (0.1572265625)*ew_m1_m1r;
+        const double tmp74 = (0.0068359375)*ew_1_m1r;
+        const double tmp75 = (0.0068359375)*ew_m1_1r;
+        const double tmp76 = (0.0029296875)*ew_1_3r;
+        const double tmp77 = (0.0029296875)*ew_m1_m3r;
+        const double tmp78 = (0.0006510416666666666)*wsf3r;
+        const double tmp79 = (0.0003255208333333333)*ew_3_3r;
+        const double tmp80 = (0.0003255208333333333)*ew_m3_m3r;
+        const double tmp81 = (0.0029296875)*ew_2_3r;
+        const double tmp82 = (0.0029296875)*ew_m2_m3r;
+        const double tmp83 = (0.3125)*stau;
+        const double tmp84 = (0.0068359375)*ew_2_1r;
+        const double tmp85 = (0.0068359375)*ew_m2_m1r;
+        const double tmp86 = (0.314453125)*csf;
+        const double tmp87 = (0.0067708333333333336)*tau;
+        const double tmp88 = tmp87 - 0.0859375;
+        const double tmp89 = (0.005208333333333333)*tau;
+        const double tmp90 = ew_1_2r*tmp89;
+        const double tmp91 = (ew_m1_m2r*tmp89) + tmp55;
+        const double tmp92 = (-0.0234375)*ew_2_2i;
+        const double tmp93 = (0.0234375)*ew_m2_m2i;
+        const double tmp94 = (0.010416666666666666)*ew_1_1i;
+        const double tmp95 = (0.010416666666666666)*ew_m1_m1i;
+        const double tmp96 = (0.09375)*stau;
+        const double tmp97 = ctau*tmp89;
+        const double tmp98 = (0.015625)*stau;
+        const double tmp99 = (0.046875)*ctau;
+        const double tmp100 = tmp98 + tmp99;
+        const double tmp101 = (0.125)*csf;
+        const double tmp102 = (-0.140625)*ssf;
+        const double tmp103 = (0.015625)*ssf;
+        const double tmp104 = (0.004557291666666667)*tmp41;
+        const double tmp105 = ew_1_m1i*tmp48;
+        const double tmp106 = ew_m1_m3i*tmp48;
+        const double tmp107 = ew_m2_m1i*tmp48;
+        const double tmp108 = ew_m2_m3i*tmp48;
+        const double tmp109 = ew_1_3i*tmp48;
+        const double tmp110 = ew_2_1i*tmp48;
+        const double tmp111 = ew_2_3i*tmp48;
+        const double tmp112 = ew_m1_1i*tmp48;
+        const double tmp113 = ((-0.03125)*ew_1_2i) + ((0.03125)*ew_m1_m2i);
+        const double tmp114 = (0.5)*ssf;
+        const double tmp115 = (0.25)*ew_1_1i;
+        const double tmp116 = (0.25)*ew_m1_m1i;
+        const double tmp117 = (0.1875)*stau;
+        const double tmp118 = (0.109375)*ew_1_1r;
+        const double tmp119 = ((0.1875)*ew_1_1i) + (tau*(((-0.020833333333333332)*ew_1_1i) + ((0.009765625)*ew_1_1r*tau) - tmp118));
+        const double tmp120 = (0.01953125)*ew_2_2r;
+        const double tmp121 = (0.01953125)*ew_m2_m2r;
+        const double tmp122 = (0.0078125)*ew_m1_m2i;
+        const double tmp123 = (0.0078125)*ew_1_2i;
+        const double tmp124 = (0.109375)*ew_m1_m1r;
+        const double tmp125 = -tmp124;
+        const double tmp126 = ((-0.1875)*ew_m1_m1i) + (tau*(((0.020833333333333332)*ew_m1_m1i) + ((0.009765625)*ew_m1_m1r*tau) + tmp125));
+        const double tmp127 = (-0.0078125)*wsf2r;
+        const double tmp128 = tmp48*wsf2i;
+        const double tmp129 = (0.1875)*csf;
+        const double tmp130 = (0.046875)*csf;
+        const double tmp131 = (0.0078125)*ssf;
+        const double tmp132 = ((0.05859375)*ew_2_2r) + ((0.05859375)*ew_m2_m2r) + tmp56 - (0.0234375*wsf2r);
+        const double tmp133 = -tmp130;
+        const double tmp134 = (0.5625)*ctau;
+        const double tmp135 = (0.09375)*ew_1_2r;
+        const double tmp136 = (0.09375)*ew_m1_m2r;
+        const double tmp137 = (0.09375)*ew_m1_m2i;
+        const double tmp138 = (0.015625)*ew_1_2i;
+        const double tmp139 = (0.00390625)*wsf2r;
+        const double tmp140 = ((0.6875)*ew_1_1i) - (0.6875*ew_m1_m1i) - (1.375*ssf);
+        const double tmp141 = (0.036458333333333336)*tau;
+        const double x_0_0 = (tau*(((0.296875)*ew_1_1i) + (tau*(((-0.015625)*ew_1_1r) - tmp28)))) + (tau*(((-0.296875)*ew_m1_m1i) + (tau*(((-0.015625)*ew_m1_m1r) + tmp27)))) + (tau*(tmp29 + tmp32)) + (tau*(tmp33 + tmp35)) + (tau*((tau*((tau*((tau*(tmp26 - 0.03125)) + 0.0078125)) + 0.359375)) - 1.015625)) + tmp20 - tmp21 - tmp22 + tmp23 + tmp24 + tmp25 + (tmp43*(((0.0234375)*ctau) + tmp47)) + (tmp43*((-tmp45) - (0.009765625*wsf2r))) + (tmp43*(((-0.171875)*ssf) + (tau*(((-0.21875)*csf) + (tau*((-tmp39) - tmp40 - tmp42)) + tmp37)) + tmp36)) + tmp51 + tmp57;
+        const double x_0_1 = ((0.015625)*ctau*tau) + ((0.375)*ew_m1_m1i) + ((0.75)*ssf) - (tau*tmp29) - (tau*tmp33) + (2.0*tau*(((-0.203125)*ssf) + (tau*((tau*(((0.0026041666666666665)*csf*tau) - (0.005208333333333333*ssf) - tmp68)) + tmp68 + tmp69)))) + (tau*((tau*((tau*((tau*tmp59) + 0.5807291666666666)) - 1.21875)) + 1.015625)) + (tau*(((-0.109375)*ew_1_1i) + (tau*(((0.140625)*ew_1_1i) - tmp61 - tmp63)) + tmp60)) + (tau*(((0.109375)*ew_m1_m1i) + (tau*((-tmp65) - tmp66 - tmp67)) + tmp64)) - (tmp26*wsf2r) - tmp51 - tmp58 - tmp71;
+        const double x_1_0 = ((0.056640625)*ew_2_2i) + ((0.375)*ew_m1_m1i) - (0.056640625*ew_m2_m2i) + ((0.75)*ssf) + (tau*(((-0.1015625)*ew_1_2r) + (tau*((-tmp53) - tmp90)))) + (tau*(((-0.1015625)*ew_m1_m2r) - (tau*tmp91))) + (tau*((ew_2_2i*tmp48) + tmp92)) + (tau*(((-ew_m2_m2i)*tmp48) + tmp93)) + (tau*((tau*((tau*(((-tau)*tmp88) - 0.3463541666666667)) + 0.5)) - 0.140625)) + (tau*(((0.1171875)*ew_1_1i) + ((0.5)*ew_1_1r) + (tau*(((-0.16015625)*ew_1_1r) + (tau*(((0.0026041666666666665)*ew_1_1r*tau) - tmp94)) + tmp28)))) + (tau*(((-0.1171875)*ew_m1_m1i) + ((0.5)*ew_m1_m1r) + (tau*(((-0.16015625)*ew_m1_m1r) + (tau*(((0.0026041666666666665)*ew_m1_m1r*tau) + tmp95)) - tmp27)))) - tmp105 - tmp106 - tmp107 - tmp108 + tmp109 + tmp110 + tmp111 + tmp112 + tmp113 + (tmp43*(((-0.0859375)*ctau) + (tau*(tmp100 - tmp97)) - tmp96)) + (tmp43*(((0.2265625)*ssf) + (tau*(((0.21484375)*csf) + (tau*(tmp103 + tmp104 + tmp39)) + tmp102)) - tmp101)) + (tmp43*(((-0.005859375)*tau*wsf2i) + tmp44 + ((0.01953125)*wsf2r))) - tmp58 - tmp72 - tmp73 - tmp74 - tmp75 - tmp76 - tmp77 - tmp78 + tmp79 + tmp80 + tmp81 + tmp82 + tmp83 + tmp84 + tmp85 + tmp86 - (0.05078125*wsf2i);
+        const double x_1_1 = ((0.5625)*csf) - (0.28125*ew_1_1r) + ((0.021484375)*ew_2_2i) - (0.28125*ew_m1_m1r) - (0.021484375*ew_m2_m2i) + (tau*((tau*((tau*((tau*(0.1171875 - tmp87)) - 0.6536458333333334)) + 1.578125)) - 2.09375)) + (tau*(((-0.28125)*ew_1_1i) + (tau*(((0.2890625)*ew_1_1r) + tmp119)) + tmp61)) + (tau*(((-0.015625)*ew_1_2r) + (tau*(((0.0013020833333333333)*ew_1_2r*tau) - tmp123)) + tmp30)) + (tau*(((0.28125)*ew_m1_m1i) + (tau*(((0.2890625)*ew_m1_m1r) + tmp126)) + tmp66)) + (tau*(((-0.015625)*ew_m1_m2r) + (tau*(((0.0013020833333333333)*ew_m1_m2r*tau) + tmp122)) - tmp34)) + (tau*(((0.005859375)*ew_m2_m2i*tau) - tmp121 - tmp93)) + (tau*(((-tau)*tmp70) - tmp120 - tmp92)) + tmp114 - tmp115 + tmp116 + tmp117 + tmp132 + (tmp43*(tmp127 + tmp128)) + (tmp43*((tau*(((-0.1484375)*csf) + (tau*((-tmp104) + tmp130 + tmp131)) - tmp69)) + tmp129)) + (tmp43*(((0.0013020833333333333)*ctau*(tau*tau)) - (0.015625*ctau) - tmp46)) - (0.04296875*wsf2i);
+        const double x_2_0 = ((1.06640625)*csf) - (0.533203125*ew_1_1r) + (ew_1_3i*tmp26) - (0.005859375*ew_1_3r) - (ew_1_m1i*tmp26) - (0.013671875*ew_1_m1r) + (ew_2_1i*tmp26) + ((0.013671875)*ew_2_1r) + ((0.080078125)*ew_2_2i) + (ew_2_3i*tmp26) + ((0.005859375)*ew_2_3r) + ((0.0006510416666666666)*ew_3_3r) + (ew_m1_1i*tmp26) - (0.013671875*ew_m1_1r) - (0.533203125*ew_m1_m1r) - (ew_m1_m3i*tmp26) - (0.005859375*ew_m1_m3r) - (ew_m2_m1i*tmp26) + ((0.013671875)*ew_m2_m1r) - (0.080078125*ew_m2_m2i) - (ew_m2_m3i*tmp26) + ((0.005859375)*ew_m2_m3r) + ((0.0006510416666666666)*ew_m3_m3r) + ((0.625)*stau) + (tau*(((-ew_2_2i)*tmp26) - tmp120)) + (tau*((ew_m2_m2i*tmp26) - tmp121)) + (tau*((tau*((tau*(((0.03125)*tau) - 0.328125)) + 1.265625)) - 2.328125)) + (tau*(((-0.484375)*ew_1_1i) + (tau*(((0.34375)*ew_1_1r) + tmp119)) - tmp20)) + (tau*(((-0.1328125)*ew_1_2r) + (tau*(((-ew_1_2r)*tmp26) - tmp123 - tmp53)) + tmp30)) + (tau*(((0.484375)*ew_m1_m1i) + (tau*(((0.34375)*ew_m1_m1r) + tmp126)) - tmp23)) + (tau*(((-0.1328125)*ew_m1_m2r) + (tau*(((-ew_m1_m2r)*tmp26) + tmp122 + tmp54)) - tmp34)) + tmp132 + tmp21 - tmp24 - tmp25 + (tmp43*(tmp127 + tmp44)) + (tmp43*(((-0.1171875)*ctau) - (0.140625*stau) + (tau*(((-ctau)*tmp26) + tmp100)))) + (tmp43*((tau*(((-0.109375)*csf) + (tau*((-tmp104) - tmp131 - tmp133)) + tmp69)) - tmp103 - tmp129)) - (0.16015625*wsf2i) - (0.0013020833333333333*wsf3r);
+        const double x_2_1 = ((-0.025390625)*ew_2_2i) + ((0.1171875)*ew_2_2r) + ((0.025390625)*ew_m2_m2i) + ((0.1171875)*ew_m2_m2r) + (tau*((tau*((tau*((tau*tmp88) + 0.3619791666666667)) - 0.59375)) + 0.046875)) + (tau*(((-0.5859375)*ew_1_1i) - (0.8125*ew_1_1r) + (tau*(((0.140625)*ew_1_1i) + ((0.51171875)*ew_1_1r) + (tau*(((0.007161458333333333)*ew_1_1r*tau) - tmp118 - tmp94)))))) + (tau*(((0.09375)*ew_1_2i) + ((0.1171875)*ew_1_2r) + (tau*((-tmp138) - tmp52 + tmp90)))) + (tau*(((0.5859375)*ew_m1_m1i) - (0.8125*ew_m1_m1r) + (tau*(((0.51171875)*ew_m1_m1r) + (tau*(((0.007161458333333333)*ew_m1_m1r*tau) + tmp125 + tmp95)) - tmp65)))) + (tau*(((0.1171875)*ew_m1_m2r) + (tau*(((0.015625)*ew_m1_m2i) + tmp91)) - tmp137)) + (tau*(((-0.013671875)*ew_2_2i*tau) + ((0.0703125)*ew_2_2i) - (0.0390625*ew_2_2r))) + (tau*(((0.013671875)*ew_m2_m2i*tau) - (0.0703125*ew_m2_m2i) - (0.0390625*ew_m2_m2r))) + tmp105 + tmp106 + tmp107 + tmp108 - tmp109 - tmp110 - tmp111 - tmp112 + tmp113 - tmp134 - tmp135 - tmp136 + tmp140 + (tmp43*(((0.1328125)*ctau) + (tau*(tmp97 - tmp99)))) + (tmp43*(((0.2421875)*ssf) + (tau*(((-0.09765625)*csf) + (tau*(((-0.0026041666666666665)*ssf) + tmp68)))) + tmp101)) + (tmp43*(tmp128 + tmp139 - tmp44)) + tmp72 + tmp73 + tmp74 + tmp75 + tmp76 + tmp77 + tmp78 - tmp79 - tmp80 - tmp81 - tmp82 - tmp83 - tmp84 - tmp85 - tmp86 + ((0.11328125)*wsf2i) - (0.046875*wsf2r) + 0.5625;
+        const double x_3_0 = ((0.0234375)*ew_2_2r) + ((0.0234375)*ew_m2_m2r) + (tau*((tau*((tau*(((-tau)*tmp59) - 0.5963541666666666)) + 1.3125)) - 0.921875)) + (tau*(((-0.15625)*ew_1_1i) + (tau*(((-0.09375)*ew_1_1i) + ((0.078125)*ew_1_1r) + tmp63)) - tmp60)) + (tau*(((0.09375)*ew_1_2i) - (tau*tmp138) - tmp29)) + (tau*(((0.15625)*ew_m1_m1i) + (tau*(((0.09375)*ew_m1_m1i) + ((0.078125)*ew_m1_m1r) + tmp67)) - tmp64)) + (tau*(((0.015625)*ew_m1_m2i*tau) - tmp137 - tmp33)) + tmp134 + tmp135 + tmp136 + tmp140 + (tmp43*(((-0.0546875)*ctau) - (tau*tmp98) + tmp96)) + (tmp43*(((0.46875)*ssf) + (tau*(((0.234375)*csf) + (tau*(tmp133 + tmp40 + ((0.0026041666666666665)*tmp41))) + tmp102)) - tmp36)) + (tmp43*(((-tmp31)*wsf2i) + ((0.046875)*wsf2i) + ((0.021484375)*wsf2r))) - tmp49 - tmp50 + tmp71 - (0.234375*wsf2r) - 0.5625;
+        const double x_3_1 = ((-1.75)*csf) + ((0.875)*ew_1_1r) - (0.017578125*ew_2_2i) + (ew_2_2r*tmp31) + ((0.875)*ew_m1_m1r) + ((0.017578125)*ew_m2_m2i) + (ew_m2_m2r*tmp31) + (tau*(((0.03125)*ew_1_2r) + tmp32)) + (tau*(((0.03125)*ew_m1_m2r) + tmp35)) + (tau*((tau*((tau*((tau*(0.0859375 - tmp26)) - 0.5677083333333334)) + 1.578125)) - 2.125)) + (tau*(((0.578125)*ew_1_1i) - (0.75*ew_1_1r) + (tau*((ew_1_1i*tmp141) - (0.328125*ew_1_1i) + tmp118)))) + (tau*(((-0.578125)*ew_m1_m1i) - (0.75*ew_m1_m1r) + (tau*(((-ew_m1_m1i)*tmp141) + ((0.328125)*ew_m1_m1i) + tmp124)))) - tmp114 + tmp115 - tmp116 + tmp117 + (tmp43*tmp47) + (tmp43*((-tmp139) - tmp45)) + (tmp43*(((0.5)*csf) + ((0.296875)*ssf) + (tau*((tau*(tmp131 + tmp38 - tmp42)) - tmp22 - tmp37)))) + tmp57 + ((0.03515625)*wsf2i);
+        /* det(U) and its scale (||.||_F / sqrt(2))^2 */
+        const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
+        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
+        /* U singular or ill-conditioned */
+        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
+            status = APO_ERR_SINGULAR;
+        } else {
+            const double uinv_invdet = (1.0/(uinv_det));
+            /* U^-1 by the adjugate */
+            const double uinv_0_0 = uinv_invdet*x_1_1;
+            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+            const double uinv_1_1 = uinv_invdet*x_0_0;
+            /* S^(k) = V U^-1 */
+            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+            /* outputs */
+            S[0] = s_0_0;
+            S[1] = s_0_1;
+            S[2] = s_1_0;
+            S[3] = s_1_1;
+            K[0] = s_1_0;
+            K[1] = s_1_1;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
+                status = APO_ERR_RESULT;
+            } else {
+            }
+        }
     }
-    /* tau = t - t_f (negative before the end) */
-    const double tau = t - tf;
-    /* cos, sin of the time to go tau = t - t_f and of t_f */
-    const double tmp0 = t - tf;
-    const double ctau = cos(tmp0);
-    const double stau = sin(tmp0);
-    const double csf = cos(tf);
-    const double ssf = sin(tf);
-    /* e^{i k tau}, e^{i k t_f} by complex multiplication */
-    const double etau2r = (ctau*ctau) - (stau*stau);
-    const double etau2i = 2.0*ctau*stau;
-    const double etau3r = ctau*etau2r - etau2i*stau;
-    const double etau3i = ctau*etau2i + etau2r*stau;
-    const double wsf2r = (csf*csf) - (ssf*ssf);
-    const double wsf2i = 2.0*csf*ssf;
-    const double wsf3r = csf*wsf2r - ssf*wsf2i;
-    const double wsf3i = csf*wsf2i + ssf*wsf2r;
-    /* e^{i (m tau + p t_f)} */
-    const double tmp1 = -etau3i*wsf3i + etau3r*wsf3r;
-    const double tmp2 = -etau2i*wsf3i + etau2r*wsf3r;
-    const double tmp3 = etau2i*wsf3r + etau2r*wsf3i;
-    const double tmp4 = -etau2i*wsf2i + etau2r*wsf2r;
-    const double tmp5 = etau2i*wsf2r + etau2r*wsf2i;
-    const double tmp6 = csf*etau2r - etau2i*ssf;
-    const double tmp7 = csf*etau2i + etau2r*ssf;
-    const double tmp8 = ctau*wsf3r - stau*wsf3i;
-    const double tmp9 = ctau*wsf3i + stau*wsf3r;
-    const double tmp10 = ctau*wsf2r - stau*wsf2i;
-    const double tmp11 = ctau*wsf2i + stau*wsf2r;
-    const double tmp12 = csf*ctau;
-    const double tmp13 = ssf*stau;
-    const double tmp14 = tmp12 - tmp13;
-    const double tmp15 = csf*stau;
-    const double tmp16 = ctau*ssf;
-    const double tmp17 = tmp15 + tmp16;
-    const double tmp18 = tmp12 + tmp13;
-    const double tmp19 = tmp15 - tmp16;
-    const double ew_m3_m3r = tmp1;
-    const double ew_m2_m3r = tmp2;
-    const double ew_m2_m3i = -tmp3;
-    const double ew_m2_m2r = tmp4;
-    const double ew_m2_m2i = -tmp5;
-    const double ew_m2_m1r = tmp6;
-    const double ew_m2_m1i = -tmp7;
-    const double ew_m1_m3r = tmp8;
-    const double ew_m1_m3i = -tmp9;
-    const double ew_m1_m2r = tmp10;
-    const double ew_m1_m2i = -tmp11;
-    const double ew_m1_m1r = tmp14;
-    const double ew_m1_m1i = -tmp17;
-    const double ew_m1_1r = tmp18;
-    const double ew_m1_1i = -tmp19;
-    const double ew_1_m1r = tmp18;
-    const double ew_1_m1i = tmp19;
-    const double ew_1_1r = tmp14;
-    const double ew_1_1i = tmp17;
-    const double ew_1_2r = tmp10;
-    const double ew_1_2i = tmp11;
-    const double ew_1_3r = tmp8;
-    const double ew_1_3i = tmp9;
-    const double ew_2_1r = tmp6;
-    const double ew_2_1i = tmp7;
-    const double ew_2_2r = tmp4;
-    const double ew_2_2i = tmp5;
-    const double ew_2_3r = tmp2;
-    const double ew_2_3i = tmp3;
-    const double ew_3_3r = tmp1;
-    /* the series partial sum of order 5 */
-    const double tmp20 = (0.125)*ew_1_1r;
-    const double tmp21 = (0.3125)*ew_1_1i;
-    const double tmp22 = (0.25)*csf;
-    const double tmp23 = (0.125)*ew_m1_m1r;
-    const double tmp24 = (0.625)*ssf;
-    const double tmp25 = (0.3125)*ew_m1_m1i;
-    const double tmp26 = (0.00390625)*tau;
-    const double tmp27 = (0.046875)*ew_m1_m1i;
-    const double tmp28 = (0.046875)*ew_1_1i;
-    const double tmp29 = (0.0078125)*ew_1_2r;
-    const double tmp30 = (0.046875)*ew_1_2i;
-    const double tmp31 = (0.0078125)*tau;
-    const double tmp32 = ew_1_2i*tmp31 - tmp30;
-    const double tmp33 = (0.0078125)*ew_m1_m2r;
-    const double tmp34 = (0.046875)*ew_m1_m2i;
-    const double tmp35 = -ew_m1_m2i*tmp31 + tmp34;
-    const double tmp36 = (0.3125)*csf;
-    const double tmp37 = (0.09375)*ssf;
-    const double tmp38 = (0.0625)*csf;
-    const double tmp39 = -tmp38;
-    const double tmp40 = (0.013020833333333334)*ssf;
-    const double tmp41 = csf*tau;
-    const double tmp42 = (0.005208333333333333)*tmp41;
-    const double tmp43 = 2.0*tau;
-    const double tmp44 = (0.0234375)*wsf2i;
-    const double tmp45 = -0.00390625*tau*wsf2i + tmp44;
-    const double tmp46 = (0.046875)*stau;
-    const double tmp47 = stau*tmp31 - tmp46;
-    const double tmp48 = (0.001953125)*tau;
-    const double tmp49 = ew_2_2r*tmp48;
-    const double tmp50 = ew_m2_m2r*tmp48;
-    const double tmp51 = tmp49 + tmp50;
-    const double tmp52 = (0.046875)*ew_1_2r;
-    const double tmp53 = -tmp52;
-    const double tmp54 = (0.046875)*ew_m1_m2r;
-    const double tmp55 = -tmp54;
-    const double tmp56 = -0.28125*ctau + tmp53 + tmp55 + 1.28125;
-    const double tmp57 = -0.01171875*ew_2_2r - 0.01171875*ew_m2_m2r + tmp56 + (0.1171875)*wsf2r;
-    const double tmp58 = (0.375)*ew_1_1i;
-    const double tmp59 = tmp31 - 0.1171875;
-    const double tmp60 = (0.375)*ew_1_1r;
-    const double tmp61 = (0.0625)*ew_1_1r;
-    const double tmp62 = (0.018229166666666668)*tau;
-    const double tmp63 = ew_1_1i*tmp62;
-    const double tmp64 = (0.375)*ew_m1_m1r;
-    const double tmp65 = (0.140625)*ew_m1_m1i;
-    const double tmp66 = (0.0625)*ew_m1_m1r;
-    const double tmp67 = -ew_m1_m1i*tmp62;
-    const double tmp68 = (0.015625)*csf;
-    const double tmp69 = (0.046875)*ssf;
-    const double tmp70 = (0.005859375)*ew_2_2i;
-    const double tmp71 = -0.625*csf + (0.3125)*ew_1_1r + (0.3125)*ew_m1_m1r + (0.005859375)*ew_m2_m2i + (0.0625)*stau - tmp70 + (0.01171875)*wsf2i;
-    const double tmp72 = (0.1572265625)*ew_1_1r;
-    const double tmp73 = (0.1572265625)*ew_m1_m1r;
-    const double tmp74 = (0.0068359375)*ew_1_m1r;
-    const double tmp75 = (0.0068359375)*ew_m1_1r;
-    const double tmp76 = (0.0029296875)*ew_1_3r;
-    const double tmp77 = (0.0029296875)*ew_m1_m3r;
-    const double tmp78 = (0.0006510416666666666)*wsf3r;
-    const double tmp79 = (0.0003255208333333333)*ew_3_3r;
-    const double tmp80 = (0.0003255208333333333)*ew_m3_m3r;
-    const double tmp81 = (0.0029296875)*ew_2_3r;
-    const double tmp82 = (0.0029296875)*ew_m2_m3r;
-    const double tmp83 = (0.3125)*stau;
-    const double tmp84 = (0.0068359375)*ew_2_1r;
-    const double tmp85 = (0.0068359375)*ew_m2_m1r;
-    const double tmp86 = (0.314453125)*csf;
-    const double tmp87 = (0.0067708333333333336)*tau;
-    const double tmp88 = tmp87 - 0.0859375;
-    const double tmp89 = (0.005208333333333333)*tau;
-    const double tmp90 = ew_1_2r*tmp89;
-    const double tmp91 = ew_m1_m2r*tmp89 + tmp55;
-    const double tmp92 = -0.0234375*ew_2_2i;
-    const double tmp93 = (0.0234375)*ew_m2_m2i;
-    const double tmp94 = (0.010416666666666666)*ew_1_1i;
-    const double tmp95 = (0.010416666666666666)*ew_m1_m1i;
-    const double tmp96 = (0.09375)*stau;
-    const double tmp97 = ctau*tmp89;
-    const double tmp98 = (0.015625)*stau;
-    const double tmp99 = (0.046875)*ctau;
-    const double tmp100 = tmp98 + tmp99;
-    const double tmp101 = (0.125)*csf;
-    const double tmp102 = -0.140625*ssf;
-    const double tmp103 = (0.015625)*ssf;
-    const double tmp104 = (0.004557291666666667)*tmp41;
-    const double tmp105 = ew_1_m1i*tmp48;
-    const double tmp106 = ew_m1_m3i*tmp48;
-    const double tmp107 = ew_m2_m1i*tmp48;
-    const double tmp108 = ew_m2_m3i*tmp48;
-    const double tmp109 = ew_1_3i*tmp48;
-    const double tmp110 = ew_2_1i*tmp48;
-    const double tmp111 = ew_2_3i*tmp48;
-    const double tmp112 = ew_m1_1i*tmp48;
-    const double tmp113 = -0.03125*ew_1_2i + (0.03125)*ew_m1_m2i;
-    const double tmp114 = (0.5)*ssf;
-    const double tmp115 = (0.25)*ew_1_1i;
-    const double tmp116 = (0.25)*ew_m1_m1i;
-    const double tmp117 = (0.1875)*stau;
-    const double tmp118 = (0.109375)*ew_1_1r;
-    const double tmp119 = (0.1875)*ew_1_1i + tau*(-0.020833333333333332*ew_1_1i + (0.009765625)*ew_1_1r*tau - tmp118);
-    const double tmp120 = (0.01953125)*ew_2_2r;
-    const double tmp121 = (0.01953125)*ew_m2_m2r;
-    const double tmp122 = (0.0078125)*ew_m1_m2i;
-    const double tmp123 = (0.0078125)*ew_1_2i;
-    const double tmp124 = (0.109375)*ew_m1_m1r;
-    const double tmp125 = -tmp124;
-    const double tmp126 = -0.1875*ew_m1_m1i + tau*((0.020833333333333332)*ew_m1_m1i + (0.009765625)*ew_m1_m1r*tau + tmp125);
-    const double tmp127 = -0.0078125*wsf2r;
-    const double tmp128 = tmp48*wsf2i;
-    const double tmp129 = (0.1875)*csf;
-    const double tmp130 = (0.046875)*csf;
-    const double tmp131 = (0.0078125)*ssf;
-    const double tmp132 = (0.05859375)*ew_2_2r + (0.05859375)*ew_m2_m2r + tmp56 - 0.0234375*wsf2r;
-    const double tmp133 = -tmp130;
-    const double tmp134 = (0.5625)*ctau;
-    const double tmp135 = (0.09375)*ew_1_2r;
-    const double tmp136 = (0.09375)*ew_m1_m2r;
-    const double tmp137 = (0.09375)*ew_m1_m2i;
-    const double tmp138 = (0.015625)*ew_1_2i;
-    const double tmp139 = (0.00390625)*wsf2r;
-    const double tmp140 = (0.6875)*ew_1_1i - 0.6875*ew_m1_m1i - 1.375*ssf;
-    const double tmp141 = (0.036458333333333336)*tau;
-    const double x_0_0 = tau*((0.296875)*ew_1_1i + tau*(-0.015625*ew_1_1r - tmp28)) + tau*(-0.296875*ew_m1_m1i + tau*(-0.015625*ew_m1_m1r + tmp27)) + tau*(tmp29 + tmp32) + tau*(tmp33 + tmp35) + tau*(tau*(tau*(tau*(tmp26 - 0.03125) + 0.0078125) + 0.359375) - 1.015625) + tmp20 - tmp21 - tmp22 + tmp23 + tmp24 + tmp25 + tmp43*((0.0234375)*ctau + tmp47) + tmp43*(-tmp45 - 0.009765625*wsf2r) + tmp43*(-0.171875*ssf + tau*(-0.21875*csf + tau*(-tmp39 - tmp40 - tmp42) + tmp37) + tmp36) + tmp51 + tmp57;
-    const double x_0_1 = (0.015625)*ctau*tau + (0.375)*ew_m1_m1i + (0.75)*ssf - tau*tmp29 - tau*tmp33 + 2.0*tau*(-0.203125*ssf + tau*(tau*((0.0026041666666666665)*csf*tau - 0.005208333333333333*ssf - tmp68) + tmp68 + tmp69)) + tau*(tau*(tau*(tau*tmp59 + 0.5807291666666666) - 1.21875) + 1.015625) + tau*(-0.109375*ew_1_1i + tau*((0.140625)*ew_1_1i - tmp61 - tmp63) + tmp60) + tau*((0.109375)*ew_m1_m1i + tau*(-tmp65 - tmp66 - tmp67) + tmp64) - tmp26*wsf2r - tmp51 - tmp58 - tmp71;
-    const double x_1_0 = (0.056640625)*ew_2_2i + (0.375)*ew_m1_m1i - 0.056640625*ew_m2_m2i + (0.75)*ssf + tau*(-0.1015625*ew_1_2r + tau*(-tmp53 - tmp90)) + tau*(-0.1015625*ew_m1_m2r - tau*tmp91) + tau*(ew_2_2i*tmp48 + tmp92) + tau*(-ew_m2_m2i*tmp48 + tmp93) + tau*(tau*(tau*(-tau*tmp88 - 0.3463541666666667) + 0.5) - 0.140625) + tau*((0.1171875)*ew_1_1i + (0.5)*ew_1_1r + tau*(-0.16015625*ew_1_1r + tau*((0.0026041666666666665)*ew_1_1r*tau - tmp94) + tmp28)) + tau*(-0.1171875*ew_m1_m1i + (0.5)*ew_m1_m1r + tau*(-0.16015625*ew_m1_m1r + tau*((0.0026041666666666665)*ew_m1_m1r*tau + tmp95) - tmp27)) - tmp105 - tmp106 - tmp107 - tmp108 + tmp109 + tmp110 + tmp111 + tmp112 + tmp113 + tmp43*(-0.0859375*ctau + tau*(tmp100 - tmp97) - tmp96) + tmp43*((0.2265625)*ssf + tau*((0.21484375)*csf + tau*(tmp103 + tmp104 + tmp39) + tmp102) - tmp101) + tmp43*(-0.005859375*tau*wsf2i + tmp44 + (0.01953125)*wsf2r) - tmp58 - tmp72 - tmp73 - tmp74 - tmp75 - tmp76 - tmp77 - tmp78 + tmp79 + tmp80 + tmp81 + tmp82 + tmp83 + tmp84 + tmp85 + tmp86 - 0.05078125*wsf2i;
-    const double x_1_1 = (0.5625)*csf - 0.28125*ew_1_1r + (0.021484375)*ew_2_2i - 0.28125*ew_m1_m1r - 0.021484375*ew_m2_m2i + tau*(tau*(tau*(tau*(0.1171875 - tmp87) - 0.6536458333333334) + 1.578125) - 2.09375) + tau*(-0.28125*ew_1_1i + tau*((0.2890625)*ew_1_1r + tmp119) + tmp61) + tau*(-0.015625*ew_1_2r + tau*((0.0013020833333333333)*ew_1_2r*tau - tmp123) + tmp30) + tau*((0.28125)*ew_m1_m1i + tau*((0.2890625)*ew_m1_m1r + tmp126) + tmp66) + tau*(-0.015625*ew_m1_m2r + tau*((0.0013020833333333333)*ew_m1_m2r*tau + tmp122) - tmp34) + tau*((0.005859375)*ew_m2_m2i*tau - tmp121 - tmp93) + tau*(-tau*tmp70 - tmp120 - tmp92) + tmp114 - tmp115 + tmp116 + tmp117 + tmp132 + tmp43*(tmp127 + tmp128) + tmp43*(tau*(-0.1484375*csf + tau*(-tmp104 + tmp130 + tmp131) - tmp69) + tmp129) + tmp43*((0.0013020833333333333)*ctau*(tau*tau) - 0.015625*ctau - tmp46) - 0.04296875*wsf2i;
-    const double x_2_0 = (1.06640625)*csf - 0.533203125*ew_1_1r + ew_1_3i*tmp26 - 0.005859375*ew_1_3r - ew_1_m1i*tmp26 - 0.013671875*ew_1_m1r + ew_2_1i*tmp26 + (0.013671875)*ew_2_1r + (0.080078125)*ew_2_2i + ew_2_3i*tmp26 + (0.005859375)*ew_2_3r + (0.0006510416666666666)*ew_3_3r + ew_m1_1i*tmp26 - 0.013671875*ew_m1_1r - 0.533203125*ew_m1_m1r - ew_m1_m3i*tmp26 - 0.005859375*ew_m1_m3r - ew_m2_m1i*tmp26 + (0.013671875)*ew_m2_m1r - 0.080078125*ew_m2_m2i - ew_m2_m3i*tmp26 + (0.005859375)*ew_m2_m3r + (0.0006510416666666666)*ew_m3_m3r + (0.625)*stau + tau*(-ew_2_2i*tmp26 - tmp120) + tau*(ew_m2_m2i*tmp26 - tmp121) + tau*(tau*(tau*((0.03125)*tau - 0.328125) + 1.265625) - 2.328125) + tau*(-0.484375*ew_1_1i + tau*((0.34375)*ew_1_1r + tmp119) - tmp20) + tau*(-0.1328125*ew_1_2r + tau*(-ew_1_2r*tmp26 - tmp123 - tmp53) + tmp30) + tau*((0.484375)*ew_m1_m1i + tau*((0.34375)*ew_m1_m1r + tmp126) - tmp23) + tau*(-0.1328125*ew_m1_m2r + tau*(-ew_m1_m2r*tmp26 + tmp122 + tmp54) - tmp34) + tmp132 + tmp21 - tmp24 - tmp25 + tmp43*(tmp127 + tmp44) + tmp43*(-0.1171875*ctau - 0.140625*stau + tau*(-ctau*tmp26 + tmp100)) + tmp43*(tau*(-0.109375*csf + tau*(-tmp104 - tmp131 - tmp133) + tmp69) - tmp103 - tmp129) - 0.16015625*wsf2i - 0.0013020833333333333*wsf3r;
-    const double x_2_1 = -0.025390625*ew_2_2i + (0.1171875)*ew_2_2r + (0.025390625)*ew_m2_m2i + (0.1171875)*ew_m2_m2r + tau*(tau*(tau*(tau*tmp88 + 0.3619791666666667) - 0.59375) + 0.046875) + tau*(-0.5859375*ew_1_1i - 0.8125*ew_1_1r + tau*((0.140625)*ew_1_1i + (0.51171875)*ew_1_1r + tau*((0.007161458333333333)*ew_1_1r*tau - tmp118 - tmp94))) + tau*((0.09375)*ew_1_2i + (0.1171875)*ew_1_2r + tau*(-tmp138 - tmp52 + tmp90)) + tau*((0.5859375)*ew_m1_m1i - 0.8125*ew_m1_m1r + tau*((0.51171875)*ew_m1_m1r + tau*((0.007161458333333333)*ew_m1_m1r*tau + tmp125 + tmp95) - tmp65)) + tau*((0.1171875)*ew_m1_m2r + tau*((0.015625)*ew_m1_m2i + tmp91) - tmp137) + tau*(-0.013671875*ew_2_2i*tau + (0.0703125)*ew_2_2i - 0.0390625*ew_2_2r) + tau*((0.013671875)*ew_m2_m2i*tau - 0.0703125*ew_m2_m2i - 0.0390625*ew_m2_m2r) + tmp105 + tmp106 + tmp107 + tmp108 - tmp109 - tmp110 - tmp111 - tmp112 + tmp113 - tmp134 - tmp135 - tmp136 + tmp140 + tmp43*((0.1328125)*ctau + tau*(tmp97 - tmp99)) + tmp43*((0.2421875)*ssf + tau*(-0.09765625*csf + tau*(-0.0026041666666666665*ssf + tmp68)) + tmp101) + tmp43*(tmp128 + tmp139 - tmp44) + tmp72 + tmp73 + tmp74 + tmp75 + tmp76 + tmp77 + tmp78 - tmp79 - tmp80 - tmp81 - tmp82 - tmp83 - tmp84 - tmp85 - tmp86 + (0.11328125)*wsf2i - 0.046875*wsf2r + 0.5625;
-    const double x_3_0 = (0.0234375)*ew_2_2r + (0.0234375)*ew_m2_m2r + tau*(tau*(tau*(-tau*tmp59 - 0.5963541666666666) + 1.3125) - 0.921875) + tau*(-0.15625*ew_1_1i + tau*(-0.09375*ew_1_1i + (0.078125)*ew_1_1r + tmp63) - tmp60) + tau*((0.09375)*ew_1_2i - tau*tmp138 - tmp29) + tau*((0.15625)*ew_m1_m1i + tau*((0.09375)*ew_m1_m1i + (0.078125)*ew_m1_m1r + tmp67) - tmp64) + tau*((0.015625)*ew_m1_m2i*tau - tmp137 - tmp33) + tmp134 + tmp135 + tmp136 + tmp140 + tmp43*(-0.0546875*ctau - tau*tmp98 + tmp96) + tmp43*((0.46875)*ssf + tau*((0.234375)*csf + tau*(tmp133 + tmp40 + (0.0026041666666666665)*tmp41) + tmp102) - tmp36) + tmp43*(-tmp31*wsf2i + (0.046875)*wsf2i + (0.021484375)*wsf2r) - tmp49 - tmp50 + tmp71 - 0.234375*wsf2r - 0.5625;
-    const double x_3_1 = -1.75*csf + (0.875)*ew_1_1r - 0.017578125*ew_2_2i + ew_2_2r*tmp31 + (0.875)*ew_m1_m1r + (0.017578125)*ew_m2_m2i + ew_m2_m2r*tmp31 + tau*((0.03125)*ew_1_2r + tmp32) + tau*((0.03125)*ew_m1_m2r + tmp35) + tau*(tau*(tau*(tau*(0.0859375 - tmp26) - 0.5677083333333334) + 1.578125) - 2.125) + tau*((0.578125)*ew_1_1i - 0.75*ew_1_1r + tau*(ew_1_1i*tmp141 - 0.328125*ew_1_1i + tmp118)) + tau*(-0.578125*ew_m1_m1i - 0.75*ew_m1_m1r + tau*(-ew_m1_m1i*tmp141 + (0.328125)*ew_m1_m1i + tmp124)) - tmp114 + tmp115 - tmp116 + tmp117 + tmp43*tmp47 + tmp43*(-tmp139 - tmp45) + tmp43*((0.5)*csf + (0.296875)*ssf + tau*(tau*(tmp131 + tmp38 - tmp42) - tmp22 - tmp37)) + tmp57 + (0.03515625)*wsf2i;
-    /* det(U) and its scale (||.||_F / sqrt(2))^2 */
-    const double uinv_det = x_0_0*x_1_1 - x_0_1*x_1_0;
-    const double uinv_scale = (0.5)*(x_0_0*x_0_0) + (0.5)*(x_0_1*x_0_1) + (0.5)*(x_1_0*x_1_0) + (0.5)*(x_1_1*x_1_1);
-    /* U singular or ill-conditioned */
-    if (!(fabs(uinv_det) > 1.0e-13*uinv_scale)) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_SINGULAR;
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
     }
-    const double uinv_invdet = (1.0/(uinv_det));
-    /* U^-1 by the adjugate */
-    const double uinv_0_0 = uinv_invdet*x_1_1;
-    const double uinv_0_1 = -uinv_invdet*x_0_1;
-    const double uinv_1_0 = -uinv_invdet*x_1_0;
-    const double uinv_1_1 = uinv_invdet*x_0_0;
-    /* S^(k) = V U^-1 */
-    const double s_0_0 = uinv_0_0*x_2_0 + uinv_1_0*x_2_1;
-    const double s_0_1 = uinv_0_1*x_2_0 + uinv_1_1*x_2_1;
-    const double s_1_0 = uinv_0_0*x_3_0 + uinv_1_0*x_3_1;
-    const double s_1_1 = uinv_0_1*x_3_0 + uinv_1_1*x_3_1;
-    /* outputs */
-    S[0] = s_0_0;
-    S[1] = s_0_1;
-    S[2] = s_1_0;
-    S[3] = s_1_1;
-    K[0] = s_1_0;
-    K[1] = s_1_1;
-    /* the outputs are finite */
-    if (!isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1]))))) {
-        apo_fill_zero(S, 4);
-        apo_fill_zero(K, 2);
-        return APO_ERR_RESULT;
-    }
-    return APO_OK;
+    return status;
 }

@@ -2,7 +2,7 @@
 the target, at the edges too; just outside it, APO_ERR_DOMAIN.
 
 The error is the round-off of the generated C against the same formula evaluated in 40-digit
-arithmetic (apogen.harness.check.highprec); the formula itself is checked against independent
+arithmetic (apogen.derive.evaluate); the formula itself is checked against independent
 integration (test_kernels, apogen validate, and at the envelope's eccentricity below).
 """
 import numpy as np
@@ -17,7 +17,7 @@ TARGET = {"double": 1e-10, "float": 1e-5}
 def ell_formula():
     import apogen
     from apogen.config import Config
-    from apogen.harness.check.highprec import evaluator
+    from apogen.derive.evaluate import evaluator
 
     return {p: evaluator(next(k for k in apogen.derive_kernels(Config(precision=p), ["ell"])
                               if k.name == "ell_stm"), 40) for p in ("double", "float")}

@@ -23,7 +23,7 @@ def test_check_reports_a_stale_tree(tmp_path, fresh_tree):
     stale = tmp_path / "gen"
     shutil.copytree(GENERATED, stale)
     src = stale / "apo_cwh.c"
-    src.write_text(src.read_text().replace("return APO_OK;", "return 0;", 1))
+    src.write_text(src.read_text().replace("return status;", "return 0;", 1))
     (stale / "apo_saa.h").unlink()
     (stale / "extra.c").write_text("/* the user's, not apogen's */\n")
     res = run_cli("generate", "--check", "--quiet", "--out", str(stale))

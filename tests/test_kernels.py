@@ -101,9 +101,11 @@ def test_domain_errors(lib, call):
     assert all(not o.any() for o in outs)
 
 
-def test_overflow_is_reported(lib):
-    st, phi = lib.saa_stm(1e5)  # exp(0.063 t) overflows double
-    assert st == lib.status["APO_ERR_RESULT"] and not phi.any()
+def test_a_span_that_would_overflow_is_outside_the_envelope(lib):
+    st, phi = lib.saa_stm(1e5)  # exp(0.063 t) overflows double; the envelope stops at e^20 growth
+    assert st == lib.status["APO_ERR_DOMAIN"] and not phi.any()
+    lo, hi = lib.functions["saa_stm"].entry["envelope"]["inputs"]["t"]
+    assert -lo == hi < 1e5 and lib.saa_stm(hi)[0] == 0 and lib.saa_stm(np.nextafter(hi, 2 * hi))[0] == st
 
 
 def test_float_variant_statuses(flib):

@@ -39,6 +39,7 @@ TARGET = {"double": 1e-9, "float": 1e-5}
 MAX_COND = {"double": 1e4, "float": 30.0}  # the TPBVP cases `apogen validate` draws
 DPS = 50
 SINGULAR = 3
+DOMAIN = 2
 
 #: the issue's example: 1.16e-8 from the old guard with status 0
 EXAMPLE = (0.0011, 2855.9933052790902, [-311.75288248776, 351.6717870599547, -93.26621683621529],
@@ -207,6 +208,18 @@ def check(lib, fam, args):
     return int(st), kappa_F(P12), err
 
 
+def _outside_envelope(lib, fam, args) -> bool:
+    """Whether an input lies outside the manifest's ranges, or (CWH) n T beyond three orbits."""
+    f = lib.functions[f"{fam}_tpbvp"].entry
+    names = [a["name"] for a in f["arguments"] if a["direction"] == "in"]
+    for name, v in zip(names, args):
+        b = f["envelope"]["inputs"][name]
+        if b is not None and not np.all((np.asarray(v) >= b[0]) & (np.asarray(v) <= b[1])):
+            return True
+    return fam == "cwh" and float(np.float32(args[0]) * np.float32(args[1]) if lib.precision == "float"
+                                  else args[0] * args[1]) > 6 * np.pi
+
+
 def assert_guard(lib, fam, cases, label):
     """Every status-0 case within target; only ERR_SINGULAR otherwise; a condition-number test:
     kappa_F below 1/(2 tol) always passes, above 2/tol never. Returns (the largest status-0
@@ -216,6 +229,8 @@ def assert_guard(lib, fam, cases, label):
     worst, bad, accepted = 0.0, [], 0
     for args in cases:
         st, kF, err = check(lib, fam, args)
+        if st == DOMAIN and _outside_envelope(lib, fam, args):
+            continue  # beyond the certified envelope (e.g. n T > three orbits)
         assert st in (0, SINGULAR), (label, args, st)
         if st == 0:
             accepted += 1

@@ -1,4 +1,6 @@
-"""A kernel's own formula evaluated in high precision (mpmath), step by step.
+"""A kernel's own formula evaluated in high precision (mpmath), step by step, from its IR.
+
+The self-test's golden vectors and the tests use it.
 
 This separates the two sources of error of a generated function: the formula (checked against
 independent numerics elsewhere) and the double or float arithmetic that evaluates it. Where the

@@ -1,0 +1,41 @@
+"""The certified envelope: the range of every kernel input over which its accuracy is stated.
+
+The generated C rejects an input outside its range (APO_ERR_DOMAIN; NaN and inf give
+APO_ERR_NONFINITE), so that status 0 means "within the stated accuracy". The ranges are wide
+where the mathematics is scale-free (a linear map's relative error does not depend on the size
+of the state: there they only keep every intermediate far from overflow, also in float) and
+tight where accuracy depends on the value (anomalies, eccentricity, horizons near singular
+sets). `apogen validate` draws cases over these ranges and at their edges.
+"""
+from __future__ import annotations
+
+import math
+
+#: relative positions [m] and rates [m/s]: far beyond proximity operations, far below overflow
+POSITION_M = 1.0e7
+RATE_M_S = 1.0e4
+#: the elliptic model's rates are d/dtheta [m/rad]: a rate of RATE_M_S at the smallest mean motion
+RATE_M_RAD = 1.0e10
+#: relative attitude [rad] (the small-angle model) and its rate [rad/s]
+ANGLE_RAD = math.pi
+ANGULAR_RATE = 10.0
+#: mean motion [rad/s]: from beyond lunar distance (2.7e-6) to a low orbit about a small body
+MEAN_MOTION = (1.0e-6, 1.0e-2)
+#: |n t| of an STM [rad] (about 1600 orbits; the secular terms keep the normwise error small)
+CWH_STM_ANGLE = 1.0e4
+#: transfer angle n T of a boundary value problem [rad]: three orbits (the singular horizons
+#: n T = 2 pi k and the in-plane roots inside it are guarded by the conditioning of Phi12)
+CWH_TRANSFER_ANGLE = 6.0 * math.pi
+#: the shortest horizon [s]: dv ~ |r| / T stays far from overflow
+HORIZON_MIN_S = 1.0e-3
+#: SAA horizons: |t| <= SAA_GROWTH / (largest |Re lambda| of A), so that no mode grows by more
+#: than e^SAA_GROWTH over the span (capped at SAA_SPAN_MAX_S)
+SAA_GROWTH = 20.0
+SAA_SPAN_MAX_S = 1.0e4
+
+
+def symmetric(m: float) -> tuple[float, float]:
+    return (-float(m), float(m))
+
+#: the AAPF velocity profile's transfer time [s] (its ||A T||_1 guard is the tighter bound)
+AAPF_HORIZON_MAX_S = 1.0e7
