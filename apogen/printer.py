@@ -2,9 +2,16 @@
 
 The printer carries all the mathematics of lowering (powers to multiplications, rationals to
 literals, libm names per precision); the templates carry only file structure.
+
+Every printed expression makes its operator precedence explicit (MISRA C:2012 rule 12.1): the
+text SymPy's printer gives is parsed as C and written back with parentheses around each operand
+of a binary or conditional operator that is itself a binary operator of another precedence, or a
+negation, e.g. ``(a*b) + c`` and ``(-a)*b``. Only parentheses are added: the parse is C's own, so
+the evaluation order, and so every rounding, stays what it was.
 """
 from __future__ import annotations
 
+import re
 from collections import Counter
 
 import sympy as sp
@@ -19,12 +26,22 @@ MAX_UNROLLED_POW = 4
 class ApoCPrinter(C99CodePrinter):
     """C99 printer for one precision, with a symbol-to-C-name map."""
 
-    def __init__(self, precision: str = "double", names: dict[sp.Symbol, str] | None = None):
+    def __init__(self, precision: str = "double", names: dict[sp.Symbol, str] | None = None,
+                 explicit_precedence: bool = True):
         if precision not in ("double", "float"):
             raise ValueError(precision)
         super().__init__({"type_aliases": {real: float32 if precision == "float" else float64}})
         self.precision = precision
         self.names = names or {}
+        self.explicit_precedence = explicit_precedence
+
+    def doprint(self, expr, assign_to=None):
+        """The C text of ``expr``, its precedence made explicit (unless ``explicit_precedence``
+        is off: then SymPy's text as it is)."""
+        text = super().doprint(expr, assign_to)
+        if not self.explicit_precedence or assign_to is not None or not isinstance(text, str) or "\n" in text:
+            return text
+        return explicit_precedence(text)
 
     # -- literals ---------------------------------------------------------------------------
     def literal(self, value: float) -> str:
@@ -97,6 +114,209 @@ class ApoCPrinter(C99CodePrinter):
             return f"({prod})" if exp > 0 else f"({one}/({prod}))"
         fn = "powf" if self.precision == "float" else "pow"
         return f"{fn}({self._print(base)}, {self._print(exp)})"
+
+
+
+# -- MISRA C:2012 rule 12.1: the precedence of operators made explicit --------------------------
+#
+# "An expression whose precedence is in the range 2 to 12 should have parentheses around any
+# operand that has both a precedence of less than 13 and a precedence greater than the precedence
+# of the expression" (binary operators 3 to 12, ?: 2; unary operators 13). Negations are
+# parenthesised as operands too ((-a)*b), which the rule allows and which reads the same as it
+# evaluates.
+
+BINARY_PRECEDENCE = {"*": 12, "/": 12, "%": 12, "+": 11, "-": 11, "<<": 10, ">>": 10,
+                     "<": 9, ">": 9, "<=": 9, ">=": 9, "==": 8, "!=": 8, "&": 7, "^": 6, "|": 5,
+                     "&&": 4, "||": 3}
+_TOKEN = re.compile(r"\s*(?:(?P<num>(?:\d+\.\d*|\.\d+|\d+)(?:[eE][+-]?\d+)?[fFlLuU]*)"
+                    r"|(?P<name>[A-Za-z_]\w*)"
+                    r"|(?P<op>->|<<|>>|<=|>=|==|!=|&&|\|\||[-+*/%<>!~&|^?:()\[\],.]))")
+_CASTS = {"double", "float", "int", "long", "unsigned"}
+
+
+class _Expr:
+    """A parsed C expression: kind 'atom' (text), 'paren' (a), 'unary' (op, a), 'binary'
+    (op, a, b), 'cond' (a, b, c), 'call' (name, args), 'cast' (type, a); ``spaced``: the
+    operator was written with spaces around it."""
+
+    __slots__ = ("kind", "op", "args", "spaced")
+
+    def __init__(self, kind, op=None, args=(), spaced=False):
+        self.kind, self.op, self.args, self.spaced = kind, op, tuple(args), spaced
+
+    def precedence(self) -> int:
+        if self.kind == "binary":
+            return BINARY_PRECEDENCE[self.op]
+        if self.kind == "cond":
+            return 2
+        if self.kind in ("unary", "cast"):
+            return 13
+        return 16
+
+    def spine(self) -> tuple[list["_Expr"], list["_Expr"]]:
+        """A chain of binary operators of one precedence, ((a op b) op c) ...: its operands and its
+        operator nodes, left to right (walked without recursion: sums of hundreds of terms)."""
+        ops, e = [], self
+        while e.kind == "binary" and e.args[0].kind == "binary" and e.args[0].precedence() == e.precedence():
+            ops.append(e)
+            e = e.args[0]
+        ops.append(e)
+        ops.reverse()
+        return [ops[0].args[0]] + [o.args[1] for o in ops], ops
+
+    def key(self):
+        """The tree without its parentheses (what the compiler evaluates)."""
+        if self.kind == "paren":
+            return self.args[0].key()
+        if self.kind == "binary":
+            operands, ops = self.spine()
+            return ("binary", tuple(o.op for o in ops), tuple(a.key() for a in operands))
+        return (self.kind, self.op, tuple(a.key() if isinstance(a, _Expr) else a for a in self.args))
+
+
+class _Parser:
+    def __init__(self, text: str):
+        self.text = text
+        self.toks: list[tuple[str, str, bool]] = []  # (kind, text, preceded by a space)
+        pos = 0
+        while pos < len(text):
+            m = _TOKEN.match(text, pos)
+            if m is None or m.end() == pos:
+                if text[pos:].strip() == "":
+                    break
+                raise ValueError(f"cannot parse C expression at {text[pos:pos + 40]!r}: {text[:200]!r}")
+            kind = m.lastgroup
+            self.toks.append((kind, m.group(kind), m.start(kind) > pos))
+            pos = m.end()
+        self.i = 0
+
+    def peek(self, k: int = 0) -> str | None:
+        j = self.i + k
+        return self.toks[j][1] if j < len(self.toks) else None
+
+    def take(self, expected: str | None = None) -> tuple[str, str, bool]:
+        if self.i >= len(self.toks) or (expected is not None and self.toks[self.i][1] != expected):
+            got = self.peek()
+            raise ValueError(f"C expression: expected {expected or 'more'}, got {got!r} in {self.text[:200]!r}")
+        tok = self.toks[self.i]
+        self.i += 1
+        return tok
+
+    def parse(self) -> _Expr:
+        e = self.expression()
+        if self.i != len(self.toks):
+            raise ValueError(f"C expression: unexpected {self.peek()!r} in {self.text[:200]!r}")
+        return e
+
+    def expression(self) -> _Expr:
+        cond = self.binary(3)
+        if self.peek() != "?":
+            return cond
+        spaced = self.take("?")[2]
+        a = self.expression()
+        self.take(":")
+        return _Expr("cond", None, (cond, a, self.expression()), spaced)
+
+    def binary(self, min_prec: int) -> _Expr:
+        lhs = self.unary()
+        while True:
+            tok = self.i < len(self.toks) and self.toks[self.i]
+            p = BINARY_PRECEDENCE.get(tok[1]) if tok and tok[0] == "op" else None
+            if p is None or p < min_prec:
+                return lhs
+            self.i += 1
+            rhs = self.binary(p + 1)  # left-associative
+            lhs = _Expr("binary", tok[1], (lhs, rhs), tok[2])
+
+    def unary(self) -> _Expr:
+        t = self.peek()
+        if t in ("-", "+", "!", "~"):
+            self.take()
+            return _Expr("unary", t, (self.unary(),))
+        if t == "(" and self.peek(1) in _CASTS and self.peek(2) == ")":
+            self.take()
+            typ = self.take()[1]
+            self.take(")")
+            return _Expr("cast", typ, (self.unary(),))
+        return self.postfix()
+
+    def postfix(self) -> _Expr:
+        kind, t, _ = self.take()
+        if t == "(":
+            e = _Expr("paren", None, (self.expression(),))
+            self.take(")")
+        elif kind in ("num", "name"):
+            e = _Expr("atom", t)
+            if kind == "name" and self.peek() == "(":
+                self.take("(")
+                args = []
+                if self.peek() != ")":
+                    args.append(self.expression())
+                    while self.peek() == ",":
+                        self.take(",")
+                        args.append(self.expression())
+                self.take(")")
+                e = _Expr("call", t, args)
+        else:
+            raise ValueError(f"C expression: unexpected {t!r} in {self.text[:200]!r}")
+        while self.peek() in ("[", "->", "."):
+            op = self.take()[1]
+            if op == "[":
+                idx = self.expression()
+                self.take("]")
+                e = _Expr("index", None, (e, idx))
+            else:
+                e = _Expr("member", op, (e, self.take()[1]))
+        return e
+
+
+def _operand(e: _Expr, prec: int) -> str:
+    text = _write(e)
+    q = e.precedence()
+    if (e.kind in ("binary", "cond") and q != prec) or (e.kind == "unary" and e.op == "-"):
+        return f"({text})"
+    return text
+
+
+def _write(e: _Expr) -> str:
+    k = e.kind
+    if k == "atom":
+        return e.op
+    if k == "paren":
+        return f"({_write(e.args[0])})"
+    if k == "call":
+        return f"{e.op}({', '.join(_write(a) for a in e.args)})"
+    if k == "index":
+        return f"{_write(e.args[0])}[{_write(e.args[1])}]"
+    if k == "member":
+        return f"{_write(e.args[0])}{e.op}{e.args[1]}"
+    if k == "unary":
+        a = e.args[0]
+        text = _write(a)
+        return f"{e.op}({text})" if a.kind in ("unary", "cast", "binary", "cond") else e.op + text
+    if k == "cast":
+        return f"({e.op}) {_write(e.args[0])}"
+    if k == "binary":
+        p = e.precedence()
+        operands, ops = e.spine()
+        parts = [_operand(operands[0], p)]
+        for o, a in zip(ops, operands[1:]):
+            parts.append(f" {o.op} " if o.spaced else o.op)
+            parts.append(_operand(a, p))
+        return "".join(parts)
+    a, b, c = e.args
+    return f"{_operand(a, 2)} ? {_operand(b, 2)} : {_operand(c, 2)}"
+
+
+def parse_c(text: str) -> _Expr:
+    """The parse of a C expression (as the compiler groups it)."""
+    return _Parser(text).parse()
+
+
+def explicit_precedence(text: str) -> str:
+    """``text`` (a C expression) with the precedence of its operators made explicit (MISRA C:2012
+    rule 12.1): only parentheses are added."""
+    return _write(parse_c(text))
 
 
 def count_ops(expr: sp.Basic) -> Counter:
