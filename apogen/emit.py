@@ -238,8 +238,8 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
     for step in steps:
         if isinstance(step, Solve):
             n, m = step.b.rows, step.b.cols
-            fname = f"apo_gauss_solve_{n}_{m}"
-            helpers[fname] = gauss_solver(n, m, real)
+            fname = f"apo_gauss_solve_{n}_{m}" if step.checked else f"apo_gauss_elim_{n}_{m}"
+            helpers[fname] = gauss_solver(n, m, real, step.checked)
             tag = step.x[0].name.rsplit("_", 2)[0]
             emit_unit([(f"{tag}_a[{i}]", e) for i, e in enumerate(step.a)]
                       + [(f"{tag}_b[{i}]", e) for i, e in enumerate(step.b)], False, step.doc,
@@ -247,7 +247,10 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
             ops.update({"add": n * (n - 1) * (2 * n - 1) // 6 + m * n * (n - 1),
                         "mul": n * (n - 1) * (2 * n - 1) // 6 + m * n * (n - 1), "div": n * (n - 1) // 2 + n * m,
                         "other": n * (n - 1) // 2 + 2 * n})
-            fail_branch(f"{fname}({tag}_a, {tag}_b, {pr.literal(step.tol)}) != 0", step.status)
+            if step.checked:
+                fail_branch(f"{fname}({tag}_a, {tag}_b, {pr.literal(step.tol)}) != 0", step.status)
+            else:
+                line(f"{fname}({tag}_a, {tag}_b); /* certified over the envelope: see the notes */")
             for i, sym in enumerate(step.x):
                 line(f"const {real} {sym.name} = {tag}_b[{i}];")
             continue
@@ -341,12 +344,15 @@ def _state_doc(kernel: Kernel, precision: str) -> dict | None:
             "members": [_arg_entry(m, "state", precision) for m in st.members]}
 
 
-def gauss_solver(n: int, m: int, real: str) -> str:
+def gauss_solver(n: int, m: int, real: str, checked: bool = True) -> str:
     """C of a fixed-size solve a x = b (b overwritten by x) with partial pivoting.
 
     Returns 0 when the smallest pivot is at most ``tol`` times the largest. Every loop runs a
-    number of times fixed by n and m.
+    number of times fixed by n and m. Unchecked (a void function without the pivot test): for
+    the solves derive/certify.py proves nonsingular over the envelope.
     """
+    if not checked:
+        return _gauss_unchecked(n, m, real)
     fabs = "fabsf" if real == "float" else "fabs"
     z = "0.0f" if real == "float" else "0.0"
     return f"""static int apo_gauss_solve_{n}_{m}({real} a[{n * n}], {real} b[{n * m}], {real} tol)
@@ -404,6 +410,55 @@ def gauss_solver(n: int, m: int, real: str) -> str:
         }}
     }}
     return 1;
+}}
+"""
+
+
+
+
+def _gauss_unchecked(n: int, m: int, real: str) -> str:
+    fabs = "fabsf" if real == "float" else "fabs"
+    return f"""static void apo_gauss_elim_{n}_{m}({real} a[{n * n}], {real} b[{n * m}])
+{{
+    int i, j, k;
+    for (k = 0; k < {n}; ++k) {{
+        int p = k;
+        for (i = k + 1; i < {n}; ++i) {{
+            if ({fabs}(a[(i * {n}) + k]) > {fabs}(a[(p * {n}) + k])) {{
+                p = i;
+            }}
+        }}
+        if (p != k) {{
+            for (j = 0; j < {n}; ++j) {{
+                const {real} tmp = a[(k * {n}) + j];
+                a[(k * {n}) + j] = a[(p * {n}) + j];
+                a[(p * {n}) + j] = tmp;
+            }}
+            for (j = 0; j < {m}; ++j) {{
+                const {real} tmp = b[(k * {m}) + j];
+                b[(k * {m}) + j] = b[(p * {m}) + j];
+                b[(p * {m}) + j] = tmp;
+            }}
+        }}
+        for (i = k + 1; i < {n}; ++i) {{
+            const {real} f = a[(i * {n}) + k] / a[(k * {n}) + k];
+            for (j = k; j < {n}; ++j) {{
+                a[(i * {n}) + j] -= f * a[(k * {n}) + j];
+            }}
+            for (j = 0; j < {m}; ++j) {{
+                b[(i * {m}) + j] -= f * b[(k * {m}) + j];
+            }}
+        }}
+    }}
+    for (k = {n} - 1; k >= 0; --k) {{
+        for (j = 0; j < {m}; ++j) {{
+            {real} acc = b[(k * {m}) + j];
+            for (i = k + 1; i < {n}; ++i) {{
+                acc -= a[(k * {n}) + i] * b[(i * {m}) + j];
+            }}
+            b[(k * {m}) + j] = acc / a[(k * {n}) + k];
+        }}
+    }}
 }}
 """
 

@@ -39,3 +39,8 @@ def symmetric(m: float) -> tuple[float, float]:
 
 #: the AAPF velocity profile's transfer time [s] (its ||A T||_1 guard is the tighter bound)
 AAPF_HORIZON_MAX_S = 1.0e7
+#: |t| and |t_f| of the two-DOF series kernels [s]: their partial sums are polynomials of
+#: degree up to 7 in t - t_f, far from overflow here (float: (2e4)^7 ~ 1e30)
+SERIES_TIME_S = {"double": 1.0e6, "float": 1.0e4}
+#: the span t_f - t of the two-DOF series [s]: the horizon of the Table 7-1 example
+SERIES_SPAN_S = 20.0

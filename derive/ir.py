@@ -94,6 +94,8 @@ class Solve:
     tol: float
     doc: str
     status: str = "ERR_SINGULAR"
+    #: False when the pivot test cannot fail over the envelope (derive/certify.py): no branch
+    checked: bool = True
 
 
 Step = Let | Guard | Solve

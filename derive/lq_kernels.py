@@ -4,14 +4,21 @@ from __future__ import annotations
 import dataclasses
 from fractions import Fraction
 
+import numpy as np
 import sympy as sp
 
 from apogen.derive import lq, series as ser
 from apogen.derive.ir import Arg, Guard, Kernel, let, let_matrix, solve
+from apogen.derive.certify import certify_solves
 from apogen.derive.linalg import guarded_inverse
 
 #: the largest time to go of the LTI gains [s] (any larger value gives the same, converged S)
 TAU_MAX_S = 1.0e30
+#: grid points of the generation-time certificates of the solves (derive/certify.py)
+TAU_GRID = 120
+THETA_GRID = 201
+SPAN_GRID = 101
+TF_GRID = 8
 
 
 def _power_steps(needed: set[tuple[int, int]], tau: sp.Expr, sf: sp.Expr) -> tuple[list, dict]:
@@ -51,7 +58,8 @@ def _power_steps(needed: set[tuple[int, int]], tau: sp.Expr, sf: sp.Expr) -> tup
 def series_kernel(problem: lq.LQProblem, method: str, order: int, X: ser.Mat, tol: float, gain,
                   equations, doc: str, gen_params: dict, fixed_end: tuple[float, float] | None = None,
                   names: tuple[str, str] = ("t", "tf"), units: str = "s",
-                  gain_doc: tuple[str, str] = ("input / state", "gain R^-1 B^T S"), notes: tuple = ()) -> Kernel:
+                  gain_doc: tuple[str, str] = ("input / state", "gain R^-1 B^T S"), notes: tuple = (),
+                  time_bound: float | None = None, span: float | None = None) -> Kernel:
     """S^(k) = V U^-1 from the series partial sum X (or S directly for HC case 1).
 
     ``gain(tau)`` gives the matrix G with K = G S (R^-1 B^T, possibly depending on tau). With
@@ -59,13 +67,18 @@ def series_kernel(problem: lq.LQProblem, method: str, order: int, X: ser.Mat, to
     current value of the independent variable, which must lie in [start, end].
     """
     n = problem.n
-    t = Arg(names[0], (), units, "current value of the independent variable (the series is exact at the end)",
-            "time")
+    b = None if time_bound is None else (-float(time_bound), float(time_bound))
+    within = "" if b is None else f", |.| <= {time_bound:g}"
+    t = Arg(names[0], (), units, f"current value of the independent variable (the series is exact at the end){within}",
+            "time", bound=b)
     ts = t.symbols()[0]
     tau_s = sp.Symbol("tau", real=True)
     if fixed_end is None:
-        tf = Arg(names[1], (), units, "end of the horizon", "time")
+        tf = Arg(names[1], (), units, f"end of the horizon{within}", "time", bound=b)
         inputs, tfs, guards = [t, tf], tf.symbols()[0], []
+        if span is not None:
+            guards = [Guard(sp.And(tfs - ts >= 0, tfs - ts <= sp.Float(span)), "ERR_DOMAIN",
+                            f"0 <= {names[1]} - {names[0]} <= {span:g} {units} (the horizon of the series)")]
     else:
         # the horizon is the envelope of t: the series is certified (and bounded) there only
         t = dataclasses.replace(t, doc=f"{t.doc}; within the horizon [{fixed_end[0]:.10g}, {fixed_end[1]:.10g}]",
@@ -132,7 +145,7 @@ def lti_gain_kernel(inst, tol: float) -> Kernel:
     tau = Arg("tau", (), "s", f"time to go t_f - t, 0 to {TAU_MAX_S:g}", "time", bound=(0.0, TAU_MAX_S))
     ts = tau.symbols()[0]
     steps, S, K = riccati_steps(A, B, Q, R, Sf, ts, tol)
-    return Kernel(
+    k = Kernel(
         name=f"lq_{inst.name}_gain", family="lq_cwh",
         summary=f"Finite-horizon LQ Riccati matrix and gain, CWH, {inst.doc or inst.name}.",
         inputs=[tau],
@@ -144,10 +157,15 @@ def lti_gain_kernel(inst, tol: float) -> Kernel:
         generation_parameters={"n": inst.n, "q_diag": list(inst.q), "r_diag": list(inst.r), "sf_diag": list(inst.sf),
                                "tf": inst.tf, "units": {"n": "rad/s", "tf": "s"}, "solve_tol": tol},
     )
+    grid = [0.0] + [float(x) for x in np.geomspace(1e-3, TAU_MAX_S, TAU_GRID)]
+    return certify_solves(k, [{"tau": x} for x in grid], f"tau in [0, {TAU_MAX_S:g}] s (0 and a geometric grid from 1 ms)")
 
 
-def two_dof_kernels(series_cfg, tol: float) -> list[Kernel]:
-    """PI and HC cases 1-3 of the Table 7-1 example, one kernel per method and order."""
+def two_dof_kernels(series_cfg, tol: float, time_bound: float, span: float) -> list[Kernel]:
+    """PI and HC cases 1-3 of the Table 7-1 example, one kernel per method and order; t and t_f
+    within +-time_bound, 0 <= t_f - t <= span. The system's only time dependence is sin t, so the
+    partial sums are polynomials in t - t_f times e^{i p t_f}: the singularity guard of U is
+    certified on a grid of t_f - t over the span and of t_f over one period 2 pi."""
     p = lq.two_dof_example()
     frac = lambda h: Fraction(h).limit_denominator(1000)  # noqa: E731
     c = series_cfg
@@ -158,13 +176,16 @@ def two_dof_kernels(series_cfg, tol: float) -> list[Kernel]:
         ("hc3", lq.hc3(p, c.hc3_order, frac(c.hc3_h)), c.hc3_h, ("7-10", "7-12", "Appendix E"), "HC case 3"),
     ]
     out = []
+    grid = [{"t": tf - d, "tf": tf} for d in np.linspace(0.0, span, SPAN_GRID)
+            for tf in np.linspace(0.0, 2 * np.pi, TF_GRID, endpoint=False)]
     for method, terms, h, eqs, doc in methods:
         gp = {"system": "Table 7-1: A = [[0, 1], [sin t, 0]], B = [0; 1], Q = R = S_f = I"}
         if h is not None:
             gp["h"] = str(frac(h))
         for k, X in enumerate(lq.partial_sums(terms)):
-            out.append(series_kernel(p, method, k, X, tol, lambda tau: [[0, 1]], eqs,
-                                     f"2-DOF LTV example, {doc}", gp))
+            kern = series_kernel(p, method, k, X, tol, lambda tau: [[0, 1]], eqs,
+                                 f"2-DOF LTV example, {doc}", gp, time_bound=time_bound, span=span)
+            out.append(certify_solves(kern, grid, f"t_f - t in [0, {span:g}] s and t_f over one period"))
     return out
 
 
@@ -192,10 +213,11 @@ def elliptic_final_approach_kernels(c, tol: float) -> list[Kernel]:
               "parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry "
               "above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)"),)
     out = []
+    grid = [{"theta": float(x)} for x in np.linspace(th0, thf, THETA_GRID)]
     for k, X in enumerate(lq.partial_sums(lq.hc2(p, c.order, c.h))):
-        out.append(series_kernel(p, "hc2", k, X, tol, gain, ("7-10", "7-11", "Appendix D", "Table 7-7"),
+        out.append(lambda k=k, X=X: series_kernel(p, "hc2", k, X, tol, gain, ("7-10", "7-11", "Appendix D", "Table 7-7"),
                                  "Elliptic final approach (section 7.5), HC case 2", gp, fixed_end=(th0, thf),
                                  names=("theta", "thetaf"), units="rad",
                                  gain_doc=("(m/s^2) / state", "gain: f = -K [r; dr/dtheta], f in m/s^2"),
                                  notes=notes))
-    return out
+    return [certify_solves(make(), grid, f"the horizon [{th0:.10g}, {thf:.10g}] rad (uniform grid)") for make in out]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from apogen.derive import guidance, kernels, lq_kernels, models
+from apogen.derive import envelope, guidance, kernels, lq_kernels, models
 from apogen.derive.ir import Kernel
 
 
@@ -31,7 +31,9 @@ REGISTRY: dict[str, Callable] = {
     "ell": lambda cfg: _linear(lambda c: models.ell_model(*ELL_ENVELOPE[c.precision]), cfg),
     "saa": lambda cfg: _linear(lambda c: models.saa_model(c.saa.inertia, c.saa.omega_t), cfg),
     "lq_cwh": lambda cfg: [lq_kernels.lti_gain_kernel(inst, LQ_TOL[cfg.precision]) for inst in cfg.lq],
-    "lq_two_dof": lambda cfg: lq_kernels.two_dof_kernels(cfg.series, LQ_TOL[cfg.precision]),
+    "lq_two_dof": lambda cfg: lq_kernels.two_dof_kernels(cfg.series, LQ_TOL[cfg.precision],
+                                                         envelope.SERIES_TIME_S[cfg.precision],
+                                                         envelope.SERIES_SPAN_S),
     "lq_ell_final": lambda cfg: lq_kernels.elliptic_final_approach_kernels(cfg.lq_elliptic, LQ_TOL[cfg.precision]),
     "guid_cwh": lambda cfg: guidance.apf_kernels("cwh", cfg.guidance["cwh"])
     + guidance.aapf_kernels("cwh", cfg.guidance["cwh"], cfg.singular_tol),
