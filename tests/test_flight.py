@@ -21,8 +21,6 @@ needs_qemu = pytest.mark.skipif(bool(missing_run_tools("qemu-arm") + missing_run
                                 reason=f"missing {' '.join(missing_run_tools('qemu-arm'))}")
 double_group = pytest.mark.xdist_group("flight-double")
 
-MEMSET = "memset from apo_fill_zero; the emitter fix is in progress"
-
 
 @pytest.fixture(scope="module")
 def float_rep(float_dir):
@@ -75,16 +73,52 @@ def test_double_tree_builds_for_m7_with_libm_only(double_rep):
 
 
 @needs_m4f
-@pytest.mark.xfail(strict=True, reason=MEMSET)
 def test_float_objects_call_no_libc(float_rep):
+    # (before 28c0d80 gcc turned the zeroing loop apo_fill_zero into memset at -O2, -O3, -Os)
     assert float_rep.symbols_of_kind("libc") == {"m4f": {}, "host": {}}
 
 
 @needs_m7
 @double_group
-@pytest.mark.xfail(strict=True, reason=MEMSET)
 def test_double_objects_call_no_libc(double_rep):
     assert double_rep.symbols_of_kind("libc") == {"m7": {}, "host": {}}
+
+
+_SYNTHETIC = """#include <math.h>
+#include "apo_x.h"
+
+int apo_x_zero(float out[64])
+{
+    int i;
+    for (i = 0; i < 64; ++i) {
+        out[i] = 0.0f;
+    }
+    return 0;
+}
+
+int apo_x_double(float x, float out[1])
+{
+    out[0] = (float)sin((double)x * 2.0);
+    return 0;
+}
+"""
+
+
+@needs_m4f
+def test_the_checks_catch_memset_and_double_in_a_float_tree(tmp_path):
+    """A made-up float tree with the two faults: a zeroing loop gcc turns into memset, and
+    double arithmetic through sin()."""
+    (tmp_path / "apo_x.h").write_text("int apo_x_zero(float out[64]);\nint apo_x_double(float x, float out[1]);\n")
+    (tmp_path / "apo_x.c").write_text(_SYNTHETIC)
+    (tmp_path / "manifest.json").write_text(json.dumps(
+        {"precision": "float", "functions": [{"name": "apo_x_zero"}, {"name": "apo_x_double"}]}))
+    rep = measure(tmp_path, ("m4f",))
+    assert rep.symbols_of_kind("libc") == {"m4f": {"apo_x.c": ["memset"]}}
+    bad = rep.violations()["m4f"]["apo_x.c"]
+    assert "sin" in bad and "memset" in bad and any(classify(s) == "double-helper" for s in bad), bad
+    image = rep.images["m4f"]
+    assert "sin" in image["double_libm"] and image["double_helpers"], image
+    assert rep.functions["apo_x_zero"]["m4f"]["calls"] == ["memset"]
 
 
 def _check_costs(rep, targets):
