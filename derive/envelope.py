@@ -26,11 +26,19 @@ CWH_STM_ANGLE = 1.0e4
 #: transfer angle n T of a boundary value problem [rad]: three orbits (the singular horizons
 #: n T = 2 pi k and the in-plane roots inside it are guarded by the conditioning of Phi12)
 CWH_TRANSFER_ANGLE = 6.0 * math.pi
+#: the shortest transfer angle n T [rad], per precision: below it the closed form's cancellation
+#: (1 - cos nT, sin nT - nT) costs about eps / (nT)^0.7 (double: 8e-13 at 1e-5, 5e-10 at 1e-9)
+CWH_TRANSFER_ANGLE_MIN = {"double": 1.0e-5, "float": 1.0e-2}
 #: the shortest horizon [s]: dv ~ |r| / T stays far from overflow
 HORIZON_MIN_S = 1.0e-3
+#: the shortest SAA transfer [s], per precision (the error grows as about 2.4e-15 s / T in double)
+SAA_HORIZON_MIN_S = {"double": 1.0e-3, "float": 0.5}
 #: SAA horizons: |t| <= SAA_GROWTH / (largest |Re lambda| of A), so that no mode grows by more
-#: than e^SAA_GROWTH over the span (capped at SAA_SPAN_MAX_S)
+#: than e^SAA_GROWTH over the span (capped at SAA_SPAN_MAX_S). A transfer's error grows as
+#: eps e^(2 sigma T) (the growing and decaying modes meet in Phi12^-1): its horizon is held to
+#: sigma T <= SAA_TRANSFER_GROWTH (double 5, float 2: apogen validate over the envelope)
 SAA_GROWTH = 20.0
+SAA_TRANSFER_GROWTH = {"double": 5.0, "float": 2.0}
 SAA_SPAN_MAX_S = 1.0e4
 
 

@@ -47,8 +47,9 @@ class LinearModel:
     horizon_guards: Callable[[dict, sp.Expr], list[Guard]] = lambda p, t: []
 
 
-def cwh_model() -> LinearModel:
+def cwh_model(precision: str = "double") -> LinearModel:
     lo, hi = env.MEAN_MOTION
+    angle_min = env.CWH_TRANSFER_ANGLE_MIN[precision]
     n = Arg("n", (), "rad/s", f"mean motion of the target's circular orbit, {lo:g} to {hi:g}", "parameter",
             bound=(lo, hi))
     stm_angle, transfer = env.CWH_STM_ANGLE, env.CWH_TRANSFER_ANGLE
@@ -69,7 +70,8 @@ def cwh_model() -> LinearModel:
         span_bound=stm_angle / lo,
         horizon_bound=(env.HORIZON_MIN_S, transfer / lo),
         span_guards=lambda p, t: [Guard(sp.Abs(p["n"] * t) <= stm_angle, "ERR_DOMAIN", f"|n t| <= {stm_angle:g} rad")],
-        horizon_guards=lambda p, T: [Guard(p["n"] * T <= transfer, "ERR_DOMAIN", f"n T <= {transfer:.10g} rad (three orbits)")],
+        horizon_guards=lambda p, T: [Guard(sp.And(p["n"] * T >= angle_min, p["n"] * T <= transfer), "ERR_DOMAIN",
+                                           f"{angle_min:g} <= n T <= {transfer:.10g} rad (up to three orbits)")],
     )
 
 
@@ -104,11 +106,13 @@ def ell_model(e_max: float, theta_max: float) -> LinearModel:
     )
 
 
-def saa_model(inertia: tuple, omega_t: tuple) -> LinearModel:
+def saa_model(inertia: tuple, omega_t: tuple, precision: str = "double") -> LinearModel:
     gp = {"inertia": [list(r) for r in inertia], "omega_t": list(omega_t),
           "inertia_units": "kg m^2", "omega_t_units": "rad/s"}
     growth = max(abs(float(m[0])) for m in saa.modes(inertia, omega_t))
     span = min(env.SAA_SPAN_MAX_S, env.SAA_GROWTH / growth) if growth > 0 else env.SAA_SPAN_MAX_S
+    transfer = (min(env.SAA_SPAN_MAX_S, env.SAA_TRANSFER_GROWTH[precision] / growth) if growth > 0
+                else env.SAA_SPAN_MAX_S)
     return LinearModel(
         family="saa",
         title="small-angle relative attitude, tumbling target",
@@ -127,5 +131,5 @@ def saa_model(inertia: tuple, omega_t: tuple) -> LinearModel:
         pos_bound=env.ANGLE_RAD,
         rate_bound=env.ANGULAR_RATE,
         span_bound=span,
-        horizon_bound=(env.HORIZON_MIN_S, span),
+        horizon_bound=(env.SAA_HORIZON_MIN_S[precision], transfer),
     )

@@ -27,9 +27,9 @@ LQ_TOL = {"double": 1e-13, "float": 1e-6}
 ELL_ENVELOPE = {"double": (0.8, 1e3), "float": (0.5, 100.0)}
 
 REGISTRY: dict[str, Callable] = {
-    "cwh": lambda cfg: _linear(lambda c: models.cwh_model(), cfg),
+    "cwh": lambda cfg: _linear(lambda c: models.cwh_model(c.precision), cfg),
     "ell": lambda cfg: _linear(lambda c: models.ell_model(*ELL_ENVELOPE[c.precision]), cfg),
-    "saa": lambda cfg: _linear(lambda c: models.saa_model(c.saa.inertia, c.saa.omega_t), cfg),
+    "saa": lambda cfg: _linear(lambda c: models.saa_model(c.saa.inertia, c.saa.omega_t, c.precision), cfg),
     "lq_cwh": lambda cfg: [lq_kernels.lti_gain_kernel(inst, LQ_TOL[cfg.precision]) for inst in cfg.lq],
     "lq_two_dof": lambda cfg: lq_kernels.two_dof_kernels(cfg.series, LQ_TOL[cfg.precision],
                                                          envelope.SERIES_TIME_S[cfg.precision],

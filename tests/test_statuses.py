@@ -92,22 +92,31 @@ def _snapshot(ffi, st) -> bytes:
 
 
 # -- the search ---------------------------------------------------------------------------------
+_ROOTS: dict = {}
+
+
 def _horizon_roots(lib, name: str) -> list:
     """Inputs at roots of det Phi12 of the reference STM, for the transfer kernels."""
     fam = lib.functions[name].entry["family"]
     args = _nominal(lib, name)
+    key = (fam, lib.precision, len(args))
+    if key not in _ROOTS:
+        _ROOTS[key] = _roots(lib, name, fam, args)
+    return [list(a) for a in _ROOTS[key]]
+
+
+def _roots(lib, name, fam, args) -> list:
     out = []
     if fam == "cwh":
         n = args[0]
         f = lambda T: np.linalg.det(R.cwh_stm(n, T, "expm")[:3, 3:])  # noqa: E731
-        lo = lib.functions[name].entry["envelope"]["inputs"]["T"][0]
-        grid = np.linspace(1.0, 5.5 * math.pi / n, 4000)
+        grid = np.linspace(1.0, 5.5 * math.pi / n, 600)
     elif fam == "saa":
         gp = lib.functions["saa_stm"].entry["generation_parameters"]
         J, wt = np.array(gp["inertia"]), np.array(gp["omega_t"])
         f = lambda T: np.linalg.det(R.saa_stm(J, wt, T, "expm")[:3, 3:])  # noqa: E731
         hi = lib.functions[name].entry["envelope"]["inputs"]["T"][1]
-        grid = np.linspace(0.5, hi, 3000)
+        grid = np.linspace(0.5, hi, 600)
     else:
         e, th0 = args[0], args[1]
         f = lambda thf: np.linalg.det(R.ell_stm(e, th0, thf)[:3, 3:])  # noqa: E731

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from apogen.derive import envelope
 from apogen.harness.check import reference as R
 from apogen import default_generated
 from apogen.harness.build.library import Library
@@ -69,23 +70,54 @@ class Sweep:
     def r(self, *x):
         return _round(x if len(x) > 1 else x[0], self.p)
 
+    # -- the envelope ---------------------------------------------------------------------
+    def env(self, fn: str) -> dict:
+        return self.lib.functions[fn].entry["envelope"]["inputs"]
+
+    def pick(self, i: int, lo: float, hi: float, log: bool = False) -> float:
+        """Case i: an end of [lo, hi] every fifth case (lo, then hi), else a random interior point."""
+        if i % 10 == 0:
+            return float(lo)
+        if i % 10 == 5:
+            return float(hi)
+        u = self.rng.uniform(np.log10(lo), np.log10(hi)) if log else self.rng.uniform(lo, hi)
+        return float(10 ** u if log else u)
+
+    def state(self, i: int, fn: str, names: tuple[str, ...], typical: tuple[float, ...]):
+        """State vectors of typical size; every seventh case at the envelope's bound (the maps are
+        linear: the relative error does not depend on the scale, which only must not overflow)."""
+        env = self.env(fn)
+        out = []
+        for name, size in zip(names, typical):
+            b = env[name][1] if i % 7 == 3 else size
+            out.append(self.r(self.rng.uniform(-b, b, 3)))
+        return out
+
     # -- case generators --------------------------------------------------------------------
     def cwh(self):
+        """n over its whole range (log-uniform) with its ends; |n t| up to the envelope's 1e4 rad
+        (edges included); transfers up to n T = 6 pi, horizons down to the shortest (1 ms)."""
         rng, lib = self.rng, self.lib
-        for _ in range(self.cases):
-            n = float(self.r(10 ** rng.uniform(-4, -2)))
-            t = float(self.r(rng.uniform(-1, 1) * 2 * np.pi / n))
+        nlo, nhi = self.env("cwh_stm")["n"]
+        for i in range(self.cases):
+            n = float(self.r(self.pick(i, nlo, nhi, log=True)))
+            span = 1e4 if i % 4 == 1 else 2 * np.pi  # the condition's edge, or about one orbit
+            t = float(self.r(rng.choice([-1.0, 1.0]) * (span * (1 - 1e-6) if i % 8 == 1 else rng.uniform(0, span)) / n))
             st, phi = lib.cwh_stm(n, t)
-            assert st == 0
-            self.record("cwh_stm", phi, R.cwh_stm(n, t))
-        done = 0
+            assert st == 0, (n, t)
+            self.record("cwh_stm", phi, R.cwh_stm(n, t, "expm" if abs(n * t) > 50 else "integrate"))
+        done = i = 0
+        Tlo = self.env("cwh_tpbvp")["T"][0]
+        amin, amax = envelope.CWH_TRANSFER_ANGLE_MIN[self.p], envelope.CWH_TRANSFER_ANGLE
         while done < self.cases:
-            n = float(self.r(10 ** rng.uniform(-4, -2)))
-            T = float(self.r(rng.uniform(0.05, 6.0) / n))
+            i += 1
+            n = float(self.r(self.pick(i, nlo, nhi, log=True)))
+            T = float(self.r(max(Tlo, amin / n) * (1 + 1e-6) if i % 9 == 4 else (amax / n) * (1 - 1e-6) if i % 9 == 7
+                             else rng.uniform(0.05, amax) / n))
             ref_phi = R.cwh_stm(n, T, "expm")
             if _cond12(ref_phi) > MAX_COND[self.p]:
                 continue
-            r0, v0, rf = self.r(rng.uniform(-1000, 1000, 3)), self.r(rng.uniform(-1, 1, 3)), self.r(rng.uniform(-50, 50, 3))
+            r0, v0, rf = self.state(i, "cwh_tpbvp", ("r0", "v0", "rf"), (1000.0, 1.0, 50.0))
             dvi, dvf = R.shoot(R.linear_propagator(R.cwh_matrix(n), T), r0, v0, rf)
             self._tpbvp("cwh", (n, T, r0, v0, rf), dvi, dvf)
             # (6-1) form with the reference STM at -T
@@ -127,21 +159,26 @@ class Sweep:
             done += 1
 
     def saa(self, tag=""):
+        """Spans over the whole envelope |t| <= t_max (growth e^20 of the fastest mode) with its
+        ends; horizons from the shortest to t_max."""
         rng, lib = self.rng, self.lib
         J, wt = _saa_params(lib)
         A, B, u = R.saa_matrices(J, wt)
-        for _ in range(self.cases):
-            t = float(self.r(rng.uniform(-20, 60)))
+        tlo, thi = self.env("saa_stm")["t"]
+        for i in range(self.cases):
+            t = float(self.r(self.pick(i, tlo, thi)))
             st, phi = lib.saa_stm(t)
             assert st == 0
-            self.record("saa_stm" + tag, phi, R.saa_stm(J, wt, t))
-        done = 0
+            self.record("saa_stm" + tag, phi, R.saa_stm(J, wt, t, "expm"))
+        done = i = 0
+        Tlo, Thi = self.env("saa_tpbvp")["T"]
         while done < self.cases:
-            T = float(self.r(rng.uniform(1, 40)))
+            i += 1
+            T = float(self.r(self.pick(i, Tlo, Thi) if i % 3 else min(rng.uniform(1, 40), Thi)))
             ref_phi = R.saa_stm(J, wt, T, "expm")
             if _cond12(ref_phi) > MAX_COND[self.p]:
                 continue
-            a0, w0, af = self.r(rng.uniform(-0.3, 0.3, 3)), self.r(rng.uniform(-0.05, 0.05, 3)), self.r(rng.uniform(-0.05, 0.05, 3))
+            a0, w0, af = self.state(i, "saa_tpbvp", ("alpha0", "rate0", "alphaf"), (0.3, 0.05, 0.05))
             dvi, dvf = R.shoot(R.linear_propagator(A, T, B @ u), a0, w0, af)
             self._tpbvp("saa", (T, a0, w0, af), dvi, dvf, tag)
             pm = R.saa_stm(J, wt, -T, "expm")
