@@ -150,6 +150,8 @@ class Kernel:
     #: input bound or NaN produces (e.g. a singular horizon: ERR_SINGULAR); the tests and the
     #: self-test call the C with them
     witnesses: dict[str, dict[str, object]] = field(default_factory=dict)
+    #: the accuracy certified over the envelope: metric, target, reference (derive/registry.py)
+    accuracy: dict = field(default_factory=dict)
 
     @property
     def checks_result(self) -> bool:

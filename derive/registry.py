@@ -5,6 +5,8 @@ and a line below, not a new pipeline.
 """
 from __future__ import annotations
 
+import dataclasses
+import functools
 from typing import Callable
 
 from apogen.derive import envelope, guidance, kernels, lq_kernels, models
@@ -26,7 +28,7 @@ LQ_TOL = {"double": 1e-13, "float": 1e-6}
 #: sets these (tests/test_tpbvp_guard.py, apogen validate; docs/derivations.md 2.6)
 ELL_ENVELOPE = {"double": (0.8, 1e3), "float": (0.5, 100.0)}
 
-REGISTRY: dict[str, Callable] = {
+_BUILDERS: dict[str, Callable] = {
     "cwh": lambda cfg: _linear(lambda c: models.cwh_model(c.precision), cfg),
     "ell": lambda cfg: _linear(lambda c: models.ell_model(*ELL_ENVELOPE[c.precision]), cfg),
     "saa": lambda cfg: _linear(lambda c: models.saa_model(c.saa.inertia, c.saa.omega_t, c.precision), cfg),
@@ -40,6 +42,38 @@ REGISTRY: dict[str, Callable] = {
     "guid_saa": lambda cfg: guidance.apf_kernels("saa", cfg.guidance["saa"], cfg.saa.inertia)
     + guidance.aapf_kernels("saa", cfg.guidance["saa"], cfg.singular_tol, cfg.saa.inertia),
 }
+
+
+_METRIC = "normwise relative: max|x - x_ref| / max|x_ref| over each output"
+_LINEAR_REF = ("scipy solve_ivp (DOP853) of the model's equations for the STM, shooting for the boundary value "
+               "problems, scipy expm; near the singular horizons a 50-digit mpmath solution "
+               "(tests/test_tpbvp_guard.py)")
+#: the accuracy every entry's functions are certified to over their envelope, per precision,
+#: and the independent computation `apogen validate` measures them against
+ACCURACY = {
+    "cwh": ({"double": 1e-10, "float": 1e-5}, _LINEAR_REF),
+    "ell": ({"double": 1e-10, "float": 1e-5}, _LINEAR_REF.replace("model's equations", "time-domain (A-5) equations")),
+    "saa": ({"double": 1e-10, "float": 1e-5}, _LINEAR_REF),
+    "lq_cwh": ({"double": 1e-9, "float": 1e-5}, "backward integration of the differential Riccati equation "
+               "(solve_ivp) and expm of the Hamiltonian"),
+    "lq_two_dof": ({"double": 1e-8, "float": 1e-5}, "quadrature of the series recurrence (solve_ivp)"),
+    "lq_ell_final": ({"double": 1e-8, "float": 1e-5}, "quadrature of the series recurrence (solve_ivp)"),
+    "guid_cwh": ({"double": 1e-12, "float": 1e-5}, "the NumPy truth model of the law (harness/check/guidance_ref.py); "
+                 "1e-9 for estimates that reach the projection box"),
+    "guid_saa": ({"double": 1e-12, "float": 1e-5}, "the NumPy truth model of the law (harness/check/guidance_ref.py); "
+                 "1e-9 for estimates that reach the projection box"),
+}
+
+
+def build(name: str, cfg) -> list[Kernel]:
+    """The kernels of one registry entry, each with the accuracy it is certified to."""
+    targets, ref = ACCURACY[name]
+    acc = {"metric": _METRIC, "target": targets[cfg.precision], "reference": ref, "measured_by": "apogen validate"}
+    return [dataclasses.replace(k, accuracy=acc) for k in _BUILDERS[name](cfg)]
+
+
+#: entry name -> (config -> kernels)
+REGISTRY: dict[str, Callable] = {name: functools.partial(build, name) for name in _BUILDERS}
 
 
 def build_all(cfg) -> list[Kernel]:
