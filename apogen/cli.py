@@ -147,6 +147,23 @@ def cmd_validate(args) -> int:
     return validate.main(args)
 
 
+def cmd_fuzz(args) -> int:
+    import shutil
+
+    from apogen.harness.check import fuzz
+
+    if shutil.which(args.compiler) is None:
+        raise UsageError(f"--compiler {args.compiler}: not found on PATH")
+    if args.precision == "float" and not args.gen:
+        args.gen = str(fuzz.float_tree(progress=_progress(args)))
+    else:
+        args.gen = _gen_dir(args)
+    precision = json.loads((Path(args.gen) / "manifest.json").read_text())["precision"]
+    if args.precision and precision != args.precision:
+        raise UsageError(f"--gen {args.gen} is a {precision} generation, not {args.precision}")
+    return fuzz.main(args)
+
+
 def cmd_bench(args) -> int:
     if args.suite == "generator":
         from apogen.harness.bench import generator
@@ -255,6 +272,22 @@ def parser() -> argparse.ArgumentParser:
     v.add_argument("--json", metavar="FILE", help="also write the rows as JSON to this file")
     v.add_argument("--quiet", action="store_true", help="no progress lines")
     v.set_defaults(func=cmd_validate)
+
+    fz = cmd("fuzz", "call every generated function with random inputs under sanitizers",
+             "Build one C program from the manifest, with AddressSanitizer and UBSan, that calls every "
+             "generated function with random inputs (in range, edges, zeros, 1e300, 1e-300, negatives, NaN, "
+             "+-inf, random bits) and checks the status contract on every call: a listed status; on failure "
+             "all outputs zero and the state unchanged; on success finite outputs. Prints calls per function "
+             "and status; exit 1 on any violation.")
+    _gen_option(fz)
+    fz.add_argument("--precision", choices=("double", "float"),
+                    help="float fuzzes a float generation made once in the cache (unless --gen)")
+    fz.add_argument("--calls", type=_count, default=100000, help="calls per function (default: 100000)")
+    fz.add_argument("--seed", type=int, default=1, help="random seed (default: 1)")
+    fz.add_argument("--compiler", choices=("gcc", "clang"), default="gcc", help="compiler (default: gcc)")
+    fz.add_argument("--json", metavar="FILE", help="also write the counts as JSON to this file")
+    fz.add_argument("--quiet", action="store_true", help="no progress lines")
+    fz.set_defaults(func=cmd_fuzz)
 
     b = cmd("bench", "time the generated C against the alternatives",
             "Benchmarks, timed side by side in one program as interleaved short batches (minimum over rounds).")
