@@ -46,6 +46,8 @@ class CFunction:
     state: dict | None
     #: this function's entry of manifest.json
     manifest: dict
+    #: golden vectors of the self-test (apogen.goldens.vectors), computed next to the lowering
+    goldens: list[dict] = dataclasses.field(default_factory=list)
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
@@ -554,9 +556,16 @@ def render(config: Config, funcs: list[CFunction]) -> dict[str, str]:
                     need_all_finite=any("apo_all_finite(" in line for f in fs for line in f.body))
         files[f"{PREFIX}{fam}.h"] = env.get_template("family.h.j2").render(**fctx)
         files[f"{PREFIX}{fam}.c"] = env.get_template("family.c.j2").render(**fctx)
+    from apogen import goldens
+
+    selftest = goldens.selftest_context(funcs, precision)
+    files[f"{PREFIX}selftest.h"] = env.get_template("selftest.h.j2").render(selftest=selftest, **ctx)
+    files[f"{PREFIX}selftest.c"] = env.get_template("selftest.c.j2").render(selftest=selftest, **ctx)
     sources = [f"{PREFIX}{fam}.c" for fam in sorted(families)]
-    files["apogen.mk"] = env.get_template("apogen.mk.j2").render(sources=sources, **ctx)
-    files["apogen.cmake"] = env.get_template("apogen.cmake.j2").render(sources=sources, **ctx)
+    st_sources = [f"{PREFIX}selftest.c"]
+    files["apogen.mk"] = env.get_template("apogen.mk.j2").render(sources=sources, selftest_sources=st_sources, **ctx)
+    files["apogen.cmake"] = env.get_template("apogen.cmake.j2").render(sources=sources, selftest_sources=st_sources,
+                                                                       **ctx)
     files["README.md"] = env.get_template("README.md.j2").render(functions=funcs, **ctx)
     manifest = {
         "generator": f"apogen {__version__}",
@@ -581,6 +590,7 @@ def render(config: Config, funcs: list[CFunction]) -> dict[str, str]:
             "members": f.state["members"],
         } for f in funcs if f.state is not None},
         "configuration": config_summary(config),
+        "selftest": selftest["manifest"],
         "functions": [f.manifest for f in funcs],
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=False) + "\n"

@@ -2,9 +2,10 @@
 
 Each registry entry is derived (SymPy) and lowered (CSE, printing) on its own, so the entries
 run in parallel worker processes and are cached one by one. The cache holds the lowered
-functions as JSON under ``cache_dir("derive")``, keyed by a digest of the derivation sources
-(``derive/`` and the configuration, emitter and printer modules), the configuration (precision
-included), the SymPy version and the entry's name. A cache entry is only ever read back whole:
+functions, with their self-test vectors, as JSON under ``cache_dir("derive")``, keyed by a
+digest of the derivation sources (``derive/`` and the configuration, emitter, printer, pipeline
+and goldens modules), the configuration (precision included), the SymPy version and the entry's
+name. A cache entry is only ever read back whole:
 it is written to a temporary name and renamed.
 """
 from __future__ import annotations
@@ -60,10 +61,16 @@ def derive_kernels(config: Config, only: list[str] | None = None) -> list:
 
 
 def _lower_entry(config: Config, name: str) -> list[dict]:
-    """Derive and lower one registry entry (runs in a worker process)."""
-    from apogen import emit
+    """Derive and lower one registry entry, with the self-test's golden vectors of each function
+    (apogen.goldens: the IR evaluated in 40 digits); runs in a worker process."""
+    from apogen import emit, goldens
 
-    return [emit.lower(k, config.precision).to_json() for k in derive_kernels(config, [name])]
+    kernels = derive_kernels(config, [name])
+    funcs = [emit.lower(k, config.precision) for k in kernels]
+    vecs = goldens.entry_vectors(kernels, config.precision, {f.name[len(emit.PREFIX):]: f.statuses for f in funcs})
+    for k, f in zip(kernels, funcs):
+        f.goldens = vecs[k.name]
+    return [f.to_json() for f in funcs]
 
 
 def _lower_named(job: tuple) -> tuple[str, list[dict]]:
@@ -77,8 +84,10 @@ _SOURCES_DIGEST: str | None = None
 def _sources_digest() -> str:
     global _SOURCES_DIGEST
     if _SOURCES_DIGEST is None:
+        from apogen import goldens
+
         h = hashlib.sha256()
-        for p in derivation_sources():
+        for p in [*derivation_sources(), Path(goldens.__file__)]:
             h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
         _SOURCES_DIGEST = h.hexdigest()
     return _SOURCES_DIGEST
