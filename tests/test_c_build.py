@@ -68,7 +68,10 @@ def test_flight_rules_in_the_sources():
             assert re.fullmatch(r"\s*\w+ (<|>=) (\d+|n)\s*", m.group(2)), m.group(0)
         assert not re.search(r"\bwhile\b|\bgoto\b", text)
         includes = set(re.findall(r"#include [<\"]([^>\"]+)[>\"]", text))
-        assert includes <= {"math.h", f"apo_{src.stem[4:]}.h"}
+        own = {"math.h", f"apo_{src.stem[4:]}.h"}
+        if src.name == "apo_selftest.c":  # the self-test calls the functions of every family
+            own |= {p.name for p in GENERATED.glob("apo_*.h")}
+        assert includes <= own
         # every function returns a status
         for m in re.finditer(r"^(\w[\w ]*?) (apo_\w+)\(", text, flags=re.M):
             if m.group(2) not in ("apo_fill_zero", "apo_all_finite") and not m.group(2).startswith("apo_gauss_solve"):
