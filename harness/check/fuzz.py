@@ -14,6 +14,9 @@ the range's ends and their neighbours), *one bad* (clean, then one element repla
 * on status 0 every output, and every state member the function writes, is finite;
 * no input array was changed.
 
+The first violations are printed with the exact inputs (and the state before the call) of the
+call, as hex floats (``CALL`` lines among :attr:`Report.examples`), so a finding can be replayed.
+
 A function with a state that it reads (``*_step``, ``*_horizon``) gets, per call: a state made by
 the matching ``*_init`` on clean inputs (most calls), the state its previous call left (a
 sequence), such a state with one member element made special, or a state of random doubles. An
@@ -298,7 +301,7 @@ typedef struct {
 
 static const char *VIOL[6] = {"unlisted_status", "nonzero_output", "state_changed", "nonfinite_output",
                               "nonfinite_state", "input_modified"};
-static int n_examples = 0;
+static int n_examples = 0, n_dumps = 0;
 
 static void example(const fn_t *f, long call, int status, int kind, const char *what, int index, real_t value)
 {
@@ -334,6 +337,23 @@ static void positive_definite(real_t *p, int n, const range_t *r)
             p[i * n + j] = (real_t)acc;
         }
     }
+}
+
+/* the inputs (and the state before the call) of a violating call, exactly (hex floats) */
+static void dump_call(const fn_t *f, long call, real_t *const *in, const unsigned char *before)
+{
+    int i, j;
+    printf("CALL %s call=%ld", f->name, call);
+    for (i = 0; i < f->n_in; ++i) {
+        printf(" in%d=", i);
+        for (j = 0; j < f->in_size[i]; ++j) printf("%s%a", j ? "," : "", (double)in[i][j]);
+    }
+    if (before) {
+        const real_t *s = (const real_t *)before;
+        printf(" state=");
+        for (j = 0; j < f->n_state; ++j) printf("%s%a", j ? "," : "", (double)s[j]);
+    }
+    printf("\n");
 }
 
 static void fill_inputs(const fn_t *f, real_t **in, int mode)
@@ -404,7 +424,7 @@ static void fuzz(fn_t *fns, int index, long calls, uint64_t seed)
         before = (unsigned char *)alloc((int)(f->state_size / sizeof(real_t)));
     }
     for (k = 0; k < calls; ++k) {
-        int status, mode = pick_mode();
+        int status, mode = pick_mode(), examples_before = n_examples;
         fill_inputs(f, in, mode);
         for (i = 0; i < f->n_in; ++i) memcpy(in_copy[i], in[i], sizeof(real_t) * (size_t)f->in_size[i]);
         for (i = 0; i < f->n_out; ++i) {
@@ -478,6 +498,10 @@ static void fuzz(fn_t *fns, int index, long calls, uint64_t seed)
                 example(f, k, status, 5, "in", i, 0);
                 break;
             }
+        }
+        if (n_examples > examples_before && n_dumps < 5) {
+            dump_call(f, k, in_copy, state ? before : NULL);
+            ++n_dumps;
         }
         have_prev = (status == 0);
     }
@@ -653,6 +677,8 @@ def _parse(stdout: str, manifest: dict) -> tuple[list[FunctionResult], list[str]
     for line in stdout.splitlines():
         if line.startswith("EXAMPLE "):
             examples.append(line[8:])
+        elif line.startswith("CALL "):
+            examples.append(line)
         elif line.startswith("RESULT "):
             parts = line.split()
             name, calls, secs = parts[1], int(parts[2]), float(parts[3])
