@@ -496,6 +496,7 @@ def manifest_entry(k: Kernel, f: CFunction, precision: str) -> dict:
         "ops": f.ops,
         "precision": precision,
         "envelope": envelope_entry(k),
+        "accuracy": dict(k.accuracy),
         "generation_parameters": k.generation_parameters,
         "notes": list(k.notes),
     }

@@ -109,13 +109,13 @@ int apo_cwh_stm(double n, double t, double phi[36])
 
 /* apo_cwh_tpbvp: Two-point boundary value solution (rendezvous) of the Clohessy-Wiltshire-Hill model.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 56, mul 61, div 2, sqrt 0, trig 2, other 15
+ * Operations: add 56, mul 62, div 2, sqrt 0, trig 2, other 17
  */
 int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], const double rf[3], double dv_i[3], double dv_f[3])
 {
     int status = APO_OK;
-    /* the inputs are inside the envelope: n T <= 18.84955592 rad (three orbits) */
-    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000.0) && (fabs(v0[1]) <= 10000.0) && (fabs(v0[2]) <= 10000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((T*n) <= 18.84955592153876))) {
+    /* the inputs are inside the envelope: 1e-05 <= n T <= 18.84955592 rad (up to three orbits) */
+    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000.0) && (fabs(v0[1]) <= 10000.0) && (fabs(v0[2]) <= 10000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && (((T*n) >= 1.0e-05) && ((T*n) <= 18.84955592153876)))) {
         if (!(isfinite(n) && isfinite(T) && isfinite(r0[0]) && isfinite(r0[1]) && isfinite(r0[2]) && isfinite(v0[0]) && isfinite(v0[1]) && isfinite(v0[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {
@@ -200,13 +200,13 @@ int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], co
 
 /* apo_cwh_twoburn_cost: Two-burn cost of the Clohessy-Wiltshire-Hill boundary value solution.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 61, mul 61, div 2, sqrt 0, trig 2, other 21
+ * Operations: add 61, mul 62, div 2, sqrt 0, trig 2, other 23
  */
 int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0[3], const double rf[3], double cost[1])
 {
     int status = APO_OK;
-    /* the inputs are inside the envelope: n T <= 18.84955592 rad (three orbits) */
-    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000.0) && (fabs(v0[1]) <= 10000.0) && (fabs(v0[2]) <= 10000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((T*n) <= 18.84955592153876))) {
+    /* the inputs are inside the envelope: 1e-05 <= n T <= 18.84955592 rad (up to three orbits) */
+    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000.0) && (fabs(v0[1]) <= 10000.0) && (fabs(v0[2]) <= 10000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && (((T*n) >= 1.0e-05) && ((T*n) <= 18.84955592153876)))) {
         if (!(isfinite(n) && isfinite(T) && isfinite(r0[0]) && isfinite(r0[1]) && isfinite(r0[2]) && isfinite(v0[0]) && isfinite(v0[1]) && isfinite(v0[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {
@@ -285,13 +285,13 @@ int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0
 
 /* apo_cwh_vprofile: Feedback velocity profile of the Clohessy-Wiltshire-Hill model.
  * Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
- * Operations: add 31, mul 47, div 2, sqrt 0, trig 2, other 12
+ * Operations: add 31, mul 48, div 2, sqrt 0, trig 2, other 14
  */
 int apo_cwh_vprofile(double n, double T, const double r[3], const double rf[3], double v_d[3])
 {
     int status = APO_OK;
-    /* the inputs are inside the envelope: n T <= 18.84955592 rad (three orbits) */
-    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r[0]) <= 10000000.0) && (fabs(r[1]) <= 10000000.0) && (fabs(r[2]) <= 10000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((T*n) <= 18.84955592153876))) {
+    /* the inputs are inside the envelope: 1e-05 <= n T <= 18.84955592 rad (up to three orbits) */
+    if (!((n >= 1.0e-06) && (n <= 0.01) && (T >= 0.001) && (T <= 18849555.92153876) && (fabs(r[0]) <= 10000000.0) && (fabs(r[1]) <= 10000000.0) && (fabs(r[2]) <= 10000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && (((T*n) >= 1.0e-05) && ((T*n) <= 18.84955592153876)))) {
         if (!(isfinite(n) && isfinite(T) && isfinite(r[0]) && isfinite(r[1]) && isfinite(r[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {

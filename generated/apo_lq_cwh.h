@@ -14,9 +14,10 @@ extern "C" {
  *   in  tau [s]: time to go t_f - t, 0 to 1e+30
  *   out S[36] [cost / state^2]: Riccati matrix S(t_f - tau), symmetric
  *   out K[18] [(m/s^2) / state]: gain K = R^-1 B^T S; u = -K x, x = [r; v]
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
+ *   Note: the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost)' is at least 2.61e-04 over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (121 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
 
@@ -26,9 +27,10 @@ int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
  *   in  tau [s]: time to go t_f - t, 0 to 1e+30
  *   out S[36] [cost / state^2]: Riccati matrix S(t_f - tau), symmetric
  *   out K[18] [(m/s^2) / state]: gain K = R^-1 B^T S; u = -K x, x = [r; v]
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
+ *   Note: the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost)' is at least 5.70e-02 over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (121 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_final_approach_gain(double tau, double S[36], double K[18]);
 

@@ -14,10 +14,11 @@ extern "C" {
  *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.00e+00 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18]);
 
@@ -27,10 +28,11 @@ int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18]);
  *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.00e+00 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18]);
 
@@ -40,10 +42,11 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18]);
  *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(2)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.01e-04 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18]);
 
@@ -53,10 +56,11 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18]);
  *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.87e-04 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18]);
 
@@ -66,10 +70,11 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18]);
  *   in  theta [rad]: current value of the independent variable (the series is exact at the end); within the horizon [0, 0.1745329252]
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(4)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 3.09e-05 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k4(double theta, double S[36], double K[18]);
 

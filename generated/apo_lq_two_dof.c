@@ -6,14 +6,18 @@
 
 /* apo_lq_two_dof_pi_k0: 2-DOF LTV example, Picard iteration, order 0.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 2
+ * Operations: add 4, mul 0, div 0, sqrt 0, trig 0, other 5
  */
 int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* outputs */
         S[0] = 1.0;
@@ -36,14 +40,18 @@ int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_pi_k1: 2-DOF LTV example, Picard iteration, order 1.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 35, mul 23, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 25, mul 16, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k1(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -69,35 +77,24 @@ int apo_lq_two_dof_pi_k1(double t, double tf, double S[4], double K[2])
         const double x_3_1 = tmp3;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = ((-x_0_1)*x_1_0) + x_1_1;
-        const double uinv_scale = ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1)) + 0.5;
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -112,14 +109,18 @@ int apo_lq_two_dof_pi_k1(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_pi_k2: 2-DOF LTV example, Picard iteration, order 2.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 56, mul 40, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 46, mul 31, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k2(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -156,35 +157,24 @@ int apo_lq_two_dof_pi_k2(double t, double tf, double S[4], double K[2])
         const double x_3_1 = (tau*tmp7) + tmp5;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -199,14 +189,18 @@ int apo_lq_two_dof_pi_k2(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_pi_k3: 2-DOF LTV example, Picard iteration, order 3.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 118, mul 91, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 108, mul 82, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k3(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -269,35 +263,24 @@ int apo_lq_two_dof_pi_k3(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-4.0)*csf) + (ew_1_1i*tau) + (2.0*ew_1_1r) - (ew_m1_m1i*tau) + (2.0*ew_m1_m1r) + (tau*(tmp18 - 1.0)) + (tmp22*(ssf + tmp28)) + tmp9;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -312,14 +295,18 @@ int apo_lq_two_dof_pi_k3(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_pi_k4: 2-DOF LTV example, Picard iteration, order 4.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 262, mul 183, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 252, mul 174, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k4(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -422,35 +409,24 @@ int apo_lq_two_dof_pi_k4(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-4.0)*csf) + (tau*(tmp61 - 1.0)) + (2.0*tau*((-csf) + ssf + (tau*tmp12))) + (tau*(ew_1_1i - (tau*tmp24) - tmp63)) + (tau*(((0.5)*ew_m1_m1i*tau) - ew_m1_m1i - tmp64)) - tmp22 - tmp51 + tmp63 + tmp64;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -465,14 +441,18 @@ int apo_lq_two_dof_pi_k4(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_pi_k5: 2-DOF LTV example, Picard iteration, order 5.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 543, mul 368, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 533, mul 359, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k5(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -671,35 +651,24 @@ int apo_lq_two_dof_pi_k5(double t, double tf, double S[4], double K[2])
         const double x_3_1 = (4.0*csf) - (0.5625*ew_2_2i) + (ew_2_2r*tmp138) + ((0.5625)*ew_m2_m2i) + (ew_m2_m2r*tmp138) - (tau*tmp111) + (tau*tmp113) + (tau*((tau*((tau*(((0.008333333333333333)*tmp36) + 0.25)) + 0.25)) - 5.5)) + (tau*((-ew_1_1i) + (tau*((-tmp127) + tmp31)) - tmp137)) + (tau*(ew_m1_m1i + (tau*(tmp126 + tmp33 + tmp50)) + tmp136)) + tmp107 - tmp108 + tmp110 + tmp121 + tmp125 + tmp136 - tmp137 - tmp22 - tmp24 + (tmp92*((-tmp93) + ((0.1875)*wsf2r))) + (tmp92*((-csf) - ssf + (tau*((tau*(tmp43 + tmp44)) - tmp41 + tmp42)))) + ((1.125)*wsf2i) + ((0.625)*wsf2r);
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -714,14 +683,18 @@ int apo_lq_two_dof_pi_k5(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_pi_k6: 2-DOF LTV example, Picard iteration, order 6.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 861, mul 669, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 851, mul 660, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k6(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -984,35 +957,24 @@ int apo_lq_two_dof_pi_k6(double t, double tf, double S[4], double K[2])
         const double x_3_1 = (4.0*csf) - (6.03125*ew_1_1i) - (2.0*ew_1_1r) + ((1.15625)*ew_2_2r) + ((6.03125)*ew_m1_m1i) - (2.0*ew_m1_m1r) + ((1.15625)*ew_m2_m2r) + ((11.25)*ssf) + (tau*((tau*(((-ew_1_2i)*tmp87) - tmp91)) + tmp164)) + (tau*((tau*((tau*(tmp53 + 0.25)) + 3.75)) - 5.5)) + (tau*((-ew_1_1i) + ((2.5)*ew_1_1r) + (tau*(((-tau)*tmp50) + tmp162)))) + (tau*(ew_m1_m1i + ((2.5)*ew_m1_m1r) + (tau*(((-tau)*tmp40) + tmp195 + tmp35)))) + (tau*(((-ew_2_2r)*tmp198) + ((0.1875)*ew_2_2r) + tmp200)) + (tau*(((-ew_m2_m2r)*tmp198) + ((0.1875)*ew_m2_m2r) - tmp199)) + (tau*((tau*((ew_m1_m2i*tmp87) + tmp89)) - tmp169 + tmp170)) + tmp183 + tmp199 - tmp200 + (tmp59*(((3.53125)*csf) - ssf + (tau*((tau*((-tmp196) - tmp67)) - tmp174)))) + (tmp59*(((-tau)*tmp103) + ((0.75)*wsf2i) + ((0.1875)*wsf2r))) + (tmp59*((tau*(((-stau)*tmp87) - tmp177)) + tmp176 + tmp192)) + tmp76 + ((1.125)*wsf2i) - (3.8125*wsf2r);
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -1027,14 +989,18 @@ int apo_lq_two_dof_pi_k6(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_pi_k7: 2-DOF LTV example, Picard iteration, order 7.
  * Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- * Operations: add 1332, mul 1120, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 1322, mul 1111, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_pi_k7(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -1395,35 +1361,24 @@ int apo_lq_two_dof_pi_k7(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-5.25)*csf) + ((2.625)*ew_1_1r) + ((0.125)*ew_1_3r) - (0.625*ew_1_m1r) + ((0.625)*ew_2_1r) + ((1.625)*ew_2_2i) - (0.125*ew_2_3r) - (ew_3_3i*tmp274) - (0.05092592592592592*ew_3_3r) - (0.625*ew_m1_1r) + ((2.625)*ew_m1_m1r) + ((0.125)*ew_m1_m3r) + ((0.625)*ew_m2_m1r) - (1.625*ew_m2_m2i) - (0.125*ew_m2_m3r) + (ew_m3_m3i*tmp274) - (0.05092592592592592*ew_m3_m3r) + ((11.25)*ssf) - (36.0*stau) + (tau*(((-0.125)*ew_1_3i) - tmp83)) + (tau*(((0.0625)*ew_1_m1r) - tmp251)) + (tau*(((-0.125)*ew_2_3i) - tmp86)) + (tau*(((0.125)*ew_m1_m3i) - tmp84)) + (tau*(((0.125)*ew_m2_m3i) + tmp269)) + (tau*(tmp247 + tmp90)) + (tau*((-tmp85) + tmp95)) + (tau*((-tmp87) - tmp98)) + (tau*((tau*((tau*(tmp255 - 1.0)) + 3.75)) + 19.5)) + (tau*(((2.125)*ew_1_1i) + (tau*(((0.5)*ew_1_1r) + (tau*((tau*((-tmp55) - tmp58)) + tmp267 - tmp54)) + tmp212)) + tmp52)) + (tau*(((0.5625)*ew_2_2i) + (tau*(((0.020833333333333332)*ew_2_2r*tau) - (0.09375*ew_2_2r) - tmp122)) - tmp264)) + (tau*(((-2.125)*ew_m1_m1i) + (tau*(((0.5)*ew_m1_m1r) + (tau*((tau*(tmp214 + tmp65 + tmp68)) - tmp262 - tmp64)) + tmp261)) + tmp62)) + (tau*(((-0.5625)*ew_m2_m2i) + (tau*((ew_m2_m2r*tmp89) - (0.09375*ew_m2_m2r) + tmp123)) - tmp265)) + (tau*((tau*((tau*((-tmp217) + tmp44)) - tmp216)) + tmp215 - tmp91)) + (tau*((tau*((tau*(tmp237 + tmp47)) - tmp236)) - tmp235 - tmp92)) + tmp101 + tmp246 + tmp270 + tmp271 + tmp272 - tmp273 + (tmp76*(((-0.013888888888888888)*wsf3i) - (0.010416666666666666*wsf3r))) + (tmp76*(((3.53125)*csf) + ((2.125)*ssf) + (tau*(((-0.5)*csf) + (tau*(tmp186 - tmp73 + tmp75)) - tmp239)))) + (tmp76*(((7.75)*ctau) + (tau*(((1.5)*stau) + (tau*(((-0.125)*ctau) - tmp244)) + tmp243)) + tmp242)) + (tmp76*((tau*((tau*((-tmp135) + ((0.020833333333333332)*wsf2r))) + tmp134 + tmp192)) - tmp193 + ((0.75)*wsf2i))) - (3.25*wsf2i) - (3.8125*wsf2r) + ((0.10185185185185185)*wsf3r);
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -1438,14 +1393,18 @@ int apo_lq_two_dof_pi_k7(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc1_k0: 2-DOF LTV example, HC case 1, order 0.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 2
+ * Operations: add 4, mul 0, div 0, sqrt 0, trig 0, other 5
  */
 int apo_lq_two_dof_hc1_k0(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* outputs */
         S[0] = 1.0;
@@ -1468,14 +1427,18 @@ int apo_lq_two_dof_hc1_k0(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc1_k1: 2-DOF LTV example, HC case 1, order 1.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 19, mul 6, div 0, sqrt 0, trig 4, other 3
+ * Operations: add 16, mul 6, div 0, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc1_k1(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -1506,11 +1469,6 @@ int apo_lq_two_dof_hc1_k1(double t, double tf, double S[4], double K[2])
         S[3] = 1.0;
         K[0] = s_1_0;
         K[1] = 1.0;
-        /* the outputs are finite (the state read carries no bound) */
-        if (!(isfinite((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (K[0] - K[0])))))) {
-            status = APO_ERR_RESULT;
-        } else {
-        }
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -1525,14 +1483,18 @@ int apo_lq_two_dof_hc1_k1(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc1_k2: 2-DOF LTV example, HC case 1, order 2.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 55, mul 40, div 0, sqrt 0, trig 4, other 3
+ * Operations: add 48, mul 40, div 0, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc1_k2(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -1581,11 +1543,6 @@ int apo_lq_two_dof_hc1_k2(double t, double tf, double S[4], double K[2])
         S[3] = s_1_1;
         K[0] = s_1_0;
         K[1] = s_1_1;
-        /* the outputs are finite (the state read carries no bound) */
-        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-            status = APO_ERR_RESULT;
-        } else {
-        }
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -1600,14 +1557,18 @@ int apo_lq_two_dof_hc1_k2(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc1_k3: 2-DOF LTV example, HC case 1, order 3.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 105, mul 80, div 0, sqrt 0, trig 4, other 3
+ * Operations: add 98, mul 80, div 0, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc1_k3(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -1677,11 +1638,6 @@ int apo_lq_two_dof_hc1_k3(double t, double tf, double S[4], double K[2])
         S[3] = s_1_1;
         K[0] = s_1_0;
         K[1] = s_1_1;
-        /* the outputs are finite (the state read carries no bound) */
-        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-            status = APO_ERR_RESULT;
-        } else {
-        }
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -1696,14 +1652,18 @@ int apo_lq_two_dof_hc1_k3(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc1_k4: 2-DOF LTV example, HC case 1, order 4.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 213, mul 196, div 0, sqrt 0, trig 4, other 3
+ * Operations: add 206, mul 196, div 0, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc1_k4(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -1810,11 +1770,6 @@ int apo_lq_two_dof_hc1_k4(double t, double tf, double S[4], double K[2])
         S[3] = s_1_1;
         K[0] = s_1_0;
         K[1] = s_1_1;
-        /* the outputs are finite (the state read carries no bound) */
-        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-            status = APO_ERR_RESULT;
-        } else {
-        }
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -1829,14 +1784,18 @@ int apo_lq_two_dof_hc1_k4(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc1_k5: 2-DOF LTV example, HC case 1, order 5.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 327, mul 371, div 0, sqrt 0, trig 4, other 3
+ * Operations: add 320, mul 371, div 0, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc1_k5(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -1942,11 +1901,6 @@ int apo_lq_two_dof_hc1_k5(double t, double tf, double S[4], double K[2])
         S[3] = s_1_1;
         K[0] = s_1_0;
         K[1] = s_1_1;
-        /* the outputs are finite (the state read carries no bound) */
-        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-            status = APO_ERR_RESULT;
-        } else {
-        }
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -1961,14 +1915,18 @@ int apo_lq_two_dof_hc1_k5(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc1_k6: 2-DOF LTV example, HC case 1, order 6.
  * Equations: 7-8; 7-9; Appendix C
- * Operations: add 537, mul 626, div 0, sqrt 0, trig 4, other 3
+ * Operations: add 530, mul 626, div 0, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -2121,11 +2079,6 @@ int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2])
         S[3] = s_1_1;
         K[0] = s_1_0;
         K[1] = s_1_1;
-        /* the outputs are finite (the state read carries no bound) */
-        if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-            status = APO_ERR_RESULT;
-        } else {
-        }
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -2140,14 +2093,18 @@ int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc2_k0: 2-DOF LTV example, HC case 2, order 0.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 2
+ * Operations: add 4, mul 0, div 0, sqrt 0, trig 0, other 5
  */
 int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* outputs */
         S[0] = 1.0;
@@ -2170,14 +2127,18 @@ int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc2_k1: 2-DOF LTV example, HC case 2, order 1.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 34, mul 25, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 24, mul 18, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k1(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -2204,35 +2165,24 @@ int apo_lq_two_dof_hc2_k1(double t, double tf, double S[4], double K[2])
         const double x_3_1 = tmp4;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = ((-x_0_1)*x_1_0) + x_1_1;
-        const double uinv_scale = ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1)) + 0.5;
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -2247,14 +2197,18 @@ int apo_lq_two_dof_hc2_k1(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc2_k2: 2-DOF LTV example, HC case 2, order 2.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 55, mul 44, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 45, mul 35, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k2(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -2291,35 +2245,24 @@ int apo_lq_two_dof_hc2_k2(double t, double tf, double S[4], double K[2])
         const double x_3_1 = (tau*tmp7) + tmp5;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -2334,14 +2277,18 @@ int apo_lq_two_dof_hc2_k2(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc2_k3: 2-DOF LTV example, HC case 2, order 3.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 123, mul 100, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 113, mul 91, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k3(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -2412,35 +2359,24 @@ int apo_lq_two_dof_hc2_k3(double t, double tf, double S[4], double K[2])
         const double x_3_1 = (ew_1_1i*tmp36) - (ew_m1_m1i*tmp36) + (tau*(((0.25)*tau) - 0.875)) + tmp10 + (tmp28*(tmp13 + tmp16)) + tmp31 + tmp33 - tmp5;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -2455,14 +2391,18 @@ int apo_lq_two_dof_hc2_k3(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc2_k4: 2-DOF LTV example, HC case 2, order 4.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 285, mul 209, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 275, mul 200, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k4(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -2578,35 +2518,24 @@ int apo_lq_two_dof_hc2_k4(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-1.25)*csf) + ((0.625)*ew_1_1r) + ((0.625)*ew_m1_m1r) + (tau*(((0.328125)*tau) - 0.9375)) + (tau*(((-ew_1_1i)*tmp77) - (0.125*ew_1_1r) + tmp29)) + (tau*(((0.03125)*ew_m1_m1i*tau) - (0.125*ew_m1_m1r) - tmp28)) - tmp10 - tmp22 + tmp24 - tmp26 + (tmp42*(((0.25)*csf) + ((0.3125)*ssf) + tmp18)) + tmp46 + tmp67 - tmp9 + ((0.0390625)*wsf2r);
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -2621,14 +2550,18 @@ int apo_lq_two_dof_hc2_k4(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc2_k5: 2-DOF LTV example, HC case 2, order 5.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 519, mul 423, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 509, mul 414, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k5(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -2807,35 +2740,24 @@ int apo_lq_two_dof_hc2_k5(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-1.75)*csf) + ((0.875)*ew_1_1r) - (0.017578125*ew_2_2i) + (ew_2_2r*tmp118) + ((0.875)*ew_m1_m1r) + ((0.017578125)*ew_m2_m2i) + (ew_m2_m2r*tmp118) + (tau*tmp101) - (tau*tmp102) + (tau*((tau*((tau*(((0.00026041666666666666)*tmp32) + 0.0078125)) + 0.359375)) - 1.109375)) + (tau*(((0.4375)*ew_1_1i) - (0.375*ew_1_1r) + (tau*(((-0.09375)*ew_1_1i) + tmp31)))) + (tau*(((-0.4375)*ew_m1_m1i) - (0.375*ew_m1_m1r) + (tau*(((0.09375)*ew_m1_m1i) + tmp53)))) + (tmp38*(((-0.0234375)*ctau) - tmp107)) + (tmp38*(((-0.0234375)*wsf2i) + ((0.005859375)*wsf2r))) + (tmp38*(((0.4375)*ssf) + (tau*((tau*(tmp35 + tmp37)) - tmp35 + tmp36)) + tmp109)) + tmp44 - tmp96 - tmp97 + tmp98 + tmp99 + ((0.03515625)*wsf2i);
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -2850,14 +2772,18 @@ int apo_lq_two_dof_hc2_k5(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc2_k6: 2-DOF LTV example, HC case 2, order 6.
  * Equations: 7-10; 7-11; Appendix D
- * Operations: add 842, mul 749, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 832, mul 740, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -3088,35 +3014,24 @@ int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-1.75)*csf) + ((0.61669921875)*ew_1_1i) + ((0.875)*ew_1_1r) - (0.61669921875*ew_m1_m1i) + ((0.875)*ew_m1_m1r) - (1.24609375*ssf) + (tau*((tau*((tau*tmp140) - tmp139)) + tmp142)) + (tau*((tau*((tau*((tau*(tmp41 - 0.0013020833333333333)) + 0.02734375)) + 0.4140625)) - 1.4765625)) + (tau*(((0.4375)*ew_1_1i) - (0.6171875*ew_1_1r) + (tau*(((-0.154296875)*ew_1_1i) - (tau*tmp39) + tmp35)))) + (tau*(((0.0087890625)*ew_2_2i) - (ew_2_2r*tmp168) + ((0.0205078125)*ew_2_2r))) + (tau*(((-0.4375)*ew_m1_m1i) - (0.6171875*ew_m1_m1r) + (tau*(((0.154296875)*ew_m1_m1i) - (tau*tmp34) + tmp31)))) + (tau*(((-0.0087890625)*ew_m2_m2i) - (ew_m2_m2r*tmp168) + ((0.0205078125)*ew_m2_m2r))) + (tau*((tau*(((-tau)*tmp138) - tmp137)) + tmp109 - tmp136)) - tmp103 + tmp106 + tmp156 + tmp160 + (tmp45*(((0.00048828125)*csf) + ((0.4375)*ssf) + (tau*(((0.072265625)*ssf) + (tau*(((0.026692708333333332)*csf) + tmp51)) - tmp50)))) + (tmp45*(((-0.08203125)*ctau) + (tau*(((-tau)*tmp147) - tmp146)) - tmp145)) + (tmp45*(((-tau)*tmp77) - (0.029296875*wsf2i) + ((0.0205078125)*wsf2r))) + tmp57 + tmp87 - tmp99 + ((0.1455078125)*wsf2r);
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -3131,14 +3046,18 @@ int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc3_k0: 2-DOF LTV example, HC case 3, order 0.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 0, mul 0, div 0, sqrt 0, trig 0, other 2
+ * Operations: add 4, mul 0, div 0, sqrt 0, trig 0, other 5
  */
 int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* outputs */
         S[0] = 1.0;
@@ -3161,14 +3080,18 @@ int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc3_k1: 2-DOF LTV example, HC case 3, order 1.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 36, mul 29, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 26, mul 20, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k1(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -3196,35 +3119,24 @@ int apo_lq_two_dof_hc3_k1(double t, double tf, double S[4], double K[2])
         const double x_3_1 = tmp4;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -3239,14 +3151,18 @@ int apo_lq_two_dof_hc3_k1(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc3_k2: 2-DOF LTV example, HC case 3, order 2.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 63, mul 50, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 53, mul 41, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k2(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -3286,35 +3202,24 @@ int apo_lq_two_dof_hc3_k2(double t, double tf, double S[4], double K[2])
         const double x_3_1 = (tau*tmp13) + tmp8;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -3329,14 +3234,18 @@ int apo_lq_two_dof_hc3_k2(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc3_k3: 2-DOF LTV example, HC case 3, order 3.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 173, mul 119, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 163, mul 110, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k3(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -3420,35 +3329,24 @@ int apo_lq_two_dof_hc3_k3(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-0.5)*csf) + (ew_1_1i*tmp49) - (ew_m1_m1i*tmp49) + (tau*((tau*(1.0 - tmp19)) - 1.75)) + (tmp12*(tmp48 - tmp9)) + tmp18 + tmp36 + tmp37;
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -3463,14 +3361,18 @@ int apo_lq_two_dof_hc3_k3(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc3_k4: 2-DOF LTV example, HC case 3, order 4.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 345, mul 239, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 335, mul 230, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k4(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -3607,35 +3509,24 @@ int apo_lq_two_dof_hc3_k4(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-1.25)*csf) + ((0.625)*ew_1_1r) + ((0.625)*ew_m1_m1r) + (tau*((tau*((tau*(tmp55 - 0.3645833333333333)) + 1.359375)) - 1.875)) + (tau*(((-0.109375)*ew_1_1i*tau) + ((0.46875)*ew_1_1i) - tmp87)) + (tau*(((0.109375)*ew_m1_m1i*tau) - (0.46875*ew_m1_m1i) - tmp88)) - tmp10 + tmp27 - tmp29 + (tmp44*(((0.375)*csf) + (tau*((-tmp18) - tmp19 + tmp22)) + tmp17)) + tmp48 + tmp85 - tmp9 + tmp90 + ((0.0390625)*wsf2r);
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;
@@ -3650,14 +3541,18 @@ int apo_lq_two_dof_hc3_k4(double t, double tf, double S[4], double K[2])
 
 /* apo_lq_two_dof_hc3_k5: 2-DOF LTV example, HC case 3, order 5.
  * Equations: 7-10; 7-12; Appendix E
- * Operations: add 636, mul 524, div 1, sqrt 0, trig 4, other 5
+ * Operations: add 626, mul 515, div 1, sqrt 0, trig 4, other 5
  */
 int apo_lq_two_dof_hc3_k5(double t, double tf, double S[4], double K[2])
 {
     int status = APO_OK;
-    /* the inputs are finite */
-    if (!(isfinite(t) && isfinite(tf))) {
-        status = APO_ERR_NONFINITE;
+    /* the inputs are inside the envelope: 0 <= tf - t <= 20 s (the horizon of the series) */
+    if (!((fabs(t) <= 1000000.0) && (fabs(tf) <= 1000000.0) && ((((-t) + tf) >= 0.0) && (((-t) + tf) <= 20.0)))) {
+        if (!(isfinite(t) && isfinite(tf))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
     } else {
         /* tau = t - t_f (negative before the end) */
         const double tau = t - tf;
@@ -3859,35 +3754,24 @@ int apo_lq_two_dof_hc3_k5(double t, double tf, double S[4], double K[2])
         const double x_3_1 = ((-1.75)*csf) + ((0.875)*ew_1_1r) - (0.017578125*ew_2_2i) + (ew_2_2r*tmp31) + ((0.875)*ew_m1_m1r) + ((0.017578125)*ew_m2_m2i) + (ew_m2_m2r*tmp31) + (tau*(((0.03125)*ew_1_2r) + tmp32)) + (tau*(((0.03125)*ew_m1_m2r) + tmp35)) + (tau*((tau*((tau*((tau*(0.0859375 - tmp26)) - 0.5677083333333334)) + 1.578125)) - 2.125)) + (tau*(((0.578125)*ew_1_1i) - (0.75*ew_1_1r) + (tau*((ew_1_1i*tmp141) - (0.328125*ew_1_1i) + tmp118)))) + (tau*(((-0.578125)*ew_m1_m1i) - (0.75*ew_m1_m1r) + (tau*(((-ew_m1_m1i)*tmp141) + ((0.328125)*ew_m1_m1i) + tmp124)))) - tmp114 + tmp115 - tmp116 + tmp117 + (tmp43*tmp47) + (tmp43*((-tmp139) - tmp45)) + (tmp43*(((0.5)*csf) + ((0.296875)*ssf) + (tau*((tau*(tmp131 + tmp38 - tmp42)) - tmp22 - tmp37)))) + tmp57 + ((0.03515625)*wsf2i);
         /* det(U) and its scale (||.||_F / sqrt(2))^2 */
         const double uinv_det = (x_0_0*x_1_1) - (x_0_1*x_1_0);
-        const double uinv_scale = ((0.5)*(x_0_0*x_0_0)) + ((0.5)*(x_0_1*x_0_1)) + ((0.5)*(x_1_0*x_1_0)) + ((0.5)*(x_1_1*x_1_1));
-        /* U singular or ill-conditioned */
-        if (!(fabs(uinv_det) > (1.0e-13*uinv_scale))) {
-            status = APO_ERR_SINGULAR;
-        } else {
-            const double uinv_invdet = (1.0/(uinv_det));
-            /* U^-1 by the adjugate */
-            const double uinv_0_0 = uinv_invdet*x_1_1;
-            const double uinv_0_1 = (-uinv_invdet)*x_0_1;
-            const double uinv_1_0 = (-uinv_invdet)*x_1_0;
-            const double uinv_1_1 = uinv_invdet*x_0_0;
-            /* S^(k) = V U^-1 */
-            const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
-            const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
-            const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
-            const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
-            /* outputs */
-            S[0] = s_0_0;
-            S[1] = s_0_1;
-            S[2] = s_1_0;
-            S[3] = s_1_1;
-            K[0] = s_1_0;
-            K[1] = s_1_1;
-            /* the outputs are finite (the state read carries no bound) */
-            if (!(isfinite(((((S[0] - S[0]) + (S[1] - S[1])) + ((S[2] - S[2]) + (S[3] - S[3]))) + ((K[0] - K[0]) + (K[1] - K[1])))))) {
-                status = APO_ERR_RESULT;
-            } else {
-            }
-        }
+        const double uinv_invdet = (1.0/(uinv_det));
+        /* U^-1 by the adjugate */
+        const double uinv_0_0 = uinv_invdet*x_1_1;
+        const double uinv_0_1 = (-uinv_invdet)*x_0_1;
+        const double uinv_1_0 = (-uinv_invdet)*x_1_0;
+        const double uinv_1_1 = uinv_invdet*x_0_0;
+        /* S^(k) = V U^-1 */
+        const double s_0_0 = (uinv_0_0*x_2_0) + (uinv_1_0*x_2_1);
+        const double s_0_1 = (uinv_0_1*x_2_0) + (uinv_1_1*x_2_1);
+        const double s_1_0 = (uinv_0_0*x_3_0) + (uinv_1_0*x_3_1);
+        const double s_1_1 = (uinv_0_1*x_3_0) + (uinv_1_1*x_3_1);
+        /* outputs */
+        S[0] = s_0_0;
+        S[1] = s_0_1;
+        S[2] = s_1_0;
+        S[3] = s_1_1;
+        K[0] = s_1_0;
+        K[1] = s_1_1;
     }
     if (status != APO_OK) {
         S[0] = 0.0;

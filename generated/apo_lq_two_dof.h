@@ -11,11 +11,11 @@ extern "C" {
 /*
  * apo_lq_two_dof_pi_k0: 2-DOF LTV example, Picard iteration, order 0.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  */
@@ -24,102 +24,109 @@ int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_pi_k1: 2-DOF LTV example, Picard iteration, order 1.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.04e+09 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k1(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_pi_k2: 2-DOF LTV example, Picard iteration, order 2.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(2)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.14e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k2(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_pi_k3: 2-DOF LTV example, Picard iteration, order 3.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.30e+09 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k3(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_pi_k4: 2-DOF LTV example, Picard iteration, order 4.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(4)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.20e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k4(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_pi_k5: 2-DOF LTV example, Picard iteration, order 5.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(5)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.53e+10 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k5(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_pi_k6: 2-DOF LTV example, Picard iteration, order 6.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(6)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.24e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k6(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_pi_k7: 2-DOF LTV example, Picard iteration, order 7.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(7)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.54e+10 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k7(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc1_k0: 2-DOF LTV example, HC case 1, order 0.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -128,11 +135,11 @@ int apo_lq_two_dof_hc1_k0(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc1_k1: 2-DOF LTV example, HC case 1, order 1.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -141,11 +148,11 @@ int apo_lq_two_dof_hc1_k1(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc1_k2: 2-DOF LTV example, HC case 1, order 2.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(2)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -154,11 +161,11 @@ int apo_lq_two_dof_hc1_k2(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc1_k3: 2-DOF LTV example, HC case 1, order 3.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -167,11 +174,11 @@ int apo_lq_two_dof_hc1_k3(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc1_k4: 2-DOF LTV example, HC case 1, order 4.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(4)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -180,11 +187,11 @@ int apo_lq_two_dof_hc1_k4(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc1_k5: 2-DOF LTV example, HC case 1, order 5.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(5)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -193,11 +200,11 @@ int apo_lq_two_dof_hc1_k5(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc1_k6: 2-DOF LTV example, HC case 1, order 6.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(6)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -206,11 +213,11 @@ int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc2_k0: 2-DOF LTV example, HC case 2, order 0.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
  */
@@ -219,89 +226,95 @@ int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc2_k1: 2-DOF LTV example, HC case 2, order 1.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.42e+11 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k1(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc2_k2: 2-DOF LTV example, HC case 2, order 2.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(2)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.65e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k2(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc2_k3: 2-DOF LTV example, HC case 2, order 3.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.31e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k3(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc2_k4: 2-DOF LTV example, HC case 2, order 4.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(4)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.77e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k4(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc2_k5: 2-DOF LTV example, HC case 2, order 5.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(5)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.93e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k5(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc2_k6: 2-DOF LTV example, HC case 2, order 6.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(6)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.76e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc3_k0: 2-DOF LTV example, HC case 3, order 0.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(0)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
  */
@@ -310,65 +323,70 @@ int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2]);
 /*
  * apo_lq_two_dof_hc3_k1: 2-DOF LTV example, HC case 3, order 1.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 6.67e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k1(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc3_k2: 2-DOF LTV example, HC case 3, order 2.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(2)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 4.98e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k2(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc3_k3: 2-DOF LTV example, HC case 3, order 3.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.87e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k3(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc3_k4: 2-DOF LTV example, HC case 3, order 4.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(4)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.17e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k4(double t, double tf, double S[4], double K[2]);
 
 /*
  * apo_lq_two_dof_hc3_k5: 2-DOF LTV example, HC case 3, order 5.
  *
- *   in  t [s]: current value of the independent variable (the series is exact at the end)
- *   in  tf [s]: end of the horizon
+ *   in  t [s]: current value of the independent variable (the series is exact at the end), |.| <= 1e+06
+ *   in  tf [s]: end of the horizon, |.| <= 1e+06
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(5)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_SINGULAR, APO_ERR_RESULT
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.73e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k5(double t, double tf, double S[4], double K[2]);
 

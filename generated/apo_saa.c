@@ -115,7 +115,7 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
 {
     int status = APO_OK;
     /* the inputs are inside the envelope */
-    if (!((T >= 0.001) && (T <= 158.87750026211648) && (fabs(alpha0[0]) <= 3.141592653589793) && (fabs(alpha0[1]) <= 3.141592653589793) && (fabs(alpha0[2]) <= 3.141592653589793) && (fabs(rate0[0]) <= 10.0) && (fabs(rate0[1]) <= 10.0) && (fabs(rate0[2]) <= 10.0) && (fabs(alphaf[0]) <= 3.141592653589793) && (fabs(alphaf[1]) <= 3.141592653589793) && (fabs(alphaf[2]) <= 3.141592653589793))) {
+    if (!((T >= 0.001) && (T <= 39.71937506552912) && (fabs(alpha0[0]) <= 3.141592653589793) && (fabs(alpha0[1]) <= 3.141592653589793) && (fabs(alpha0[2]) <= 3.141592653589793) && (fabs(rate0[0]) <= 10.0) && (fabs(rate0[1]) <= 10.0) && (fabs(rate0[2]) <= 10.0) && (fabs(alphaf[0]) <= 3.141592653589793) && (fabs(alphaf[1]) <= 3.141592653589793) && (fabs(alphaf[2]) <= 3.141592653589793))) {
         if (!(isfinite(T) && isfinite(alpha0[0]) && isfinite(alpha0[1]) && isfinite(alpha0[2]) && isfinite(rate0[0]) && isfinite(rate0[1]) && isfinite(rate0[2]) && isfinite(alphaf[0]) && isfinite(alphaf[1]) && isfinite(alphaf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {
@@ -235,7 +235,7 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
 {
     int status = APO_OK;
     /* the inputs are inside the envelope */
-    if (!((T >= 0.001) && (T <= 158.87750026211648) && (fabs(alpha0[0]) <= 3.141592653589793) && (fabs(alpha0[1]) <= 3.141592653589793) && (fabs(alpha0[2]) <= 3.141592653589793) && (fabs(rate0[0]) <= 10.0) && (fabs(rate0[1]) <= 10.0) && (fabs(rate0[2]) <= 10.0) && (fabs(alphaf[0]) <= 3.141592653589793) && (fabs(alphaf[1]) <= 3.141592653589793) && (fabs(alphaf[2]) <= 3.141592653589793))) {
+    if (!((T >= 0.001) && (T <= 39.71937506552912) && (fabs(alpha0[0]) <= 3.141592653589793) && (fabs(alpha0[1]) <= 3.141592653589793) && (fabs(alpha0[2]) <= 3.141592653589793) && (fabs(rate0[0]) <= 10.0) && (fabs(rate0[1]) <= 10.0) && (fabs(rate0[2]) <= 10.0) && (fabs(alphaf[0]) <= 3.141592653589793) && (fabs(alphaf[1]) <= 3.141592653589793) && (fabs(alphaf[2]) <= 3.141592653589793))) {
         if (!(isfinite(T) && isfinite(alpha0[0]) && isfinite(alpha0[1]) && isfinite(alpha0[2]) && isfinite(rate0[0]) && isfinite(rate0[1]) && isfinite(rate0[2]) && isfinite(alphaf[0]) && isfinite(alphaf[1]) && isfinite(alphaf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {
@@ -349,7 +349,7 @@ int apo_saa_vprofile(double T, const double alpha[3], const double alphaf[3], do
 {
     int status = APO_OK;
     /* the inputs are inside the envelope */
-    if (!((T >= 0.001) && (T <= 158.87750026211648) && (fabs(alpha[0]) <= 3.141592653589793) && (fabs(alpha[1]) <= 3.141592653589793) && (fabs(alpha[2]) <= 3.141592653589793) && (fabs(alphaf[0]) <= 3.141592653589793) && (fabs(alphaf[1]) <= 3.141592653589793) && (fabs(alphaf[2]) <= 3.141592653589793))) {
+    if (!((T >= 0.001) && (T <= 39.71937506552912) && (fabs(alpha[0]) <= 3.141592653589793) && (fabs(alpha[1]) <= 3.141592653589793) && (fabs(alpha[2]) <= 3.141592653589793) && (fabs(alphaf[0]) <= 3.141592653589793) && (fabs(alphaf[1]) <= 3.141592653589793) && (fabs(alphaf[2]) <= 3.141592653589793))) {
         if (!(isfinite(T) && isfinite(alpha[0]) && isfinite(alpha[1]) && isfinite(alpha[2]) && isfinite(alphaf[0]) && isfinite(alphaf[1]) && isfinite(alphaf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {

@@ -22,7 +22,7 @@ int apo_saa_stm(double t, double phi[36]);
 /*
  * apo_saa_tpbvp: Two-point boundary value solution (rendezvous) of the small-angle relative attitude, tumbling target model.
  *
- *   in  T [s]: transfer time, 0.001 to 158.878
+ *   in  T [s]: transfer time, 0.001 to 39.7194
  *   in  alpha0[3] [rad]: initial position, |.| <= 3.14159 per element
  *   in  rate0[3] [rad/s]: initial rate, |.| <= 10 per element
  *   in  alphaf[3] [rad]: final position, |.| <= 3.14159 per element
@@ -37,7 +37,7 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
 /*
  * apo_saa_twoburn_cost: Two-burn cost of the small-angle relative attitude, tumbling target boundary value solution.
  *
- *   in  T [s]: transfer time, 0.001 to 158.878
+ *   in  T [s]: transfer time, 0.001 to 39.7194
  *   in  alpha0[3] [rad]: initial position, |.| <= 3.14159 per element
  *   in  rate0[3] [rad/s]: initial rate, |.| <= 10 per element
  *   in  alphaf[3] [rad]: final position, |.| <= 3.14159 per element
@@ -51,7 +51,7 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
 /*
  * apo_saa_vprofile: Feedback velocity profile of the small-angle relative attitude, tumbling target model.
  *
- *   in  T [s]: time to go to the final position, 0.001 to 158.878
+ *   in  T [s]: time to go to the final position, 0.001 to 39.7194
  *   in  alpha[3] [rad]: current position, |.| <= 3.14159 per element
  *   in  alphaf[3] [rad]: final position, |.| <= 3.14159 per element
  *   out rate_d[3] [rad/s]: desired rate

@@ -2,9 +2,13 @@
 #   APOGEN_DIR := path/to/generated/     (optional; with the trailing slash)
 #   include $(APOGEN_DIR)apogen.mk
 #   my_app: my_app.o $(APOGEN_OBJS) ; $(CC) -o $@ $^ $(APOGEN_LDLIBS)
+# The self-test (apo_selftest.h: int apo_selftest(void), the number of failed checks) is apart:
+#   my_test: my_test.o $(APOGEN_SELFTEST_OBJS) $(APOGEN_OBJS) ; $(CC) -o $@ $^ $(APOGEN_LDLIBS)
 APOGEN_DIR ?= $(dir $(lastword $(MAKEFILE_LIST)))
 APOGEN_SRCS := $(APOGEN_DIR)apo_cwh.c $(APOGEN_DIR)apo_ell.c $(APOGEN_DIR)apo_guid_cwh.c $(APOGEN_DIR)apo_guid_saa.c $(APOGEN_DIR)apo_lq_cwh.c $(APOGEN_DIR)apo_lq_ell_final.c $(APOGEN_DIR)apo_lq_two_dof.c $(APOGEN_DIR)apo_saa.c
 APOGEN_OBJS := $(APOGEN_SRCS:.c=.o)
+APOGEN_SELFTEST_SRCS := $(APOGEN_DIR)apo_selftest.c
+APOGEN_SELFTEST_OBJS := $(APOGEN_SELFTEST_SRCS:.c=.o)
 APOGEN_CFLAGS := -std=c99 -I$(APOGEN_DIR)
 APOGEN_LDLIBS := -lm
 
