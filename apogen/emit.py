@@ -359,7 +359,9 @@ def gauss_solver(n: int, m: int, real: str, checked: bool = True) -> str:
     z = "0.0f" if real == "float" else "0.0"
     return f"""static int apo_gauss_solve_{n}_{m}({real} a[{n * n}], {real} b[{n * m}], {real} tol)
 {{
-    int i, j, k;
+    int i;
+    int j;
+    int k;
     {real} pmin = {z};
     {real} pmax = {z};
     for (k = 0; k < {n}; ++k) {{
@@ -422,7 +424,9 @@ def _gauss_unchecked(n: int, m: int, real: str) -> str:
     fabs = "fabsf" if real == "float" else "fabs"
     return f"""static void apo_gauss_elim_{n}_{m}({real} a[{n * n}], {real} b[{n * m}])
 {{
-    int i, j, k;
+    int i;
+    int j;
+    int k;
     for (k = 0; k < {n}; ++k) {{
         int p = k;
         for (i = k + 1; i < {n}; ++i) {{
@@ -553,8 +557,7 @@ def render(config: Config, funcs: list[CFunction]) -> dict[str, str]:
                 structs.setdefault(f.state["type_name"], f.state["c_declaration"])
         fctx = dict(ctx, family=fam, functions=fs, guard=f"{PREFIX.upper()}{fam.upper()}_H",
                     structs=list(structs.values()),
-                    helpers=[helpers[k] for k in sorted(helpers)],
-                    need_all_finite=any("apo_all_finite(" in line for f in fs for line in f.body))
+                    helpers=[helpers[k] for k in sorted(helpers)])
         files[f"{PREFIX}{fam}.h"] = env.get_template("family.h.j2").render(**fctx)
         files[f"{PREFIX}{fam}.c"] = env.get_template("family.c.j2").render(**fctx)
     from apogen import goldens

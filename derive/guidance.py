@@ -463,11 +463,6 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
                    "docs/departures.md B4 (firing test on phi_a + k phi_r)"),
         generation_parameters=gp, state=state, state_reads=True,
         state_results={"theta": z_t, "effort": sp.Matrix([eff + deff])},
-        # CWH: dv is saturated at the impulse bound, theta projected on its box, and the effort
-        # grows by ||dv||_1 <= 3 dv_max (no dt factor): finite for any finite inputs and state,
-        # so an overflow test could never fail (tests/test_statuses.py searches for one). SAA:
-        # the effort integrates ||tau||_1 dt and overflows for a huge dt: tested
-        result_check=(model == "saa"),
         notes=(f"theta is carried to the next instant by {c.substeps} RK4 steps over the predicted coast, "
                "each followed by the projection",
                "APO_HANDOVER near the goal: continue with the APF step and P = R'R / k (frozen estimates)"))

@@ -432,7 +432,7 @@ int apo_cwh_aapf_horizon(apo_cwh_aapf_state *state, double T)
 
 /* apo_cwh_aapf_step: AAPF guidance step (CWH translation): adaptive attractive weight tracking the TPBVP velocity profile.
  * Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r)
- * Operations: add 3451, mul 3506, div 52, sqrt 52, trig 0, other 195
+ * Operations: add 3470, mul 3506, div 52, sqrt 52, trig 0, other 196
  */
 int apo_cwh_aapf_step(apo_cwh_aapf_state *state, double dt, const double r[3], const double v[3], const double rf[3], const double vf[3], const double obs[42], const double obs_v[42], double dv[3])
 {
@@ -2489,14 +2489,19 @@ int apo_cwh_aapf_step(apo_cwh_aapf_state *state, double dt, const double r[3], c
             next_theta_4 = z3p_4_0;
             next_theta_5 = z3p_5_0;
             next_effort_0 = state->effort + fabs(dv_out_0_0) + fabs(dv_out_1_0) + fabs(dv_out_2_0);
-            /* commit the new state */
-            state->theta[0] = next_theta_0;
-            state->theta[1] = next_theta_1;
-            state->theta[2] = next_theta_2;
-            state->theta[3] = next_theta_3;
-            state->theta[4] = next_theta_4;
-            state->theta[5] = next_theta_5;
-            state->effort = next_effort_0;
+            /* the outputs are finite (the state read carries no bound) */
+            if (!(isfinite((((((dv[0] - dv[0]) + (dv[1] - dv[1])) + ((dv[2] - dv[2]) + (next_theta_0 - next_theta_0))) + (((next_theta_1 - next_theta_1) + (next_theta_2 - next_theta_2)) + ((next_theta_3 - next_theta_3) + (next_theta_4 - next_theta_4)))) + ((next_theta_5 - next_theta_5) + (next_effort_0 - next_effort_0)))))) {
+                status = APO_ERR_RESULT;
+            } else {
+                /* commit the new state */
+                state->theta[0] = next_theta_0;
+                state->theta[1] = next_theta_1;
+                state->theta[2] = next_theta_2;
+                state->theta[3] = next_theta_3;
+                state->theta[4] = next_theta_4;
+                state->theta[5] = next_theta_5;
+                state->effort = next_effort_0;
+            }
         }
     }
     if (status != APO_OK) {

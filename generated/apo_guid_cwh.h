@@ -89,7 +89,7 @@ int apo_cwh_aapf_horizon(apo_cwh_aapf_state *state, double T);
  *   in  obs[42] [m]: obstacle positions, one row per obstacle
  *   in  obs_v[42] [m/s]: obstacle rates, one row per obstacle
  *   out dv[3] [m/s]: velocity change to apply now
- *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER, APO_ERR_RESULT
  *
  *   Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r)
  *   Note: theta is carried to the next instant by 4 RK4 steps over the predicted coast, each followed by the projection

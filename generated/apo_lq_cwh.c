@@ -6,7 +6,9 @@
 
 static void apo_gauss_elim_6_6(double a[36], double b[36])
 {
-    int i, j, k;
+    int i;
+    int j;
+    int k;
     for (k = 0; k < 6; ++k) {
         int p = k;
         for (i = k + 1; i < 6; ++i) {

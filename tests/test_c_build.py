@@ -72,9 +72,13 @@ def test_flight_rules_in_the_sources():
         if src.name == "apo_selftest.c":  # the self-test calls the functions of every family
             own |= {p.name for p in GENERATED.glob("apo_*.h")}
         assert includes <= own
-        # every function returns a status
+        # every function returns a status; the file-local solvers are the only other functions
         for m in re.finditer(r"^(\w[\w ]*?) (apo_\w+)\(", text, flags=re.M):
-            if m.group(2) not in ("apo_fill_zero", "apo_all_finite") and not m.group(2).startswith("apo_gauss_solve"):
+            if m.group(2).startswith("apo_gauss_solve"):
+                assert m.group(1) == "static int", m.group(0)
+            elif m.group(2).startswith("apo_gauss_elim"):  # certified solves: no status to return
+                assert m.group(1) == "static void", m.group(0)
+            else:
                 assert m.group(1) == "int", m.group(0)
 
 

@@ -266,15 +266,17 @@ def _corrupted(lib, law, f, call):
     """The call on states with one member at a time made huge (a state the C cannot bound)."""
     members = lib.manifest["types"][f.entry["state"]["c_type"]]["members"]
     for m in members:
+        size = int(np.prod(m["shape"])) if m["shape"] else 1
         for v in (1e300, -1e300, 1.7976931348623157e308, -1.7976931348623157e308, 1e150):
-            st = law.fresh()
-            arr = getattr(st, m["name"])
-            if m["shape"]:
-                for i in range(int(np.prod(m["shape"]))):
-                    arr[i] = v
-            else:
-                setattr(st, m["name"], v)
-            call(st)
+            for which in ([list(range(size))] + [[i] for i in range(size)] if m["shape"] else [None]):
+                st = law.fresh()
+                if which is None:
+                    setattr(st, m["name"], v)
+                else:
+                    arr = getattr(st, m["name"])
+                    for i in which:
+                        arr[i] = v
+                call(st)
 
 
 def _reached(lib, name: str) -> dict:
