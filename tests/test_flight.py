@@ -66,7 +66,7 @@ def test_float_tree_builds_for_m4f_with_float_libm_only(float_rep):
 def test_double_tree_builds_for_m7_with_libm_only(double_rep):
     for target in ("m7", "host"):
         for f, by in _kinds(double_rep, target).items():
-            assert set(by) <= {"libm-double", "libc"}, (target, f, by)
+            assert set(by) <= {"libm-double", "libc", "generated"}, (target, f, by)
     image = double_rep.images["m7"]
     assert image["double_helpers"] == [], image  # fpv5-d16 does double in hardware
     assert set(_names(GENERATED)) <= set(image["added"])

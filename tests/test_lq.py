@@ -105,7 +105,8 @@ def test_float_variant_of_the_lq_kernels(lib, flib):
 
 def test_order_0_series_kernels_list_no_status_they_cannot_return(lib):
     """At order 0 the series is U = I, V = S_f: the inverse is decided at generation, so the C has
-    no singularity branch and lists none; S = S_f = I exactly, and only non-finite input fails."""
+    no singularity branch and lists none; S = S_f = I exactly, and only a non-finite input or one
+    outside the envelope fails."""
     import json
 
     from conftest import GENERATED
@@ -113,7 +114,7 @@ def test_order_0_series_kernels_list_no_status_they_cannot_return(lib):
     man = {f["name"]: f for f in json.loads((GENERATED / "manifest.json").read_text())["functions"]}
     for method in ("pi", "hc1", "hc2", "hc3"):
         name = f"lq_two_dof_{method}_k0"
-        assert man[f"apo_{name}"]["returns"]["statuses"] == ["APO_OK", "APO_ERR_NONFINITE"]
+        assert man[f"apo_{name}"]["returns"]["statuses"] == ["APO_OK", "APO_ERR_NONFINITE", "APO_ERR_DOMAIN"]
         for t in (0.0, 7.5, 20.0):
             st, S, K = getattr(lib, name)(t, 20.0)
             assert st == 0 and np.array_equal(S, np.eye(2))

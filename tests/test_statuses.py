@@ -259,6 +259,8 @@ def _stateful(lib, name: str) -> dict:
     for big in (1e100, 1e160, 1e200, 1e300):  # the step's inputs carry no bound: overflow
         call(law.fresh(), law.step_args(r=[big, 0, 0], alpha=[big, 0, 0], v=[big, 0, 0], rate=[big, 0, 0]))
     _corrupted(lib, law, f, lambda st: call(st, law.step_args()))
+    # found by `apogen fuzz`: out of the goal's plane (r_z = 0) a huge rho33 gives 0 * inf
+    _corrupted(lib, law, f, lambda st: call(st, law.step_args(r=[0.58, -371.4, 0.0])))
     return seen
 
 

@@ -75,7 +75,7 @@ class GenTimes:
 def generator_times(systems: list[System]) -> GenTimes:
     """Time the derivations and lowerings of the selected kernels (SymPy cache cleared first).
 
-    2-DOF: ``two_dof_kernels(Config().series, 1e-13)`` as a whole (it derives every method and
+    2-DOF: ``two_dof_kernels(Config().series, 1e-13, ...)`` as a whole (it derives every method and
     order), with the share of each kernel's assembly (``series_kernel``); CWH:
     ``lti_gain_kernel(inst, 1e-13)`` per instance of ``Config().lq``. Then ``lower`` per kernel.
     """
@@ -105,7 +105,8 @@ def generator_times(systems: list[System]) -> GenTimes:
                 lq_kernels.series_kernel = timed
             try:
                 t0 = time.perf_counter()
-                ks = lq_kernels.two_dof_kernels(cfg.series, DERIVE_TOL)
+                ks = lq_kernels.two_dof_kernels(cfg.series, DERIVE_TOL, envelope.SERIES_TIME_S["double"],
+                                                envelope.SERIES_SPAN_S)
                 g.system_s[sys_.name] = time.perf_counter() - t0
             finally:
                 if orig is not None:
@@ -450,7 +451,7 @@ def format_table(result: Result) -> str:
         notes.append("C-RK4 batches of a single block: " + "; ".join(f"{sy} ({st} steps)" for sy, st in one) + ".")
     notes.append(
         "derive: 2-DOF, each kernel's assembly (series_kernel) inside "
-        f"two_dof_kernels(Config().series, {DERIVE_TOL:g}), whose total with the series terms of every method and "
+        f"two_dof_kernels(Config().series, {DERIVE_TOL:g}, ...), whose total with the series terms of every method and "
         f"order is the system's 'derive s'; CWH, lti_gain_kernel(inst, {DERIVE_TOL:g}) per instance of Config().lq. "
         "lower: apogen.emit.lower(kernel, 'double'); 'lower s' sums the rows. SymPy's cache is cleared first; the "
         "derivation code is the current derive/, which the manifest op counts may predate.")

@@ -136,7 +136,10 @@ _DOUBLE_HELPER = re.compile(r"^(__aeabi_(d\w+|cd\w+|cdr\w+|\w+2d)|__\w*df\w*)$")
 
 def classify(symbol: str) -> str:
     """One of ``libm-float``, ``libm-double``, ``libm-long-double``, ``double-helper``,
-    ``helper`` (another run-time helper: ``__aeabi_*``, ``__*``), ``libc`` or ``other``."""
+    ``helper`` (another run-time helper: ``__aeabi_*``, ``__*``), ``libc``, ``generated`` (a
+    function of another file of the tree: the self-test calls them all) or ``other``."""
+    if symbol.startswith("apo_"):
+        return "generated"
     if symbol in LIBM["float"]:
         return "libm-float"
     if symbol in LIBM["double"]:
