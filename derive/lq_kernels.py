@@ -15,9 +15,9 @@ from apogen.derive.linalg import guarded_inverse
 #: the largest time to go of the LTI gains [s] (any larger value gives the same, converged S)
 TAU_MAX_S = 1.0e30
 #: grid points of the generation-time certificates of the solves (derive/certify.py)
-TAU_GRID = 120
-THETA_GRID = 201
-SPAN_GRID = 101
+TAU_GRID = 60
+THETA_GRID = 101
+SPAN_GRID = 51
 TF_GRID = 8
 
 

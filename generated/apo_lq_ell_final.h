@@ -18,7 +18,7 @@ extern "C" {
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
- *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.00e+00 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.00e+00 over the horizon [0, 0.1745329252] rad (uniform grid) (101 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18]);
 
@@ -32,7 +32,7 @@ int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18]);
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
- *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.00e+00 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.00e+00 over the horizon [0, 0.1745329252] rad (uniform grid) (101 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18]);
 
@@ -46,7 +46,7 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18]);
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
- *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.01e-04 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.01e-04 over the horizon [0, 0.1745329252] rad (uniform grid) (101 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18]);
 
@@ -60,7 +60,7 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18]);
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
- *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.87e-04 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 2.72e-04 over the horizon [0, 0.1745329252] rad (uniform grid) (101 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18]);
 
@@ -74,7 +74,7 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18]);
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
- *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 3.09e-05 over the horizon [0, 0.1745329252] rad (uniform grid) (201 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 3.09e-05 over the horizon [0, 0.1745329252] rad (uniform grid) (101 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_ell_final_hc2_k4(double theta, double S[36], double K[18]);
 

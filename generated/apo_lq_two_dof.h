@@ -31,7 +31,7 @@ int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.04e+09 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 6.69e+09 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k1(double t, double tf, double S[4], double K[2]);
 
@@ -45,7 +45,7 @@ int apo_lq_two_dof_pi_k1(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.14e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.14e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k2(double t, double tf, double S[4], double K[2]);
 
@@ -59,7 +59,7 @@ int apo_lq_two_dof_pi_k2(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.30e+09 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.30e+09 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k3(double t, double tf, double S[4], double K[2]);
 
@@ -73,7 +73,7 @@ int apo_lq_two_dof_pi_k3(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.20e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.20e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k4(double t, double tf, double S[4], double K[2]);
 
@@ -87,7 +87,7 @@ int apo_lq_two_dof_pi_k4(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.53e+10 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.53e+10 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k5(double t, double tf, double S[4], double K[2]);
 
@@ -101,7 +101,7 @@ int apo_lq_two_dof_pi_k5(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.24e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.25e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k6(double t, double tf, double S[4], double K[2]);
 
@@ -115,7 +115,7 @@ int apo_lq_two_dof_pi_k6(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.54e+10 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.54e+10 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_pi_k7(double t, double tf, double S[4], double K[2]);
 
@@ -233,7 +233,7 @@ int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.42e+11 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.46e+11 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k1(double t, double tf, double S[4], double K[2]);
 
@@ -247,7 +247,7 @@ int apo_lq_two_dof_hc2_k1(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.65e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.65e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k2(double t, double tf, double S[4], double K[2]);
 
@@ -261,7 +261,7 @@ int apo_lq_two_dof_hc2_k2(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.31e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.31e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k3(double t, double tf, double S[4], double K[2]);
 
@@ -275,7 +275,7 @@ int apo_lq_two_dof_hc2_k3(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.77e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.77e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k4(double t, double tf, double S[4], double K[2]);
 
@@ -289,7 +289,7 @@ int apo_lq_two_dof_hc2_k4(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.93e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.93e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k5(double t, double tf, double S[4], double K[2]);
 
@@ -303,7 +303,7 @@ int apo_lq_two_dof_hc2_k5(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-11; Appendix D
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.76e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.76e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2]);
 
@@ -330,7 +330,7 @@ int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 6.67e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 6.67e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k1(double t, double tf, double S[4], double K[2]);
 
@@ -344,7 +344,7 @@ int apo_lq_two_dof_hc3_k1(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 4.98e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 4.98e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k2(double t, double tf, double S[4], double K[2]);
 
@@ -358,7 +358,7 @@ int apo_lq_two_dof_hc3_k2(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.87e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.87e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k3(double t, double tf, double S[4], double K[2]);
 
@@ -372,7 +372,7 @@ int apo_lq_two_dof_hc3_k3(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.17e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.19e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k4(double t, double tf, double S[4], double K[2]);
 
@@ -386,7 +386,7 @@ int apo_lq_two_dof_hc3_k4(double t, double tf, double S[4], double K[2]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 7-10; 7-12; Appendix E
- *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.73e+12 over t_f - t in [0, 20] s and t_f over one period (808 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.74e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
 int apo_lq_two_dof_hc3_k5(double t, double tf, double S[4], double K[2]);
 

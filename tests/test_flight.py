@@ -45,6 +45,7 @@ def _kinds(rep, target):
     return out
 
 
+@pytest.mark.slow  # cross builds of whole trees: the slow tier
 @needs_m4f
 def test_float_tree_builds_for_m4f_with_float_libm_only(float_rep):
     kinds = _kinds(float_rep, "m4f")
@@ -61,6 +62,7 @@ def test_float_tree_builds_for_m4f_with_float_libm_only(float_rep):
     assert any(m.startswith("libm.a(") for m, _, _ in image["members"])
 
 
+@pytest.mark.slow  # cross builds of whole trees: the slow tier
 @needs_m7
 @double_group
 def test_double_tree_builds_for_m7_with_libm_only(double_rep):
@@ -72,12 +74,14 @@ def test_double_tree_builds_for_m7_with_libm_only(double_rep):
     assert set(_names(GENERATED)) <= set(image["added"])
 
 
+@pytest.mark.slow  # cross builds of whole trees: the slow tier
 @needs_m4f
 def test_float_objects_call_no_libc(float_rep):
     # (before 28c0d80 gcc turned the zeroing loop apo_fill_zero into memset at -O2, -O3, -Os)
     assert float_rep.symbols_of_kind("libc") == {"m4f": {}, "host": {}}
 
 
+@pytest.mark.slow  # cross builds of whole trees: the slow tier
 @needs_m7
 @double_group
 def test_double_objects_call_no_libc(double_rep):
@@ -136,11 +140,13 @@ def _check_costs(rep, targets):
             assert entry["functions"][name][t] == {"stack_bytes": c["stack_bytes"], "code_bytes": c["code_bytes"]}
 
 
+@pytest.mark.slow  # cross builds of whole trees: the slow tier
 @needs_m4f
 def test_stack_and_size_of_every_function_float(float_rep):
     _check_costs(float_rep, ("m4f", "host"))
 
 
+@pytest.mark.slow  # cross builds of whole trees: the slow tier
 @needs_m7
 @double_group
 def test_stack_and_size_of_every_function_double(double_rep):
@@ -215,6 +221,7 @@ def test_cwh_stm_under_qemu_arm_matches_the_host_bit_for_bit_double(tmp_path):
     assert arm.stdout == host.stdout
 
 
+@pytest.mark.slow  # cross builds of whole trees: the slow tier
 @needs_qemu
 def test_cwh_stm_under_qemu_arm_matches_the_host_bit_for_bit_float(float_dir, tmp_path):
     arm, host = _stm_both(float_dir, "float", tmp_path)

@@ -12,6 +12,7 @@ pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not ins
 from apogen.harness.check import fuzz  # noqa: E402
 
 
+@pytest.mark.slow  # 2000 sanitized calls per function: the slow tier
 def test_the_committed_tree_keeps_its_contract():
     calls = 2000
     rep = fuzz.run(GENERATED, calls, seed=7)

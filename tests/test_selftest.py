@@ -96,6 +96,7 @@ def test_the_self_test_passes_on_the_host(precision, request, host_objects, tmp_
     assert _run(objs.values(), tmp_path / "selftest") == 0
 
 
+@pytest.mark.slow  # qemu and a second compiler: the slow tier
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_the_self_test_compiled_by_clang_passes(precision, request, host_objects, tmp_path):
     if shutil.which("clang") is None:
@@ -107,6 +108,7 @@ def test_the_self_test_compiled_by_clang_passes(precision, request, host_objects
     assert _run(objs.values(), tmp_path / "selftest") == 0
 
 
+@pytest.mark.slow  # qemu and a second compiler: the slow tier
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_the_self_test_passes_under_qemu_arm(precision, request, tmp_path):
     from apogen.harness.flight import qemu
