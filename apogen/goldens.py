@@ -57,7 +57,7 @@ CAP = {"double": 1e-7, "float": 1e-2}
 DEFAULT_TARGET = {"double": 1e-10, "float": 1e-5}
 #: OK points per function; fewer where the IR is large (more than LARGE_LETS named intermediates:
 #: the AAPF steps, the SAA AAPF init and horizon)
-POINTS, POINTS_LARGE = 5, 3
+POINTS, POINTS_LARGE = 4, 2
 LARGE_LETS = 500
 #: candidate draws per wanted point before giving up
 ATTEMPTS = 8

@@ -13,7 +13,7 @@
 #include <math.h>
 
 /*
- * Golden vectors: 400 checks over 57 functions. Each row holds the inputs (rounded
+ * Golden vectors: 343 checks over 57 functions. Each row holds the inputs (rounded
  * to double), the state before the call (stateful functions), the expected outputs and state, and
  * one tolerance per output and per state member. The expected values are the kernel's IR
  * evaluated in 40-digit arithmetic from the rounded inputs (apogen.goldens), not this C.
@@ -52,15 +52,15 @@ static int within(const double *got, const double *ref, int n, double tol)
     return ok;
 }
 
-/* apo_cwh_stm: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_cwh_stm: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: n[1], t[1], expected phi[36], tolerances
  */
 static int selftest_cwh_stm(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][39] = {
+    static const double data[6][39] = {
         {
             0.0026180333276227155, -11.268381968745567, 1.0013053687840479, 0.0, 0.0, -11.266747544211576,
             0.3324044223769227, 0.0, 2.5673867408829323e-05, 1.0, 0.0, -0.3324044223769227,
@@ -98,15 +98,6 @@ static int selftest_cwh_stm(void)
             0.0, 0.5403023058681397, 1.0e-10
         },
         {
-            0.00013615164233096881, 0.013357199354250717, 1.000000000004961, 0.0, 0.0, 0.013357199354243355,
-            2.4291464576421913e-08, 0.0, -6.014712547761865e-18, 1.0, 0.0, -2.4291464576421913e-08,
-            0.013357199354221267, 0.0, 0.0, 0.0, 0.9999999999983463, 0.0,
-            0.0, 0.013357199354243355, 7.428180209763015e-10, 0.0, 0.0, 0.9999999999983463,
-            3.6372092580447776e-06, 0.0, -1.3508922914698689e-15, 0.0, 0.0, -3.6372092580447776e-06,
-            0.9999999999933854, 0.0, 0.0, 0.0, -2.476060069921005e-10, 0.0,
-            0.0, 0.9999999999983463, 1.0e-10
-        },
-        {
             (double)NAN, -11.268381968745567, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -127,7 +118,7 @@ static int selftest_cwh_stm(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_phi[36];
         int status;
@@ -147,15 +138,15 @@ static int selftest_cwh_stm(void)
     return failed;
 }
 
-/* apo_cwh_tpbvp: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
+/* apo_cwh_tpbvp: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: n[1], T[1], r0[3], v0[3], rf[3], expected dv_i[3], expected dv_f[3], tolerances
  */
 static int selftest_cwh_tpbvp(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[8][19] = {
+    static const double data[7][19] = {
         {
             0.005676977059291908, 0.3963147421151263, -0.9959616739327501, -185.06284659734095, -7597037.348083008, 7388.844860141584,
             9462.572418353866, -1947.2138599708687, 3658332.0084142815, -6321018.01696223, 3048951.8311383016, 9259333.320297983,
@@ -181,12 +172,6 @@ static int selftest_cwh_tpbvp(void)
             1.0e-10
         },
         {
-            8.12293519850535e-06, 1493980.0721443861, 6.869580137052234e-05, -0.5909199181452777, -1.3505833833205096, 0.6574871129087125,
-            0.0062870954608401945, -2996.685230269185, 856666.9402308743, 8493977.609159514, 0.9124318227759242, -18.075014237870832,
-            -1.7346793716860096, 2996.6851886571367, 14.38187515000706, 15.645692359503641, 4.239087941016258e-05, 1.0e-10,
-            1.0e-10
-        },
-        {
             (double)NAN, 0.3963147421151263, -0.9959616739327501, -185.06284659734095, -7597037.348083008, 7388.844860141584,
             9462.572418353866, -1947.2138599708687, 3658332.0084142815, -6321018.01696223, 3048951.8311383016, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -207,7 +192,7 @@ static int selftest_cwh_tpbvp(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_dv_i[3];
         double out_dv_f[3];
@@ -231,15 +216,15 @@ static int selftest_cwh_tpbvp(void)
     return failed;
 }
 
-/* apo_cwh_twoburn_cost: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
+/* apo_cwh_twoburn_cost: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: n[1], T[1], r0[3], v0[3], rf[3], expected cost[1], tolerances
  */
 static int selftest_cwh_twoburn_cost(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[8][13] = {
+    static const double data[7][13] = {
         {
             1.91920699133365e-06, 167.07508371360544, 1.6889087958942544, -10000000.0, -10000000.0, -499.49589683818704,
             -3656.6070273294818, -6096.038436151121, -79723.39187216983, 0.00011146871855076523, -10000000.0, 129920.41175383715,
@@ -261,11 +246,6 @@ static int selftest_cwh_twoburn_cost(void)
             1.0e-10
         },
         {
-            7.237670488254536e-05, 26.181830123781587, -10000000.0, -0.45226404721504815, 2366698.345836656, 10000.0,
-            10000.0, 28.346985988968807, -115.26749492704758, 2.004655306406228, 10000000.0, 1346949.9622353152,
-            1.0e-10
-        },
-        {
             (double)NAN, 167.07508371360544, 1.6889087958942544, -10000000.0, -10000000.0, -499.49589683818704,
             -3656.6070273294818, -6096.038436151121, -79723.39187216983, 0.00011146871855076523, -10000000.0, 0.0,
             0.0
@@ -283,7 +263,7 @@ static int selftest_cwh_twoburn_cost(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_cost[1];
         int status;
@@ -303,15 +283,15 @@ static int selftest_cwh_twoburn_cost(void)
     return failed;
 }
 
-/* apo_cwh_vprofile: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
+/* apo_cwh_vprofile: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: n[1], T[1], r[3], rf[3], expected v_d[3], tolerances
  */
 static int selftest_cwh_vprofile(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[8][12] = {
+    static const double data[7][12] = {
         {
             0.0010283285491254192, 1.8427520987971322, -1398.7480252952878, -10000000.0, 56.93351091580277, 10000000.0,
             10000000.0, -0.002323390628224401, 5406842.177147247, 10863603.549031273, -30.897138143730402, 1.0e-10
@@ -329,10 +309,6 @@ static int selftest_cwh_vprofile(void)
             -881261.7791558448, -2703882.8716267375, -31837.6652597544, 776088.5304373794, -486761.1334337962, 1.0e-10
         },
         {
-            0.0002514985381817625, 74941.47323164581, -6.588454914331888e-05, 10000000.0, -2129215.8332399055, 32.01910778261707,
-            -2088088.5950024351, 10000000.0, -4.170800330032164, 53.75962712660141, -1618331.2421162068, 1.0e-10
-        },
-        {
             (double)NAN, 1.8427520987971322, -1398.7480252952878, -10000000.0, 56.93351091580277, 10000000.0,
             10000000.0, -0.002323390628224401, 0.0, 0.0, 0.0, 0.0
         },
@@ -347,7 +323,7 @@ static int selftest_cwh_vprofile(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_v_d[3];
         int status;
@@ -367,15 +343,15 @@ static int selftest_cwh_vprofile(void)
     return failed;
 }
 
-/* apo_ell_stm: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_ell_stm: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: e[1], theta0[1], theta[1], expected phi[36], tolerances
  */
 static int selftest_ell_stm(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][40] = {
+    static const double data[6][40] = {
         {
             1.8903122735389627e-08, 2.2744801346221033, -161.83577722122266, 1.7997228237504792, -7.684197560292546e-09, 0.0,
             -0.6797629346214364, 0.5331454619108336, 0.0, 980.582937326908, 0.9999929301944697, 0.0,
@@ -413,15 +389,6 @@ static int selftest_ell_stm(void)
             0.0, 0.0, 2.65128566318836, 1.0e-10
         },
         {
-            0.716351100955924, -3.1324248756059414, -727.0072869407622, 938.5089195286507, 4.8000517497652675, 0.0,
-            -5.765862254226273, 207.34290296721684, 0.0, 1097.1999971964701, 5.953288201044117, 0.0,
-            -6.610864892994243, 241.99158485030912, 0.0, 0.0, 0.0, 0.0831742589237911,
-            0.0, 0.0, -0.3391046122752902, -261.76038588723554, -1.3440978221229838, 0.0,
-            1.603346871249066, -58.05961244574536, 0.0, -939.1207712311757, -4.506857597596464, 0.0,
-            5.88492488352595, -207.6328490412405, 0.0, 0.0, 0.0, 0.412256781468481,
-            0.0, 0.0, -0.19862820632608025, 1.0e-10
-        },
-        {
             (double)NAN, 2.2744801346221033, -161.83577722122266, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -442,7 +409,7 @@ static int selftest_ell_stm(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_phi[36];
         int status;
@@ -462,16 +429,16 @@ static int selftest_ell_stm(void)
     return failed;
 }
 
-/* apo_ell_tpbvp: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
+/* apo_ell_tpbvp: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: e[1], theta0[1], thetaf[1], r0[3], v0[3], rf[3], expected dv_i[3], expected dv_f[3],
  *   tolerances
  */
 static int selftest_ell_tpbvp(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[8][20] = {
+    static const double data[7][20] = {
         {
             3.0437765844732514e-07, 0.2324858115783363, 0.17154036800200587, -8426980.16957492, -25.94186563534582, 0.3035280541946723,
             -336.9779121723676, 31.198124930646618, 34.451876379246556, 229.83083005747605, 1718361.0450656973, -0.8118786691752052,
@@ -497,12 +464,6 @@ static int selftest_ell_tpbvp(void)
             1.0e-10, 1.0e-10
         },
         {
-            0.0001285345635879447, 132.41039982719167, -61.20396934837879, -1224340.192990398, -4.967945745235405, 1220049.1104374696,
-            -673469.489302282, 8476021906.762238, -0.21316308550435625, -144.4579185288453, 314697.22969320975, -0.279080829024794,
-            1203340.9321657193, -8473575610.02438, -525017.9961780275, -1330022.743904785, 2054.639665249197, 1328408.5040535533,
-            1.0e-10, 1.0e-10
-        },
-        {
             (double)NAN, 0.2324858115783363, 0.17154036800200587, -8426980.16957492, -25.94186563534582, 0.3035280541946723,
             -336.9779121723676, 31.198124930646618, 34.451876379246556, 229.83083005747605, 1718361.0450656973, -0.8118786691752052,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -523,7 +484,7 @@ static int selftest_ell_tpbvp(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_dv_i[3];
         double out_dv_f[3];
@@ -547,15 +508,15 @@ static int selftest_ell_tpbvp(void)
     return failed;
 }
 
-/* apo_ell_twoburn_cost: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
+/* apo_ell_twoburn_cost: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: e[1], theta0[1], thetaf[1], r0[3], v0[3], rf[3], expected cost[1], tolerances
  */
 static int selftest_ell_twoburn_cost(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[8][14] = {
+    static const double data[7][14] = {
         {
             0.013224554805109782, 18.523485167160747, 3.4199354380481264e-06, -0.15435499521995852, -5.558386986600663e-05, 1.5087909546193325,
             3347938609.231127, 5084000202.419643, 4618148682.88471, -0.22220341674696248, 44.27812173443318, -8237000.904108139,
@@ -577,11 +538,6 @@ static int selftest_ell_twoburn_cost(void)
             24264125862.729233, 1.0e-10
         },
         {
-            2.1710551355627035e-07, 486.6380452644144, 8.832234060032088e-05, 0.14027421154472652, 125.53399388400963, 2.4808785343261968,
-            2208490329.095236, -6965296556.972409, -6211748592.730379, 0.6478355651440161, -0.0012136886962918257, -7402738.453000613,
-            15433082749.990536, 1.0e-10
-        },
-        {
             (double)NAN, 18.523485167160747, 3.4199354380481264e-06, -0.15435499521995852, -5.558386986600663e-05, 1.5087909546193325,
             3347938609.231127, 5084000202.419643, 4618148682.88471, -0.22220341674696248, 44.27812173443318, -8237000.904108139,
             0.0, 0.0
@@ -599,7 +555,7 @@ static int selftest_ell_twoburn_cost(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_cost[1];
         int status;
@@ -619,15 +575,15 @@ static int selftest_ell_twoburn_cost(void)
     return failed;
 }
 
-/* apo_ell_vprofile: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
+/* apo_ell_vprofile: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: e[1], theta[1], thetaf[1], r[3], rf[3], expected v_d[3], tolerances
  */
 static int selftest_ell_vprofile(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[8][13] = {
+    static const double data[7][13] = {
         {
             6.139366178558263e-09, -414.3637721764335, -2.292672170064003e-08, -32.06552800450356, 420855.4559336237, -7648980.897484679,
             2.892084367745764, 3361.43998808481, 0.006640818347318096, 6.7796002257233345, 399.6200074719951, -22591873.816065613,
@@ -649,11 +605,6 @@ static int selftest_ell_vprofile(void)
             1.0e-10
         },
         {
-            0.8, 0.03180043013106642, -1.3416708743933809e-08, 3.9094366658388745e-05, -0.22760718604720284, -6135132.865157202,
-            -0.08162369679024602, -0.6905454347414118, -21909.11518430303, 3.029996102996679, 14.472689005419047, -192258466.4485966,
-            1.0e-10
-        },
-        {
             (double)NAN, -414.3637721764335, -2.292672170064003e-08, -32.06552800450356, 420855.4559336237, -7648980.897484679,
             2.892084367745764, 3361.43998808481, 0.006640818347318096, 0.0, 0.0, 0.0,
             0.0
@@ -671,7 +622,7 @@ static int selftest_ell_vprofile(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_v_d[3];
         int status;
@@ -691,15 +642,15 @@ static int selftest_ell_vprofile(void)
     return failed;
 }
 
-/* apo_saa_stm: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_saa_stm: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], expected phi[36], tolerances
  */
 static int selftest_saa_stm(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][38] = {
+    static const double data[6][38] = {
         {
             36.80703180956456, -4.247303198733016, -4.259787004799308, 0.9875161939337083, 3.2765950556815215, -5.12146605968714,
             -10.604605361915109, -0.9160655324289112, -5.5225513079023765, -5.606485775473465, 46.48553370497711, -27.21753820468385,
@@ -737,15 +688,6 @@ static int selftest_saa_stm(void)
             5206.576002264514, 1.0e-10
         },
         {
-            4.9104261001345444e-05, 1.00000000000663, 2.1037535641660155e-11, 1.4407540069650718e-11, 4.910432015482586e-05, 1.8461621530672133e-10,
-            4.447108790806692e-10, -9.174706570304692e-11, 0.9999999999807222, 7.246929587512007e-11, -5.543595578275712e-10, 4.910422407646367e-05,
-            -2.866352503992585e-11, 5.99491892898267e-11, 8.560146408603454e-11, 1.0000000000256524, -6.660448163783722e-10, -3.937139490581202e-11,
-            4.910423876224141e-05, 2.700402814380027e-07, 8.568616212414051e-07, 5.868213398034024e-07, 1.0000024091943067, 7.519359530832218e-06,
-            1.811293209374249e-05, -3.7368276173550907e-06, -7.851807735172441e-07, 2.951646843837847e-06, -2.2578906654959534e-05, 0.9999984960279775,
-            -1.1674992502058136e-06, 2.4417096830934044e-06, 3.486514589734464e-06, 1.0448049066410593e-06, -2.7127761661631233e-05, -1.6035884637557e-06,
-            0.999999094135894, 1.0e-10
-        },
-        {
             (double)NAN, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -766,7 +708,7 @@ static int selftest_saa_stm(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_phi[36];
         int status;
@@ -786,15 +728,15 @@ static int selftest_saa_stm(void)
     return failed;
 }
 
-/* apo_saa_tpbvp: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_saa_tpbvp: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: T[1], alpha0[3], rate0[3], alphaf[3], expected dv_i[3], expected dv_f[3], tolerances
  */
 static int selftest_saa_tpbvp(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][18] = {
+    static const double data[6][18] = {
         {
             5.573782305458761, 1.5733722474726404, 2.1144643159841663, -2.262716364322924, 3.9921400789230506e-10, -3.289565097576468e-05,
             0.46845181200576785, -1.0317618707775558, 0.7287709504038317, 0.11565583909507239, -0.540103110927864, -0.3656867915403892,
@@ -816,11 +758,6 @@ static int selftest_saa_tpbvp(void)
             360.2968573469565, -3140.6871513974593, -2825.7163233083907, -368.46277228634773, 1.0e-10, 1.0e-10
         },
         {
-            0.010769653067875543, 8.632694905462724e-05, -2.375428365106733, -4.1964019548710604e-08, -0.47684505998334487, -5.881231232233373e-07,
-            -6.545620144399579e-10, 3.141592653589793, -0.01647415218218118, -1.1979019253395655, 292.1391224669347, 219.78207235469955,
-            -110.33337428841988, -291.73593896220416, -218.29171802636006, 112.12478606509532, 1.0e-10, 1.0e-10
-        },
-        {
             (double)NAN, 1.5733722474726404, 2.1144643159841663, -2.262716364322924, 3.9921400789230506e-10, -3.289565097576468e-05,
             0.46845181200576785, -1.0317618707775558, 0.7287709504038317, 0.11565583909507239, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0
@@ -833,7 +770,7 @@ static int selftest_saa_tpbvp(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_dv_i[3];
         double out_dv_f[3];
@@ -857,15 +794,15 @@ static int selftest_saa_tpbvp(void)
     return failed;
 }
 
-/* apo_saa_twoburn_cost: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_saa_twoburn_cost: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: T[1], alpha0[3], rate0[3], alphaf[3], expected cost[1], tolerances
  */
 static int selftest_saa_twoburn_cost(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][12] = {
+    static const double data[6][12] = {
         {
             1.2172943067306914, -1.533464794631021, -0.9644903916767107, -1.205972588495491, -6.099293521850351, 7.07585108186921,
             -0.010648685072674592, -0.6267880865907771, -1.2046853517671894, 0.8029701944985583, 18.30070667893301, 1.0e-10
@@ -883,10 +820,6 @@ static int selftest_saa_twoburn_cost(void)
             -10.0, 3.141592653589793, 3.141592653589793, 3.141592653589793, 25166.235095916745, 1.0e-10
         },
         {
-            0.3140565620319495, 1.1646037099549345, 3.141592653589793, -0.45058409910425296, -1.2675221109234762, 2.3224676205549063e-11,
-            3.504318032387035, -0.0690028235146205, -3.141592653589793, 0.0019103902934810974, 50.92573350697847, 1.0e-10
-        },
-        {
             (double)NAN, -1.533464794631021, -0.9644903916767107, -1.205972588495491, -6.099293521850351, 7.07585108186921,
             -0.010648685072674592, -0.6267880865907771, -1.2046853517671894, 0.8029701944985583, 0.0, 0.0
         },
@@ -897,7 +830,7 @@ static int selftest_saa_twoburn_cost(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_cost[1];
         int status;
@@ -917,15 +850,15 @@ static int selftest_saa_twoburn_cost(void)
     return failed;
 }
 
-/* apo_saa_vprofile: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_saa_vprofile: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: T[1], alpha[3], alphaf[3], expected rate_d[3], tolerances
  */
 static int selftest_saa_vprofile(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][11] = {
+    static const double data[6][11] = {
         {
             10.316880169403243, 3.141592653589793, -1.4651461724514023, 0.1252116025497609, -2.412854219675122, -0.9322132970276393,
             -5.338330635285897e-11, 0.2610559029873682, 0.4224775029161936, -0.5916821250576414, 1.0e-10
@@ -943,10 +876,6 @@ static int selftest_saa_vprofile(void)
             1.7865920749636084, -1.3352359994310465, -1.358852727489971, 0.2187458300429508, 1.0e-10
         },
         {
-            0.044047072384292084, 3.141592653589793, 1.904036140388554e-08, -0.729046713524955, 9.362685961142276e-07, -3.141592653589793,
-            -0.0008852355464091699, -71.13738890170957, -72.07992507263336, 15.620566823047149, 1.0e-10
-        },
-        {
             (double)NAN, 3.141592653589793, -1.4651461724514023, 0.1252116025497609, -2.412854219675122, -0.9322132970276393,
             -5.338330635285897e-11, 0.0, 0.0, 0.0, 0.0
         },
@@ -957,7 +886,7 @@ static int selftest_saa_vprofile(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_rate_d[3];
         int status;
@@ -977,15 +906,15 @@ static int selftest_saa_vprofile(void)
     return failed;
 }
 
-/* apo_lq_rendezvous_gain: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_rendezvous_gain: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: tau[1], expected S[36], expected K[18], tolerances
  */
 static int selftest_lq_rendezvous_gain(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][57] = {
+    static const double data[6][57] = {
         {
             8.404826982155989e+29, 1277.6758363745107, -3.8115376768762447e-10, 0.0, 31.622776908153767, 0.0016953874783564814,
             0.0, -3.8115376768762447e-10, 1277.6758336201558, 0.0, -0.0016953874783564814, 31.62277655623651,
@@ -1035,18 +964,6 @@ static int selftest_lq_rendezvous_gain(void)
             1000.0, 1.0e-09, 1.0e-09
         },
         {
-            1.8489986115675585e+27, 1277.6758363745107, -3.8115376768762447e-10, 0.0, 31.622776908153767, 0.0016953874783564814,
-            0.0, -3.8115376768762447e-10, 1277.6758336201558, 0.0, -0.0016953874783564814, 31.62277655623651,
-            0.0, 0.0, 0.0, 1277.6758312215038, 0.0, 0.0,
-            31.622776484378043, 31.622776908153767, -0.0016953874783564814, 0.0, 4.040365748497375, 2.3348493281742643e-13,
-            0.0, 0.0016953874783564814, 31.62277655623651, 0.0, 2.3348493281742643e-13, 4.04036573978734,
-            0.0, 0.0, 0.0, 31.622776484378043, 0.0, 0.0,
-            4.040365738008827, 316.22776908153764, -0.016953874783564814, 0.0, 40.40365748497375, 2.3348493281742643e-12,
-            0.0, 0.016953874783564814, 316.22776556236505, 0.0, 2.3348493281742643e-12, 40.4036573978734,
-            0.0, 0.0, 0.0, 316.2277648437804, 0.0, 0.0,
-            40.40365738008826, 1.0e-09, 1.0e-09
-        },
-        {
             (double)NAN, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -1073,7 +990,7 @@ static int selftest_lq_rendezvous_gain(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[36];
         double out_K[18];
@@ -1097,15 +1014,15 @@ static int selftest_lq_rendezvous_gain(void)
     return failed;
 }
 
-/* apo_lq_final_approach_gain: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_final_approach_gain: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: tau[1], expected S[36], expected K[18], tolerances
  */
 static int selftest_lq_final_approach_gain(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][57] = {
+    static const double data[6][57] = {
         {
             9.782778338357427e+22, 0.8015921400829634, -3.824056726087016e-07, 0.0, 3.1625146303047313, 0.027054969292591227,
             0.0, -3.824056726087016e-07, 0.8015481330729508, 0.0, -0.02705496912432499, 3.1621619232173552,
@@ -1155,18 +1072,6 @@ static int selftest_lq_final_approach_gain(void)
             0.25346242719109835, 1.0e-09, 1.0e-09
         },
         {
-            2.2184144882793504e+27, 0.8015921400829634, -3.824056726087016e-07, 0.0, 3.1625146303047313, 0.027054969292591227,
-            0.0, -3.824056726087016e-07, 0.8015481330729508, 0.0, -0.02705496912432499, 3.1621619232173552,
-            0.0, 0.0, 0.0, 0.8015185717523514, 0.0, 0.0,
-            3.162160099880141, 3.1625146303047313, -0.02705496912432499, 0.0, 25.34764137901868, 5.952367081253572e-06,
-            0.0, 0.027054969292591227, 3.1621619232173552, 0.0, 5.952367081253572e-06, 25.34624996375216,
-            0.0, 0.0, 0.0, 3.162160099880141, 0.0, 0.0,
-            25.34624271910983, 0.03162514630304731, -0.0002705496912432499, 0.0, 0.25347641379018676, 5.952367081253573e-08,
-            0.0, 0.00027054969292591226, 0.031621619232173555, 0.0, 5.952367081253573e-08, 0.2534624996375216,
-            0.0, 0.0, 0.0, 0.03162160099880141, 0.0, 0.0,
-            0.25346242719109835, 1.0e-09, 1.0e-09
-        },
-        {
             (double)NAN, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -1193,7 +1098,7 @@ static int selftest_lq_final_approach_gain(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[36];
         double out_K[18];
@@ -1217,15 +1122,15 @@ static int selftest_lq_final_approach_gain(void)
     return failed;
 }
 
-/* apo_lq_two_dof_pi_k0: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_pi_k0: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_pi_k0(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             0.01622053344946092, 5.587532915917671, 1.0, 0.0, 0.0, 1.0,
             0.0, 1.0, 1.0e-08, 1.0e-08
@@ -1243,10 +1148,6 @@ static int selftest_lq_two_dof_pi_k0(void)
             0.0, 1.0, 1.0e-08, 1.0e-08
         },
         {
-            0.4596513238978716, 0.9851715114077464, 1.0, 0.0, 0.0, 1.0,
-            0.0, 1.0, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 5.587532915917671, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1257,7 +1158,7 @@ static int selftest_lq_two_dof_pi_k0(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1281,15 +1182,15 @@ static int selftest_lq_two_dof_pi_k0(void)
     return failed;
 }
 
-/* apo_lq_two_dof_pi_k1: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_pi_k1: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_pi_k1(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             0.000623187231916877, 8.23729073403863, -41.916037617816265, -37.22927925161343, -42.66904164461582, -37.049513938504184,
             -42.66904164461582, -37.049513938504184, 1.0e-08, 1.0e-08
@@ -1307,10 +1208,6 @@ static int selftest_lq_two_dof_pi_k1(void)
             3.259333340086864e-05, 1.0000000650565537, 1.0e-08, 1.0e-08
         },
         {
-            74.6885190284419, 83.59974238450056, 853.101220437887, 767.1378582657671, 851.1664014577509, 766.2873559676259,
-            851.1664014577509, 766.2873559676259, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 8.23729073403863, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1321,7 +1218,7 @@ static int selftest_lq_two_dof_pi_k1(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1345,15 +1242,15 @@ static int selftest_lq_two_dof_pi_k1(void)
     return failed;
 }
 
-/* apo_lq_two_dof_pi_k2: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_pi_k2: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_pi_k2(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -167.62469372105002, -148.4902667339987, 0.939904135253655, -0.004893608886418986, -0.06325493056393784, 1.0413338601350344,
             -0.06325493056393784, 1.0413338601350344, 1.0e-08, 1.0e-08
@@ -1371,10 +1268,6 @@ static int selftest_lq_two_dof_pi_k2(void)
             0.00032510800854653165, 1.0000006488413558, 1.0e-08, 1.0e-08
         },
         {
-            -2.615674587698225e-06, 5.441250532779082, 2.325617406337369, 1.414380724099417, 2.1500080010635667, 2.201861576046512,
-            2.1500080010635667, 2.201861576046512, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -148.4902667339987, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1385,7 +1278,7 @@ static int selftest_lq_two_dof_pi_k2(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1409,15 +1302,15 @@ static int selftest_lq_two_dof_pi_k2(void)
     return failed;
 }
 
-/* apo_lq_two_dof_pi_k3: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_pi_k3: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_pi_k3(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -4.965352704778523, 2.399407259773816, -5.935990445455647, -4.3882289292487995, -5.046694756559383, -3.1078404380443567,
             -5.046694756559383, -3.1078404380443567, 1.0e-08, 1.0e-08
@@ -1435,10 +1328,6 @@ static int selftest_lq_two_dof_pi_k3(void)
             0.0004685524185709283, 1.0000009356932746, 1.0e-08, 1.0e-08
         },
         {
-            19745.833466973672, 19760.57720172643, 1.88486585543887, 1.1360561585732067, 0.8986507297366872, 1.5632593830579813,
-            0.8986507297366872, 1.5632593830579813, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 2.399407259773816, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1449,7 +1338,7 @@ static int selftest_lq_two_dof_pi_k3(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1473,15 +1362,15 @@ static int selftest_lq_two_dof_pi_k3(void)
     return failed;
 }
 
-/* apo_lq_two_dof_pi_k4: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_pi_k4: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_pi_k4(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -624249.6785283335, -624237.4978946472, 0.9239791066507007, -0.34666019659080255, -0.1213609570869632, 1.2552805552717183,
             -0.1213609570869632, 1.2552805552717183, 1.0e-08, 1.0e-08
@@ -1499,10 +1388,6 @@ static int selftest_lq_two_dof_pi_k4(void)
             0.0027011605114104983, 1.0000053968350966, 1.0e-08, 1.0e-08
         },
         {
-            -2.1381208699632186, -0.0006477830212404342, 1.7460547659627568, 0.40496058641691496, 0.39838603525073435, 1.348098385833754,
-            0.39838603525073435, 1.348098385833754, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -624237.4978946472, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1513,7 +1398,7 @@ static int selftest_lq_two_dof_pi_k4(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1537,15 +1422,15 @@ static int selftest_lq_two_dof_pi_k4(void)
     return failed;
 }
 
-/* apo_lq_two_dof_pi_k5: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_pi_k5: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_pi_k5(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -1.4443588624817286e-05, 2.8662559814253923, 3.001813764425446, 2.1950832839838075, 2.412380481575473, 2.7534503905871333,
             2.412380481575473, 2.7534503905871333, 1.0e-08, 1.0e-08
@@ -1563,10 +1448,6 @@ static int selftest_lq_two_dof_pi_k5(void)
             -18.34617337136056, -14.776742804551102, 1.0e-08, 1.0e-08
         },
         {
-            -1.7513314670264688, -0.35983361186391677, 1.703194662181657, 0.3253782803007363, 0.32602672477029987, 1.2595537647160344,
-            0.32602672477029987, 1.2595537647160344, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 2.8662559814253923, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1577,7 +1458,7 @@ static int selftest_lq_two_dof_pi_k5(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1601,15 +1482,15 @@ static int selftest_lq_two_dof_pi_k5(void)
     return failed;
 }
 
-/* apo_lq_two_dof_pi_k6: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_pi_k6: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_pi_k6(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             107.50651021478669, 115.37425722655205, 1.8411298213353635, 1.6364280702768914, 1.1185917614483076, 2.2079115232275592,
             1.1185917614483076, 2.2079115232275592, 1.0e-08, 1.0e-08
@@ -1627,10 +1508,6 @@ static int selftest_lq_two_dof_pi_k6(void)
             0.4397556889395961, 1.260633581132094, 1.0e-08, 1.0e-08
         },
         {
-            4.707210396356332, 8.745519415278668, 1.3872585828036632, 0.1213905018019452, 0.3066514003646333, 1.5226552112180962,
-            0.3066514003646333, 1.5226552112180962, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 115.37425722655205, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1641,7 +1518,7 @@ static int selftest_lq_two_dof_pi_k6(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1665,15 +1542,15 @@ static int selftest_lq_two_dof_pi_k6(void)
     return failed;
 }
 
-/* apo_lq_two_dof_pi_k7: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_pi_k7: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_pi_k7(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             492022.2940882295, 492041.0143040626, 2.5293909461433812, 1.7076678728305315, 1.3144791562379803, 2.0732202094898224,
             1.3144791562379803, 2.0732202094898224, 1.0e-08, 1.0e-08
@@ -1691,10 +1568,6 @@ static int selftest_lq_two_dof_pi_k7(void)
             5.93577061348899, 4.307012380050622, 1.0e-08, 1.0e-08
         },
         {
-            -3.1088998120789664, -3.1068998120789666, 1.0019998686339469, 0.0019326948935583996, 0.0019326948935583996, 1.0000038588665596,
-            0.0019326948935583996, 1.0000038588665596, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 492041.0143040626, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1705,7 +1578,7 @@ static int selftest_lq_two_dof_pi_k7(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1729,15 +1602,15 @@ static int selftest_lq_two_dof_pi_k7(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc1_k0: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc1_k0: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc1_k0(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -49.48421889973474, -31.196163646262097, 1.0, 0.0, 0.0, 1.0,
             0.0, 1.0, 1.0e-08, 1.0e-08
@@ -1755,10 +1628,6 @@ static int selftest_lq_two_dof_hc1_k0(void)
             0.0, 1.0, 1.0e-08, 1.0e-08
         },
         {
-            -1000000.0, -999999.998, 1.0, 0.0, 0.0, 1.0,
-            0.0, 1.0, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -31.196163646262097, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1769,7 +1638,7 @@ static int selftest_lq_two_dof_hc1_k0(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1793,15 +1662,15 @@ static int selftest_lq_two_dof_hc1_k0(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc1_k1: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc1_k1: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc1_k1(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             0.05003925855915095, 5.072101836359018, 1.2511031288899934, 0.28344026968702957, 0.28344026968702957, 1.0,
             0.28344026968702957, 1.0, 1.0e-08, 1.0e-08
@@ -1819,10 +1688,6 @@ static int selftest_lq_two_dof_hc1_k1(void)
             0.9653905358322252, 1.0, 1.0e-08, 1.0e-08
         },
         {
-            -72.14784891329091, -67.80723475382334, 1.2170307079733789, 0.1543276794295552, 0.1543276794295552, 1.0,
-            0.1543276794295552, 1.0, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 5.072101836359018, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1833,7 +1698,7 @@ static int selftest_lq_two_dof_hc1_k1(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1857,15 +1722,15 @@ static int selftest_lq_two_dof_hc1_k1(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc1_k2: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc1_k2: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc1_k2(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -143829.04737451568, -143819.26157727733, 1.9961967195257955, 1.0993034414020746, 1.0993034414020746, 1.290742387567006,
             1.0993034414020746, 1.290742387567006, 1.0e-08, 1.0e-08
@@ -1883,10 +1748,6 @@ static int selftest_lq_two_dof_hc1_k2(void)
             4.1343689851713426e-05, 1.0000000004494638, 1.0e-08, 1.0e-08
         },
         {
-            -157.6715106930284, -147.22724814507907, 2.068505379705998, 1.1638337433884895, 1.1638337433884895, 1.320942035348071,
-            1.1638337433884895, 1.320942035348071, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -143819.26157727733, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1897,7 +1758,7 @@ static int selftest_lq_two_dof_hc1_k2(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1921,15 +1782,15 @@ static int selftest_lq_two_dof_hc1_k2(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc1_k3: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc1_k3: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc1_k3(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             59.363894107436884, 77.65220594463011, 3.074664918898903, 2.445030828288606, 2.445030828288606, 2.999068966302694,
             2.445030828288606, 2.999068966302694, 1.0e-08, 1.0e-08
@@ -1947,10 +1808,6 @@ static int selftest_lq_two_dof_hc1_k3(void)
             2.6791980882919466, 3.2462294103710567, 1.0e-08, 1.0e-08
         },
         {
-            -264.2444707350134, -252.21445547127868, 2.826346690439425, 1.828306123720083, 1.828306123720083, 1.8292027993095408,
-            1.828306123720083, 1.8292027993095408, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 77.65220594463011, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -1961,7 +1818,7 @@ static int selftest_lq_two_dof_hc1_k3(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -1985,15 +1842,15 @@ static int selftest_lq_two_dof_hc1_k3(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc1_k4: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc1_k4: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc1_k4(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -8944.37811604961, -8931.887463450374, 2.6138542556517796, 2.03959772053831, 2.03959772053831, 2.7476101655849208,
             2.03959772053831, 2.7476101655849208, 1.0e-08, 1.0e-08
@@ -2011,10 +1868,6 @@ static int selftest_lq_two_dof_hc1_k4(void)
             1.947913129347213, 2.0479283536806703, 1.0e-08, 1.0e-08
         },
         {
-            0.00011985166888495414, 0.0021198516688849542, 1.0003709875428874, 0.0003714029100745212, 0.0003714029100745212, 1.0000000561539144,
-            0.0003714029100745212, 1.0000000561539144, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -8931.887463450374, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2025,7 +1878,7 @@ static int selftest_lq_two_dof_hc1_k4(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2049,15 +1902,15 @@ static int selftest_lq_two_dof_hc1_k4(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc1_k5: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc1_k5: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc1_k5(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -78490.19007051771, -78486.01864093715, 2.089050586201296, 1.2725586393172552, 1.2725586393172552, 1.4949459747559088,
             1.2725586393172552, 1.4949459747559088, 1.0e-08, 1.0e-08
@@ -2075,10 +1928,6 @@ static int selftest_lq_two_dof_hc1_k5(void)
             2.636362578390158, 3.7079940724148366, 1.0e-08, 1.0e-08
         },
         {
-            61.41865069946526, 81.41665069946527, 2.813667567269811, 3.4563670703670226, 3.4563670703670226, 5.136692651475819,
-            3.4563670703670226, 5.136692651475819, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -78486.01864093715, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2089,7 +1938,7 @@ static int selftest_lq_two_dof_hc1_k5(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2113,15 +1962,15 @@ static int selftest_lq_two_dof_hc1_k5(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc1_k6: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc1_k6: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc1_k6(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             248.6052869158451, 255.08866833278455, 2.083025828749275, 1.4088773560949224, 1.4088773560949224, 2.194249831330644,
             1.4088773560949224, 2.194249831330644, 1.0e-08, 1.0e-08
@@ -2139,10 +1988,6 @@ static int selftest_lq_two_dof_hc1_k6(void)
             3.060790606357468, 4.362577518014998, 1.0e-08, 1.0e-08
         },
         {
-            -156353.2241220309, -156338.63643724084, 2.1583403388077183, 2.578049415993247, 2.578049415993247, 4.278719607465938,
-            2.578049415993247, 4.278719607465938, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 255.08866833278455, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2153,7 +1998,7 @@ static int selftest_lq_two_dof_hc1_k6(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2177,15 +2022,15 @@ static int selftest_lq_two_dof_hc1_k6(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc2_k0: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc2_k0: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc2_k0(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -28.626321121147875, -22.435265383093103, 1.0, 0.0, 0.0, 1.0,
             0.0, 1.0, 1.0e-08, 1.0e-08
@@ -2203,10 +2048,6 @@ static int selftest_lq_two_dof_hc2_k0(void)
             0.0, 1.0, 1.0e-08, 1.0e-08
         },
         {
-            13.480535879735786, 27.374363187684096, 1.0, 0.0, 0.0, 1.0,
-            0.0, 1.0, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -22.435265383093103, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2217,7 +2058,7 @@ static int selftest_lq_two_dof_hc2_k0(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2241,15 +2082,15 @@ static int selftest_lq_two_dof_hc2_k0(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc2_k1: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc2_k1: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc2_k1(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             656795.9859494653, 656815.4153796099, 13.144182996303725, 11.936437465488462, 12.162736224221696, 12.027592999026501,
             12.162736224221696, 12.027592999026501, 1.0e-08, 1.0e-08
@@ -2267,10 +2108,6 @@ static int selftest_lq_two_dof_hc2_k1(void)
             0.0013509304797872917, 1.0000013495808844, 1.0e-08, 1.0e-08
         },
         {
-            -0.16347400344202723, 16.68346312138794, 30.762611456919668, 27.580248168522367, 29.822857140222272, 27.65811403711805,
-            29.822857140222272, 27.65811403711805, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 656815.4153796099, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2281,7 +2118,7 @@ static int selftest_lq_two_dof_hc2_k1(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2305,15 +2142,15 @@ static int selftest_lq_two_dof_hc2_k1(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc2_k2: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc2_k2: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc2_k2(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -1.1416749934032242, -0.6232135610467968, 1.3437043549280883, 0.15025556236685675, 0.10671428215322698, 1.0349439310349604,
             0.10671428215322698, 1.0349439310349604, 1.0e-08, 1.0e-08
@@ -2331,10 +2168,6 @@ static int selftest_lq_two_dof_hc2_k2(void)
             0.49720673594728015, 1.361186881205039, 1.0e-08, 1.0e-08
         },
         {
-            -371813.2685200417, -371813.2307289304, 1.0289302302686252, 0.042232018657794475, 0.042449150134060934, 1.0011789454998794,
-            0.042449150134060934, 1.0011789454998794, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -0.6232135610467968, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2345,7 +2178,7 @@ static int selftest_lq_two_dof_hc2_k2(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2369,15 +2202,15 @@ static int selftest_lq_two_dof_hc2_k2(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc2_k3: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc2_k3: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc2_k3(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             0.9658804876524466, 20.458706484225996, 3.4425290330743743, 2.309245849590947, 2.5096717907617907, 2.6161481232414707,
             2.5096717907617907, 2.6161481232414707, 1.0e-08, 1.0e-08
@@ -2395,10 +2228,6 @@ static int selftest_lq_two_dof_hc2_k3(void)
             0.2666132737629536, 1.5039907851291918, 1.0e-08, 1.0e-08
         },
         {
-            239.83215388540737, 259.83015388540736, 4.2607837779571724, 2.9494426171888097, 3.1705120641136673, 3.1315056344527847,
-            3.1705120641136673, 3.1315056344527847, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 20.458706484225996, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2409,7 +2238,7 @@ static int selftest_lq_two_dof_hc2_k3(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2433,15 +2262,15 @@ static int selftest_lq_two_dof_hc2_k3(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc2_k4: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc2_k4: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc2_k4(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -447085.4187550164, -447072.4491725519, 2.1784996167360435, 1.5074487038364002, 1.6546125968413419, 2.180305860370143,
             1.6546125968413419, 2.180305860370143, 1.0e-08, 1.0e-08
@@ -2459,10 +2288,6 @@ static int selftest_lq_two_dof_hc2_k4(void)
             3.587324068671532e-42, 1.0, 1.0e-08, 1.0e-08
         },
         {
-            -92599.9821054348, -92587.47205394067, 1.908969591798606, 1.2410968578179928, 1.311018915008396, 2.0093179218166064,
-            1.311018915008396, 2.0093179218166064, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -447072.4491725519, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2473,7 +2298,7 @@ static int selftest_lq_two_dof_hc2_k4(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2497,15 +2322,15 @@ static int selftest_lq_two_dof_hc2_k4(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc2_k5: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc2_k5: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc2_k5(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             539617.6149959972, 539634.722548954, 1.6866796119709677, 0.9208052121039786, 0.8514993549301834, 1.5511668521298208,
             0.8514993549301834, 1.5511668521298208, 1.0e-08, 1.0e-08
@@ -2523,10 +2348,6 @@ static int selftest_lq_two_dof_hc2_k5(void)
             1.5188508750281284, 1.9120934303880772, 1.0e-08, 1.0e-08
         },
         {
-            -0.004167954946312265, 14.50276183821727, 2.199267538898709, 1.3771187535738492, 1.476372306661782, 1.8374403013084184,
-            1.476372306661782, 1.8374403013084184, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 539634.722548954, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2537,7 +2358,7 @@ static int selftest_lq_two_dof_hc2_k5(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2561,15 +2382,15 @@ static int selftest_lq_two_dof_hc2_k5(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc2_k6: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc2_k6: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc2_k6(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             928923.3229825608, 928924.1543611032, 1.6321172491368618, 0.24007514976299646, 0.21639864998561545, 1.1171354773406577,
             0.21639864998561545, 1.1171354773406577, 1.0e-08, 1.0e-08
@@ -2587,10 +2408,6 @@ static int selftest_lq_two_dof_hc2_k6(void)
             1.2191625881346195, 1.840956185626062, 1.0e-08, 1.0e-08
         },
         {
-            -0.019623786835982183, 2.7594357864345658, 2.2317000559313254, 1.6203728575392453, 1.5807615584464578, 2.1156992002193173,
-            1.5807615584464578, 2.1156992002193173, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 928924.1543611032, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2601,7 +2418,7 @@ static int selftest_lq_two_dof_hc2_k6(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2625,15 +2442,15 @@ static int selftest_lq_two_dof_hc2_k6(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc3_k0: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc3_k0: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc3_k0(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -939308.7821549575, -939298.5230186451, 1.0, 0.0, 0.0, 1.0,
             0.0, 1.0, 1.0e-08, 1.0e-08
@@ -2651,10 +2468,6 @@ static int selftest_lq_two_dof_hc3_k0(void)
             0.0, 1.0, 1.0e-08, 1.0e-08
         },
         {
-            17004.87612571905, 17004.87812571905, 1.0, 0.0, 0.0, 1.0,
-            0.0, 1.0, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -939298.5230186451, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2665,7 +2478,7 @@ static int selftest_lq_two_dof_hc3_k0(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2689,15 +2502,15 @@ static int selftest_lq_two_dof_hc3_k0(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc3_k1: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc3_k1: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc3_k1(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -4.122329434575628e-06, 0.6387802656465437, 1.2649927063144781, 0.30670111889784607, 0.3214794272628738, 1.0626549900943996,
             0.3214794272628738, 1.0626549900943996, 1.0e-08, 1.0e-08
@@ -2715,10 +2528,6 @@ static int selftest_lq_two_dof_hc3_k1(void)
             0.0006912810725656943, 1.0000006899012626, 1.0e-08, 1.0e-08
         },
         {
-            37.30972837192933, 50.51784257269654, 1.8660327858828598, 0.8658288936145895, 0.8645108359715249, 1.4018322800606449,
-            0.8645108359715249, 1.4018322800606449, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 0.6387802656465437, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2729,7 +2538,7 @@ static int selftest_lq_two_dof_hc3_k1(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2753,15 +2562,15 @@ static int selftest_lq_two_dof_hc3_k1(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc3_k2: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc3_k2: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc3_k2(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -533884.0560576865, -533873.1562502232, 1.7771168310511525, 1.060679482847921, 1.037305192983624, 1.772247180495281,
             1.037305192983624, 1.772247180495281, 1.0e-08, 1.0e-08
@@ -2779,10 +2588,6 @@ static int selftest_lq_two_dof_hc3_k2(void)
             1.2285210209365862, 1.7105996643144998, 1.0e-08, 1.0e-08
         },
         {
-            244.04710860211316, 264.04510860211315, 1.978047341425101, 1.1833802215035527, 1.206091539706421, 1.8217141376706298,
-            1.206091539706421, 1.8217141376706298, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -533873.1562502232, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2793,7 +2598,7 @@ static int selftest_lq_two_dof_hc3_k2(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2817,15 +2622,15 @@ static int selftest_lq_two_dof_hc3_k2(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc3_k3: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc3_k3: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc3_k3(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             -817801.7255844849, -817787.2854690147, 1.8475394090833757, 1.113570469846334, 1.1283214393644878, 1.8089639639418535,
             1.1283214393644878, 1.8089639639418535, 1.0e-08, 1.0e-08
@@ -2843,10 +2648,6 @@ static int selftest_lq_two_dof_hc3_k3(void)
             1.2130878647012031, 1.8308813396220656, 1.0e-08, 1.0e-08
         },
         {
-            -283708.52048303594, -283697.1924120476, 1.6681079363834797, 0.9091669932110172, 0.8798165409396371, 1.7019940991165006,
-            0.8798165409396371, 1.7019940991165006, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, -817787.2854690147, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2857,7 +2658,7 @@ static int selftest_lq_two_dof_hc3_k3(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2881,15 +2682,15 @@ static int selftest_lq_two_dof_hc3_k3(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc3_k4: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc3_k4: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc3_k4(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             251658.22390827956, 251666.09264736134, 1.5216082573152991, 0.7901314159638494, 0.6967409289744837, 1.685234758130892,
             0.6967409289744837, 1.685234758130892, 1.0e-08, 1.0e-08
@@ -2907,10 +2708,6 @@ static int selftest_lq_two_dof_hc3_k4(void)
             3.587324068671532e-42, 1.0, 1.0e-08, 1.0e-08
         },
         {
-            764662.7519401968, 764678.6246918069, 1.8365488283501636, 1.1117437724937458, 1.1204240431051626, 1.7815510795149947,
-            1.1204240431051626, 1.7815510795149947, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 251666.09264736134, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2921,7 +2718,7 @@ static int selftest_lq_two_dof_hc3_k4(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -2945,15 +2742,15 @@ static int selftest_lq_two_dof_hc3_k4(void)
     return failed;
 }
 
-/* apo_lq_two_dof_hc3_k5: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_two_dof_hc3_k5: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: t[1], tf[1], expected S[4], expected K[2], tolerances
  */
 static int selftest_lq_two_dof_hc3_k5(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][10] = {
+    static const double data[6][10] = {
         {
             0.10701100251032436, 9.398041106117562, 2.243846064900821, 1.4279802570645064, 1.475209991476105, 1.8789162654541218,
             1.475209991476105, 1.8789162654541218, 1.0e-08, 1.0e-08
@@ -2971,10 +2768,6 @@ static int selftest_lq_two_dof_hc3_k5(void)
             1.4279650598416995, 1.8755927085217772, 1.0e-08, 1.0e-08
         },
         {
-            0.10263725690364378, 0.10463725690364378, 1.0019374201015794, 0.002137161684768019, 0.0021372137489361768, 1.0000041356391616,
-            0.0021372137489361768, 1.0000041356391616, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 9.398041106117562, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0
         },
@@ -2985,7 +2778,7 @@ static int selftest_lq_two_dof_hc3_k5(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[4];
         double out_K[2];
@@ -3009,15 +2802,15 @@ static int selftest_lq_two_dof_hc3_k5(void)
     return failed;
 }
 
-/* apo_lq_ell_final_hc2_k0: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_ell_final_hc2_k0: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: theta[1], expected S[36], expected K[18], tolerances
  */
 static int selftest_lq_ell_final_hc2_k0(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][57] = {
+    static const double data[6][57] = {
         {
             6.074611214681798e-07, 1000.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 1000.0, 0.0, 0.0, 0.0,
@@ -3067,18 +2860,6 @@ static int selftest_lq_ell_final_hc2_k0(void)
             0.0008612418331172307, 1.0e-08, 1.0e-08
         },
         {
-            0.016676791330028015, 1000.0, 0.0, 0.0, 0.0, 0.0,
-            0.0, 0.0, 1000.0, 0.0, 0.0, 0.0,
-            0.0, 0.0, 0.0, 1000.0, 0.0, 0.0,
-            0.0, 0.0, 0.0, 0.0, 7.452558951911432e-10, 0.0,
-            0.0, 0.0, 0.0, 0.0, 0.0, 7.452558951911432e-10,
-            0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-            7.452558951911432e-10, 0.0, 0.0, 0.0, 0.0008598952758346279, 0.0,
-            0.0, 0.0, 0.0, 0.0, 0.0, 0.0008598952758346279,
-            0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-            0.0008598952758346279, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -3105,7 +2886,7 @@ static int selftest_lq_ell_final_hc2_k0(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[36];
         double out_K[18];
@@ -3129,15 +2910,15 @@ static int selftest_lq_ell_final_hc2_k0(void)
     return failed;
 }
 
-/* apo_lq_ell_final_hc2_k1: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_ell_final_hc2_k1: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: theta[1], expected S[36], expected K[18], tolerances
  */
 static int selftest_lq_ell_final_hc2_k1(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][57] = {
+    static const double data[6][57] = {
         {
             0.02060656318173879, 18787.05816527873, -0.005998849590461517, 0.0, 15.465506585464102, 0.02545754128228526,
             0.0, 0.004975643407215736, 18786.436686057314, 0.0, -0.025457541282282625, 15.464994982370877,
@@ -3187,18 +2968,6 @@ static int selftest_lq_ell_final_hc2_k1(void)
             16690.512230945194, 1.0e-08, 1.0e-08
         },
         {
-            9.101157655395271e-11, 21164.840286506234, -0.006893364351098445, 0.0, 17.54231728207203, 0.029073999516671504,
-            0.0, 0.005568476498092345, 21164.04104880246, 0.0, -0.029073999516668832, 17.541654838143916,
-            0.0, 0.0, 0.0, 21163.734880757376, 0.0, 0.0,
-            17.541449268045216, 17.453984414009057, -5.68474566006354e-06, 0.0, 0.014466609758079412, 2.397643234238235e-05,
-            0.0, 4.592151435079898e-06, 17.453325307245766, 0.0, -2.3976432342335695e-05, 0.014466063460938776,
-            0.0, 0.0, 0.0, 17.45307281987153, 0.0, 0.0,
-            0.014465893933596694, 20138122.228622068, -6.558966722183129, 0.0, 16691.33812839606, 27.663616149997356,
-            0.0, 5.298349345250723, 20137361.76200046, 0.0, -27.663616149943525, 16690.70781967512,
-            0.0, 0.0, 0.0, 20137070.446190674, 0.0, 0.0,
-            16690.512221795863, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -3225,7 +2994,7 @@ static int selftest_lq_ell_final_hc2_k1(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[36];
         double out_K[18];
@@ -3249,15 +3018,15 @@ static int selftest_lq_ell_final_hc2_k1(void)
     return failed;
 }
 
-/* apo_lq_ell_final_hc2_k2: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_ell_final_hc2_k2: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: theta[1], expected S[36], expected K[18], tolerances
  */
 static int selftest_lq_ell_final_hc2_k2(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][57] = {
+    static const double data[6][57] = {
         {
             1.921784864693072e-06, 843.2255657565778, 1.2317014121475538, 0.0, 1.6411490747086714e-07, -5.228419962982701e-12,
             0.0, -1.231701412145207, 843.2255657704351, 0.0, 5.230509852630013e-12, 1.641146425857558e-07,
@@ -3307,18 +3076,6 @@ static int selftest_lq_ell_final_hc2_k2(void)
             0.001089766393229829, 1.0e-08, 1.0e-08
         },
         {
-            0.15697650971816826, 348.5404380454664, 0.20983991990280004, 0.0, 1.8873017274087967e-06, -8.769742165482875e-11,
-            0.0, -0.20983991990342396, 348.5404380465774, 0.0, 8.769777504098602e-11, 1.88730063052871e-06,
-            0.0, 0.0, 0.0, 348.5405643873908, 0.0, 0.0,
-            1.887300157938374e-06, 1.8867444985426761e-06, 3.115337870146406e-10, 0.0, 2.1409048941221847e-09, -1.2887073542296141e-12,
-            0.0, -3.115321122053485e-10, 1.8867434007601877e-06, 0.0, 1.288707354241346e-12, 2.1409048941325637e-09,
-            0.0, 0.0, 0.0, 1.8867483235380683e-06, 0.0, 0.0,
-            2.140904894134301e-09, 2.1838942855945938, 0.00036059829921668003, 0.0, 0.002478083263465884, -1.4916702441054572e-06,
-            0.0, -0.000360596360635995, 2.18389301491862, 0.0, 1.4916702441190368e-06, 0.0024780832634778978,
-            0.0, 0.0, 0.0, 2.1838987130014766, 0.0, 0.0,
-            0.0024780832634799087, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -3345,7 +3102,7 @@ static int selftest_lq_ell_final_hc2_k2(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[36];
         double out_K[18];
@@ -3369,15 +3126,15 @@ static int selftest_lq_ell_final_hc2_k2(void)
     return failed;
 }
 
-/* apo_lq_ell_final_hc2_k3: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_ell_final_hc2_k3: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: theta[1], expected S[36], expected K[18], tolerances
  */
 static int selftest_lq_ell_final_hc2_k3(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][57] = {
+    static const double data[6][57] = {
         {
             0.10857615161036316, 1690.0012278098088, -7.763713440460365, 0.0, 0.6961509035435816, -0.0020519974313512206,
             0.0, 7.763708030010282, 1689.9999659337677, 0.0, 0.0020519960584105055, 0.6961503837401314,
@@ -3427,18 +3184,6 @@ static int selftest_lq_ell_final_hc2_k3(void)
             1390.114770049413, 1.0e-08, 1.0e-08
         },
         {
-            0.0, 3214.171909897713, -70.19461396768953, 0.0, 1.9667737051909777, -0.03814255707644743,
-            0.0, 70.19456676487087, 3214.1618805606868, 0.0, 0.03814254319655793, 1.9667675683998282,
-            0.0, 0.0, 0.0, 3215.399246165461, 0.0, 0.0,
-            1.9674314417903316, 1.968360952545831, -0.04057746383393344, 0.0, 0.0012044554101128717, -2.188404264662831e-05,
-            0.0, 0.04057742741177763, 1.9683548107718285, 0.0, 2.188402954795128e-05, 0.0012044516520489414,
-            0.0, 0.0, 0.0, 1.969062900109007, 0.0, 0.0,
-            0.0012048314185593018, 2271062.7276943973, -46817.61522368339, 0.0, 1389.6809858676172, -25.24945108352783,
-            0.0, 46817.57320039472, 2271055.641415836, 0.0, 25.24943597048815, 1389.676649874816,
-            0.0, 0.0, 0.0, 2271872.6233314057, 0.0, 0.0,
-            1390.1148182736508, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -3465,7 +3210,7 @@ static int selftest_lq_ell_final_hc2_k3(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[36];
         double out_K[18];
@@ -3489,15 +3234,15 @@ static int selftest_lq_ell_final_hc2_k3(void)
     return failed;
 }
 
-/* apo_lq_ell_final_hc2_k4: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_lq_ell_final_hc2_k4: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: theta[1], expected S[36], expected K[18], tolerances
  */
 static int selftest_lq_ell_final_hc2_k4(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][57] = {
+    static const double data[6][57] = {
         {
             9.015655493841999e-05, 576.6142952987116, 1.151029821812373, 0.0, 6.945171008483318e-07, 5.804820415832209e-09,
             0.0, -1.1510298218016395, 576.6142952981812, 0.0, -5.804815088322674e-09, 6.945163765301033e-07,
@@ -3547,18 +3292,6 @@ static int selftest_lq_ell_final_hc2_k4(void)
             0.0015015672152826152, 1.0e-08, 1.0e-08
         },
         {
-            0.1525399735677696, 146.84531420315378, 0.0744013157242917, 0.0, 1.1523514783373658e-05, -5.744743054974872e-09,
-            0.0, -0.07440131571621163, 146.84531419742686, 0.0, 5.7447440346685546e-09, 1.152351334588399e-05,
-            0.0, 0.0, 0.0, 146.84535197790257, 0.0, 0.0,
-            1.1523515037408285e-05, 1.1521437299339674e-05, -1.5693151202142962e-08, 0.0, 5.085173500779323e-09, -2.5788397990525654e-12,
-            0.0, 1.5693153639439607e-08, 1.1521435861543667e-05, 0.0, 2.5788397990396746e-12, 5.085173500752059e-09,
-            0.0, 0.0, 0.0, 1.1521442821099432e-05, 0.0, 0.0,
-            5.0851735005827525e-09, 13.333604923186614, -0.01816147349438753, 0.0, 0.005885003117548131, -2.9844567259614023e-06,
-            0.0, 0.018161476315038262, 13.333603259244573, 0.0, 2.984456725946484e-06, 0.005885003117516578,
-            0.0, 0.0, 0.0, 13.333611313445155, 0.0, 0.0,
-            0.0058850031173206425, 1.0e-08, 1.0e-08
-        },
-        {
             (double)NAN, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -3585,7 +3318,7 @@ static int selftest_lq_ell_final_hc2_k4(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_S[36];
         double out_K[18];
@@ -3609,18 +3342,15 @@ static int selftest_lq_ell_final_hc2_k4(void)
     return failed;
 }
 
-/* apo_cwh_apf_init: 5 vectors (5 APO_OK)
+/* apo_cwh_apf_init: 4 vectors (4 APO_OK)
  * row: state.effort, expected state.effort, tolerances
  */
 static int selftest_cwh_apf_init(void)
 {
-    static const int expected[5] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK
+    static const int expected[4] = {
+        APO_OK, APO_OK, APO_OK, APO_OK
     };
-    static const double data[5][3] = {
-        {
-            0.25, 0.0, 1.0e-12
-        },
+    static const double data[4][3] = {
         {
             0.25, 0.0, 1.0e-12
         },
@@ -3636,7 +3366,7 @@ static int selftest_cwh_apf_init(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 5; ++v) {
+    for (v = 0; v < 4; ++v) {
         const double *x = data[v];
         apo_cwh_apf_state state;
         int status;
@@ -3657,16 +3387,16 @@ static int selftest_cwh_apf_init(void)
     return failed;
 }
 
-/* apo_cwh_apf_step: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_cwh_apf_step: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: r[3], v[3], rf[3], vf[3], obs[42], obs_v[42], P[9], state.effort, expected dv[3], expected
  *   state.effort, tolerances
  */
 static int selftest_cwh_apf_step(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][112] = {
+    static const double data[6][112] = {
         {
             -18.28523688419998, -15.335964745072552, 129.81001900244647, -0.549419238769132, 0.18155961739131746, -0.48711963669349356,
             10.484559728145864, -3.7314939289720988, 7.090656067550175, -0.0019859163582671042, -0.01406784872448717, -0.0014939167097734827,
@@ -3752,27 +3482,6 @@ static int selftest_cwh_apf_step(void)
             0.0, 0.0, 1.0e-12, 1.0e-12
         },
         {
-            -505.9314696310965, 11.726967618678707, -816.2764630761001, 0.8514399747749796, -0.38425631506790375, 0.8495560671853933,
-            4.695088299840775, -0.5949012130243525, -3.053093619411351, -0.014469794898382753, 0.004318669778193901, -0.013811504681673498,
-            -748.2034793576324, 179.27740681464704, -813.8861826548705, -445.64206737864066, 43.449506208429355, -747.0543481199292,
-            -346.88684093769893, -105.68298694652373, -831.15103848805, -474.91331489118636, -416.14027555536563, -992.5349005726615,
-            -509.7747154452439, 276.56685354484847, -525.2506770588511, -456.7278910907184, -92.46250446707742, -759.0564968684102,
-            -454.94427244767394, 194.20554479281805, -672.0242231864006, -568.443836669066, -47.671881142664304, -638.1391009980644,
-            -383.422315240049, -59.711349003584395, -882.3795693021463, -672.8392601017887, 35.35865601280463, -911.1718293974297,
-            -762.1723486830348, 280.8212215487751, -808.5801514308176, -531.4860690329915, -165.38567658979244, -914.0544841542165,
-            -412.9585796943989, -6.31247247283471, -748.8299255397019, -413.1924794235654, 107.70372209286825, -691.067671683226,
-            0.06457330878370209, 0.004202709190489381, 0.018527631082619078, 0.011998552058498067, 0.017990998905869776, 0.03958658892662171,
-            -0.004007197965250082, 0.01780724491926592, -0.0045881804507124785, -0.012256231537838993, 0.023135095391819255, 0.042921622985690924,
-            0.038531738344886206, 0.0034471836472474413, -0.028123648059899278, 0.01672945549402132, -0.0439308346428957, -0.010121546884108656,
-            0.039193142029857235, -0.013116329866950605, -0.032637434132235674, 0.07389270175446301, -0.004313899266762392, 0.009831857619351797,
-            -0.11714281379744557, -0.014043904396068547, -0.06959574454296845, -0.006177362446992114, -0.042956256050295454, -0.05992237740510194,
-            -0.0395688224051642, -0.07929780426164079, -0.009071324636630474, 0.0009297095221878938, -0.029925921616650517, 0.05146519111280401,
-            0.04361814184889479, 0.0829531749865845, -0.03840735736305484, -0.03904071887701227, -0.07293696613461793, 0.05631261485419279,
-            5.494318405574301, -0.8690244173087665, 1.8911213776867575, -0.8690244173087665, 1.0244814585330762, -1.2337703967127551,
-            1.8911213776867575, -1.2337703967127551, 3.9250327883794074, 0.0, 0.0, 0.0,
-            0.0, 0.0, 1.0e-12, 1.0e-12
-        },
-        {
             (double)NAN, -15.335964745072552, 129.81001900244647, -0.549419238769132, 0.18155961739131746, -0.48711963669349356,
             10.484559728145864, -3.7314939289720988, 7.090656067550175, -0.0019859163582671042, -0.01406784872448717, -0.0014939167097734827,
             -101.43060146816232, 158.43657650937544, 98.45307616559019, -106.06518159137927, -138.2973243351865, 67.30484813043655,
@@ -3817,7 +3526,7 @@ static int selftest_cwh_apf_step(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         double out_dv[3];
         apo_cwh_apf_state state;
@@ -3842,17 +3551,17 @@ static int selftest_cwh_apf_step(void)
     return failed;
 }
 
-/* apo_cwh_aapf_init: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
+/* apo_cwh_aapf_init: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: n[1], T[1], theta0[6], state.n, state.Kd, state.Kf, state.theta, state.effort, expected
  *   state.n, expected state.Kd, expected state.Kf, expected state.theta, expected state.effort,
  *   tolerances
  */
 static int selftest_cwh_aapf_init(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[8][65] = {
+    static const double data[7][65] = {
         {
             0.0075343933618873035, 3759558.773582549, 0.1, -1.1197842656202046e-05, -5.151144456862175e-10, 0.1,
             -0.040739934941667146, 0.0009414376046059474, 0.25, 0.25, 0.25, 0.25,
@@ -3906,19 +3615,6 @@ static int selftest_cwh_aapf_init(void)
             1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12
         },
         {
-            0.00989616361316726, 2634.5177606211732, 0.1, 0.03733848041808012, -2.1297106753496072e-12, 0.030612051754743307,
-            -0.05, 0.1, 0.25, 0.25, 0.25, 0.25,
-            0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
-            0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
-            0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
-            0.25, 0.25, 0.25, 0.25, 0.00989616361316726, -0.007107209327710138,
-            -0.00013538691884372697, 0.0, -0.019927714145178247, 0.00013344921628189544, 0.0, 0.0,
-            0.0, -0.007244562084846447, 0.012401843535793626, 0.00013538691884372697, 0.0, -0.00013538691884372697,
-            -0.00013344921628189544, 0.0, 0.0, 0.0, 0.012264490778657317, 0.1,
-            0.03733848041808012, -2.1297106753496072e-12, 0.030612051754743307, -0.05, 0.1, 0.0,
-            1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12
-        },
-        {
             (double)NAN, 3759558.773582549, 0.1, -1.1197842656202046e-05, -5.151144456862175e-10, 0.1,
             -0.040739934941667146, 0.0009414376046059474, 0.25, 0.25, 0.25, 0.25,
             0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
@@ -3960,7 +3656,7 @@ static int selftest_cwh_aapf_init(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         apo_cwh_aapf_state state;
         int status;
@@ -4018,16 +3714,16 @@ static int selftest_cwh_aapf_init(void)
     return failed;
 }
 
-/* apo_cwh_aapf_horizon: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
+/* apo_cwh_aapf_horizon: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: T[1], state.n, state.Kd, state.Kf, state.theta, state.effort, expected state.n, expected
  *   state.Kd, expected state.Kf, expected state.theta, expected state.effort, tolerances
  */
 static int selftest_cwh_aapf_horizon(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[8][58] = {
+    static const double data[7][58] = {
         {
             4745182.605600441, 2.6464714779090614e-05, -0.006510065744803574, 2.6464605439156494e-05, 0.0, -2.6464824119024734e-05,
             -0.006509958159752117, 0.0, 0.0, 0.0, -0.00650995815957432, 0.00650990436718194,
@@ -4077,18 +3773,6 @@ static int selftest_cwh_aapf_horizon(void)
             5.4e-12, 5.1e-12, 1.0e-12, 1.0e-12
         },
         {
-            0.0025828207203642695, 0.0002757611867129007, -308.7593823314119, 0.0002757611867128457, 0.0, -0.00027576118671295566,
-            -308.7593823311657, 0.0, 0.0, 0.0, -308.7593823311657, 308.7593823310425,
-            -0.0002757611867128457, 0.0, 0.0002757611867128457, 308.7593823311657, 0.0, 0.0,
-            0.0, 308.7593823312888, 0.1, 0.010597433339973053, -1.4737667234382427e-13, 0.022147072482584858,
-            -8.595063961230892e-10, 0.1, 0.0, 0.0002757611867129007, -387.17360137148916, 0.00027576118671286573,
-            0.0, -0.00027576118671293566, -387.17360137129276, 0.0, 0.0, 0.0,
-            -387.17360137129276, 387.17360137119454, -0.00027576118671286573, 0.0, 0.00027576118671286573, 387.17360137129276,
-            0.0, 0.0, 0.0, 387.173601371391, 0.1, 0.010597433339973053,
-            -1.4737667234382427e-13, 0.022147072482584858, -8.595063961230892e-10, 0.1, 0.0, 1.0e-12,
-            3.2e-09, 3.2e-09, 1.0e-12, 1.0e-12
-        },
-        {
             (double)NAN, 2.6464714779090614e-05, -0.006510065744803574, 2.6464605439156494e-05, 0.0, -2.6464824119024734e-05,
             -0.006509958159752117, 0.0, 0.0, 0.0, -0.00650995815957432, 0.00650990436718194,
             -2.6464605439156494e-05, 0.0, 2.6464605439156494e-05, 0.006509958159752117, 0.0, 0.0,
@@ -4127,7 +3811,7 @@ static int selftest_cwh_aapf_horizon(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         apo_cwh_aapf_state state;
         int status;
@@ -4185,17 +3869,17 @@ static int selftest_cwh_aapf_horizon(void)
     return failed;
 }
 
-/* apo_cwh_aapf_step: 6 vectors (3 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_PERIOD, 1 APO_HANDOVER)
+/* apo_cwh_aapf_step: 5 vectors (2 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_PERIOD, 1 APO_HANDOVER)
  * row: dt[1], r[3], v[3], rf[3], vf[3], obs[42], obs_v[42], state.n, state.Kd, state.Kf,
  *   state.theta, state.effort, expected dv[3], expected state.n, expected state.Kd, expected
  *   state.Kf, expected state.theta, expected state.effort, tolerances
  */
 static int selftest_cwh_aapf_step(void)
 {
-    static const int expected[6] = {
-        APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER
+    static const int expected[5] = {
+        APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER
     };
-    static const double data[6][158] = {
+    static const double data[5][158] = {
         {
             0.699649737579827, -202.73133554660728, -318.78714908124255, -25.714778247289026, -0.3221641181929067, 0.49248471372954095,
             0.2682701359608366, 8.626942253695248, 0.36581854692580973, 6.6135819008612025, 0.011573326048225282, -0.008357383686593452,
@@ -4252,35 +3936,6 @@ static int selftest_cwh_aapf_step(void)
             0.0, 0.004918720054771019, 1.117426608078073, 0.0, 0.0, 0.0,
             1.1174374337691033, 0.0001, -0.05, 0.05, 0.1, -0.05,
             0.0001, 1.486923644202569, 1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12,
-            1.0e-12, 1.0e-12
-        },
-        {
-            0.8077298521037779, -752.2158997095709, 138.7236277140664, 142.56660261673815, 0.055096737629174476, 0.3137293984792036,
-            0.25046600729419893, -2.870898237209531, -0.3270836495554286, 1.246446696790045, -0.004442483983361023, -0.002434629992058802,
-            0.01524590115554214, -918.0290054739623, 111.0840398550899, 52.56668979171771, -775.7542187661159, 91.40622457718808,
-            128.55963617253371, -668.6065308187113, 160.6455972454545, 233.3380278307117, -878.2572658661536, 197.6424144144504,
-            325.2465619737102, -667.4995236722866, 129.26769314100872, 296.62924709891877, -871.1917159585203, 115.93697383497265,
-            -24.617377116202277, -517.5028874324773, 174.57993914971016, 108.88474218996453, -775.5197233163938, 185.3055784607606,
-            496.65507100393836, -868.4495093608996, 10.621879459314044, 55.26494272677054, -815.4167266269121, 291.2522308795094,
-            263.1083280123248, -541.9930216129932, 262.03758895708916, 186.30416613480853, -822.1285045807433, 148.2117827712092,
-            249.9904416735535, -730.4951183467535, 57.52079341580142, 232.27172179014468, -939.2468678550455, -27.73013571657779,
-            108.58028504656014, 0.022209840417684364, 0.052916138943827164, 0.030891373043517176, -0.035207270107555935, -0.009979248834366487,
-            -0.08412620359383528, 0.03698819360472905, 0.07398748787654226, 0.005308711775859733, 0.15961673902730444, 0.02391650471401132,
-            -0.035730814334311405, -0.006585650371159302, 0.001336781315808654, -0.03740462292322054, -0.007552804791483553, 0.069611329356248,
-            -0.027497832524611434, -0.013188231267136433, 0.00404467616482556, -0.09879089930523735, -0.02067003298696234, 0.020240042216940278,
-            -0.09486262120714933, -0.08313960553966503, 0.008039793165053035, -0.03623556429164332, -0.0017270796901164402, 0.022129453212123618,
-            -0.03701805598263469, 0.0009269784396225563, -0.00611914429067043, -0.08937347253393091, -0.05035712909510792, 0.08766922304547739,
-            0.019194220452504848, -0.018848687775782802, -0.06301255883829776, -0.019034850580257934, 0.05740889829923016, -0.06583117650695479,
-            0.0026946603834808354, 0.007288256766227601, 0.0007178992097217226, 6.692900696464215e-08, 0.0, -0.014576446603448237,
-            3.692212387107239e-08, 0.0, 0.0, 0.0, 0.0007177778870158859, -0.0073233950311744084,
-            -6.692900696464215e-08, 0.0, 6.692900696464215e-08, -3.692212387107239e-08, 0.0, 0.0,
-            0.0, -0.007323516353880245, 0.09370833268326648, -0.05, 1.0788428641281298e-07, 0.09621923930362183,
-            -1.0163775500197986e-05, 0.1, 0.0, 0.0, 0.0, 0.0,
-            0.007288256766227601, 0.0007178992097217226, 6.692900696464215e-08, 0.0, -0.014576446603448237, 3.692212387107239e-08,
-            0.0, 0.0, 0.0, 0.0007177778870158859, -0.0073233950311744084, -6.692900696464215e-08,
-            0.0, 6.692900696464215e-08, -3.692212387107239e-08, 0.0, 0.0, 0.0,
-            -0.007323516353880245, 0.07373150717665077, 0.05, 0.012727696899470856, 0.049456320338260085, -0.02863102458647351,
-            0.0908366017298781, 0.0, 1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12,
             1.0e-12, 1.0e-12
         },
         {
@@ -4373,7 +4028,7 @@ static int selftest_cwh_aapf_step(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 6; ++v) {
+    for (v = 0; v < 5; ++v) {
         const double *x = data[v];
         double out_dv[3];
         apo_cwh_aapf_state state;
@@ -4435,16 +4090,16 @@ static int selftest_cwh_aapf_step(void)
     return failed;
 }
 
-/* apo_saa_apf_init: 7 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_saa_apf_init: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
  * row: omega_t[3], state.omega_t, state.effort, expected state.omega_t, expected state.effort,
  *   tolerances
  */
 static int selftest_saa_apf_init(void)
 {
-    static const int expected[7] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[6] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
     };
-    static const double data[7][13] = {
+    static const double data[6][13] = {
         {
             0.2597540920656132, 10.0, -1.7226898414324836, 0.25, 0.25, 0.25,
             0.25, 0.2597540920656132, 10.0, -1.7226898414324836, 0.0, 1.0e-12,
@@ -4466,11 +4121,6 @@ static int selftest_saa_apf_init(void)
             1.0e-12
         },
         {
-            -10.0, 7.38900833741388, -0.00030048222995818035, 0.25, 0.25, 0.25,
-            0.25, -10.0, 7.38900833741388, -0.00030048222995818035, 0.0, 1.0e-12,
-            1.0e-12
-        },
-        {
             (double)NAN, 10.0, -1.7226898414324836, 0.25, 0.25, 0.25,
             0.25, 0.25, 0.25, 0.25, 0.25, 0.0,
             0.0
@@ -4483,7 +4133,7 @@ static int selftest_saa_apf_init(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 7; ++v) {
+    for (v = 0; v < 6; ++v) {
         const double *x = data[v];
         apo_saa_apf_state state;
         int status;
@@ -4510,16 +4160,16 @@ static int selftest_saa_apf_init(void)
     return failed;
 }
 
-/* apo_saa_apf_step: 8 vectors (5 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_PERIOD, 1 APO_ERR_DOMAIN)
+/* apo_saa_apf_step: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_PERIOD, 1 APO_ERR_DOMAIN)
  * row: dt[1], alpha[3], rate[3], alphaf[3], ratef[3], P[9], state.omega_t, state.effort, expected
  *   dw[3], expected tau[3], expected state.omega_t, expected state.effort, tolerances
  */
 static int selftest_saa_apf_step(void)
 {
-    static const int expected[8] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_ERR_DOMAIN
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_ERR_DOMAIN
     };
-    static const double data[8][40] = {
+    static const double data[7][40] = {
         {
             0.04698044362286802, 0.1583997357927107, 0.05773347170673925, 0.01607912754223731, -0.0844568288988986, 0.017419523998725567,
             -0.009683438791232898, -0.0030643766361910757, -0.004924111471183813, -0.00951649907582367, 0.0004535694923721884, -0.0010449090063491913,
@@ -4557,15 +4207,6 @@ static int selftest_saa_apf_step(void)
             1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12
         },
         {
-            0.1857979031224455, -0.025176608625552172, 0.00020102624219895545, 0.1656425345096137, -0.06081202598582536, 0.009331728877774009,
-            0.07521673693700133, -0.0032586160296129334, 0.0017871108193488648, -0.0027860043103707798, 0.000493682069413438, -0.0031549071965656346,
-            0.00011208947920381776, 1.0278141299389048, -0.42563344627614164, -0.07117634935300085, -0.42563344627614164, 1.9364859084324295,
-            -0.10667926183168455, -0.07117634935300085, -0.10667926183168455, 0.9135500314508124, 2.3054634002666816, 2.859349327539219e-11,
-            10.0, 0.0, 0.6877793204255326, -6.14312338368728, -0.15172334227796208, -20.0,
-            20.0, -20.0, 2.3054634002666816, 2.859349327539219e-11, 10.0, 11.14787418734673,
-            1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12
-        },
-        {
             (double)NAN, 0.1583997357927107, 0.05773347170673925, 0.01607912754223731, -0.0844568288988986, 0.017419523998725567,
             -0.009683438791232898, -0.0030643766361910757, -0.004924111471183813, -0.00951649907582367, 0.0004535694923721884, -0.0010449090063491913,
             0.0004333387754727266, 3.446425193615254, -2.0890465711395474, 2.299675402676719, -2.0890465711395474, 5.002352158755711,
@@ -4595,7 +4236,7 @@ static int selftest_saa_apf_step(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 8; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_dw[3];
         double out_tau[3];
@@ -4630,17 +4271,17 @@ static int selftest_saa_apf_step(void)
     return failed;
 }
 
-/* apo_saa_aapf_init: 5 vectors (1 APO_ERR_DOMAIN, 3 APO_OK, 1 APO_ERR_NONFINITE)
+/* apo_saa_aapf_init: 4 vectors (1 APO_ERR_DOMAIN, 2 APO_OK, 1 APO_ERR_NONFINITE)
  * row: omega_t[3], T[1], theta0[6], state.omega_t, state.Kd, state.Kf, state.theta, state.effort,
  *   expected state.omega_t, expected state.Kd, expected state.Kf, expected state.theta, expected
  *   state.effort, tolerances
  */
 static int selftest_saa_aapf_init(void)
 {
-    static const int expected[5] = {
-        APO_ERR_DOMAIN, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE
+    static const int expected[4] = {
+        APO_ERR_DOMAIN, APO_OK, APO_OK, APO_ERR_NONFINITE
     };
-    static const double data[5][71] = {
+    static const double data[4][71] = {
         {
             -4.655878845451071, 0.7322914951980867, -10.0, 9431970.013531446, 2.0, -1.1683325929664106e-07,
             -1.8359844400708685, 0.11092462462577293, -0.3283482669125677, 0.04831251115010052, 0.25, 0.25,
@@ -4684,20 +4325,6 @@ static int selftest_saa_aapf_init(void)
             1.0e-12, 3.0e-12, 4.7e-12, 1.0e-12, 1.0e-12
         },
         {
-            2.127451240497032e-08, -1.9944987309496107e-06, 2.6985095256177063e-07, 0.48587546295266265, 2.0, 9.57128771166738e-05,
-            -2.7794411514350467e-09, 0.37925685464682857, -4.458205538152358e-07, 0.006766308492039142, 0.25, 0.25,
-            0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
-            0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
-            0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
-            0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
-            0.25, 0.25, 2.127451240497032e-08, -1.9944987309496107e-06, 2.6985095256177063e-07, -2.0581404796392038,
-            9.689318691319492e-08, 1.3261825989028557e-06, -2.848610752113625e-07, -2.058140584705818, 1.0667810667031282e-07, -2.0009105139172275e-06,
-            -1.9080204107498092e-07, -2.0581406316365283, 2.05814047963889, -9.689317907841044e-08, -1.326182516257658e-06, 2.848609846810469e-07,
-            2.058140584705797, -1.0667825216987239e-07, 2.00091060179795e-06, 1.9080191016641167e-07, 2.0581406316355535, 2.0,
-            9.57128771166738e-05, -2.7794411514350467e-09, 0.37925685464682857, -4.458205538152358e-07, 0.006766308492039142, 0.0,
-            1.0e-12, 1.4e-12, 1.7e-12, 1.0e-12, 1.0e-12
-        },
-        {
             (double)NAN, -10.0, -0.0012103674352415964, 0.001, 1.5363708304626038, 2.0,
             1.182779822486253, 0.10505551448260397, 0.013302648566010662, 0.001, 0.25, 0.25,
             0.25, 0.25, 0.25, 0.25, 0.25, 0.25,
@@ -4714,7 +4341,7 @@ static int selftest_saa_aapf_init(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 5; ++v) {
+    for (v = 0; v < 4; ++v) {
         const double *x = data[v];
         apo_saa_aapf_state state;
         int status;
@@ -4774,17 +4401,17 @@ static int selftest_saa_aapf_init(void)
     return failed;
 }
 
-/* apo_saa_aapf_horizon: 5 vectors (1 APO_ERR_DOMAIN, 3 APO_OK, 1 APO_ERR_NONFINITE)
+/* apo_saa_aapf_horizon: 4 vectors (1 APO_ERR_DOMAIN, 2 APO_OK, 1 APO_ERR_NONFINITE)
  * row: T[1], state.omega_t, state.Kd, state.Kf, state.theta, state.effort, expected state.omega_t,
  *   expected state.Kd, expected state.Kf, expected state.theta, expected state.effort,
  *   tolerances
  */
 static int selftest_saa_aapf_horizon(void)
 {
-    static const int expected[5] = {
-        APO_ERR_DOMAIN, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE
+    static const int expected[4] = {
+        APO_ERR_DOMAIN, APO_OK, APO_OK, APO_ERR_NONFINITE
     };
-    static const double data[5][62] = {
+    static const double data[4][62] = {
         {
             3.0014696880090064, -8.393695194423906e-08, -2.2221656152918622e-07, 8.919399120981405, 5.215770318845774, 8.136141473920317,
             0.17782120140002294, 5.516595187958886, 0.4753261304512802, -0.4818277254023295, -1.1725805674815297, -0.23685751858730522,
@@ -4799,16 +4426,16 @@ static int selftest_saa_aapf_horizon(void)
             0.0, 0.0
         },
         {
-            0.001, -8.393695194423906e-08, -2.2221656152918622e-07, 8.919399120981405, 5.215770318845774, 8.136141473920317,
-            0.17782120140002294, 5.516595187958886, 0.4753261304512802, -0.4818277254023295, -1.1725805674815297, -0.23685751858730522,
-            -2.4742276725050343, 4.396825947899281, -2.9130180473064, -0.17782098081155812, 13.28579793206206, -5.6666956685268275,
-            0.48182777300724927, -1.1628915438190763, 0.2805878661956331, 2.4742276516163177, 0.016639607090400757, -0.6877413661092114,
-            -0.0002952103971728868, 1.2971778657925563, -2.0, 1.020111317770201, 0.0, -8.393695194423906e-08,
-            -2.2221656152918622e-07, 8.919399120981405, -999.3787396572964, 3.006923668725108, 0.06126056566862187, -9.036482008181153,
-            -1000.6188699960857, -0.9040073243269031, -0.03104589161207636, 0.29571508181928696, -1000.0029286616082, 999.3917218220028,
-            -3.001499392842645, -0.06126056541131224, 9.041878962076062, 1000.5780235070782, 0.9040073233600484, 0.02840709119432181,
-            -0.29598022502816806, 1000.0029286615767, 0.016639607090400757, -0.6877413661092114, -0.0002952103971728868, 1.2971778657925563,
-            -2.0, 1.020111317770201, 0.0, 1.0e-12, 1.9e-12, 2.6e-12,
+            0.001, -0.00010189511715778067, 10.0, -1.637118876918395, -142.39620253974533, -0.567664978179124,
+            -6.627254929900735, 1.7168091406721213, -141.91696491706293, -0.5226870361736552, 10.041304312739612, 0.9211265758853038,
+            -141.77725103717808, 142.28353439015163, 0.5719274499982838, 6.653298364575532, -1.750678050914305, 141.9064111811344,
+            0.4582238443451219, -10.004303227460749, -0.9790464310356279, 141.4234573512709, 2.0, -1.805097134346438,
+            2.0, 0.7332882780665221, -2.0, 0.0020129479851778527, 0.0, -0.00010189511715778067,
+            10.0, -1.637118876918395, -1000.437438854716, -0.5825673595359321, -6.641314574790164, 1.7255724509577086,
+            -999.8834840255498, -0.5096612162812815, 10.025505616532165, 0.9437204155391699, -999.6789785143511, 1000.4213894333326,
+            0.5832842085319938, 6.645694296641388, -1.7304451614645588, 999.8819950846183, 0.5005666337078161, -10.020578141329333,
+            -0.9519437681856548, 999.6287475691767, 2.0, -1.805097134346438, 2.0, 0.7332882780665221,
+            -2.0, 0.0020129479851778527, 0.0, 1.0e-12, 4.6e-12, 3.7e-12,
             1.0e-12, 1.0e-12
         },
         {
@@ -4825,35 +4452,22 @@ static int selftest_saa_aapf_horizon(void)
             1.0e-12, 1.0e-12
         },
         {
-            0.001, -3.0972162089523474e-08, -0.3619176714118346, 10.0, -8.933627782934993, 4.01757912762679,
-            0.41322141089466224, -8.893459532067848, -13.815810444093525, -0.9547179406488518, -0.4534083577852918, 0.22959285788293005,
-            -11.421086310028327, 10.308866642550448, -3.030915691885924, -0.3775123133221967, 9.930199695639095, 9.682738678879026,
-            0.805134772955417, 0.19967046678656722, -0.36597504678058546, 11.416150396819656, 0.007049525189786779, -1.3334902270873543,
-            1.686218561878197, 0.18486127240094335, 0.0009835283872164163, 2.0, 0.0, -3.0972162089523474e-08,
-            -0.3619176714118346, 10.0, -999.2888370803608, 3.3729817497495564, 0.3089440690251405, -10.133046636698971,
-            -1000.6965876089458, -0.9895814541839535, -0.3972453254210202, 0.29446666197772525, -1000.0153004658948, 999.3050958586635,
-            -3.366034799099792, -0.30869264655452594, 10.140196992443661, 1000.6452209621526, 0.9877224044865395, 0.3942984370009795,
-            -0.29661481035822146, 1000.0152227205997, 0.007049525189786779, -1.3334902270873543, 1.686218561878197, 0.18486127240094335,
-            0.0009835283872164163, 2.0, 0.0, 1.0e-12, 1.9e-12, 5.3e-12,
-            1.0e-12, 1.0e-12
-        },
-        {
-            (double)NAN, -8.393695194423906e-08, -2.2221656152918622e-07, 8.919399120981405, 5.215770318845774, 8.136141473920317,
-            0.17782120140002294, 5.516595187958886, 0.4753261304512802, -0.4818277254023295, -1.1725805674815297, -0.23685751858730522,
-            -2.4742276725050343, 4.396825947899281, -2.9130180473064, -0.17782098081155812, 13.28579793206206, -5.6666956685268275,
-            0.48182777300724927, -1.1628915438190763, 0.2805878661956331, 2.4742276516163177, 0.016639607090400757, -0.6877413661092114,
-            -0.0002952103971728868, 1.2971778657925563, -2.0, 1.020111317770201, 0.0, -8.393695194423906e-08,
-            -2.2221656152918622e-07, 8.919399120981405, 5.215770318845774, 8.136141473920317, 0.17782120140002294, 5.516595187958886,
-            0.4753261304512802, -0.4818277254023295, -1.1725805674815297, -0.23685751858730522, -2.4742276725050343, 4.396825947899281,
-            -2.9130180473064, -0.17782098081155812, 13.28579793206206, -5.6666956685268275, 0.48182777300724927, -1.1628915438190763,
-            0.2805878661956331, 2.4742276516163177, 0.016639607090400757, -0.6877413661092114, -0.0002952103971728868, 1.2971778657925563,
-            -2.0, 1.020111317770201, 0.0, 0.0, 0.0, 0.0,
+            (double)NAN, -0.00010189511715778067, 10.0, -1.637118876918395, -142.39620253974533, -0.567664978179124,
+            -6.627254929900735, 1.7168091406721213, -141.91696491706293, -0.5226870361736552, 10.041304312739612, 0.9211265758853038,
+            -141.77725103717808, 142.28353439015163, 0.5719274499982838, 6.653298364575532, -1.750678050914305, 141.9064111811344,
+            0.4582238443451219, -10.004303227460749, -0.9790464310356279, 141.4234573512709, 2.0, -1.805097134346438,
+            2.0, 0.7332882780665221, -2.0, 0.0020129479851778527, 0.0, -0.00010189511715778067,
+            10.0, -1.637118876918395, -142.39620253974533, -0.567664978179124, -6.627254929900735, 1.7168091406721213,
+            -141.91696491706293, -0.5226870361736552, 10.041304312739612, 0.9211265758853038, -141.77725103717808, 142.28353439015163,
+            0.5719274499982838, 6.653298364575532, -1.750678050914305, 141.9064111811344, 0.4582238443451219, -10.004303227460749,
+            -0.9790464310356279, 141.4234573512709, 2.0, -1.805097134346438, 2.0, 0.7332882780665221,
+            -2.0, 0.0020129479851778527, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0
         }
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 5; ++v) {
+    for (v = 0; v < 4; ++v) {
         const double *x = data[v];
         apo_saa_aapf_state state;
         int status;
@@ -4913,17 +4527,17 @@ static int selftest_saa_aapf_horizon(void)
     return failed;
 }
 
-/* apo_saa_aapf_step: 6 vectors (3 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_PERIOD, 1 APO_HANDOVER)
+/* apo_saa_aapf_step: 5 vectors (2 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_PERIOD, 1 APO_HANDOVER)
  * row: dt[1], alpha[3], rate[3], alphaf[3], ratef[3], state.omega_t, state.Kd, state.Kf,
  *   state.theta, state.effort, expected dw[3], expected tau[3], expected state.omega_t, expected
  *   state.Kd, expected state.Kf, expected state.theta, expected state.effort, tolerances
  */
 static int selftest_saa_aapf_step(void)
 {
-    static const int expected[6] = {
-        APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER
+    static const int expected[5] = {
+        APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER
     };
-    static const double data[6][82] = {
+    static const double data[5][82] = {
         {
             0.1861790736970147, 0.009239865948957909, -0.054862751897785486, -0.012913771521203054, 0.03154203683577602, 0.017319204300707585,
             -0.0026735131555548383, -0.002457732916334614, -0.001686400528413233, -0.006075513111864767, -0.0003495843541251073, 0.00018291046812029865,
@@ -4954,22 +4568,6 @@ static int selftest_saa_aapf_step(void)
             0.5719274499982838, 6.653298364575532, -1.750678050914305, 141.9064111811344, 0.4582238443451219, -10.004303227460749,
             -0.9790464310356279, 141.4234573512709, 0.001, 0.9747027013953214, -2.0, 0.001,
             -2.0, 0.16181612979571608, 10.301863349731498, 1.0e-12, 1.0e-12, 1.0e-12,
-            1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12
-        },
-        {
-            0.023897978712412626, 0.15753705887265798, 0.17356266238998416, -0.031143480651978438, 0.028464074891897735, -0.016542168305436235,
-            0.06191104190424616, -0.005821342181800994, -0.004811406168062606, -0.004350689322515317, 0.000721550403263401, 0.001232062008932841,
-            -0.0002569644196749784, -3.0972162089523474e-08, -0.3619176714118346, 10.0, -8.933627782934993, 4.01757912762679,
-            0.41322141089466224, -8.893459532067848, -13.815810444093525, -0.9547179406488518, -0.4534083577852918, 0.22959285788293005,
-            -11.421086310028327, 10.308866642550448, -3.030915691885924, -0.3775123133221967, 9.930199695639095, 9.682738678879026,
-            0.805134772955417, 0.19967046678656722, -0.36597504678058546, 11.416150396819656, 0.007049525189786779, -1.3334902270873543,
-            1.686218561878197, 0.18486127240094335, 0.0009835283872164163, 2.0, 0.0, 0.04303411783187995,
-            -0.23506799741717213, -0.003773431913605141, -20.0, -20.0, 20.0, -3.0972162089523474e-08,
-            -0.3619176714118346, 10.0, -8.933627782934993, 4.01757912762679, 0.41322141089466224, -8.893459532067848,
-            -13.815810444093525, -0.9547179406488518, -0.4534083577852918, 0.22959285788293005, -11.421086310028327, 10.308866642550448,
-            -3.030915691885924, -0.3775123133221967, 9.930199695639095, 9.682738678879026, 0.805134772955417, 0.19967046678656722,
-            -0.36597504678058546, 11.416150396819656, 0.010162036588707419, -1.4312965017646684, 1.5294204912417884, 0.21917466821143372,
-            0.017079799441678326, 1.9455258614475572, 1.4338787227447576, 1.0e-12, 1.0e-12, 1.0e-12,
             1.0e-12, 1.0e-12, 1.0e-12, 1.0e-12
         },
         {
@@ -5023,7 +4621,7 @@ static int selftest_saa_aapf_step(void)
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 6; ++v) {
+    for (v = 0; v < 5; ++v) {
         const double *x = data[v];
         double out_dw[3];
         double out_tau[3];

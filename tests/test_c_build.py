@@ -26,7 +26,7 @@ REQUIRED = {
 
 
 @pytest.mark.parametrize("compiler", compilers())
-@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+@pytest.mark.parametrize("opt", [pytest.param("-O0", marks=pytest.mark.slow), "-O2"])
 def test_strict_flags_compile_both_precisions(tmp_path, float_dir, compiler, opt):
     for d in (GENERATED, float_dir):
         compile_strict(d, tmp_path / d.name / compiler, compiler=compiler, opt=opt)
@@ -82,6 +82,7 @@ def test_flight_rules_in_the_sources():
                 assert m.group(1) == "int", m.group(0)
 
 
+@pytest.mark.slow  # a whole build through make: the slow tier
 def test_example_builds_through_the_make_fragment_and_runs(tmp_path):
     res = subprocess.run(["make", "-s", "-C", str(ROOT / "examples"), f"OBJDIR={tmp_path}", "demo"],
                          capture_output=True, text=True)
@@ -108,6 +109,7 @@ def test_example_builds_through_the_make_fragment_and_runs(tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
+@pytest.mark.slow  # a whole build through cmake: the slow tier
 def test_example_builds_through_the_cmake_fragment(tmp_path):
     b = tmp_path / "build"
     r = subprocess.run(["cmake", "-S", str(ROOT / "examples"), "-B", str(b), "-DCMAKE_BUILD_TYPE=Release"],

@@ -40,6 +40,7 @@ import numpy as np
 
 from apogen.harness.bench.common import (BATCH_S, CFLAGS, TABLE, WALL_S, BenchError, Counts, count_instructions,
                                         counter_note, fmt_count, scheme_note)
+from apogen.derive import envelope
 from apogen.harness.bench.kernels import _progress
 from apogen.harness.bench.lq_alternatives import (PY_REPEATS, RK4_MAX_CALL_S, RK4_MAX_STEPS, SCIPY_MAX_CALL_S,
                                                   SCIPY_METHODS, Rk4Config, ScipyConfig, pick_rk4, pick_scipy,
