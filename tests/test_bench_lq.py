@@ -3,6 +3,7 @@ no assertion on speed."""
 import math
 
 import numpy as np
+import pytest
 
 from apogen.harness.bench import lq as bench_lq
 from apogen.harness.bench.common import MIN_ROUNDS
@@ -10,6 +11,7 @@ from apogen.harness.bench.common import MIN_ROUNDS
 KERNELS = ["lq_two_dof_hc2_k3", "lq_final_approach_gain"]
 
 
+@pytest.mark.slow  # derives and times three LQ systems: the slow tier
 def test_bench_lq_variants_run_and_match():
     result = bench_lq.run(calls=500, only=KERNELS, seconds=0.05)
     assert [r.name for r in result.rows] == KERNELS

@@ -294,7 +294,18 @@ def _names(manifest_path):
 from conftest import GENERATED  # noqa: E402
 
 
-@pytest.mark.parametrize("name", _names(GENERATED / "manifest.json"))
+def _params(manifest_path):
+    """The functions whose singular horizons are searched with an integrated or slow reference
+    (elliptic and SAA transfers, the SAA AAPF gains) run in the slow tier."""
+    out = []
+    for name in _names(manifest_path):
+        slow = name.startswith(("ell_", "saa_")) and name.endswith(("_tpbvp", "_twoburn_cost", "_vprofile")) \
+            or name in ("saa_aapf_init", "saa_aapf_horizon")
+        out.append(pytest.param(name, marks=pytest.mark.slow) if slow else name)
+    return out
+
+
+@pytest.mark.parametrize("name", _params(GENERATED / "manifest.json"))
 def test_every_listed_status_has_an_input(lib, name):
     listed = {lib.status[s] for s in lib.functions[name].entry["returns"]["statuses"]}
     seen = _reached(lib, name)
