@@ -107,3 +107,12 @@ def pytest_collection_modifyitems(config, items):
             if fixture in getattr(item, "fixturenames", ()):
                 item.add_marker(pytest.mark.xdist_group(group))
                 break
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """A test of the float tree needs a cold float generation (about a minute of the two cores):
+    the float tests run in the slow tier, which `.ci/run` also runs."""
+    for item in items:
+        if {"float_dir", "flib"} & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)

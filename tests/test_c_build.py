@@ -27,9 +27,10 @@ REQUIRED = {
 
 @pytest.mark.parametrize("compiler", compilers())
 @pytest.mark.parametrize("opt", [pytest.param("-O0", marks=pytest.mark.slow), "-O2"])
-def test_strict_flags_compile_both_precisions(tmp_path, float_dir, compiler, opt):
-    for d in (GENERATED, float_dir):
-        compile_strict(d, tmp_path / d.name / compiler, compiler=compiler, opt=opt)
+@pytest.mark.parametrize("precision", ["double", pytest.param("float", marks=pytest.mark.slow)])
+def test_strict_flags_compile_both_precisions(tmp_path, request, precision, compiler, opt):
+    d = GENERATED if precision == "double" else request.getfixturevalue("float_dir")
+    compile_strict(d, tmp_path / d.name / compiler, compiler=compiler, opt=opt)
 
 
 def test_required_signatures_and_manifest_fields():

@@ -43,11 +43,11 @@ def _cases(rng, e_max, th_max, dtype, n=24):
     return out
 
 
-@pytest.mark.parametrize("precision", ["double", "float"])
-def test_status_0_is_within_target_up_to_the_envelope_edges(precision, ell_formula, float_dir, rng):
+@pytest.mark.parametrize("precision", ["double", pytest.param("float", marks=pytest.mark.slow)])
+def test_status_0_is_within_target_up_to_the_envelope_edges(precision, ell_formula, request, rng):
     from apogen.harness.build.library import Library
 
-    lib = Library(GENERATED if precision == "double" else float_dir)
+    lib = Library(GENERATED if precision == "double" else request.getfixturevalue("float_dir"))
     e_max, th_max = _envelope(lib.functions["ell_stm"])
     dtype = np.float64 if precision == "double" else np.float32
     worst = 0.0

@@ -88,7 +88,7 @@ def test_every_function_has_vectors_and_its_simple_statuses():
         assert set(got) <= listed, (f["name"], got)
 
 
-@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("precision", ["double", pytest.param("float", marks=pytest.mark.slow)])
 def test_the_self_test_passes_on_the_host(precision, request, host_objects, tmp_path):
     gen_dir = _tree(request, precision)
     objs = host_objects(gen_dir)

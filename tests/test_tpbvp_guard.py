@@ -412,8 +412,9 @@ def test_guard_accepts_validate_cases_of_all_models(lib3, tmp_path_factory):
                 th0 = float(_r(rng.uniform(-np.pi, np.pi), p))
                 thf = float(_r(th0 + rng.uniform(0.2, 3.0), p))
                 P, head = dlib.ell_stm(e, th0, thf)[1][:3, 3:], (e, th0, thf)
-            else:
-                T = float(_r(rng.uniform(1, 40), p))
+            else:  # up to the envelope's transfer bound (sigma T <= 5, float 2)
+                thi = lib3.functions["saa_tpbvp"].entry["envelope"]["inputs"]["T"][1]
+                T = float(_r(rng.uniform(1, min(40.0, thi)), p))
                 P, head = expm(A * T)[:3, 3:], (T,)
             if np.linalg.cond(P) > MAX_COND[p]:
                 continue
