@@ -349,84 +349,39 @@ def _state_doc(kernel: Kernel, precision: str) -> dict | None:
 def gauss_solver(n: int, m: int, real: str, checked: bool = True) -> str:
     """C of a fixed-size solve a x = b (b overwritten by x) with partial pivoting.
 
-    Returns 0 when the smallest pivot is at most ``tol`` times the largest. Every loop runs a
-    number of times fixed by n and m. Unchecked (a void function without the pivot test): for
-    the solves derive/certify.py proves nonsingular over the envelope.
+    Checked: returns 0 when the smallest pivot is at most ``tol`` times the largest. Unchecked
+    (a void function without the pivot test): for the solves derive/certify.py proves
+    nonsingular over the envelope. Every loop runs a number of times fixed by n and m.
     """
-    if not checked:
-        return _gauss_unchecked(n, m, real)
     fabs = "fabsf" if real == "float" else "fabs"
     z = "0.0f" if real == "float" else "0.0"
-    return f"""static int apo_gauss_solve_{n}_{m}({real} a[{n * n}], {real} b[{n * m}], {real} tol)
-{{
-    int i;
-    int j;
-    int k;
+    if checked:
+        head = f"static int apo_gauss_solve_{n}_{m}({real} a[{n * n}], {real} b[{n * m}], {real} tol)"
+        pivots = f"""
     {real} pmin = {z};
-    {real} pmax = {z};
-    for (k = 0; k < {n}; ++k) {{
-        int p = k;
-        for (i = k + 1; i < {n}; ++i) {{
-            if ({fabs}(a[i * {n} + k]) > {fabs}(a[p * {n} + k])) {{
-                p = i;
-            }}
-        }}
-        if (p != k) {{
-            for (j = 0; j < {n}; ++j) {{
-                const {real} tmp = a[k * {n} + j];
-                a[k * {n} + j] = a[p * {n} + j];
-                a[p * {n} + j] = tmp;
-            }}
-            for (j = 0; j < {m}; ++j) {{
-                const {real} tmp = b[k * {m} + j];
-                b[k * {m} + j] = b[p * {m} + j];
-                b[p * {m} + j] = tmp;
-            }}
-        }}
+    {real} pmax = {z};"""
+        track = f"""
         {{
-            const {real} piv = {fabs}(a[k * {n} + k]);
-            pmin = (k == 0 || piv < pmin) ? piv : pmin;
+            const {real} piv = {fabs}(a[(k * {n}) + k]);
+            pmin = ((k == 0) || (piv < pmin)) ? piv : pmin;
             pmax = (piv > pmax) ? piv : pmax;
             if (!(piv > {z})) {{
                 return 0;
             }}
-        }}
-        for (i = k + 1; i < {n}; ++i) {{
-            const {real} f = a[i * {n} + k] / a[k * {n} + k];
-            for (j = k; j < {n}; ++j) {{
-                a[i * {n} + j] -= f * a[k * {n} + j];
-            }}
-            for (j = 0; j < {m}; ++j) {{
-                b[i * {m} + j] -= f * b[k * {m} + j];
-            }}
-        }}
-    }}
-    if (!(pmin > tol * pmax)) {{
+        }}"""
+        test = """
+    if (!(pmin > (tol * pmax))) {
         return 0;
-    }}
-    for (k = {n} - 1; k >= 0; --k) {{
-        for (j = 0; j < {m}; ++j) {{
-            {real} acc = b[k * {m} + j];
-            for (i = k + 1; i < {n}; ++i) {{
-                acc -= a[k * {n} + i] * b[i * {m} + j];
-            }}
-            b[k * {m} + j] = acc / a[k * {n} + k];
-        }}
-    }}
-    return 1;
-}}
-"""
-
-
-
-
-def _gauss_unchecked(n: int, m: int, real: str) -> str:
-    fabs = "fabsf" if real == "float" else "fabs"
-    return f"""static void apo_gauss_elim_{n}_{m}({real} a[{n * n}], {real} b[{n * m}])
+    }"""
+        end = "\n    return 1;"
+    else:
+        head = f"static void apo_gauss_elim_{n}_{m}({real} a[{n * n}], {real} b[{n * m}])"
+        pivots = track = test = end = ""
+    return f"""{head}
 {{
     int i;
     int j;
-    int k;
+    int k;{pivots}
     for (k = 0; k < {n}; ++k) {{
         int p = k;
         for (i = k + 1; i < {n}; ++i) {{
@@ -445,7 +400,7 @@ def _gauss_unchecked(n: int, m: int, real: str) -> str:
                 b[(k * {m}) + j] = b[(p * {m}) + j];
                 b[(p * {m}) + j] = tmp;
             }}
-        }}
+        }}{track}
         for (i = k + 1; i < {n}; ++i) {{
             const {real} f = a[(i * {n}) + k] / a[(k * {n}) + k];
             for (j = k; j < {n}; ++j) {{
@@ -455,7 +410,7 @@ def _gauss_unchecked(n: int, m: int, real: str) -> str:
                 b[(i * {m}) + j] -= f * b[(k * {m}) + j];
             }}
         }}
-    }}
+    }}{test}
     for (k = {n} - 1; k >= 0; --k) {{
         for (j = 0; j < {m}; ++j) {{
             {real} acc = b[(k * {m}) + j];
@@ -464,7 +419,7 @@ def _gauss_unchecked(n: int, m: int, real: str) -> str:
             }}
             b[(k * {m}) + j] = acc / a[(k * {n}) + k];
         }}
-    }}
+    }}{end}
 }}
 """
 
