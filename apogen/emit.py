@@ -294,7 +294,7 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
         while len(terms) > 1:
             terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
                      for i in range(0, len(terms), 2)]
-        line("/* the outputs are finite (the state read carries no bound) */")
+        line("/* the outputs are finite (an input or the state read carries no bound) */")
         fail_branch(f"isfinite({terms[0]})", "ERR_RESULT")
         ops["add"] += 2 * len(computed) - 1
         ops["other"] += 1

@@ -161,7 +161,7 @@ int apo_cwh_apf_step(apo_cwh_apf_state *state, const double r[3], const double v
             dv[1] = dv_out_1_0;
             dv[2] = dv_out_2_0;
             next_effort_0 = state->effort + fabs(dv_out_0_0) + fabs(dv_out_1_0) + fabs(dv_out_2_0);
-            /* the outputs are finite (the state read carries no bound) */
+            /* the outputs are finite (an input or the state read carries no bound) */
             if (!(isfinite((((dv[0] - dv[0]) + (dv[1] - dv[1])) + ((dv[2] - dv[2]) + (next_effort_0 - next_effort_0)))))) {
                 status = APO_ERR_RESULT;
             } else {
@@ -2489,7 +2489,7 @@ int apo_cwh_aapf_step(apo_cwh_aapf_state *state, double dt, const double r[3], c
             next_theta_4 = z3p_4_0;
             next_theta_5 = z3p_5_0;
             next_effort_0 = state->effort + fabs(dv_out_0_0) + fabs(dv_out_1_0) + fabs(dv_out_2_0);
-            /* the outputs are finite (the state read carries no bound) */
+            /* the outputs are finite (an input or the state read carries no bound) */
             if (!(isfinite((((((dv[0] - dv[0]) + (dv[1] - dv[1])) + ((dv[2] - dv[2]) + (next_theta_0 - next_theta_0))) + (((next_theta_1 - next_theta_1) + (next_theta_2 - next_theta_2)) + ((next_theta_3 - next_theta_3) + (next_theta_4 - next_theta_4)))) + ((next_theta_5 - next_theta_5) + (next_effort_0 - next_effort_0)))))) {
                 status = APO_ERR_RESULT;
             } else {

@@ -122,7 +122,7 @@ int apo_saa_apf_step(apo_saa_apf_state *state, double dt, const double alpha[3],
             tau[1] = tau_out_1_0;
             tau[2] = tau_out_2_0;
             next_effort_0 = (dt*(fabs(tau_out_0_0) + fabs(tau_out_1_0) + fabs(tau_out_2_0))) + state->effort;
-            /* the outputs are finite (the state read carries no bound) */
+            /* the outputs are finite (an input or the state read carries no bound) */
             if (!(isfinite(((((dw[0] - dw[0]) + (dw[1] - dw[1])) + ((dw[2] - dw[2]) + (tau[0] - tau[0]))) + (((tau[1] - tau[1]) + (tau[2] - tau[2])) + (next_effort_0 - next_effort_0)))))) {
                 status = APO_ERR_RESULT;
             } else {
@@ -4585,7 +4585,7 @@ int apo_saa_aapf_step(apo_saa_aapf_state *state, double dt, const double alpha[3
             next_theta_4 = z3p_4_0;
             next_theta_5 = z3p_5_0;
             next_effort_0 = (dt*(fabs(tau_out_0_0) + fabs(tau_out_1_0) + fabs(tau_out_2_0))) + state->effort;
-            /* the outputs are finite (the state read carries no bound) */
+            /* the outputs are finite (an input or the state read carries no bound) */
             if (!(isfinite((((((dw[0] - dw[0]) + (dw[1] - dw[1])) + ((dw[2] - dw[2]) + (tau[0] - tau[0]))) + (((tau[1] - tau[1]) + (tau[2] - tau[2])) + ((next_theta_0 - next_theta_0) + (next_theta_1 - next_theta_1)))) + ((((next_theta_2 - next_theta_2) + (next_theta_3 - next_theta_3)) + ((next_theta_4 - next_theta_4) + (next_theta_5 - next_theta_5))) + (next_effort_0 - next_effort_0)))))) {
                 status = APO_ERR_RESULT;
             } else {
