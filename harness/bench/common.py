@@ -329,6 +329,32 @@ BENCH_FN void bench_count_pass(const char *label, int nv, const struct bench_var
 TIME_USAGE = "time BATCH_NS WALL_NS MIN_ROUNDS MAX_ROUNDS MAX_CALLS"
 
 
+def dispatch_modes(prog: str, nt: str, measure: list[str], icount: list[str], count: list[str],
+                   before_measure: list[str] = ()) -> list[str]:
+    """The mode dispatch of a driver's main (its lines after the opening brace): ``time`` (the
+    interleaved batches), ``icount`` (instruction counts) and ``count`` (one pass for a counter)."""
+    return [
+        '    if (argc == 7 && strcmp(argv[1], "time") == 0) {',
+        f"        const struct bench_opts o = bench_opts_of(argv + 2, {nt}, 1);",
+        *before_measure,
+        "        fflush(stdout);",
+        *measure,
+        "        return 0;",
+        "    }",
+        '    if (argc == 2 && strcmp(argv[1], "icount") == 0) {',
+        *icount,
+        "        return 0;",
+        "    }",
+        '    if (argc == 2 && strcmp(argv[1], "count") == 0) {',
+        *count,
+        "        return 0;",
+        "    }",
+        f'    fprintf(stderr, "usage: {prog} {TIME_USAGE} | icount | count\\n");',
+        "    return 2;",
+        "}",
+    ]
+
+
 @dataclass(frozen=True)
 class Timing:
     """One variant's timing: the minimum and the median over the rounds of ns per call."""

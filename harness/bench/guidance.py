@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from apogen.harness.bench.common import (BATCH_S, C_HEAD, CFLAGS, TIME_USAGE, TIMING_C, WALL_S, BenchError, Counts,
+from apogen.harness.bench.common import (BATCH_S, C_HEAD, CFLAGS, TIMING_C, WALL_S, BenchError, Counts, dispatch_modes,
                                         count_instructions, counter_note, fmt_count, fmt_ratio, parse_times,
                                         scheme_note, time_args)
 from apogen.harness.build.library import generated_dir
@@ -206,25 +206,7 @@ def driver(kernels: dict, tables: dict) -> str:
         calls_of["icount"].append(f'        bench_icount("{n}", 2, var_{n}, {nt});')
         calls_of["count_pass"].append(f'        bench_count_pass("{n}", 2, var_{n}, {nt});')
     nt = len(next(iter(tables.values())))
-    main += [
-        '    if (argc == 7 && strcmp(argv[1], "time") == 0) {',
-        f"        const struct bench_opts o = bench_opts_of(argv + 2, {nt}, 1);",
-        "        fflush(stdout);",
-        *calls_of["measure"],
-        "        return 0;",
-        "    }",
-        '    if (argc == 2 && strcmp(argv[1], "icount") == 0) {',
-        *calls_of["icount"],
-        "        return 0;",
-        "    }",
-        '    if (argc == 2 && strcmp(argv[1], "count") == 0) {',
-        *calls_of["count_pass"],
-        "        return 0;",
-        "    }",
-        f'    fprintf(stderr, "usage: drv {TIME_USAGE} | icount | count\\n");',
-        "    return 2;",
-        "}",
-    ]
+    main += dispatch_modes("drv", str(nt), calls_of["measure"], calls_of["icount"], calls_of["count_pass"])
     return "\n".join(lines + main) + "\n"
 
 

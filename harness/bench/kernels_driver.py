@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from apogen.harness.bench.common import C_HEAD, TABLE, TIME_USAGE, TIMING_C, _c
+from apogen.harness.bench.common import C_HEAD, TABLE, TIMING_C, _c, dispatch_modes
 from apogen.harness.bench.converters import Unsupported
 
 VARIANTS = ("apogen", "casadi", "sympy")
@@ -221,23 +221,7 @@ def driver_source(entries: list[dict], tables: dict[str, list], variants: dict[s
         "int main(int argc, char **argv)",
         "{",
         *[f"    init_{n}();" for n in names],
-        '    if (argc == 7 && strcmp(argv[1], "time") == 0) {',
-        "        const struct bench_opts o = bench_opts_of(argv + 2, NT, 1);",
-        *[f"        check_{n}();" for n in names],
-        "        fflush(stdout);",
-        *calls("measure", ", &o"),
-        "        return 0;",
-        "    }",
-        '    if (argc == 2 && strcmp(argv[1], "icount") == 0) {',
-        *calls("icount", ", NT"),
-        "        return 0;",
-        "    }",
-        '    if (argc == 2 && strcmp(argv[1], "count") == 0) {',
-        *calls("count_pass", ", NT"),
-        "        return 0;",
-        "    }",
-        f'    fprintf(stderr, "usage: bench {TIME_USAGE} | icount | count\\n");',
-        "    return 2;",
-        "}",
+        *dispatch_modes("bench", "NT", calls("measure", ", &o"), calls("icount", ", NT"), calls("count_pass", ", NT"),
+                        before_measure=[f"        check_{n}();" for n in names]),
     ]
     return "\n".join(L) + "\n"
