@@ -1,11 +1,12 @@
 """Certificates at generation: a guard that cannot fail over a kernel's envelope is removed.
 
-The solves of the LQ gains run on matrices that depend on one bounded input only (the time to
-go, or the anomaly inside a fixed horizon). Their conditioning is evaluated here, from the
-kernel's own IR, on a dense grid of that input; where the smallest pivot
-ratio of the elimination stays ``MARGIN`` times above the solve's tolerance at every point, the
-solve can neither fail nor lose the target, and the kernel carries no singularity branch (and no
-ERR_SINGULAR) for it. The margin and the grid are recorded in the kernel's notes.
+The solves and the U-guards of the LQ kernels run on matrices that depend on bounded inputs
+only (the time to go, the anomaly inside a fixed horizon, or t_f - t and t_f of the two-DOF
+series). Their conditioning is evaluated here, from the kernel's own IR, on a grid of those
+inputs: where a solve's smallest pivot ratio stays ``MARGIN`` times above its tolerance, or a
+guard ``lhs > rhs`` keeps lhs / rhs >= ``MARGIN``, at every point, the check can neither fail nor
+matter, and the kernel carries no failure branch (and no ERR_SINGULAR) for it. The margins and
+the grid are recorded in the kernel's notes, so in the manifest.
 """
 from __future__ import annotations
 
