@@ -45,11 +45,13 @@ def render(config, only=None, *, progress=None, jobs=None):
 
 def generate(config, out, only=None, *, progress=None, jobs=None):
     """Render and write into the folder ``out`` (apogen.output: only apogen's own files are
-    written or removed, atomically as a set). Returns the names written, unchanged and removed."""
-    from apogen import output, pipeline
+    written or removed, atomically as a set), with the measurements of the folder's record
+    (apogen.measured) in the manifest. Returns the names written, unchanged and removed."""
+    from apogen import measured, output, pipeline
 
     out = output.check_out(out)
-    return output.write_tree(pipeline.render(config, only, progress=progress, jobs=jobs), out)
+    return output.write_tree(pipeline.render(config, only, progress=progress, jobs=jobs,
+                                             record=measured.read(out)), out)
 
 
 def cached_generation(config, only=None, *, progress=None):

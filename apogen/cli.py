@@ -84,7 +84,7 @@ def cmd_init(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from apogen import output, pipeline, project
+    from apogen import measured, output, pipeline, project
 
     proj = project.load(args.config)
     cfg = proj.config.with_precision(args.precision)
@@ -98,7 +98,7 @@ def cmd_generate(args) -> int:
     t0 = time.perf_counter()
     with progress:
         files = pipeline.render(cfg, _only(args), progress=progress, jobs=args.jobs,
-                                use_cache=not args.no_cache)
+                                use_cache=not args.no_cache, record=measured.read(out))
         if args.check:
             diff = output.diff_tree(files, out)
             if diff:
@@ -266,10 +266,13 @@ def parser() -> argparse.ArgumentParser:
             "Exit 1 if any row misses its target.")
     _gen_option(v)
     v.add_argument("--precision", choices=("double", "float", "both"), default="both",
-                   help="float validates a float generation made in a temporary folder (default: both)")
+                   help="the --gen tree is validated at its own precision, the other on a generation made in a "
+                   "temporary folder (default: both)")
     v.add_argument("--cases", type=_count, default=60, help="random cases per kernel (default: 60)")
     v.add_argument("--seed", type=int, default=2011, help="random seed (default: 2011)")
     v.add_argument("--json", metavar="FILE", help="also write the rows as JSON to this file")
+    v.add_argument("--record", action="store_true", help="write each function's largest error into the measurement "
+                   "record (measured.json) of the validated tree; `apogen generate` then carries it into the manifest")
     v.add_argument("--quiet", action="store_true", help="no progress lines")
     v.set_defaults(func=cmd_validate)
 

@@ -486,9 +486,15 @@ def _env() -> jinja2.Environment:
     return env
 
 
-def render(config: Config, funcs: list[CFunction]) -> dict[str, str]:
-    """File name -> content of the whole generated tree from lowered functions (nothing written)."""
+def render(config: Config, funcs: list[CFunction], record: dict | None = None) -> dict[str, str]:
+    """File name -> content of the whole generated tree from lowered functions (nothing written);
+    ``record`` is the output folder's measurement record (apogen.measured), whose measurements of
+    the same code go into the manifest and the README."""
+    from apogen import measured
+
     precision = config.precision
+    entries = [dict(f.manifest, measured=measured.entry(record or {}, f.name, measured.code_digest(f)))
+               for f in funcs]
     env = _env()
     families: dict[str, list[CFunction]] = {}
     for f in funcs:
@@ -525,7 +531,7 @@ def render(config: Config, funcs: list[CFunction]) -> dict[str, str]:
     files["apogen.mk"] = env.get_template("apogen.mk.j2").render(sources=sources, selftest_sources=st_sources, **ctx)
     files["apogen.cmake"] = env.get_template("apogen.cmake.j2").render(sources=sources, selftest_sources=st_sources,
                                                                        **ctx)
-    files["README.md"] = env.get_template("README.md.j2").render(functions=funcs, **ctx)
+    files["README.md"] = env.get_template("README.md.j2").render(functions=funcs, entries=entries, **ctx)
     manifest = {
         "generator": f"apogen {__version__}",
         "precision": precision,
@@ -550,7 +556,7 @@ def render(config: Config, funcs: list[CFunction]) -> dict[str, str]:
         } for f in funcs if f.state is not None},
         "configuration": config_summary(config),
         "selftest": selftest["manifest"],
-        "functions": [f.manifest for f in funcs],
+        "functions": entries,
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
     return files

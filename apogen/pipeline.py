@@ -175,8 +175,9 @@ def lowered(config: Config, only: list[str] | None = None, *, progress: Progress
 
 
 def render(config: Config, only: list[str] | None = None, *, progress: Progress | None = None,
-           jobs: int | None = None, use_cache: bool = True) -> dict[str, str]:
-    """File name -> content of the generated tree for ``config`` (nothing written)."""
+           jobs: int | None = None, use_cache: bool = True, record: dict | None = None) -> dict[str, str]:
+    """File name -> content of the generated tree for ``config`` (nothing written); ``record``:
+    the output folder's measurement record (``apogen.measured.read``), carried into the manifest."""
     from apogen import emit
 
-    return emit.render(config, lowered(config, only, progress=progress, jobs=jobs, use_cache=use_cache))
+    return emit.render(config, lowered(config, only, progress=progress, jobs=jobs, use_cache=use_cache), record)

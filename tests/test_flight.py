@@ -153,6 +153,28 @@ def test_stack_and_size_of_every_function_double(double_rep):
     _check_costs(double_rep, ("m7", "host"))
 
 
+@pytest.mark.slow  # cross builds of whole trees: the slow tier
+@needs_m7
+@double_group
+def test_the_committed_record_is_what_the_build_measures(double_rep):
+    """The stack and code bytes in generated/measured.json (and so in the manifest) are those of
+    this build, for every function, wherever the compiler is the recorded one."""
+    from apogen import measured
+
+    rec = measured.read(GENERATED)["functions"]
+    digests = measured.digests(json.loads((GENERATED / "manifest.json").read_text()))
+    compared = 0
+    for name, per in double_rep.functions.items():
+        r = rec[name]["resources"]
+        assert r["code_sha256"] == digests[name], f"{name}: the record is of other code"
+        for t, c in per.items():
+            got = r["targets"][t]
+            if got["compiler"] == double_rep.toolchains[t]:
+                assert (got["stack_bytes"], got["code_bytes"]) == (c["stack_bytes"], c["code_bytes"]), (name, t)
+                compared += 1
+    assert compared >= len(double_rep.functions), "no target built with the recorded compilers"
+
+
 # --------------------------------------------------------------------------------------------
 # qemu-arm
 

@@ -73,7 +73,7 @@ def compare(lib, model: str, method: str, rng, cases: int = 40, steps: int = 5) 
     cfg = Config()
     g = cfg.guidance[model]
     out = {"outputs": 0.0, "state": 0.0, "state_on_box": 0.0, "steps": 0, "fired": 0, "on_box": 0,
-           "status_mismatch": 0}
+           "status_mismatch": 0, "init": 0.0, "inits": 0, "horizon": 0.0, "horizons": 0}
     done = 0
     while done < cases:
         init, c = random_case(model, method, rng, obstacles_near=bool(done % 2), cfg=cfg)
@@ -86,6 +86,8 @@ def compare(lib, model: str, method: str, rng, cases: int = 40, steps: int = 5) 
         if sc != 0:
             continue
         done += 1
+        out["inits"] += 1
+        out["init"] = max(out["init"], *(rel(cl.state[name], nl.state[name]) for name in cl.state))
         for _ in range(steps):
             if method == "aapf":
                 init["theta0"] = cl.state["theta"]
@@ -110,4 +112,14 @@ def compare(lib, model: str, method: str, rng, cases: int = 40, steps: int = 5) 
                 out[key] = max(out[key], e)
             c["xd"] = c["xd"] + dv_c
             c["x"] = c["x"] + c["xd"] * 0.01
+        if method == "aapf":
+            # a new horizon from the current estimates: the C's _horizon against the truth
+            # model's init at the new T from the same estimates (the gains)
+            init["theta0"], init["T"] = cl.state["theta"], 0.75 * init["T"]
+            sh, sn = cl.horizon(init["T"]), nl.init(**init)
+            if sh != sn:
+                out["status_mismatch"] += 1
+            elif sh == 0:
+                out["horizons"] += 1
+                out["horizon"] = max(out["horizon"], *(rel(cl.state[name], nl.state[name]) for name in ("Kd", "Kf")))
     return out

@@ -7,7 +7,7 @@ whose reference is computed from the rounded inputs).
 from __future__ import annotations
 
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,18 @@ EXTRA_SAA = [
 ]
 
 
+#: the independent computation each kind of row compares with
+REFERENCE = {
+    "stm": "an independent STM: scipy expm of the model matrix, or DOP853 integration of the STM "
+           "equations (CWH |n t| <= 50, the elliptic model)",
+    "tpbvp": "shooting: the boundary-value problem solved with the independent STM",
+    "vprofile": "(6-1) evaluated with the independent STM",
+    "quadrature": "quadrature of the series' recurrence on a fine grid",
+    "lti": "DOP853 integration of the backward Riccati equation, and expm of the Hamiltonian",
+    "numpy": "the NumPy truth model of the guidance law (apogen.harness.check.guidance_ref)",
+}
+
+
 @dataclass
 class Row:
     function: str
@@ -36,10 +48,25 @@ class Row:
     cases: int
     max_error: float
     target: float
+    #: what the row compares with
+    reference: str = ""
+    #: rows that cover several functions: function (without the prefix) -> its largest error
+    functions: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
         return bool(self.max_error <= self.target)
+
+    @property
+    def per_function(self) -> dict:
+        return self.functions or {self.function: self.max_error}
+
+
+def _kind(name: str) -> str:
+    for kind in ("stm", "vprofile"):
+        if name.endswith(kind):
+            return REFERENCE[kind]
+    return REFERENCE["tpbvp"]
 
 
 def _round(x, precision):
@@ -208,13 +235,19 @@ def _generate(tmp: Path, precision: str, saa=None, only=None, progress=None) -> 
     return out
 
 
+def tree_precision(gen_dir: Path) -> str:
+    import json
+
+    return json.loads((Path(gen_dir) / "manifest.json").read_text(encoding="utf-8"))["precision"]
+
+
 def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_dir: Path | None = None,
         extra_saa: bool = True, log=None, progress=None) -> list[Row]:
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="apogen-validate-") as td:
         tmp = Path(td)
         for precision in precisions:
-            if precision == "double" and gen_dir is not None:
+            if gen_dir is not None and tree_precision(gen_dir) == precision:
                 base = Path(gen_dir)
             elif precision == "double":
                 base = default_generated()
@@ -233,7 +266,8 @@ def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_d
                     sw.ell()
                 sw.saa()
                 for name, errs in sw.errors.items():
-                    rows.append(Row(name, precision, label, len(errs), max(errs), TARGET[precision]))
+                    rows.append(Row(name, precision, label, len(errs), max(errs), TARGET[precision],
+                                    _kind(name)))
                 if label == "default" and precision == "double":
                     if log:
                         log("validating the LQ kernels")
@@ -253,11 +287,17 @@ def guidance_rows(lib: Library, seed: int, cases: int = 40) -> list[Row]:
     for model, method in G.LAWS:
         r = G.compare(lib, model, method, np.random.default_rng(seed), cases=cases)
         bad = r["status_mismatch"] > 0
+        ref = REFERENCE["numpy"]
         rows.append(Row(f"{model}_{method}_step", "double", "numpy", r["steps"],
-                        np.inf if bad else max(r["outputs"], r["state"]), G.TARGET))
+                        np.inf if bad else max(r["outputs"], r["state"]), G.TARGET, ref))
         if method == "aapf" and r["on_box"]:
             rows.append(Row(f"{model}_{method}_step", "double", "numpy, box", r["on_box"], r["state_on_box"],
-                            G.TARGET_ON_BOX))
+                            G.TARGET_ON_BOX, ref + ", steps whose estimates reach the projection box"))
+        rows.append(Row(f"{model}_{method}_init", "double", "numpy", r["inits"], np.inf if bad else r["init"],
+                        G.TARGET, ref + ": the state it writes"))
+        if method == "aapf":
+            rows.append(Row(f"{model}_aapf_horizon", "double", "numpy", r["horizons"],
+                            np.inf if bad else r["horizon"], G.TARGET, ref + ": the gains it writes"))
     return rows
 
 
@@ -269,16 +309,50 @@ def lq_rows(lib: Library) -> list[Row]:
 
     rows = []
     grid = np.linspace(0.0, 20.0, 8001)
+    quad = REFERENCE["quadrature"]
     for method in ("pi", "hc1", "hc2", "hc3"):
-        errs = LR.two_dof_errors(lib, method, grid)
-        rows.append(Row(f"lq_two_dof_{method}_k0..{len(errs) - 1}", "double", "quadrature", len(errs), max(errs), 1e-8))
-    errs = LR.elliptic_errors(lib, Config().lq_elliptic)
-    rows.append(Row(f"lq_ell_final_hc2_k0..{len(errs) - 1}", "double", "quadrature", len(errs), max(errs), 1e-8))
+        errs = LR.two_dof_errors(lib, method, grid)  # per order, over every 80th grid point
+        rows.append(Row(f"lq_two_dof_{method}_k0..{len(errs) - 1}", "double", "quadrature", len(grid[::80]),
+                        max(errs), 1e-8, quad, {f"lq_two_dof_{method}_k{k}": e for k, e in enumerate(errs)}))
+    errs = LR.elliptic_errors(lib, Config().lq_elliptic)  # per order, over 11 of 4001 points
+    rows.append(Row(f"lq_ell_final_hc2_k0..{len(errs) - 1}", "double", "quadrature", 11, max(errs), 1e-8,
+                    quad, {f"lq_ell_final_hc2_k{k}": e for k, e in enumerate(errs)}))
     for inst in Config().lq:
         e_dre, e_expm = LR.lti_errors(lib, inst)
-        rows.append(Row(f"lq_{inst.name}_gain", "double", "DRE", 6, e_dre, 1e-9))
-        rows.append(Row(f"lq_{inst.name}_gain", "double", "expm", 3, e_expm, 1e-9))
+        rows.append(Row(f"lq_{inst.name}_gain", "double", "DRE", 6, e_dre, 1e-9, REFERENCE["lti"]))
+        rows.append(Row(f"lq_{inst.name}_gain", "double", "expm", 3, e_expm, 1e-9, REFERENCE["lti"]))
     return rows
+
+
+def measurements(rows: list[Row], manifest: dict, command: str) -> dict[str, dict]:
+    """The accuracy part of the measurement record (apogen.measured) of the tree of ``manifest``:
+    per function, the rows made on that tree (its precision and configuration: not the further
+    SAA configurations, which are other generations) with their references, cases, errors and
+    targets; the largest error of the rows held to the function's own target; whether every row
+    met its target; and the function's code digest."""
+    from apogen import measured
+
+    digests = measured.digests(manifest)
+    prec = manifest["precision"]
+    targets = {f["name"]: f["accuracy"]["target"] for f in manifest["functions"]}
+    out: dict[str, dict] = {}
+    for r in rows:
+        if r.precision != prec or r.config.startswith("saa-"):
+            continue
+        for fn, err in r.per_function.items():
+            name = "apo_" + fn
+            if name in digests:
+                err = float(f"{err:.3g}") if np.isfinite(err) else None
+                out.setdefault(name, []).append({"against": r.config, "reference": r.reference, "cases": r.cases,
+                                                 "max_error": err, "target": r.target})
+    record = {}
+    for name, rs in out.items():
+        own = [x["max_error"] for x in rs if x["target"] == targets[name]]
+        ok = all(x["max_error"] is not None and x["max_error"] <= x["target"] for x in rs)
+        record[name] = {"code_sha256": digests[name], "command": command, "target": targets[name],
+                        "max_error": (max(own) if own and None not in own else None), "within_target": ok,
+                        "comparisons": sum(x["cases"] for x in rs), "rows": rs}
+    return record
 
 
 def table(rows: list[Row]) -> str:
@@ -299,11 +373,25 @@ def main(args) -> int:
 
     precisions = ("double", "float") if args.precision == "both" else (args.precision,)
     progress = Progress(quiet=getattr(args, "quiet", False))
-    rows = run(precisions, args.cases, args.seed, Path(args.gen) if args.gen else None, log=progress.log,
-               progress=progress)
+    gen = Path(args.gen) if args.gen else None
+    rows = run(precisions, args.cases, args.seed, gen, log=progress.log, progress=progress)
     print(table(rows))
     bad = [r for r in rows if not r.ok]
     print(f"{len(rows) - len(bad)} of {len(rows)} within target")
+    if getattr(args, "record", False):
+        from apogen import measured
+
+        gen = gen or default_generated()
+        manifest = json.loads((gen / "manifest.json").read_text(encoding="utf-8"))
+        if manifest["precision"] not in precisions:
+            progress.log(f"--record: {gen} is a {manifest['precision']} tree, not validated here; nothing recorded")
+        else:
+            m = measurements(rows, manifest, f"apogen validate --cases {args.cases} --seed {args.seed}")
+            missing = sorted(set(measured.digests(manifest)) - set(m))
+            path = measured.update(gen, "accuracy", m)
+            print(f"recorded the accuracy of {len(m)} functions in {path}"
+                  + (f"; not measured: {', '.join(missing)}" if missing else "")
+                  + "; run `apogen generate` to carry it into the manifest")
     if getattr(args, "json", None):
         Path(args.json).write_text(json.dumps(
             {"rows": [{"function": r.function, "precision": r.precision, "against": r.config, "cases": r.cases,

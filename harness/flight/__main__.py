@@ -56,6 +56,28 @@ def summary(rep) -> str:
     return "\n".join(lines)
 
 
+def measurements(rep) -> dict[str, dict]:
+    """The resources part of the measurement record (apogen.measured): per function, the stack
+    (the worst path through what it calls, from -fstack-usage and the call graph) and code bytes
+    per target, with the compiler and its flags, and the function's code digest."""
+    from apogen import measured
+
+    manifest = json.loads((Path(rep.gen_dir) / "manifest.json").read_text(encoding="utf-8"))
+    digests = measured.digests(manifest)
+    flags = rep.manifest_entry()["flags"]
+    return {name: {"code_sha256": digests[name], "command": "python3 -m apogen.harness.flight --record",
+                   "targets": {t: {"stack_bytes": c["stack_bytes"], "stack_kind": c["stack_kind"],
+                                   "code_bytes": c["code_bytes"], "compiler": rep.toolchains[t],
+                                   "flags": flags[t]} for t, c in per.items()}}
+            for name, per in rep.functions.items() if name in digests}
+
+
+def record(rep) -> Path:
+    from apogen import measured
+
+    return measured.update(Path(rep.gen_dir), "resources", measurements(rep))
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python3 -m apogen.harness.flight", description=__doc__)
     p.add_argument("--gen", default="generated", help="the generated tree (default: generated)")
@@ -65,6 +87,8 @@ def main(argv=None) -> int:
     p.add_argument("--sort", choices=("name", "stack", "code"), default="name")
     p.add_argument("--json", metavar="FILE", help="write the measurement (Report.as_dict()) as JSON")
     p.add_argument("--survey", action="store_true", help="the libc calls at -O0 ... -Og instead")
+    p.add_argument("--record", action="store_true", help="write each function's stack and code bytes into the "
+                   "tree's measurement record (measured.json); `apogen generate` carries them into the manifest")
     args = p.parse_args(argv)
     if not (Path(args.gen) / "manifest.json").is_file():
         print(f"{args.gen}: no manifest.json", file=sys.stderr)
@@ -85,6 +109,10 @@ def main(argv=None) -> int:
             print(table(rep, args.sort))
             if args.json:
                 Path(args.json).write_text(json.dumps(rep.as_dict(), indent=1) + "\n")
+            if args.record:
+                path = record(rep)
+                print(f"\nrecorded the stack and code bytes of {len(rep.functions)} functions in {path}; "
+                      "run `apogen generate` to carry them into the manifest")
     except FlightError as exc:
         print(exc, file=sys.stderr)
         return 1
