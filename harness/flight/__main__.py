@@ -68,7 +68,7 @@ def measurements(rep) -> dict[str, dict]:
     return {name: {"code_sha256": digests[name], "command": "python3 -m apogen.harness.flight --record",
                    "targets": {t: {"stack_bytes": c["stack_bytes"], "stack_kind": c["stack_kind"],
                                    "code_bytes": c["code_bytes"], "compiler": rep.toolchains[t],
-                                   "flags": flags[t]} for t, c in per.items()}}
+                                   "flags": " ".join(flags[t])} for t, c in per.items()}}
             for name, per in rep.functions.items() if name in digests}
 
 
