@@ -3,7 +3,8 @@
 The guard (``derive/linalg.py::conditioned_inverse``, docs/derivations.md section 4) rejects
 Phi12 when its Frobenius condition number ``kappa_F = ||Phi12||_F ||adj Phi12||_F / |det|`` is
 ``1/singular_tol`` or more. Here the C of a generation made into a temporary folder is compared
-with an independent reference, the same boundary-value problem solved in mpmath at 50 digits:
+with an independent reference, the same boundary-value problem solved in mpmath at 50 digits
+(``harness/check/singular.py``, which ``apogen validate`` also uses for its "sing." rows):
 
 * CWH and SAA: ``Phi = expm(A T)`` of the model matrix written again from (A-6) and (A-12) (as
   in ``harness/check/reference.py``); the SAA coasting input is a seventh state, so the same
@@ -25,19 +26,22 @@ model is held to these eccentricities only: above them dv_f loses accuracy to ca
 Phi21 q0 + Phi22 (q0' + dv_i), which grows as ||Phi11|| ||Phi22||, not with the conditioning of
 Phi12 (double, e = 0.9, spans near 2 pi: 1.1e-9 at kappa_F = 1.6e5; float, e = 0.7: 4e-5 at
 kappa_F = 49); see docs/derivations.md section 4.
+
+Not held (``test_ell_miss_past_two_pi``, xfail): at e = 0.8 the in-plane block of Phi12 has a
+singular span just past 2 pi when theta0 is near 3 rad (2.078 pi to 2.095 pi for theta0 in
+about [2.9, 3.1]); there the error is kappa_F times the STM's own error (2.5e-15 in Phi11 and
+Phi12): 2.6e-9 at kappa_F = 8.8e5, above both targets, with status 0.
 """
-import mpmath as mp
 import numpy as np
 import pytest
 from scipy.linalg import expm
-from scipy.optimize import brentq
 
 from apogen.config import Config
 from apogen.harness.check import reference as R
+from apogen.harness.check import singular as S
 
 TARGET = {"double": 1e-9, "float": 1e-5}
 MAX_COND = {"double": 1e4, "float": 30.0}  # the TPBVP cases `apogen validate` draws
-DPS = 50
 SINGULAR = 3
 DOMAIN = 2
 
@@ -73,116 +77,8 @@ def lib3(request, tmp_path_factory):
     return _library(tmp_path_factory, request.param, ("cwh", "ell", "saa"))
 
 
-# -- the 50-digit reference -------------------------------------------------------------------
-def _mpf(x):
-    return mp.mpf(float(x))
-
-
-def _mpvec(x):
-    return mp.matrix([_mpf(v) for v in np.ravel(x)])
-
-
-def _cwh_A(n):
-    n = _mpf(n)
-    A = mp.zeros(6, 6)
-    for i in range(3):
-        A[i, i + 3] = 1
-    A[3, 0], A[5, 2] = 3 * n * n, -n * n
-    A[3, 4], A[4, 3] = 2 * n, -2 * n
-    return A
-
-
-def _skew(a):
-    return mp.matrix([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-
-
-def _saa_A(J, wt):
-    """A of (A-12) with the coasting input B u = J^-1 (-wt x J wt) as a seventh (constant) state."""
-    J = mp.matrix([[_mpf(v) for v in row] for row in J])
-    wt = _mpvec(wt)
-    Ji, S = J**-1, _skew(wt)
-    A21 = Ji * (wt * wt.T * J - S * J * S - (wt.T * J * wt)[0] * mp.eye(3))
-    A22 = Ji * (_skew(J * wt) - S * J - J * S)
-    Bu = Ji * (-S * J * wt)
-    A = mp.zeros(7, 7)
-    for i in range(3):
-        A[i, i + 3] = 1
-        A[3 + i, 6] = Bu[i]
-        for j in range(3):
-            A[3 + i, j], A[3 + i, 3 + j] = A21[i, j], A22[i, j]
-    return A
-
-
-def _ell_phi(e, th0, thf, order=60):
-    """STM of [r; dr/dtheta] by Taylor steps of the Tschauner-Hempel equations."""
-    e, th0, thf = _mpf(e), _mpf(th0), _mpf(thf)
-
-    def T(th):  # [r; r'] -> [r~; r~']
-        rho, rhop = 1 + e * mp.cos(th), -e * mp.sin(th)
-        m = mp.zeros(6, 6)
-        for i in range(3):
-            m[i, i], m[i + 3, i], m[i + 3, i + 3] = rho, rhop, rho
-        return m
-
-    # 1/rho has its nearest complex poles acosh(1/e) off the real axis
-    radius = mp.acosh(1 / e) if e > 0 else mp.mpf(10)
-    steps = max(1, int(mp.ceil(abs(thf - th0) / min(mp.mpf("0.5"), radius * mp.mpf("0.3")))))
-    h = (thf - th0) / steps
-    fact = [mp.factorial(j) for j in range(order + 1)]
-    Y, th = T(th0), th0
-    for _ in range(steps):
-        c, s = mp.cos(th), mp.sin(th)
-        rho = [1 + e * c] + [e * (c * (-1) ** (j // 2) if j % 2 == 0 else -s * (-1) ** ((j - 1) // 2)) / fact[j]
-                             for j in range(1, order + 1)]
-        g = [1 / rho[0]]
-        for j in range(1, order + 1):
-            g.append(-mp.fsum(rho[i] * g[j - i] for i in range(1, j + 1)) / rho[0])
-        Yn = mp.zeros(6, 6)
-        for col in range(6):
-            a, b, z = ([Y[k, col], Y[k + 3, col]] + [0] * (order - 1) for k in range(3))
-            for j in range(order - 1):
-                d = (j + 2) * (j + 1)
-                a[j + 2] = (3 * mp.fsum(g[i] * a[j - i] for i in range(j + 1)) + 2 * (j + 1) * b[j + 1]) / d
-                b[j + 2] = -2 * (j + 1) * a[j + 1] / d
-                z[j + 2] = -z[j] / d
-            for k, q in enumerate((a, b, z)):
-                Yn[k, col] = mp.polyval(q[::-1], h)
-                Yn[k + 3, col] = mp.polyval([j * q[j] for j in range(order, 0, -1)], h)
-        Y, th = Yn, th + h
-    return T(thf) ** -1 * Y
-
-
-def _solve(phi, r0, v0, rf, qt=None, vt=None):
-    """(dv_i, dv_f) of (B-2) with the reference Phi, and Phi12 (numpy)."""
-    P11, P12, P21, P22 = phi[0:3, 0:3], phi[0:3, 3:6], phi[3:6, 0:3], phi[3:6, 3:6]
-    r0, v0, rf = _mpvec(r0), _mpvec(v0), _mpvec(rf)
-    qt = mp.zeros(3, 1) if qt is None else qt
-    vt = mp.zeros(3, 1) if vt is None else vt
-    dvi = mp.lu_solve(P12, rf - qt - P11 * r0) - v0
-    vT = P21 * r0 + P22 * (v0 + dvi) + vt
-    out = np.array([float(x) for x in list(dvi) + list(-vT)])
-    return out, np.array(P12.tolist(), dtype=float)
-
-
-def reference(fam, args, saa_params=None):
-    with mp.workdps(DPS):
-        if fam == "cwh":
-            n, T, r0, v0, rf = args
-            return _solve(mp.expm(_cwh_A(n) * _mpf(T)), r0, v0, rf)
-        if fam == "saa":
-            T, a0, w0, af = args
-            E = mp.expm(_saa_A(*saa_params) * _mpf(T))
-            return _solve(E[0:6, 0:6], a0, w0, af, E[0:3, 6], E[3:6, 6])
-        e, th0, thf, r0, v0, rf = args
-        return _solve(_ell_phi(e, th0, thf), r0, v0, rf)
-
-
-def _err(got, ref):
-    return float(np.max(np.abs(np.asarray(got, float) - ref)) / np.max(np.abs(ref)))
-
-
-def kappa_F(P):
-    return float(np.linalg.norm(P) * np.linalg.norm(np.linalg.inv(P)))
+# -- the 50-digit reference (harness/check/singular.py) ----------------------------------------
+reference, kappa_F, _err, _outside_envelope = S.reference, S.kappa_F, S.rel_err, S.outside_envelope
 
 
 def _saa_params(lib):
@@ -196,7 +92,7 @@ def check(lib, fam, args):
 
     The three share the guard and must agree on the status; the error is the larger of the
     TPBVP's (over dv_i, dv_f) and the velocity profile's (over q_d = v0 + dv_i)."""
-    ref, P12 = reference(fam, args, _saa_params(lib) if fam == "saa" else None)
+    ref, qd_ref, P12 = reference(fam, args, _saa_params(lib) if fam == "saa" else None)
     st, dvi, dvf = getattr(lib, f"{fam}_tpbvp")(*args)
     st_c, _ = getattr(lib, f"{fam}_twoburn_cost")(*args)
     *head, q0, v0, qf = args
@@ -204,20 +100,8 @@ def check(lib, fam, args):
     assert st == st_c == st_v, (fam, args, st, st_c, st_v)
     err = None
     if st == 0:
-        err = max(_err(np.concatenate([dvi, dvf]), ref), _err(qd, ref[:3] + np.asarray(v0, float)))
+        err = max(_err(np.concatenate([dvi, dvf]), ref), _err(qd, qd_ref))
     return int(st), kappa_F(P12), err
-
-
-def _outside_envelope(lib, fam, args) -> bool:
-    """Whether an input lies outside the manifest's ranges, or (CWH) n T beyond three orbits."""
-    f = lib.functions[f"{fam}_tpbvp"].entry
-    names = [a["name"] for a in f["arguments"] if a["direction"] == "in"]
-    for name, v in zip(names, args):
-        b = f["envelope"]["inputs"][name]
-        if b is not None and not np.all((np.asarray(v) >= b[0]) & (np.asarray(v) <= b[1])):
-            return True
-    return fam == "cwh" and float(np.float32(args[0]) * np.float32(args[1]) if lib.precision == "float"
-                                  else args[0] * args[1]) > 6 * np.pi
 
 
 def assert_guard(lib, fam, cases, label):
@@ -261,14 +145,7 @@ def _offsets(p, k):
     return np.geomspace(3e-9, 1e-2 if p == "double" else 0.3, k)
 
 
-def cwh_roots():
-    """n T of the CWH singular horizons: k pi (out of plane), the roots of 8 (1 - cos x) = 3 x sin x
-    other than 2 pi k (in plane, tan(x/2) = 3x/8), and 2 pi k (both)."""
-    with mp.workdps(30):
-        inplane = [float(2 * mp.findroot(lambda y: mp.sin(y) - 3 * y / 4 * mp.cos(y),
-                                          (k * mp.pi + 0.01, k * mp.pi + mp.pi / 2 - 0.01), solver="anderson"))
-                   for k in (1, 2, 3)]
-    return [k * np.pi for k in (1, 3, 5)], inplane, [2 * np.pi * k for k in (1, 2, 3)]
+cwh_roots = S.cwh_roots  # n T: k pi (odd k), the in-plane roots of tan(x/2) = 3x/8, 2 pi k
 
 
 def cwh_cases(p, rng, offsets, interior):
@@ -325,6 +202,44 @@ def test_guard_accepts_the_cases_validate_draws(cwh):
         assert cwh.cwh_vprofile(n, T, r0, rf)[0] == 0, (n, T)
 
 
+def _assert_singular_rows(lib, cases, seed=2011):
+    """``singular.rows`` (validate's "sing." rows): every transfer kernel probed, within
+    validate's target, and near enough to the singular sets that some calls were rejected
+    (APO_ERR_SINGULAR) and some accepted."""
+    stats = S.probe(lib, np.random.default_rng(seed), cases)
+    assert set(stats) == {f for fns in S.FAMILIES.values() for f in fns}
+    rows = S.to_rows(lib, stats)
+    assert [r.function for r in rows] == list(stats)
+    bad = [(r.function, r.max_error, r.target) for r in rows if not r.ok]
+    assert not bad, bad
+    for f, (calls, worst, rejected) in stats.items():
+        assert calls == cases and 0 < rejected < 1, (f, calls, rejected)
+        assert np.isfinite(worst), f
+    for r in rows:
+        assert r.config == S.label(stats[r.function][2]) and r.config.startswith("sing. ")
+
+
+def test_singular_rows_on_the_committed_tree(lib):
+    _assert_singular_rows(lib, 24)
+
+
+@pytest.mark.slow
+def test_singular_rows_float(tmp_path_factory):  # the three models' float generation (as lib3)
+    _assert_singular_rows(_library(tmp_path_factory, "float", ("cwh", "ell", "saa")), 40)
+
+
+@pytest.mark.xfail(strict=True, reason="elliptic, e = 0.8, the in-plane singular span past 2 pi: "
+                                       "error ~ kappa_F x 3e-15 (module docstring)")
+def test_ell_miss_past_two_pi(lib):
+    """Status 0 means within validate's target: not yet, 2.6e-9 at kappa_F = 8.8e5 (status 0),
+    span 2.0793 pi from theta0 = 3, 1e-7 relative from the in-plane singular span. A tighter
+    guard (status SINGULAR) or a more accurate kernel makes this pass: then drop the xfail."""
+    args = (0.8, 3.0, 9.532188119982571, [-607.406, 992.282, -513.569], [-243.133, -426.81, -242.197],
+            [26.313, 19.789, -37.133])
+    st, kF, err = check(lib, "ell", args)
+    assert st == SINGULAR or (st == 0 and err <= 1e-10), (st, kF, err)
+
+
 # -- slow tier: the other models, larger sweeps, the guidance init ------------------------------
 @pytest.mark.slow
 def test_cwh_sweep(cwh):
@@ -334,15 +249,7 @@ def test_cwh_sweep(cwh):
         assert_guard(cwh, "cwh", cs, label)
 
 
-def _saa_roots(J, wt, hi=60.0):
-    A = R.saa_matrices(J, wt)[0]
-    def det(T):
-        return np.linalg.det(expm(A * T)[:3, 3:])
-
-    grid = np.linspace(0.5, hi, 1200)
-    vals = [det(g) for g in grid]
-    return [brentq(det, a, b, xtol=1e-14) for a, b, fa, fb in zip(grid, grid[1:], vals, vals[1:])
-            if np.sign(fa) != np.sign(fb)]
+_saa_roots = S.saa_roots  # det Phi12 of scipy's expm of (A-12), by brentq
 
 
 @pytest.mark.slow
@@ -362,27 +269,18 @@ ELL_E = {"double": (0.0, 0.3, 0.6, 0.8), "float": (0.0, 0.25, 0.5)}
 
 
 @pytest.mark.slow
-def test_ell_status_zero_is_within_target(lib3, tmp_path_factory):
+def test_ell_status_zero_is_within_target(lib3):
     p, rng = lib3.precision, np.random.default_rng(13)
-    dlib = _library(tmp_path_factory, "double", ("cwh", "ell", "saa"))  # locates the roots
     cases = []
     for e in ELL_E[p]:
         e = float(_r(e, p))
         th0 = float(_r(rng.uniform(-np.pi, np.pi), p))
-
-        def blocks(thf, e=e, th0=th0):
-            P = dlib.ell_stm(e, th0, thf)[1][:3, 3:]
-            return P[0, 0] * P[1, 1] - P[0, 1] * P[1, 0], P[2, 2]
-
-        grid = th0 + np.linspace(0.05, 2 * np.pi + 0.3, 160)
-        for blk in (0, 1):  # in-plane block, out-of-plane entry
-            vals = [blocks(g)[blk] for g in grid]
-            for a, b, fa, fb in zip(grid, grid[1:], vals, vals[1:]):
-                if np.sign(fa) != np.sign(fb):
-                    root = brentq(lambda g, k=blk: blocks(g)[k], a, b, xtol=1e-15)
-                    for d in _offsets(p, 4):
-                        for s in (-1, 1):
-                            cases.append((e, th0, float(_r(root + s * d * (root - th0), p)), *_states(rng, p, "ell")))
+        # sign changes of the in-plane block and the out-of-plane entry of Phi12 over spans up
+        # to 2 pi + 0.3, by brentq on the Taylor reference
+        for root, _ in S.ell_roots(e, th0, span=2 * np.pi + 0.3):
+            for d in _offsets(p, 4):
+                for s in (-1, 1):
+                    cases.append((e, th0, float(_r(root + s * d * (root - th0), p)), *_states(rng, p, "ell")))
     assert len(cases) >= 8 * len(ELL_E[p])
     assert_guard(lib3, "ell", cases, "ell near singular spans")
     interior = []

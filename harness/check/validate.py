@@ -268,6 +268,13 @@ def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_d
                 for name, errs in sw.errors.items():
                     rows.append(Row(name, precision, label, len(errs), max(errs), TARGET[precision],
                                     _kind(name)))
+                if label == "default":
+                    from apogen.harness.check import singular
+
+                    if log:
+                        log(f"probing the singular horizons ({precision})")
+                    # a generator of its own: the probe's draws do not depend on the sweep's
+                    rows.extend(singular.rows(lib, np.random.default_rng(seed), cases))
                 if label == "default" and precision == "double":
                     if log:
                         log("validating the LQ kernels")
