@@ -98,21 +98,18 @@ def pytest_unconfigure(config):
         shutil.rmtree(_run_root(), ignore_errors=True)
 
 
-def pytest_collection_modifyitems(config, items):
-    """Tests on the same temporary generation run on one xdist worker (with --dist loadgroup,
-    set in pyproject.toml), so the other worker goes on with the rest meanwhile."""
-    groups = {"float_dir": "gen-float", "flib": "gen-float", "fresh_tree": "gen-fresh"}
-    for item in items:
-        for fixture, group in groups.items():
-            if fixture in getattr(item, "fixturenames", ()):
-                item.add_marker(pytest.mark.xdist_group(group))
-                break
-
-
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """A test of the float tree needs a cold float generation (about a minute of the two cores):
-    the float tests run in the slow tier, which `.ci/run` also runs."""
+    """Tests on the same temporary generation run on one xdist worker (with --dist loadgroup,
+    set in pyproject.toml), so the other worker goes on with the rest meanwhile. A test of the
+    float tree needs a cold float generation (about a minute of the two cores): the float tests
+    run in the slow tier, which `.ci/run` also runs."""
+    groups = {"float_dir": "gen-float", "flib": "gen-float", "fresh_tree": "gen-fresh"}
     for item in items:
-        if {"float_dir", "flib"} & set(getattr(item, "fixturenames", ())):
+        names = set(getattr(item, "fixturenames", ()))
+        for fixture, group in groups.items():
+            if fixture in names:
+                item.add_marker(pytest.mark.xdist_group(group))
+                break
+        if {"float_dir", "flib"} & names:
             item.add_marker(pytest.mark.slow)
