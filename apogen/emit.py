@@ -20,6 +20,8 @@ from apogen.printer import OP_KINDS, ApoCPrinter, count_ops
 from apogen.derive.ir import STATUS, Arg, Guard, Kernel, Let, Solve
 
 PREFIX = "apo_"
+#: partial sums of the finiteness test of the inputs (a multiple of the vector width)
+FIN_LANES = 4
 
 
 @dataclass
@@ -129,6 +131,63 @@ def _input_guards(kernel: Kernel, steps: list) -> tuple[list[Guard], list]:
     return lead, []
 
 
+def _name_bound_operands(repl: list, reduced: list, temps) -> tuple[list, list]:
+    """The CSE's (temporaries, reduced expressions) with every non-atomic operand of a Min or a
+    Max against a constant named by a new temporary (appended to the temporaries)."""
+    extra: list = []
+
+    def name(e):
+        if e.is_Atom:
+            return e
+        args = [name(a) for a in e.args]
+        if isinstance(e, (sp.Min, sp.Max)) and any(a.is_Number for a in args):
+            out = []
+            for a in args:
+                if not a.is_Atom:
+                    t = next(temps)
+                    extra.append((t, a))
+                    a = t
+                out.append(a)
+            return e.func(*out)
+        return e.func(*args) if any(x is not y for x, y in zip(args, e.args)) else e
+
+    new_repl = [(t, name(e)) for t, e in repl]
+    new_reduced = [name(e) for e in reduced]
+    return new_repl + extra, new_reduced
+
+
+def share_lets(steps: list) -> tuple[list, dict]:
+    """Value numbering over the named steps: an entry whose expression (after the renames so far)
+    is a symbol, a number or the expression of an earlier entry is dropped and renamed to it in
+    everything after. Returns the steps and the renames (for the results).
+
+    Every earlier entry is in scope of every later statement (each guard nests what follows it),
+    so a rename never reaches out of a branch."""
+    alias: dict[sp.Symbol, sp.Expr] = {}
+    seen: dict[sp.Expr, sp.Symbol] = {}
+    out = []
+    for step in steps:
+        if isinstance(step, Guard):
+            out.append(dataclasses.replace(step, condition=step.condition.xreplace(alias)) if alias else step)
+            continue
+        if isinstance(step, Solve):
+            out.append(dataclasses.replace(step, a=step.a.xreplace(alias), b=step.b.xreplace(alias)) if alias else step)
+            continue
+        keep = []
+        for s, e in zip(step.symbols, step.exprs):
+            e = e.xreplace(alias) if alias else e
+            if e.is_Symbol or e.is_Number:
+                alias[s] = e
+            elif e in seen:
+                alias[s] = seen[e]
+            else:
+                seen[e] = s
+                keep.append((s, e))
+        if keep:
+            out.append(Let(tuple(s for s, _ in keep), tuple(e for _, e in keep), step.doc))
+    return out, alias
+
+
 def lower(kernel: Kernel, precision: str) -> CFunction:
     """The C body of one kernel, with op counts of everything it evaluates.
 
@@ -172,23 +231,92 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
     fabs = "fabsf" if precision == "float" else "fabs"
     read = [dataclasses.replace(m, name=f"state->{m.name}") for m in members] if kernel.state_reads else []
     lead, steps = _input_guards(kernel, _live_steps(kernel))
-    hot, finite = [], []
+    hot, finite, free, looped = [], [], [], []
     for a in read + list(kernel.inputs):
         elems = [a.name] if not a.shape else [f"{a.name}[{i}]" for i in range(a.size)]
+        if a.bound is None and a.size >= 4 * FIN_LANES:
+            looped.append((a.name, a.size))
+            continue
         for x in elems:
-            finite.append(f"isfinite({x})")
             if a.bound is None:
-                hot.append(f"isfinite({x})")
-            elif a.bound[0] == -a.bound[1]:
+                free.append(x)
+                continue
+            finite.append(f"isfinite({x})")
+            if a.bound[0] == -a.bound[1]:
                 hot.append(f"({fabs}({x}) <= {pr.literal(a.bound[1])})")
             else:
                 hot.append(f"({x} >= {pr.literal(a.bound[0])}) && ({x} <= {pr.literal(a.bound[1])})")
-        ops["other"] += len(elems) * (1 if a.bound is None or a.bound[0] == -a.bound[1] else 2)
+            ops["other"] += 1 if a.bound[0] == -a.bound[1] else 2
     guard_c = []
     for g in lead:
         ops.update(count_ops(g.condition))
         guard_c.append((f"({pr.doprint(g.condition)})", g.status, g.doc))
     line("int status = APO_OK;")
+    n_free = len(free) + sum(n for _, n in looped)
+    if n_free > 1:
+        # One test, not one branch per element: a chain of a hundred isfinite branches costs
+        # more than the work of a small kernel, and makes the compiler take the work behind it
+        # for cold code. The sum of the inputs is finite when each one is (an inf or a NaN
+        # carries into it), one addition per input; only when it is not (an input is not
+        # finite, or finite ones overflowed) is the exact sum of x - x formed. The long
+        # arrays go in loops of fixed trip count, which the compiler vectorises.
+        # lanes: a multiple of the vector width that divides the arrays if one does (6 for the
+        # obstacles' 3-vectors); the arrays of one size share a loop, their rest goes with the
+        # scalars
+        lanes = min(FIN_LANES, len(free) // 2)
+        if looped:
+            lanes = next((k for k in (6, 4) if all(n % k == 0 for _, n in looped)), FIN_LANES)
+            for name, n in looped:
+                free += [f"{name}[{i}]" for i in range(n - n % lanes, n)]
+            sizes: dict[int, list[str]] = {}
+            for name, n in looped:
+                sizes.setdefault(n - n % lanes, []).append(name)
+
+        def sums(term, decl: bool) -> None:
+            rest = list(free)
+            if looped or not decl:
+                for j in range(lanes):
+                    v = pr.literal(0.0) if looped else term(rest[j])
+                    line(f"{real + ' ' if decl else ''}fin_{j} = {v};")
+                if not looped:
+                    rest = rest[lanes:]
+            else:
+                for j in range(lanes):
+                    line(f"{real} fin_{j} = {term(rest[j])};")
+                rest = rest[lanes:]
+            for i, x in enumerate(rest):
+                line(f"fin_{i % lanes} = fin_{i % lanes} + {term(x)};")
+            for n, group in (sizes.items() if looped else ()):
+                line(f"for (fin_k = 0; fin_k < {n}; fin_k += {lanes}) {{")
+                for name in group:
+                    for j in range(lanes):
+                        x = f"{name}[fin_k + {j}]" if j else f"{name}[fin_k]"
+                        line(f"    fin_{j} = fin_{j} + {term(x)};")
+                line("}")
+
+        line("/* the inputs without a bound: their sum is finite when each of them is */")
+        if looped:
+            line("int fin_k;")
+        sums(lambda x: x, True)
+        total = [f"fin_{j}" for j in range(lanes)]
+        while len(total) > 1:
+            total = [f"({total[i]} + {total[i + 1]})" if i + 1 < len(total) else total[i]
+                     for i in range(0, len(total), 2)]
+        total_c = total[0][1:-1] if total[0].startswith("(") else total[0]
+        line(f"if (!(isfinite({total_c}))) {{")
+        depth[0] += 1
+        line("/* or finite ones overflowed it: x - x is 0 for a finite x and NaN otherwise */")
+        sums(lambda x: f"({x} - {x})", False)
+        depth[0] -= 1
+        line("}")
+        ops["add"] += n_free - 1
+        ops["other"] += 1
+        free_c = [f"isfinite({total_c})"]
+    else:
+        free_c = [f"isfinite({x})" for x in free]
+        ops["other"] += len(free)
+    hot = free_c + hot
+    finite = free_c + finite
     if hot or guard_c:
         bounded = any(a.bound is not None for a in read + list(kernel.inputs))
         what = "the inputs are inside the envelope" if bounded or guard_c else "the inputs are finite"
@@ -219,33 +347,96 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
         line("} else {")
         depth[0] += 1
 
-    def emit_unit(pairs: list[tuple[str, sp.Expr]], decl: bool, doc: str,
-                  decls: list[str] = ()) -> list[tuple[str, sp.Expr]]:
-        """CSE and print one unit of assignments; returns (lvalue, reduced expression) pairs."""
-        exprs = [e for _, e in pairs]
-        repl, reduced = sp.cse(exprs, symbols=temps, order="canonical")
-        if doc:
-            line(f"/* {doc} */")
-        for d in decls:
-            line(d)
-        for s, e in repl:
-            ops.update(count_ops(e))
-            line(f"const {real} {pr.doprint(s)} = {pr.doprint(e)};")
-        for (lhs, _), e in zip(pairs, reduced):
-            ops.update(count_ops(e))
-            line(f"{'const ' + real + ' ' if decl else ''}{lhs} = {pr.doprint(e)};")
-        return [(lhs, e) for (lhs, _), e in zip(pairs, reduced)]
+    # Entries equal to an earlier one are that one (value numbering over the named steps), then
+    # one CSE over the whole body: what two steps share (the first RK4 stage and the step's own
+    # Y + Z, the goal offset of a stage's Y + Z and of its bracket) is computed once. Each
+    # temporary is emitted just before the first statement that uses it, so a failing guard
+    # skips the work of what comes after it.
+    steps, alias = share_lets(steps)
+    pairs = []
+    for a in kernel.outputs:
+        for i, e in enumerate(kernel.results[a.name]):
+            pairs.append((f"{a.name}[{i}]", sp.sympify(e).xreplace(alias)))
+    # the new state goes to locals first: it is stored only once everything is known finite
+    nxt = []
+    for m in members:
+        if m.name in kernel.state_results:
+            for i, e in enumerate(kernel.state_results[m.name]):
+                pairs.append((f"next_{m.name}_{i}", sp.sympify(e).xreplace(alias)))
+                nxt.append((f"state->{m.name}" + (f"[{i}]" if m.shape else ""), f"next_{m.name}_{i}"))
+    exprs: list[sp.Expr] = []
+    at: list[int] = []
+    for step in steps:
+        at.append(len(exprs))
+        if isinstance(step, Let):
+            exprs.extend(step.exprs)
+        elif isinstance(step, Solve):
+            exprs.extend(sp.sympify(e) for e in list(step.a) + list(step.b))
+    out_at = len(exprs)
+    exprs.extend(e for _, e in pairs)
+    repl, reduced = sp.cse(exprs, symbols=temps, order="canonical")
+    # SymPy's CSE names the negation of a single symbol (r - o becomes -o - tmp, tmp = -r):
+    # put those back, a negation folds into the subtraction that uses it
+    back: dict[sp.Symbol, sp.Expr] = {}
+    kept = []
+    for t, e in repl:
+        e = e.xreplace(back) if back else e
+        if e.is_Atom or (e.is_Mul and len(e.args) == 2 and e.args[0] == -1 and e.args[1].is_Atom):
+            back[t] = e
+        else:
+            kept.append((t, e))
+    if back:
+        repl, reduced = kept, [e.xreplace(back) for e in reduced]
+    # a saturation prints as a conditional that writes its operand twice: a compound operand
+    # becomes a temporary first
+    repl, reduced = _name_bound_operands(repl, reduced, temps)
+    tdef = dict(repl)
+    rank = {t: i for i, (t, _) in enumerate(repl)}
+    emitted: set[sp.Symbol] = set()
+
+    def need(es) -> None:
+        """Emit the temporaries ``es`` use that are not emitted yet, each after those it uses
+        (a depth-first walk in post-order, without recursion: chains are long)."""
+        def deps(e) -> list:
+            return sorted((s for s in e.free_symbols if s in tdef and s not in emitted), key=rank.__getitem__)
+
+        for root in deps(sp.Tuple(*es)) if es else []:
+            stack = [(root, iter(deps(tdef[root])))]
+            while stack:
+                t, it = stack[-1]
+                if t in emitted:
+                    stack.pop()
+                    continue
+                child = next(it, None)
+                if child is not None:
+                    if child not in emitted:
+                        stack.append((child, iter(deps(tdef[child]))))
+                    continue
+                stack.pop()
+                ops.update(count_ops(tdef[t]))
+                line(f"const {real} {pr.doprint(t)} = {pr.doprint(tdef[t])};")
+                emitted.add(t)
+
+    def assign(lhs: str, e: sp.Expr, decl: bool) -> None:
+        ops.update(count_ops(e))
+        line(f"{'const ' + real + ' ' if decl else ''}{lhs} = {pr.doprint(e)};")
 
     helpers: dict[str, str] = {}
-    for step in steps:
+    for step, k in zip(steps, at):
         if isinstance(step, Solve):
             n, m = step.b.rows, step.b.cols
             fname = f"apo_gauss_solve_{n}_{m}" if step.checked else f"apo_gauss_elim_{n}_{m}"
             helpers[fname] = gauss_solver(n, m, real, step.checked)
             tag = step.x[0].name.rsplit("_", 2)[0]
-            emit_unit([(f"{tag}_a[{i}]", e) for i, e in enumerate(step.a)]
-                      + [(f"{tag}_b[{i}]", e) for i, e in enumerate(step.b)], False, step.doc,
-                      decls=[f"{real} {tag}_a[{n * n}];", f"{real} {tag}_b[{n * m}];"])
+            ins = [(f"{tag}_a[{i}]", reduced[k + i]) for i in range(n * n)]
+            ins += [(f"{tag}_b[{i}]", reduced[k + n * n + i]) for i in range(n * m)]
+            if step.doc:
+                line(f"/* {step.doc} */")
+            line(f"{real} {tag}_a[{n * n}];")
+            line(f"{real} {tag}_b[{n * m}];")
+            need([e for _, e in ins])
+            for lhs, e in ins:
+                assign(lhs, e, False)
             ops.update({"add": n * (n - 1) * (2 * n - 1) // 6 + m * n * (n - 1),
                         "mul": n * (n - 1) * (2 * n - 1) // 6 + m * n * (n - 1), "div": n * (n - 1) // 2 + n * m,
                         "other": n * (n - 1) // 2 + 2 * n})
@@ -261,33 +452,24 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
             line(f"/* {step.doc} */")
             fail_branch(pr.doprint(step.condition), step.status)
         else:
-            # CSE runs over chunks whose entries do not use each other (its temporaries are
-            # emitted first, so they must not depend on a symbol the chunk itself defines)
-            chunk: list[tuple[str, sp.Expr]] = []
-            defined: set[sp.Symbol] = set()
-            doc = step.doc
-            for s, e in zip(step.symbols, step.exprs):
-                if e.free_symbols & defined:
-                    emit_unit(chunk, True, doc)
-                    chunk, defined, doc = [], set(), ""
-                chunk.append((s.name, e))
-                defined.add(s)
-            emit_unit(chunk, True, doc)
+            if step.doc:
+                line(f"/* {step.doc} */")
+            for i, s in enumerate(step.symbols):
+                need([reduced[k + i]])
+                assign(s.name, reduced[k + i], True)
 
-    pairs = []
-    for a in kernel.outputs:
-        for i, e in enumerate(kernel.results[a.name]):
-            pairs.append((f"{a.name}[{i}]", e))
-    # the new state goes to locals first: it is stored only once everything is known finite
-    nxt = []
-    for m in members:
-        if m.name in kernel.state_results:
-            for i, e in enumerate(kernel.state_results[m.name]):
-                pairs.append((f"next_{m.name}_{i}", e))
-                nxt.append((f"state->{m.name}" + (f"[{i}]" if m.shape else ""), f"next_{m.name}_{i}"))
-    decls = [f"{real} {lhs};" for lhs, _ in pairs if lhs.startswith("next_")]
-    written = emit_unit(pairs, False, "outputs" + (" and the new state" if nxt else ""), decls=decls)
-    computed = [lhs for lhs, e in written if not e.is_Number]  # literals are finite by construction
+    line("/* outputs" + (" and the new state" if nxt else "") + " */")
+    for lhs, _ in pairs:
+        if lhs.startswith("next_"):
+            line(f"{real} {lhs};")
+    written = [(lhs, reduced[out_at + i]) for i, (lhs, _) in enumerate(pairs)]
+    # every value first, then the stores: no store through an output pointer comes before a
+    # read of the state (the compiler cannot know that they do not alias)
+    need([e for _, e in written])
+    for lhs, e in written:
+        assign(lhs, e, False)
+    # the test reads the values where they are (a named local rather than the output just stored)
+    computed = [(pr.doprint(e) if e.is_Symbol else lhs) for lhs, e in written if not e.is_Number]
     if computed and kernel.checks_result:
         # x - x is 0 for finite x and NaN otherwise: one isfinite on a balanced sum of them
         terms = [f"({x} - {x})" for x in computed]

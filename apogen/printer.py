@@ -17,10 +17,13 @@ from collections import Counter
 import sympy as sp
 from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
+from sympy.printing.precedence import precedence
 
 TRIG = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2)
 OP_KINDS = ("add", "mul", "div", "sqrt", "trig", "other")
 MAX_UNROLLED_POW = 4
+#: sums of this many terms or more print as a balanced tree (ApoCPrinter._print_Add)
+BALANCED_SUM = 4
 
 
 class ApoCPrinter(C99CodePrinter):
@@ -92,6 +95,76 @@ class ApoCPrinter(C99CodePrinter):
         out = self._print(expr.args[-1].expr)
         for e, c in reversed(expr.args[:-1]):
             out = f"(({self._print(c)}) ? ({self._print(e)}) : ({out}))"
+        return out
+
+    # -- sums -------------------------------------------------------------------------------
+    def _print_Add(self, expr, order=None):
+        """A sum of BALANCED_SUM terms or more as a balanced tree, ((a + b) + (c - d)) + ...:
+        the additions of a long sum (a gradient over the obstacles, a rate) are a chain of
+        dependent operations when written left to right, log2 deep this way; pairwise
+        summation also rounds no worse."""
+        terms = self._as_ordered_terms(expr, order=order)
+        coeffs = [t.as_coeff_Mul() for t in terms]
+        c0 = abs(coeffs[0][0])
+        if c0 != 1 and all(abs(c) == c0 for c, _ in coeffs):
+            # c a + c b as c (a + b): SymPy distributes a number over a sum, the C need not
+            neg = all(c < 0 for c, _ in coeffs)
+            inner = sp.Add(*[r if (c > 0) != neg else -r for c, r in coeffs], evaluate=False)
+            return f"{self.literal(float(-c0 if neg else c0))}*({self._print(inner)})"
+        if len(terms) < BALANCED_SUM:
+            return super()._print_Add(expr, order)
+        prec = precedence(expr)
+        parts = []
+        for term in terms:
+            t = self._print(term)
+            sign = 1
+            if t.startswith("-") and not term.is_Add:
+                sign, t = -1, t[1:]
+            if precedence(term) < prec or term.is_Add:
+                t = f"({t})"
+            parts.append((sign, t))
+        while len(parts) > 1:
+            paired = []
+            for (s1, a), (s2, b) in zip(parts[0::2], parts[1::2]):
+                if s1 > 0:
+                    paired.append((1, f"({a} {'+' if s2 > 0 else '-'} {b})"))
+                elif s2 > 0:
+                    paired.append((1, f"({b} - {a})"))
+                else:
+                    paired.append((-1, f"({a} + {b})"))
+            if len(parts) % 2:
+                paired.append(parts[-1])
+            parts = paired
+        sign, text = parts[0]
+        return text[1:-1] if sign > 0 else f"-{text}"
+
+    # -- saturations -------------------------------------------------------------------------
+    def _print_Max(self, expr):
+        return self._bound(expr, "max") or super()._print_Max(expr)
+
+    def _print_Min(self, expr):
+        return self._bound(expr, "min") or super()._print_Min(expr)
+
+    def _bound(self, expr, kind: str) -> str | None:
+        """max or min against a constant (a saturation, a clip, a floor) as a conditional,
+        ``(x > c) ? x : c``, which the compiler makes one instruction where libm's fmax and
+        fmin are calls. Constant last: for a NaN x the conditional gives c, as fmax(x, c)
+        does, so the value is libm's for every input. Without a constant argument the libm
+        function is printed (two NaN-able operands keep its semantics). The emitter names a
+        compound x first (apogen.emit), so that it is not written twice."""
+        consts = [a for a in expr.args if a.is_Number]
+        if not consts:
+            return None
+        rest = [a for a in expr.args if not a.is_Number]
+        if not rest:
+            return self._print(expr.func(*consts))
+        out = self._print(rest[0] if len(rest) == 1 else expr.func(*rest, evaluate=False))
+        if not (len(rest) == 1 and (rest[0].is_Atom or isinstance(rest[0], (sp.Min, sp.Max)))):
+            out = f"({out})"
+        op = ">" if kind == "max" else "<"
+        for c in consts:
+            lit = self._print(c)
+            out = f"(({out} {op} {lit}) ? {out} : {lit})"
         return out
 
     # -- powers -----------------------------------------------------------------------------

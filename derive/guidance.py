@@ -154,20 +154,44 @@ def _gen_params(mdl: _Model, method: str) -> dict:
     return gp
 
 
-def _firing(phi: sp.Expr, s: apf.ApfSymbols, explicit: sp.Expr, doc: str, eq: str) -> tuple[list, sp.Matrix, sp.Symbol]:
+def _firing(P: sp.Matrix, s: apf.ApfSymbols, explicit: sp.Expr, doc: str, eq: str) -> tuple[list, sp.Matrix, sp.Symbol]:
     """Steps for grad phi, phi_dot (chaser, goal and obstacles moving, plus ``explicit``) and the
-    firing flag phi_dot >= 0. Each obstacle's exponential is named once and shared by both."""
-    grad = apf.gradient(phi, s.x)
-    rate = (grad.T * s.xd)[0] + (apf.gradient(phi, s.xf).T * s.xfd)[0] + explicit
-    for o, od in zip(s.obs, s.obsd):
-        rate += (apf.gradient(phi, o).T * od)[0]
-    exps = sorted(phi.atoms(sp.exp), key=sp.default_sort_key)
-    names = {e: sp.Symbol(f"gauss{i}", real=True) for i, e in enumerate(exps)}
-    steps = [let(list((v, k) for k, v in names.items()), "obstacle Gaussians exp(-(x - x_i)' N (x - x_i) / sigma)")] if exps else []
+    firing flag phi_dot >= 0, phi = 1/2 eps' P eps + phi_r (5-1, 5-2).
+
+    phi_r is written in the obstacle offsets d_i = x - x_i, named once: by the chain rule
+    grad_x phi_r = sum_i dphi_r/dd_i and grad_(x_i) phi = -dphi_r/dd_i, so that
+    phi_dot = grad_x phi_a . x' + grad_(x_f) phi_a . x_f' + sum_i dphi_r/dd_i . (x' - x_i').
+    Every derivative is SymPy's; each obstacle's exponential is named once and shared by the
+    gradient and the rate. The obstacles are taken one after the other (offset, exponential,
+    then its terms added to running sums of the gradient and the rate), so that little is live
+    across each call of exp."""
+    eps = s.x - s.xf
+    phi_a = sp.Rational(1, 2) * (eps.T * P * eps)[0]
+    steps: list = []
+    acc_g, acc_r = sp.zeros(3, 1), sp.Integer(0)
+    for i, (o, od, N, psi, sig) in enumerate(zip(s.obs, s.obsd, s.Ns, s.psi, s.sigma)):
+        d = sp.Matrix(sp.symbols(f"dobs{i}_0:3", real=True))
+        q, g = sp.Symbol(f"qobs{i}", real=True), sp.Symbol(f"gauss{i}", real=True)
+        quad = (d.T * N * d)[0]
+        steps.append(let([(d[j], s.x[j] - o[j]) for j in range(3)] + [(q, quad)],
+                         f"obstacle {i}: d = x - x_i, d' N d" if i == 0 else ""))
+        steps.append(let([(g, sp.exp(-q / sig))], "its Gaussian exp(-(x - x_i)' N (x - x_i) / sigma)" if i == 0 else ""))
+        dphi = apf.gradient(psi * sp.exp(-quad / sig), d).xreplace({sp.exp(-quad / sig): g})  # dphi_r / dd_i
+        acc_g = acc_g + dphi
+        acc_r = acc_r + sum(dphi[j] * (s.xd[j] - od[j]) for j in range(3))
+        if i + 1 < len(s.obs):
+            sg = sp.Matrix(sp.symbols(f"gacc{i}_0:3", real=True))
+            sr = sp.Symbol(f"racc{i}", real=True)
+            steps.append(let(list(zip(sg, acc_g)) + [(sr, acc_r)],
+                             "running sums of grad phi_r and of its rate" if i == 0 else ""))
+            acc_g, acc_r = sg, sr
+    grad_a = apf.gradient(phi_a, s.x)
+    grad = grad_a + acc_g
+    rate = (grad_a.T * s.xd)[0] + (apf.gradient(phi_a, s.xf).T * s.xfd)[0] + explicit + acc_r
     gsyms = [sp.Symbol(f"grad_{i}_0", real=True) for i in range(3)]
     phidot, fire = sp.Symbol("phidot", real=True), sp.Symbol("fire", real=True)
     # one step, so that the common subexpressions of the gradient and the rate are shared
-    steps += [let(list(zip(gsyms, grad.xreplace(names))) + [(phidot, rate.xreplace(names))],
+    steps += [let(list(zip(gsyms, grad)) + [(phidot, rate)],
                   f"{doc}; phi_dot along the motion of chaser, goal and obstacles"),
               let([(fire, sp.Piecewise((1, phidot >= 0), (0, True)))], f"fire when phi_dot >= 0 ({eq})")]
     return steps, sp.Matrix(gsyms), fire
@@ -196,8 +220,8 @@ def apf_kernels(model: str, cfg, inertia=None) -> list[Kernel]:
     steps.append(Guard(sp.And(Ps[0, 0] > 0, Ps[:2, :2].det() > 0, Ps.det(method="berkowitz") > 0), "ERR_DOMAIN",
                        "P positive definite (leading minors)"))
     s = _apf_symbols(mdl, X, XD, XF, XFD, obs_args)
-    phi = apf.potential(s, P=Ps)  # (5-1), (5-2)
-    fsteps, grad, fire = _firing(phi, s, sp.Integer(0), "grad phi (by differentiation of 5-1, 5-2)", "5-3")
+    # (5-1), (5-2)
+    fsteps, grad, fire = _firing(Ps, s, sp.Integer(0), "grad phi (by differentiation of 5-1, 5-2)", "5-3")
     steps += fsteps
     sd, D = let_matrix("d", -s.k * grad - (XD - XFD), "desired change -k grad phi - (x_d - x_f_d) (5-3)")
     steps.append(sd)
@@ -405,10 +429,9 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
     sP, Pa = let_matrix("pa", R.T * R, "P = R'R")
     steps.append(sP)
     s = _apf_symbols(mdl, X, XD, XF, XFD, obs_args, psi_scale=c.k)
-    phi = apf.potential(s, P=Pa)
     W0 = wm0[1]
     # d phi_a / dt = 1/2 eps' (Y+Z) theta_dot: the explicit time dependence through theta
-    fsteps, grad, fire = _firing(phi, s, (eps.T * W0 * td0)[0] / 2, "grad (phi_a + k phi_r)", "6-5")
+    fsteps, grad, fire = _firing(Pa, s, (eps.T * W0 * td0)[0] / 2, "grad (phi_a + k phi_r)", "6-5")
     steps += fsteps
     sd, D = let_matrix("d", -grad - (XD - XFD), "desired change -R'R eps - k grad phi_r - (x_d - x_f_d) (6-5)")
     steps.append(sd)

@@ -36,6 +36,34 @@ def test_op_counts_by_kind():
     assert c["mul"] >= 3
 
 
+
+def test_long_sums_print_as_balanced_trees():
+    a, b, c, d, e = sp.symbols("a b c d e", real=True)
+    p = ApoCPrinter("double")
+    assert p.doprint(a + b + c) == "a + b + c"  # short sums as SymPy writes them
+    assert p.doprint(a + b + c + d) == "(a + b) + (c + d)"
+    assert p.doprint(a - b - c - d + e) == "((a - b) - (c + d)) + e"
+    assert p.doprint(-a - b - c - d) == "-((a + b) + (c + d))"
+
+
+def test_a_common_number_is_factored_out_of_a_sum():
+    p = ApoCPrinter("double")
+    assert p.doprint(x / 2 + y / 2) == "0.5*(x + y)"
+    assert p.doprint(-x / 2 - y / 2) == "(-0.5)*(x + y)"
+    assert p.doprint(sp.Float(0.0002) * x - sp.Float(0.0002) * y) == "0.0002*(x - y)"
+    assert p.doprint(2 * x + 3 * y) == "(2.0*x) + (3.0*y)"
+
+
+def test_saturations_print_as_conditionals_with_libms_nan_semantics():
+    p, f = ApoCPrinter("double"), ApoCPrinter("float")
+    assert p.doprint(sp.Max(x, 1)) == "((x > 1.0) ? x : 1.0)"
+    assert f.doprint(sp.Min(x, 2)) == "((x < 2.0f) ? x : 2.0f)"
+    # a clip: the constant last, so a NaN operand gives the bound, as fmax/fmin do
+    assert p.doprint(sp.Max(sp.Min(x, 20), -20)) == \
+        "((((x < 20.0) ? x : 20.0) > (-20.0)) ? ((x < 20.0) ? x : 20.0) : (-20.0))"
+    assert p.doprint(sp.Max(x, y)) == "fmax(x, y)"  # two operands that can be NaN: libm
+
+
 # -- MISRA C:2012 rule 12.1: precedence made explicit, values unchanged -----------------------
 
 import ctypes  # noqa: E402
@@ -204,3 +232,28 @@ def test_binary_precedences_are_cs():
     # the table the parser and rule 12.1 use: C's grouping, lowest first
     order = ["||", "&&", "|", "^", "&", "==", "<", "<<", "+", "*"]
     assert [BINARY_PRECEDENCE[o] for o in order] == sorted(BINARY_PRECEDENCE[o] for o in order)
+
+
+# -- the lowering: values shared across steps, one finiteness test ------------------------------
+def _tiny_kernel():
+    from apogen.derive.ir import Arg, Kernel, let
+
+    a, o = Arg("a", (3,), "m", "a vector"), Arg("o", (20,), "m", "a long array")
+    out = Arg("y", (2,), "m", "outputs", "output")
+    A, O = a.matrix(), o.matrix()
+    u, w, z = (sp.Symbol(n, real=True) for n in ("u", "w", "z"))
+    steps = [let([(u, sp.sqrt(A[0] ** 2 + A[1] ** 2))], "first"),
+             let([(w, sp.sqrt(A[0] ** 2 + A[1] ** 2)), (z, A[2] - O[0] + A[0] - O[1])], "second: w is u")]
+    return Kernel(name="tiny", family="t", summary="t", inputs=[a, o], outputs=[out], steps=steps,
+                  results={"y": sp.Matrix([u + w + z, sp.Max(z, 1)])}, equations=())
+
+
+def test_lowering_shares_equal_steps_and_tests_finiteness_once():
+    from apogen.emit import lower
+
+    body = "\n".join(lower(_tiny_kernel(), "double").body)
+    assert body.count("sqrt(") == 1  # w is u: computed once
+    assert "const double w" not in body
+    assert body.count("isfinite(") == 3  # the inputs' sum (twice: the test and the status) and the outputs'
+    assert "for (fin_k = 0; fin_k < 20; fin_k += 4) {" in body  # the long array in a loop
+    assert "fmax" not in body and "? z : 1.0" in body  # a saturation as a conditional
