@@ -194,43 +194,69 @@ def fundamental_matrix() -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix, sp.Exp
     return sp.ImmutableMatrix(Psi), sp.ImmutableMatrix(adj), det
 
 
-def elapsed_j(e_: sp.Expr, theta0_: sp.Expr, theta_: sp.Expr, tag: str = "") -> tuple[list, sp.Expr, tuple]:
-    """Steps for J = int_theta0^theta dtheta / (1 + e cos theta)^2 = (M - M0) / (1 - e^2)^(3/2).
+def elapsed_j(e_: sp.Expr, theta0_: sp.Expr, theta_: sp.Expr, tag: str = "") -> tuple[list, sp.Expr, dict]:
+    """Steps for J = int_theta0^theta dtheta / (1 + e cos theta)^2 = (M - M0) / (1 - e^2)^(3/2),
+    and for the trigonometric values the STM needs, from two sincos and one atan2.
 
-    J is k^2 (t - t0), Kepler's equation in true anomaly. It is evaluated without the
-    cancellation of M(theta) - M(theta0), which costs up to 1/(1 - e) digits near perigee:
-    whole revolutions are split off (k = round(span / 2 pi)), the eccentric-anomaly increment
-    of the rest comes from the tangent half-angle difference formula, and
-    dM = dE - 2 e cos(Ebar) sin(dE/2) = [dE - 2 sin(dE/2)] + 2 sin(dE/2) [(1 - e) + 2 e sin^2(Ebar/2)],
-    Ebar = E0 + dE/2, with the bracket x - 2 sin(x/2) by its series for |x| < 1/2.
-    Also returns the symbols of cos(theta0/2) and +-cos(theta/2).
+    J is k^2 (t - t0), Kepler's equation in true anomaly. Everything comes from the half angle
+    of the start, theta0 / 2, and the half span, d / 2 with d = theta - theta0 (whole revolutions
+    included): cos and sin of theta0 by the double angle, cos(d), sin(d) and the increments
+    cos(theta) - cos(theta0), sin(theta) - sin(theta0) by the addition theorems with 1 - cos(d) =
+    2 sin^2(d/2), so that they keep their relative precision for short spans.
+
+    Eccentric anomaly: tan(E/2) = kappa tan(theta/2), kappa = sqrt((1 - e)/(1 + e)), so the
+    angle of cos(E/2) + i sin(E/2) is that of cos(theta/2) + i kappa sin(theta/2); rotated by
+    -theta/2 and divided by (1 + kappa)/2, that is 1 + g e^{-i theta}, g = (1 - kappa)/(1 + kappa) =
+    e / (1 + sqrt(1 - e^2)) < 1. Its angle, (E - theta)/2, is in (-pi/2, pi/2) (a positive real
+    part), so the increment over the span is the angle of
+    (1 + g e^{-i theta})(1 + g e^{i theta0}) = [1 + g (cos theta + cos theta0) + g^2 cos d]
+    - i g [(sin theta - sin theta0) + g sin d], in (-pi, pi), which atan2 gives exactly: no
+    revolution count and no rounding function, and dE = d + 2 atan2(...) holds over any number
+    of revolutions. The imaginary part is built from the increments, so dE keeps its relative
+    precision for short spans too.
+
+    Mean anomaly: M = E - e sin E with sin E = sqrt(1 - e^2) sin(theta) / rho, rho = 1 + e cos theta:
+    dM = dE - e sqrt(1 - e^2) (sin theta rho0 - sin theta0 rho) / (rho rho0), and
+    sin theta rho0 - sin theta0 rho = (sin theta - sin theta0) + e sin d. The subtraction costs at
+    most a factor rho / (1 - e^2) <= 1 / (1 - e) of relative precision (near perigee).
+    rho = (1 - e) + 2 e cos^2(theta/2) (no cancellation near apogee).
+
+    Returns (steps, J, symbols) with the symbols of cos, sin of theta0 and theta, their increments,
+    rho, 1/rho at both ends and 1/rho - 1/rho0 (keys c0, s0, c, s, dc, ds, rho0, rho, q0, q, dq).
     """
     from apogen.derive.ir import let
 
     n = {x: sp.Symbol(f"{x}{tag}", real=True) for x in (
-        "jrev", "jres", "jch0", "jsh0", "jch1", "jsh1", "jkap", "jde", "je0", "jsde", "jsb", "jf", "jdm", "jt")}
-    two_pi = 2 * sp.pi
-    span = theta_ - theta0_
-    x = n["jde"]
-    series = x**3 / 24 - x**5 / 1920 + x**7 / 322560 - x**9 / 92897280
+        "jspan", "jch0", "jsh0", "jchd", "jshd", "jbeta", "c0", "s0", "sind", "vd", "dc", "ds", "c", "s",
+        "jch1", "rho0", "rho", "q0", "q", "dq", "jgam", "jde", "jdm", "jt")}
+    d = n["jspan"]
+    g = n["jgam"]
     steps = [
-        let([(n["jrev"], sp.floor(span / two_pi + sp.Rational(1, 2)))], "whole revolutions in the span"),
-        let([(n["jres"], span - two_pi * n["jrev"])], "the rest of the span, in [-pi, pi]"),
+        let([(d, theta_ - theta0_)], "the span theta - theta0 (any number of revolutions)"),
         let([(n["jch0"], sp.cos(theta0_ / 2)), (n["jsh0"], sp.sin(theta0_ / 2)),
-             (n["jch1"], sp.cos(theta0_ / 2 + n["jres"] / 2)), (n["jsh1"], sp.sin(theta0_ / 2 + n["jres"] / 2)),
-             (n["jkap"], sp.sqrt((1 - e_) / (1 + e_)))], "half angles; kappa = sqrt((1 - e)/(1 + e))"),
-        let([(n["jde"], two_pi * n["jrev"] + 2 * sp.atan2(
-                n["jkap"] * sp.sin(n["jres"] / 2), n["jch1"] * n["jch0"] + n["jkap"]**2 * n["jsh1"] * n["jsh0"])),
-             (n["je0"], 2 * sp.atan2(n["jkap"] * n["jsh0"], n["jch0"]))],
-            "eccentric anomaly increment dE and E0 (tan(E/2) = kappa tan(theta/2))"),
-        let([(n["jsde"], sp.sin(n["jde"] / 2)), (n["jsb"], sp.sin(n["je0"] / 2 + n["jde"] / 4))],
-            "sin(dE/2), sin(Ebar/2)"),
-        let([(n["jf"], sp.Piecewise((series, sp.Abs(x) < sp.Rational(1, 2)), (x - 2 * n["jsde"], True)))],
-            "dE - 2 sin(dE/2)"),
-        let([(n["jdm"], n["jf"] + 2 * n["jsde"] * ((1 - e_) + 2 * e_ * n["jsb"]**2))], "mean anomaly increment"),
-        let([(n["jt"], n["jdm"] / ((1 - e_) * (1 + e_)) ** sp.Rational(3, 2))], "J = dM / (1 - e^2)^(3/2)"),
+             (n["jchd"], sp.cos(d / 2)), (n["jshd"], sp.sin(d / 2)),
+             (n["jbeta"], sp.sqrt((1 - e_) * (1 + e_)))],
+            "half angles of theta0 and of the span; sqrt(1 - e^2)"),
+        let([
+            (n["c0"], (n["jch0"] - n["jsh0"]) * (n["jch0"] + n["jsh0"])), (n["s0"], 2 * n["jsh0"] * n["jch0"]),
+            (n["sind"], 2 * n["jshd"] * n["jchd"]), (n["vd"], 2 * n["jshd"] ** 2),  # sin(d), 1 - cos(d)
+            (n["dc"], -(n["c0"] * n["vd"] + n["s0"] * n["sind"])),  # cos(theta) - cos(theta0)
+            (n["ds"], n["c0"] * n["sind"] - n["s0"] * n["vd"]),  # sin(theta) - sin(theta0)
+            (n["c"], n["c0"] + n["dc"]), (n["s"], n["s0"] + n["ds"]),
+            (n["jch1"], n["jch0"] * n["jchd"] - n["jsh0"] * n["jshd"]),  # cos(theta/2)
+            (n["rho0"], (1 - e_) + 2 * e_ * n["jch0"] ** 2), (n["rho"], (1 - e_) + 2 * e_ * n["jch1"] ** 2),
+            (n["q0"], 1 / n["rho0"]), (n["q"], 1 / n["rho"]),
+            (n["dq"], -e_ * n["dc"] * n["q"] * n["q0"]),  # 1/rho - 1/rho0
+            (g, e_ / (1 + n["jbeta"])),
+        ], "cos, sin of theta0 and theta and their increments over the span; rho, 1/rho"),
+        let([(n["jde"], d + 2 * sp.atan2(-g * (n["ds"] + g * n["sind"]),
+                                         1 + g * (n["c"] + n["c0"]) + g**2 * (1 - n["vd"])))],
+            "eccentric anomaly increment dE = d + 2 [(E - theta)/2 - (E0 - theta0)/2]"),
+        let([(n["jdm"], n["jde"] - e_ * n["jbeta"] * (n["ds"] + e_ * n["sind"]) * n["q"] * n["q0"])],
+            "mean anomaly increment dM = dE - e (sin E - sin E0)"),
+        let([(n["jt"], n["jdm"] / ((1 - e_) * (1 + e_) * n["jbeta"]))], "J = dM / (1 - e^2)^(3/2)"),
     ]
-    return steps, n["jt"], (n["jch0"], n["jch1"])
+    return steps, n["jt"], n
 
 
 def transform(e_: sp.Expr, c: sp.Expr, s: sp.Expr, rho: sp.Expr | None = None) -> tuple[sp.Matrix, sp.Matrix]:
@@ -271,30 +297,14 @@ def stm_steps(e_: sp.Expr, theta0_: sp.Expr, theta_: sp.Expr, tag: str = "") -> 
     """Steps defining Phi(theta, theta0) for [r; dr/dtheta], and Phi in terms of their symbols.
 
     Phi = T(theta)^-1 [I + (Psi(theta) - Psi(theta0)) Psi(theta0)^-1] T(theta0), with the
-    increments of cos, sin and 1/rho from the half-angle forms (no cancellation for short spans).
+    increments of cos, sin and 1/rho and J from :func:`elapsed_j` (two sincos, one atan2 and a
+    square root; no cancellation for short spans).
     """
-    from apogen.derive.ir import let, let_matrix
+    from apogen.derive.ir import let_matrix
 
     _, adj, det = fundamental_matrix()
     dPsi = fundamental_increment()
-    n = {k: sp.Symbol(f"{k}{tag}", real=True) for k in ("c0", "s0", "sd", "hd", "vd", "dc", "ds", "c", "s",
-                                                        "rho0", "rho", "q0", "q", "dq")}
-    jsteps, jt, (ch0, ch1) = elapsed_j(e_, theta0_, theta_, tag)
-    delta = theta_ - theta0_
-    trig = let([
-        (n["c0"], sp.cos(theta0_)), (n["s0"], sp.sin(theta0_)),
-        (n["sd"], sp.sin(delta)), (n["hd"], sp.sin(delta / 2)),
-    ], "cos, sin of theta0; sin of the span and of its half")
-    inc = let([
-        (n["vd"], 2 * n["hd"] ** 2),  # 1 - cos(theta - theta0)
-        (n["dc"], -(n["c0"] * n["vd"] + n["s0"] * n["sd"])),  # cos(theta) - cos(theta0)
-        (n["ds"], n["c0"] * n["sd"] - n["s0"] * n["vd"]),  # sin(theta) - sin(theta0)
-        (n["c"], n["c0"] + n["dc"]), (n["s"], n["s0"] + n["ds"]),
-        # rho = 1 + e cos(theta) = (1 - e) + 2 e cos^2(theta/2): no cancellation near apogee
-        (n["rho0"], (1 - e_) + 2 * e_ * ch0**2), (n["rho"], (1 - e_) + 2 * e_ * ch1**2),
-        (n["q0"], 1 / n["rho0"]), (n["q"], 1 / n["rho"]),
-        (n["dq"], -e_ * n["dc"] * n["q"] * n["q0"]),  # 1/rho - 1/rho0
-    ], "increments over the span")
+    steps, jt, n = elapsed_j(e_, theta0_, theta_, tag)
     sub = {C0: n["c0"], S0: n["s0"], _dC: n["dc"], _dS: n["ds"], _q0: n["q0"], _dq: n["dq"], Jsym: jt, e: e_}
     dpsi_step, dpsi = let_matrix(f"dpsi{tag}", dPsi.subs(sub), "Psi(theta) - Psi(theta0)")
     inv_step, psi0inv = let_matrix(f"psi0inv{tag}", (adj / det).subs(sub),
@@ -302,4 +312,4 @@ def stm_steps(e_: sp.Expr, theta0_: sp.Expr, theta_: sp.Expr, tag: str = "") -> 
     _, Tinv = transform(e_, n["c"], n["s"], n["rho"])
     T0, _ = transform(e_, n["c0"], n["s0"], n["rho0"])
     phi = Tinv * (sp.eye(6) + dpsi * psi0inv) * T0
-    return [*jsteps, trig, inc, dpsi_step, inv_step], phi
+    return [*steps, dpsi_step, inv_step], phi

@@ -5,7 +5,7 @@ import sympy as sp
 
 from apogen.derive import envelope
 from apogen.derive.ir import Arg, Guard, Kernel, let_matrix
-from apogen.derive.linalg import conditioned_inverse, norm1
+from apogen.derive.linalg import conditioned_solver, norm1
 from apogen.derive.models import LinearModel
 
 
@@ -73,12 +73,35 @@ def stm_kernel(model: LinearModel) -> Kernel:
     )
 
 
+def _common_denominator(m: sp.Matrix) -> tuple[sp.Expr, sp.Matrix]:
+    """(d, M) with m = M / d, d the symbolic denominator all non-zero entries share (CWH: Phi12 =
+    M(n T) / n), else (1, m). The conditioning of M is that of m; m^-1 = d M^-1 costs no division
+    by d and no entry of m."""
+    fracs = [sp.fraction(sp.together(v)) if v != 0 else (sp.Integer(0), None) for v in m]
+    dens = {d for _, d in fracs if d is not None}
+    if len(dens) != 1:
+        return sp.Integer(1), m
+    d = dens.pop()
+    if d.is_number:
+        return sp.Integer(1), m
+    return d, sp.Matrix(m.rows, m.cols, [num for num, _ in fracs])
+
+
 def _transfer(model: LinearModel, p: dict, start: sp.Expr, end: sp.Expr, tol: float):
-    """Steps for Phi blocks, Phi12^-1 and the forcing response over [start, end]."""
+    """Steps for the Phi blocks, the forcing response over [start, end] and the guarded solve
+    with Phi12: returns (steps, phi, solve, qt, vt), ``solve(b, name)`` = (a step, Phi12^-1 b = d M^-1 b) with
+    Phi12 = M / d (see :func:`_common_denominator` and ``linalg.conditioned_solver``)."""
     steps, phi = model.stm(p, start, end, "")
+    d, m12 = _common_denominator(phi[:3, 3:])
     st, phi = let_matrix("phi", phi, "Phi over the transfer")
     steps = steps + [st]
-    inv_steps, p12inv = conditioned_inverse("p12inv", phi[:3, 3:], tol, "Phi12")
+    if d == 1:
+        m12 = phi[:3, 3:]
+    else:
+        st_m, m12 = let_matrix("p12m", m12, f"M = ({d}) Phi12 (the same condition number), Phi12^-1 = ({d}) M^-1")
+        steps.append(st_m)
+    # the guard's text names Phi12: M has its condition number
+    inv_steps, solve = conditioned_solver("p12inv", m12, tol, "Phi12", factor=d)
     if model.forcing is not None:
         qt, vt = model.forcing(p, start, end)
         sq, qt = let_matrix("qt", qt, "position response to the constant forcing (B-2)")
@@ -86,7 +109,7 @@ def _transfer(model: LinearModel, p: dict, start: sp.Expr, end: sp.Expr, tol: fl
         steps += [sq, sv]
     else:
         qt = vt = sp.zeros(3, 1)
-    return steps + inv_steps, phi, p12inv, qt, vt
+    return steps + inv_steps, phi, solve, qt, vt
 
 
 def tpbvp_kernels(model: LinearModel, tol: float) -> list[Kernel]:
@@ -98,11 +121,15 @@ def tpbvp_kernels(model: LinearModel, tol: float) -> list[Kernel]:
     v0 = _rate(model, f"{v}0", "initial rate", "state")
     rf = _pos(model, f"{q}f", "final position", "target")
     guards = _transfer_guards(model, p, horizon)
-    steps, phi, p12inv, qt, vt = _transfer(model, p, start, end, tol)
+    steps, phi, solve, qt, vt = _transfer(model, p, start, end, tol)
     R0, V0, RF = r0.matrix(), v0.matrix(), rf.matrix()
-    dvi = p12inv * (RF - qt - phi[:3, :3] * R0) - V0  # (B-2)
-    st, dvi_s = let_matrix("dvi", dvi, "initial velocity change (B-2)")
-    vT = phi[3:, :3] * R0 + phi[3:, 3:] * (V0 + dvi_s) + vt  # second row of (B-1)
+    # the rate just after the first burn, Phi12^-1 (q_f - q_t - Phi11 q_0) (B-2): dv_i = w - v_0, and
+    # the arrival rate Phi21 q_0 + Phi22 w + v_t (second row of B-1) reads w itself
+    st_num, w = solve(RF - qt - phi[:3, :3] * R0, "w")
+    st, w = let_matrix("w", w, "rate after the first burn (B-2)")
+    steps = steps + [st_num]
+    dvi = w - V0
+    vT = phi[3:, :3] * R0 + phi[3:, 3:] * w + vt  # second row of (B-1)
     dvf = -vT  # = -q_d(T) of (B-6)
     eqs = ("B-1", "B-2", "B-6 at t = T (dv_f = -q_d(T))")
     units = model.rate_units
@@ -112,12 +139,12 @@ def tpbvp_kernels(model: LinearModel, tol: float) -> list[Kernel]:
     common = dict(family=model.family, inputs=list(model.params) + horizon + [r0, v0, rf],
                   equations=eqs, generation_parameters=dict(model.generation_parameters, singular_tol=tol))
     k1 = Kernel(name=f"{model.family}_tpbvp", outputs=[dv_i, dv_f], steps=guards + steps + [st],
-                results={"dv_i": sp.Matrix(dvi_s), "dv_f": dvf},
+                results={"dv_i": sp.Matrix(dvi), "dv_f": dvf},
                 summary=f"Two-point boundary value solution (rendezvous) of the {model.title} model.",
                 **common)
     st2, dvf_s = let_matrix("dvf", dvf, "final velocity change")
     k2 = Kernel(name=f"{model.family}_twoburn_cost", outputs=[cost], steps=guards + steps + [st, st2],
-                results={"cost": sp.Matrix([norm1(dvi_s) + norm1(dvf_s)])},
+                results={"cost": sp.Matrix([norm1(dvi) + norm1(dvf_s)])},
                 summary=f"Two-burn cost of the {model.title} boundary value solution.",
                 **common)
     return [k1, k2]
@@ -132,8 +159,9 @@ def vprofile_kernel(model: LinearModel, tol: float) -> Kernel:
     r = _pos(model, q, "current position", "state")
     rf = _pos(model, f"{q}f", "final position", "target")
     guards = _transfer_guards(model, p, horizon)
-    steps, phi, p12inv, qt, _ = _transfer(model, p, start, end, tol)
-    qd = p12inv * (rf.matrix() - qt - phi[:3, :3] * r.matrix())
+    steps, phi, solve, qt, _ = _transfer(model, p, start, end, tol)
+    st_num, qd = solve(rf.matrix() - qt - phi[:3, :3] * r.matrix(), "qd")
+    steps = steps + [st_num]
     out = Arg(f"{v}_d", (3,), model.rate_units, "desired rate", "output")
     return Kernel(
         name=f"{model.family}_vprofile",

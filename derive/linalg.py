@@ -1,9 +1,11 @@
 """Small fixed-size linear algebra as expressions: guarded inverses, norms."""
 from __future__ import annotations
 
+from typing import Callable
+
 import sympy as sp
 
-from apogen.derive.ir import Guard, let, let_matrix
+from apogen.derive.ir import Guard, Let, let, let_matrix
 
 
 def guarded_inverse(name: str, m: sp.Matrix, tol: float, what: str) -> tuple[list, sp.Matrix]:
@@ -81,3 +83,92 @@ def conditioned_inverse(name: str, m: sp.Matrix, tol: float, what: str) -> tuple
 
 def norm1(v: sp.Matrix) -> sp.Expr:
     return sum(sp.Abs(x) for x in v)
+
+
+def _diagonal_blocks(m: sp.Matrix) -> list[list[int]]:
+    """Index groups of the diagonal blocks of ``m`` (connected through non-zero entries)."""
+    groups = [{i} for i in range(m.rows)]
+    for i in range(m.rows):
+        for j in range(m.cols):
+            if i != j and (m[i, j] != 0 or m[j, i] != 0):
+                gi = next(g for g in groups if i in g)
+                gj = next(g for g in groups if j in g)
+                if gi is not gj:
+                    gi |= gj
+                    groups.remove(gj)
+    return sorted(sorted(g) for g in groups)
+
+
+def conditioned_solver(name: str, m: sp.Matrix, tol: float, what: str,
+                       factor: sp.Expr = sp.Integer(1)) -> tuple[list, Callable[[sp.Matrix, str], tuple[Let, sp.Matrix]]]:
+    """Steps for ``factor m^-1 b`` under the guard of :func:`conditioned_inverse`, and the map
+    (b, name) -> (a step naming the numerators, the expressions of ``factor m^-1 b``).
+
+    The guard is the same, ``kappa_F = ||m||_F ||adj m||_F / |det m| < 1/tol`` tested as
+    ``det(m)^2 > tol^2 ||m||_F^2 ||adj m||_F^2`` (ERR_SINGULAR otherwise), and so is the
+    inverse, the adjugate over the determinant, but both are evaluated per diagonal block of
+    ``m`` (zero pattern known at generation; CWH Phi12 has an in-plane 2x2 and an out-of-plane
+    1x1 block). With blocks m_b of determinants d_b:
+
+        det m = prod_b d_b,  ||m||_F^2 = sum_b ||m_b||_F^2,
+        ||adj m||_F^2 = sum_b ||adj m_b||_F^2 prod_(o != b) d_o^2,  m^-1 = diag(adj m_b / d_b)
+
+    (adj m = diag(adj m_b prod_(o != b) d_o)). The adjugate of a block larger than 2x2 is named
+    first, so that its minors are computed once: its determinant is the cofactor expansion along
+    its row with the fewest non-zero entries, ``d_b = sum_j m_b[i, j] adj[j, i]``. One division,
+    ``1/det``, after the guard passed, and one multiplication by it per entry of the result:
+    ``factor m^-1 b = (1/det) [factor prod_(o != b) d_o adj(m_b) b_b]`` by blocks.
+    """
+    blocks = _diagonal_blocks(m)
+    steps: list = []
+    dets, adjs, pre = [], [], []
+    for k, idx in enumerate(blocks):
+        mb = m.extract(idx, idx)
+        tag = f"{name}_b{k}" if len(blocks) > 1 else name
+        if mb.rows == 1:
+            adjs.append(sp.Matrix([[1]]))
+            dets.append(mb[0, 0])
+            continue
+        if mb.rows == 2:
+            adj = mb.adjugate()
+        else:
+            st_adj, adj = let_matrix(f"{tag}_adj", mb.adjugate(), f"adj({what})" + (f", block {idx}" if len(blocks) > 1 else ""))
+            steps.append(st_adj)
+        row = min(range(mb.rows), key=lambda i: sum(1 for v in mb.row(i) if v != 0))
+        d = sp.Symbol(f"{tag}_det", real=True)
+        pre.append((d, sum(mb[row, j] * adj[j, row] for j in range(mb.cols))))
+        adjs.append(adj)
+        dets.append(d)
+    det = sp.Symbol(f"{name}_det", real=True)
+    fro2 = sp.Symbol(f"{name}_fro2", real=True)
+    adj2 = sp.Symbol(f"{name}_adjfro2", real=True)
+    inv_det = sp.Symbol(f"{name}_invdet", real=True)
+
+    def others(k: int) -> sp.Expr:
+        return sp.Mul(*[d for o, d in enumerate(dets) if o != k])
+
+    adjnorm = sum(others(k) ** 2 * sum(v**2 for v in adjs[k]) for k in range(len(blocks)))
+    if len(blocks) == 1 and m.rows > 1:
+        det_expr = pre.pop()[1]
+    else:
+        det_expr = sp.Mul(*dets)
+    steps += [
+        let(pre + [(det, det_expr), (fro2, sum(v**2 for v in m)), (adj2, adjnorm)],
+            f"det({what}), ||{what}||_F^2 and ||adj({what})||_F^2" + (" by diagonal blocks" if len(blocks) > 1 else "")),
+        Guard(det * det > sp.Float(repr(tol), 30) ** 2 * fro2 * adj2, "ERR_SINGULAR",
+              f"{what} singular or ill-conditioned: kappa_F >= {1 / tol:.6g}"),
+        let([(inv_det, 1 / det)]),
+    ]
+    def apply(b: sp.Matrix, out: str) -> tuple[Let, sp.Matrix]:
+        """``factor m^-1 b`` as ``invdet * num``, ``num`` named (step ``out``_num): the scale
+        factor prod_(o != b) d_o goes into the numerators, which do not wait for the division,
+        so that one multiplication follows it."""
+        num = sp.zeros(m.rows, b.cols)
+        for k, idx in enumerate(blocks):
+            part = (adjs[k] * b.extract(idx, list(range(b.cols)))) * (factor * others(k))
+            for r, i in enumerate(idx):
+                num[i, :] = part[r, :]
+        st, num = let_matrix(f"{out}_num", num, f"adj({what}) b, by blocks, times ({factor}) prod_(o != b) det_o")
+        return st, num * inv_det
+
+    return steps, apply

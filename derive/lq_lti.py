@@ -89,31 +89,56 @@ def _f(x, scale=None) -> sp.Float:
 
 def riccati_steps(A, B, Q, R, Sf, tau: sp.Symbol, tol: float):
     """Steps computing S(tau) and the gain K = R^-1 B^T S; returns (steps, S, K)."""
-    from apogen.derive.ir import let_matrix, solve
+    from apogen.derive.ir import let, let_matrix, solve
 
     n = A.rows
     W, blocks, G = modal_form(A, B, Q, R, Sf)
     stable = [b for b in blocks if b[0] < 0]
     unstable = [b for b in blocks if b[0] > 0]
 
+    # The Hamiltonian's spectrum is symmetric (lambda and -lambda), so e^{-Lambda_u tau} and
+    # e^{Lambda_s tau} hold the same decaying functions: each unstable block is paired with the stable
+    # block of the opposite exponent, and the exponentials, cosines and sines are computed once,
+    # in one step (the emitter's CSE works per step: two steps would evaluate each twice).
+    scale = max(abs(b[0]) + abs(b[1]) for b in blocks)
+    close = mpmath.mpf(10) ** -30 * scale
+    funcs, pairs = [], []  # funcs[i] = (sigma, omega, e^{sigma tau} [cos], e^{sigma tau} sin or None)
+
+    def mode_functions(sigma, omega):
+        """Symbols of e^{sigma tau} cos(omega tau), e^{sigma tau} sin(omega tau), sigma < 0."""
+        for sg, om, fc, fs in funcs:
+            if abs(sg - sigma) <= close and abs(om - omega) <= close:
+                return fc, fs
+        i = len(funcs)
+        ex = sp.exp(_f(sigma) * tau)
+        fc = sp.Symbol(f"mode{i}c", real=True)
+        if omega == 0:
+            fs = None
+            pairs.append((fc, ex))
+        else:
+            fs = sp.Symbol(f"mode{i}s", real=True)
+            pairs.extend([(fc, ex * sp.cos(_f(omega) * tau)), (fs, ex * sp.sin(_f(omega) * tau))])
+        funcs.append((sigma, omega, fc, fs))
+        return fc, fs
+
     def exp_block(bl, sign, offset):
         """e^{sign * Lambda * tau} restricted to the blocks, as an n x n matrix (local indices)."""
         E = sp.zeros(n, n)
         for sigma, omega, col, size in bl:
             k = col - offset
-            ex = sp.exp(sign * _f(sigma) * tau)
+            fc, fs = mode_functions(sign * sigma, omega)
             if size == 1:
-                E[k, k] = ex
+                E[k, k] = fc
             else:
-                c, s = sp.cos(_f(omega) * tau), sp.sin(sign * _f(omega) * tau)
-                # exp(t [[s, w], [-w, s]]) = e^{s t} [[cos wt, sin wt], [-sin wt, cos wt]]
-                E[k, k], E[k, k + 1], E[k + 1, k], E[k + 1, k + 1] = ex * c, ex * s, -ex * s, ex * c
+                # exp(t [[s, w], [-w, s]]) = e^{s t} [[cos wt, sin wt], [-sin wt, cos wt]]; sign flips sin
+                s = sign * fs
+                E[k, k], E[k, k + 1], E[k + 1, k], E[k + 1, k + 1] = fc, s, -s, fc
         return E
 
-    Eu = exp_block(unstable, -1, n)  # decaying for tau > 0
     Es = exp_block(stable, 1, 0)  # e^{Lambda_s tau}, decaying
-    st_u, Eu = let_matrix("eu", Eu, "e^{-Lambda_u tau} (unstable modes, decaying)")
-    st_s, Es = let_matrix("es", Es, "e^{Lambda_s tau} (stable modes, decaying)")
+    Eu = exp_block(unstable, -1, n)  # e^{-Lambda_u tau}, decaying for tau > 0: the same functions
+    st_e = let(pairs, "e^{sigma tau} cos(omega tau), e^{sigma tau} sin(omega tau) of the stable modes; "
+                      "the unstable ones (-sigma) share them")
     gmax = max(abs(G[i, j]) for i in range(n) for j in range(n))
     wmax = max(abs(W[i, j]) for i in range(2 * n) for j in range(2 * n))
     Gs = sp.Matrix(n, n, lambda i, j: _f(G[i, j], gmax))
@@ -126,4 +151,4 @@ def riccati_steps(A, B, Q, R, Sf, tau: sp.Symbol, tol: float):
     S = (St + St.T) / 2
     st_S, S = let_matrix("s", S, "S, symmetrised")
     K = R.inv() * B.T * S
-    return [st_u, st_s, st_f, sv, st_S], S, K
+    return [st_e, st_f, sv, st_S], S, K

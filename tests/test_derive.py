@@ -83,3 +83,67 @@ def test_saa_linearisation_is_a12():
 def test_saa_repeated_eigenvalues_are_refused():
     with pytest.raises(saa.DerivationError, match="repeated eigenvalues"):
         saa.modes(((300.0, 0.0, 0.0), (0.0, 100.0, 0.0), (0.0, 0.0, 200.0)), (0.0, 0.0, 0.0))
+
+
+def _calls_per_step(kernel, funcs):
+    """Distinct applications of ``funcs`` per step, summed over the steps (the emitter's CSE works
+    per step, so that is how many times the C evaluates them)."""
+    from apogen.derive.ir import Let
+
+    total = {}
+    for st in kernel.steps:
+        if isinstance(st, Let):
+            atoms = set().union(*[sp.sympify(e).atoms(*funcs) for e in st.exprs]) if st.exprs else set()
+            for a in atoms:
+                total[a.func.__name__] = total.get(a.func.__name__, 0) + 1
+    return total
+
+
+def test_elliptic_stm_needs_two_sincos_and_one_atan2():
+    """cos, sin of theta0/2 and of the half span, one atan2, one sqrt; no floor, no Piecewise."""
+    import apogen
+    from apogen.config import from_dict
+
+    k = next(k for k in apogen.derive_kernels(from_dict({}), ["ell"]) if k.name == "ell_stm")
+    calls = _calls_per_step(k, (sp.sin, sp.cos, sp.atan2, sp.floor, sp.exp, sp.Pow, sp.Piecewise))
+    assert calls.get("sin") == 2 and calls.get("cos") == 2 and calls.get("atan2") == 1, calls
+    assert "floor" not in calls and "Piecewise" not in calls and "exp" not in calls, calls
+    args = {a.args[0] for st in k.steps if hasattr(st, "exprs") for e in st.exprs for a in sp.sympify(e).atoms(sp.sin, sp.cos)}
+    assert len(args) == 2, args
+
+
+@pytest.mark.parametrize("e,th0,th", [(0.8, 0.0, 1e-9), (0.8, 0.3, 0.3 + 2e-7), (0.5, -999.0, 998.0), (0.79, 3.0, 3.0 + 12 * np.pi),
+                                      (0.0, 1.0, -700.0), (0.3, 500.0, 500.0 - 1e-5)])
+def test_elapsed_j_keeps_its_relative_precision(e, th0, th):
+    """Short spans near perigee and many revolutions: J in double, from the steps as the C evaluates
+    them (float64 arithmetic), against the quadrature."""
+    import math
+
+    steps, jt, _ = elliptic.elapsed_j(sp.Float(e), sp.Float(th0), sp.Float(th))
+    env = {}
+    for st in steps:
+        for s, x in zip(st.symbols, st.exprs):
+            f = sp.lambdify(sorted(x.free_symbols, key=str), x, modules="math")
+            env[s] = float(f(*[env[v] for v in sorted(x.free_symbols, key=str)]))
+    with mpmath.workdps(40):
+        # whole revolutions: 2 pi / (1 - e^2)^(3/2) each; the rest by quadrature
+        span = mpmath.mpf(th) - mpmath.mpf(th0)
+        revs = int(span / (2 * mpmath.pi))
+        rest = span - 2 * mpmath.pi * revs
+        ref = revs * 2 * mpmath.pi / (1 - mpmath.mpf(e) ** 2) ** 1.5 + mpmath.quad(
+            lambda x: 1 / (1 + e * mpmath.cos(x)) ** 2, mpmath.linspace(th0, th0 + rest, 14))
+    assert math.isclose(env[jt], float(ref), rel_tol=2e-14), (env[jt], float(ref))
+
+
+def test_lq_gain_evaluates_each_exponential_once():
+    """The Hamiltonian's stable and unstable modes share their exponentials: one exp per distinct
+    exponent (4 for the rendezvous instance, 3 for the final approach), one cos/sin pair per
+    oscillating mode."""
+    import apogen
+    from apogen.config import from_dict
+
+    ks = {k.name: k for k in apogen.derive_kernels(from_dict({}), ["lq_cwh"])}
+    r = _calls_per_step(ks["lq_rendezvous_gain"], (sp.exp, sp.sin, sp.cos))
+    f = _calls_per_step(ks["lq_final_approach_gain"], (sp.exp, sp.sin, sp.cos))
+    assert r == {"exp": 4, "sin": 2, "cos": 2}, r
+    assert f == {"exp": 3, "sin": 3, "cos": 3}, f

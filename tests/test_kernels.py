@@ -30,7 +30,7 @@ def test_float_variant_within_1e5(flib, family):
 def test_float_variant_uses_float_and_f_functions(float_dir):
     src = re.sub(r"/\*.*?\*/", "", (float_dir / "apo_ell.c").read_text(), flags=re.S)
     assert "double" not in src
-    assert "sinf(" in src and "atan2f(" in src and "floorf(" in src
+    assert "sinf(" in src and "atan2f(" in src
     assert not re.search(r"\b(sin|cos|sqrt|atan2|floor|fabs|pow)\(", src)
     assert "int apo_ell_stm(float e, float theta0, float theta, float phi[36])" in src
 
