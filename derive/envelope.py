@@ -29,6 +29,11 @@ CWH_TRANSFER_ANGLE = 6.0 * math.pi
 #: the shortest transfer angle n T [rad], per precision: below it the closed form's cancellation
 #: (1 - cos nT, sin nT - nT) costs about eps / (nT)^0.7 (double: 8e-13 at 1e-5, 5e-10 at 1e-9)
 CWH_TRANSFER_ANGLE_MIN = {"double": 1.0e-5, "float": 1.0e-2}
+#: the span theta_f - theta0 of an elliptic transfer [rad]: one revolution. Past it the in-plane
+#: singular span moves beyond 2 pi (2.08 pi at e = 0.8, theta0 near 3 rad), where the error near
+#: it is kappa_F times a larger STM error (7.7e-10 at kappa_F = 3.4e5, against 4.2e-11 at
+#: kappa_F = 8.6e5 for spans up to 2 pi: e in {0.5, 0.7, 0.8}, 25 theta0, the 50-digit reference)
+ELL_TRANSFER_SPAN = 2.0 * math.pi
 #: the shortest horizon [s]: dv ~ |r| / T stays far from overflow
 HORIZON_MIN_S = 1.0e-3
 #: the shortest SAA transfer [s], per precision (the error grows as about 2.4e-15 s / T in double)

@@ -26,7 +26,7 @@ def _horizon(model: LinearModel, current: bool) -> list[Arg]:
 
 def _transfer_guards(model: LinearModel, p: dict, horizon: list[Arg]) -> list[Guard]:
     """The model's parameter domain and the envelope's guards on the horizon."""
-    return model.domain(p) + (model.horizon_guards(p, horizon[0].symbols()[0]) if model.lti else [])
+    return model.domain(p) + model.horizon_guards(p, *(a.symbols()[0] for a in horizon))
 
 
 def _pos(model: LinearModel, name: str, doc: str, role: str) -> Arg:

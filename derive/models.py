@@ -42,9 +42,10 @@ class LinearModel:
     rate_bound: float = env.RATE_M_S
     span_bound: float = math.inf
     horizon_bound: tuple[float, float] = (env.HORIZON_MIN_S, math.inf)
-    #: further guards of the envelope on (params, span or horizon symbol): e.g. |n t| bounded
+    #: further guards of the envelope on (params, span symbol) and (params, horizon symbols: T,
+    #: or theta0 and theta_f): e.g. |n t| bounded
     span_guards: Callable[[dict, sp.Expr], list[Guard]] = lambda p, t: []
-    horizon_guards: Callable[[dict, sp.Expr], list[Guard]] = lambda p, t: []
+    horizon_guards: Callable[..., list[Guard]] = lambda p, *h: []
 
 
 def cwh_model(precision: str = "double") -> LinearModel:
@@ -103,6 +104,8 @@ def ell_model(e_max: float, theta_max: float) -> LinearModel:
         rate_bound=env.RATE_M_RAD,
         span_bound=theta_max,
         horizon_bound=(-theta_max, theta_max),
+        horizon_guards=lambda p, th0, thf: [Guard(sp.And(thf - th0 > 0, thf - th0 <= env.ELL_TRANSFER_SPAN),
+                                                  "ERR_DOMAIN", "0 < theta_f - theta0 <= 2 pi rad (one revolution)")],
     )
 
 

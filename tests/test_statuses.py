@@ -179,10 +179,18 @@ def _outside(lib, name: str, nominal: list) -> list:
 
 
 def _conditions(lib, name: str, nominal: list) -> list:
-    """The envelope's conditions on the inputs, broken (n T beyond three orbits, |n t| too large)."""
+    """The envelope's conditions on the inputs, broken (n T beyond three orbits, |n t| too large;
+    an elliptic transfer's span beyond one revolution, zero or negative)."""
     f = lib.functions[name]
-    if f.entry["family"] != "cwh" or not f.entry["envelope"]["conditions"]:
+    if not f.entry["envelope"]["conditions"]:
         return []
+    if f.entry["family"] == "ell":
+        out = []
+        for span in (2.0 * math.pi * (1 + 1e-12), 0.0, -0.5):
+            a = list(nominal)
+            a[2] = a[1] + span
+            out.append(a)
+        return out
     a = list(nominal)
     a[1] = (1e4 if name.endswith("_stm") else 6.0 * math.pi) / a[0] * (1 + 1e-12)
     return [a]

@@ -27,10 +27,11 @@ Phi21 q0 + Phi22 (q0' + dv_i), which grows as ||Phi11|| ||Phi22||, not with the 
 Phi12 (double, e = 0.9, spans near 2 pi: 1.1e-9 at kappa_F = 1.6e5; float, e = 0.7: 4e-5 at
 kappa_F = 49); see docs/derivations.md section 4.
 
-Not held (``test_ell_miss_past_two_pi``, xfail): at e = 0.8 the in-plane block of Phi12 has a
-singular span just past 2 pi when theta0 is near 3 rad (2.078 pi to 2.095 pi for theta0 in
-about [2.9, 3.1]); there the error is kappa_F times the STM's own error (2.5e-15 in Phi11 and
-Phi12): 2.6e-9 at kappa_F = 8.8e5, above both targets, with status 0.
+Outside the envelope (``test_ell_span_past_one_revolution``): at e = 0.8 the in-plane block of
+Phi12 has a singular span just past 2 pi when theta0 is near 3 rad (2.078 pi to 2.095 pi for
+theta0 in about [2.9, 3.1]); there the error is kappa_F times the STM's own error (2.5e-15 in
+Phi11 and Phi12): 2.6e-9 at kappa_F = 8.8e5. The elliptic transfers are certified over spans
+0 < theta_f - theta0 <= 2 pi (derive/envelope.py), and return APO_ERR_DOMAIN past it.
 """
 import numpy as np
 import pytest
@@ -228,16 +229,18 @@ def test_singular_rows_float(tmp_path_factory):  # the three models' float gener
     _assert_singular_rows(_library(tmp_path_factory, "float", ("cwh", "ell", "saa")), 40)
 
 
-@pytest.mark.xfail(strict=True, reason="elliptic, e = 0.8, the in-plane singular span past 2 pi: "
-                                       "error ~ kappa_F x 3e-15 (module docstring)")
-def test_ell_miss_past_two_pi(lib):
-    """Status 0 means within validate's target: not yet, 2.6e-9 at kappa_F = 8.8e5 (status 0),
-    span 2.0793 pi from theta0 = 3, 1e-7 relative from the in-plane singular span. A tighter
-    guard (status SINGULAR) or a more accurate kernel makes this pass: then drop the xfail."""
+def test_ell_span_past_one_revolution(lib):
+    """Span 2.0793 pi from theta0 = 3, 1e-7 relative from the in-plane singular span: 2.6e-9 at
+    kappa_F = 8.8e5 with status 0 before the span was bounded; now outside the envelope. Just
+    inside it, near the out-of-plane singular span 2 pi, status 0 is within validate's target."""
     args = (0.8, 3.0, 9.532188119982571, [-607.406, 992.282, -513.569], [-243.133, -426.81, -242.197],
             [26.313, 19.789, -37.133])
     st, kF, err = check(lib, "ell", args)
-    assert st == SINGULAR or (st == 0 and err <= 1e-10), (st, kF, err)
+    assert st == DOMAIN, (st, kF, err)
+    for rel in (1e-3, 1e-5):
+        inside = (0.8, 3.0, 3.0 + 2 * np.pi * (1 - rel), *args[3:])
+        st, kF, err = check(lib, "ell", inside)
+        assert st == SINGULAR or (st == 0 and err <= 1e-10), (rel, st, kF, err)
 
 
 # -- slow tier: the other models, larger sweeps, the guidance init ------------------------------
@@ -276,11 +279,14 @@ def test_ell_status_zero_is_within_target(lib3):
         e = float(_r(e, p))
         th0 = float(_r(rng.uniform(-np.pi, np.pi), p))
         # sign changes of the in-plane block and the out-of-plane entry of Phi12 over spans up
-        # to 2 pi + 0.3, by brentq on the Taylor reference
+        # to 2 pi + 0.3, by brentq on the Taylor reference; the cases inside the envelope's one
+        # revolution (the others are APO_ERR_DOMAIN: test_ell_span_past_one_revolution)
         for root, _ in S.ell_roots(e, th0, span=2 * np.pi + 0.3):
             for d in _offsets(p, 4):
                 for s in (-1, 1):
-                    cases.append((e, th0, float(_r(root + s * d * (root - th0), p)), *_states(rng, p, "ell")))
+                    thf = float(_r(root + s * d * (root - th0), p))
+                    if not S.outside_envelope(lib3, "ell", (e, th0, thf)):
+                        cases.append((e, th0, thf, *_states(rng, p, "ell")))
     assert len(cases) >= 8 * len(ELL_E[p])
     assert_guard(lib3, "ell", cases, "ell near singular spans")
     interior = []

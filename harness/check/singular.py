@@ -46,8 +46,9 @@ FAMILIES = {
     "ell": ("ell_tpbvp", "ell_twoburn_cost", "ell_vprofile"),
     "saa": ("saa_tpbvp", "saa_twoburn_cost", "saa_vprofile"),
 }
-#: elliptic spans probed: up to 2 pi + 0.3 (the spans the elliptic TPBVP is measured over)
-ELL_SPAN = 2 * np.pi + 0.3
+#: elliptic spans probed: a little past the envelope's one revolution (the roots past it are
+#: probed from inside only)
+ELL_SPAN = envelope.ELL_TRANSFER_SPAN + 0.3
 #: typical sizes of (q0, v0, qf): m, m/s (m/rad for the elliptic model), rad, rad/s
 STATES = {"cwh": (1000.0, 1.0, 50.0), "ell": (1000.0, 500.0, 50.0), "saa": (0.3, 0.05, 0.05)}
 
@@ -288,7 +289,7 @@ def distinct(roots, rtol=1e-9):
 
 def outside_envelope(lib, fam, args) -> bool:
     """Whether an input lies outside the manifest's ranges (as the kernel's type rounds them),
-    or (CWH) n T beyond three orbits."""
+    or (CWH) n T beyond three orbits, or (elliptic) a span outside (0, 2 pi]."""
     f = lib.functions[f"{fam}_tpbvp"].entry
     names = [a["name"] for a in f["arguments"] if a["direction"] == "in"]
     for name, v in zip(names, args):
@@ -298,6 +299,9 @@ def outside_envelope(lib, fam, args) -> bool:
         b = _round(b, lib.precision)
         if not np.all((np.asarray(v) >= b[0]) & (np.asarray(v) <= b[1])):
             return True
+    if fam == "ell":
+        span = float(np.float32(args[2]) - np.float32(args[1]) if lib.precision == "float" else args[2] - args[1])
+        return not 0.0 < span <= envelope.ELL_TRANSFER_SPAN
     return fam == "cwh" and float(np.float32(args[0]) * np.float32(args[1]) if lib.precision == "float"
                                   else args[0] * args[1]) > envelope.CWH_TRANSFER_ANGLE
 
@@ -370,7 +374,9 @@ class _Probe:
         for k in range(n_cfg):
             e = 0.0 if k == 0 else e_max if k == 1 else self.rng.uniform(0, e_max)
             e, th0 = float(self.r(e)), float(self.r(self.rng.uniform(-np.pi, np.pi)))
-            spans = distinct(r - th0 for r, _ in ell_roots(e, th0))  # pi and 2 pi in both planes
+            # pi and 2 pi in both planes; those past one revolution are outside the envelope
+            spans = [s for s in distinct(r - th0 for r, _ in ell_roots(e, th0))
+                     if s <= envelope.ELL_TRANSFER_SPAN * (1 + 1e-9)]
             cfgs += [(e, th0, th0 + s) for s in spans]
         out = []
         for i in range(self.cases):  # round the (e, theta0, singular span) configurations
