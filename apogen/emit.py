@@ -464,10 +464,17 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
             line(f"{real} {lhs};")
     written = [(lhs, reduced[out_at + i]) for i, (lhs, _) in enumerate(pairs)]
     # every value first, then the stores: no store through an output pointer comes before a
-    # read of the state (the compiler cannot know that they do not alias)
-    need([e for _, e in written])
-    for lhs, e in written:
-        assign(lhs, e, False)
+    # read of an input array or the state (the compiler cannot know that they do not alias).
+    # With scalar inputs only, each output is stored as soon as it is known: fewer values live
+    # at once (36 of an STM would spill)
+    if kernel.state is None and all(not a.shape for a in kernel.inputs):
+        for lhs, e in written:
+            need([e])
+            assign(lhs, e, False)
+    else:
+        need([e for _, e in written])
+        for lhs, e in written:
+            assign(lhs, e, False)
     # the test reads the values where they are (a named local rather than the output just stored)
     computed = [(pr.doprint(e) if e.is_Symbol else lhs) for lhs, e in written if not e.is_Number]
     if computed and kernel.checks_result:

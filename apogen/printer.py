@@ -22,8 +22,11 @@ from sympy.printing.precedence import precedence
 TRIG = (sp.sin, sp.cos, sp.tan, sp.asin, sp.acos, sp.atan, sp.atan2)
 OP_KINDS = ("add", "mul", "div", "sqrt", "trig", "other")
 MAX_UNROLLED_POW = 4
-#: sums of this many terms or more print as a balanced tree (ApoCPrinter._print_Add)
-BALANCED_SUM = 4
+#: sums of this many terms or more print as a balanced tree (ApoCPrinter._print_Add): the long
+#: sums of the guidance steps; the six-term rows of an STM stay as written, alike from one
+#: output to the next, so that the compiler computes two at a time (saa_stm: 952 instructions
+#: per call at 8, 1035 at 4)
+BALANCED_SUM = 8
 
 
 class ApoCPrinter(C99CodePrinter):

@@ -38,12 +38,14 @@ def test_op_counts_by_kind():
 
 
 def test_long_sums_print_as_balanced_trees():
-    a, b, c, d, e = sp.symbols("a b c d e", real=True)
+    a, b, c, d, e, f, g, h, i = sp.symbols("a b c d e f g h i", real=True)
     p = ApoCPrinter("double")
-    assert p.doprint(a + b + c) == "a + b + c"  # short sums as SymPy writes them
-    assert p.doprint(a + b + c + d) == "(a + b) + (c + d)"
-    assert p.doprint(a - b - c - d + e) == "((a - b) - (c + d)) + e"
-    assert p.doprint(-a - b - c - d) == "-((a + b) + (c + d))"
+    # short sums as SymPy writes them: an STM's rows of six terms stay alike, which lets the
+    # compiler compute two at a time
+    assert p.doprint(a + b + c + d) == "a + b + c + d"
+    assert p.doprint(a + b + c + d + e + f + g + h) == "((a + b) + (c + d)) + ((e + f) + (g + h))"
+    assert p.doprint(a - b - c - d + e + f + g + h + i) == "(((a - b) - (c + d)) + ((e + f) + (g + h))) + i"
+    assert p.doprint(-a - b - c - d - e - f - g - h) == "-(((a + b) + (c + d)) + ((e + f) + (g + h)))"
 
 
 def test_a_common_number_is_factored_out_of_a_sum():
