@@ -22,20 +22,18 @@ int apo_cwh_stm(double n, double t, double phi[36])
         /* outputs */
         const double tmp0 = n*t;
         const double tmp1 = cos(tmp0);
-        const double tmp2 = (1.0/(n));
-        const double tmp3 = sin(tmp0);
-        const double tmp4 = tmp2*tmp3;
-        const double tmp5 = tmp1 - 1.0;
-        const double tmp6 = 2.0*tmp2;
-        const double tmp7 = n*tmp3;
-        const double tmp8 = 2.0*tmp3;
         phi[0] = 4.0 - (3.0*tmp1);
         phi[1] = 0.0;
         phi[2] = 0.0;
+        const double tmp2 = (1.0/(n));
+        const double tmp3 = sin(tmp0);
+        const double tmp4 = tmp2*tmp3;
         phi[3] = tmp4;
+        const double tmp5 = tmp1 - 1.0;
+        const double tmp6 = 2.0*tmp2;
         phi[4] = (-tmp5)*tmp6;
         phi[5] = 0.0;
-        phi[6] = ((-6.0)*tmp0) + (6.0*tmp3);
+        phi[6] = 6.0*((-tmp0) + tmp3);
         phi[7] = 1.0;
         phi[8] = 0.0;
         phi[9] = tmp5*tmp6;
@@ -47,10 +45,12 @@ int apo_cwh_stm(double n, double t, double phi[36])
         phi[15] = 0.0;
         phi[16] = 0.0;
         phi[17] = tmp4;
+        const double tmp7 = n*tmp3;
         phi[18] = 3.0*tmp7;
         phi[19] = 0.0;
         phi[20] = 0.0;
         phi[21] = tmp1;
+        const double tmp8 = 2.0*tmp3;
         phi[22] = tmp8;
         phi[23] = 0.0;
         phi[24] = 6.0*n*tmp5;
@@ -109,7 +109,7 @@ int apo_cwh_stm(double n, double t, double phi[36])
 
 /* apo_cwh_tpbvp: Two-point boundary value solution (rendezvous) of the Clohessy-Wiltshire-Hill model.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 56, mul 62, div 2, sqrt 0, trig 2, other 17
+ * Operations: add 47, mul 51, div 1, sqrt 0, trig 2, other 17
  */
 int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], const double rf[3], double dv_i[3], double dv_f[3])
 {
@@ -125,66 +125,54 @@ int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], co
         /* Phi over the transfer */
         const double tmp0 = T*n;
         const double tmp1 = cos(tmp0);
-        const double tmp2 = (1.0/(n));
-        const double tmp3 = sin(tmp0);
-        const double tmp4 = tmp2*tmp3;
-        const double tmp5 = tmp1 - 1.0;
-        const double tmp6 = 2.0*tmp2;
-        const double tmp7 = n*tmp3;
-        const double tmp8 = 2.0*tmp3;
         const double phi_0_0 = 4.0 - (3.0*tmp1);
-        const double phi_0_3 = tmp4;
-        const double phi_0_4 = (-tmp5)*tmp6;
-        const double phi_1_0 = ((-6.0)*tmp0) + (6.0*tmp3);
-        const double phi_1_3 = tmp5*tmp6;
-        const double phi_1_4 = ((-3.0)*T) + (4.0*tmp2*tmp3);
+        const double tmp2 = sin(tmp0);
+        const double phi_1_0 = 6.0*((-tmp0) + tmp2);
         const double phi_2_2 = tmp1;
-        const double phi_2_5 = tmp4;
-        const double phi_3_0 = 3.0*tmp7;
-        const double phi_3_3 = tmp1;
-        const double phi_3_4 = tmp8;
-        const double phi_4_0 = 6.0*n*tmp5;
-        const double phi_4_3 = -tmp8;
+        const double tmp3 = n*tmp2;
+        const double phi_3_0 = 3.0*tmp3;
+        const double tmp4 = 2.0*tmp2;
+        const double phi_3_4 = tmp4;
+        const double phi_4_0 = 6.0*n*(tmp1 - 1.0);
+        const double phi_4_3 = -tmp4;
         const double phi_4_4 = (4.0*tmp1) - 3.0;
-        const double phi_5_2 = -tmp7;
-        const double phi_5_5 = tmp1;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double tmp9 = (phi_0_3*phi_0_3);
-        const double tmp10 = (phi_0_4*phi_0_4);
-        const double tmp11 = (phi_1_3*phi_1_3);
-        const double tmp12 = (phi_1_4*phi_1_4);
-        const double tmp13 = (phi_2_5*phi_2_5);
-        const double p12inv_fro2 = tmp10 + tmp11 + tmp12 + tmp13 + tmp9;
-        const double p12inv_adjfro2 = (tmp10*tmp13) + (tmp11*tmp13) + (tmp12*tmp13) + (tmp13*tmp9) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        const double phi_5_2 = -tmp3;
+        /* M = (n) Phi12 (the same condition number), Phi12^-1 = (n) M^-1 */
+        const double p12m_0_0 = tmp2;
+        const double tmp5 = 2.0*(tmp1 - 1.0);
+        const double p12m_0_1 = -tmp5;
+        const double p12m_1_0 = tmp5;
+        const double p12m_1_1 = ((-3.0)*tmp0) + (4.0*tmp2);
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
+        const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
+        const double p12inv_det = p12inv_b0_det*p12m_0_0;
+        const double tmp6 = (p12m_0_0*p12m_0_0);
+        const double tmp7 = (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_fro2 = (2.0*tmp6) + tmp7;
+        const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp6*(tmp6 + tmp7));
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double tmp14 = p12inv_invdet*phi_2_5;
-            const double p12inv_0_0 = phi_1_4*tmp14;
-            const double p12inv_0_1 = (-phi_0_4)*tmp14;
-            const double p12inv_1_0 = (-phi_1_3)*tmp14;
-            const double p12inv_1_1 = phi_0_3*tmp14;
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
-            /* initial velocity change (B-2) */
-            const double tmp15 = ((-phi_0_0)*r0[0]) + rf[0];
-            const double tmp16 = ((-phi_1_0)*r0[0]) - r0[1] + rf[1];
-            const double dvi_0_0 = (p12inv_0_0*tmp15) + (p12inv_0_1*tmp16) - v0[0];
-            const double dvi_1_0 = (p12inv_1_0*tmp15) + (p12inv_1_1*tmp16) - v0[1];
-            const double dvi_2_0 = (p12inv_2_2*(((-phi_2_2)*r0[2]) + rf[2])) - v0[2];
+            /* adj(Phi12) b, by blocks, times (n) prod_(o != b) det_o */
+            const double tmp8 = ((-phi_0_0)*r0[0]) + rf[0];
+            const double tmp9 = ((-phi_1_0)*r0[0]) - r0[1] + rf[1];
+            const double tmp10 = n*p12m_0_0;
+            const double w_num_0_0 = tmp10*(((-p12m_0_1)*tmp9) + (p12m_1_1*tmp8));
+            const double w_num_1_0 = tmp10*((p12m_0_0*tmp9) - (p12m_1_0*tmp8));
+            const double w_num_2_0 = n*p12inv_b0_det*(((-phi_2_2)*r0[2]) + rf[2]);
+            /* rate after the first burn (B-2) */
+            const double w_0_0 = p12inv_invdet*w_num_0_0;
+            const double w_1_0 = p12inv_invdet*w_num_1_0;
+            const double w_2_0 = p12inv_invdet*w_num_2_0;
             /* outputs */
-            const double tmp17 = dvi_0_0 + v0[0];
-            const double tmp18 = dvi_1_0 + v0[1];
-            dv_i[0] = dvi_0_0;
-            dv_i[1] = dvi_1_0;
-            dv_i[2] = dvi_2_0;
-            dv_f[0] = ((-phi_3_0)*r0[0]) - (phi_3_3*tmp17) - (phi_3_4*tmp18);
-            dv_f[1] = ((-phi_4_0)*r0[0]) - (phi_4_3*tmp17) - (phi_4_4*tmp18);
-            dv_f[2] = ((-phi_5_2)*r0[2]) - (phi_5_5*(dvi_2_0 + v0[2]));
+            dv_i[0] = (-v0[0]) + w_0_0;
+            dv_i[1] = (-v0[1]) + w_1_0;
+            dv_i[2] = (-v0[2]) + w_2_0;
+            dv_f[0] = ((-phi_2_2)*w_0_0) - (phi_3_0*r0[0]) - (phi_3_4*w_1_0);
+            dv_f[1] = ((-phi_4_0)*r0[0]) - (phi_4_3*w_0_0) - (phi_4_4*w_1_0);
+            dv_f[2] = ((-phi_2_2)*w_2_0) - (phi_5_2*r0[2]);
         }
     }
     if (status != APO_OK) {
@@ -200,7 +188,7 @@ int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], co
 
 /* apo_cwh_twoburn_cost: Two-burn cost of the Clohessy-Wiltshire-Hill boundary value solution.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 61, mul 62, div 2, sqrt 0, trig 2, other 23
+ * Operations: add 52, mul 51, div 1, sqrt 0, trig 2, other 23
  */
 int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0[3], const double rf[3], double cost[1])
 {
@@ -216,65 +204,53 @@ int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0
         /* Phi over the transfer */
         const double tmp0 = T*n;
         const double tmp1 = cos(tmp0);
-        const double tmp2 = (1.0/(n));
-        const double tmp3 = sin(tmp0);
-        const double tmp4 = tmp2*tmp3;
-        const double tmp5 = tmp1 - 1.0;
-        const double tmp6 = 2.0*tmp2;
-        const double tmp7 = n*tmp3;
-        const double tmp8 = 2.0*tmp3;
         const double phi_0_0 = 4.0 - (3.0*tmp1);
-        const double phi_0_3 = tmp4;
-        const double phi_0_4 = (-tmp5)*tmp6;
-        const double phi_1_0 = ((-6.0)*tmp0) + (6.0*tmp3);
-        const double phi_1_3 = tmp5*tmp6;
-        const double phi_1_4 = ((-3.0)*T) + (4.0*tmp2*tmp3);
+        const double tmp2 = sin(tmp0);
+        const double phi_1_0 = 6.0*((-tmp0) + tmp2);
         const double phi_2_2 = tmp1;
-        const double phi_2_5 = tmp4;
-        const double phi_3_0 = 3.0*tmp7;
-        const double phi_3_3 = tmp1;
-        const double phi_3_4 = tmp8;
-        const double phi_4_0 = 6.0*n*tmp5;
-        const double phi_4_3 = -tmp8;
+        const double tmp3 = n*tmp2;
+        const double phi_3_0 = 3.0*tmp3;
+        const double tmp4 = 2.0*tmp2;
+        const double phi_3_4 = tmp4;
+        const double phi_4_0 = 6.0*n*(tmp1 - 1.0);
+        const double phi_4_3 = -tmp4;
         const double phi_4_4 = (4.0*tmp1) - 3.0;
-        const double phi_5_2 = -tmp7;
-        const double phi_5_5 = tmp1;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double tmp9 = (phi_0_3*phi_0_3);
-        const double tmp10 = (phi_0_4*phi_0_4);
-        const double tmp11 = (phi_1_3*phi_1_3);
-        const double tmp12 = (phi_1_4*phi_1_4);
-        const double tmp13 = (phi_2_5*phi_2_5);
-        const double p12inv_fro2 = tmp10 + tmp11 + tmp12 + tmp13 + tmp9;
-        const double p12inv_adjfro2 = (tmp10*tmp13) + (tmp11*tmp13) + (tmp12*tmp13) + (tmp13*tmp9) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        const double phi_5_2 = -tmp3;
+        /* M = (n) Phi12 (the same condition number), Phi12^-1 = (n) M^-1 */
+        const double p12m_0_0 = tmp2;
+        const double tmp5 = 2.0*(tmp1 - 1.0);
+        const double p12m_0_1 = -tmp5;
+        const double p12m_1_0 = tmp5;
+        const double p12m_1_1 = ((-3.0)*tmp0) + (4.0*tmp2);
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
+        const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
+        const double p12inv_det = p12inv_b0_det*p12m_0_0;
+        const double tmp6 = (p12m_0_0*p12m_0_0);
+        const double tmp7 = (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_fro2 = (2.0*tmp6) + tmp7;
+        const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp6*(tmp6 + tmp7));
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double tmp14 = p12inv_invdet*phi_2_5;
-            const double p12inv_0_0 = phi_1_4*tmp14;
-            const double p12inv_0_1 = (-phi_0_4)*tmp14;
-            const double p12inv_1_0 = (-phi_1_3)*tmp14;
-            const double p12inv_1_1 = phi_0_3*tmp14;
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
-            /* initial velocity change (B-2) */
-            const double tmp15 = ((-phi_0_0)*r0[0]) + rf[0];
-            const double tmp16 = ((-phi_1_0)*r0[0]) - r0[1] + rf[1];
-            const double dvi_0_0 = (p12inv_0_0*tmp15) + (p12inv_0_1*tmp16) - v0[0];
-            const double dvi_1_0 = (p12inv_1_0*tmp15) + (p12inv_1_1*tmp16) - v0[1];
-            const double dvi_2_0 = (p12inv_2_2*(((-phi_2_2)*r0[2]) + rf[2])) - v0[2];
+            /* adj(Phi12) b, by blocks, times (n) prod_(o != b) det_o */
+            const double tmp8 = ((-phi_0_0)*r0[0]) + rf[0];
+            const double tmp9 = ((-phi_1_0)*r0[0]) - r0[1] + rf[1];
+            const double tmp10 = n*p12m_0_0;
+            const double w_num_0_0 = tmp10*(((-p12m_0_1)*tmp9) + (p12m_1_1*tmp8));
+            const double w_num_1_0 = tmp10*((p12m_0_0*tmp9) - (p12m_1_0*tmp8));
+            const double w_num_2_0 = n*p12inv_b0_det*(((-phi_2_2)*r0[2]) + rf[2]);
+            /* rate after the first burn (B-2) */
+            const double w_0_0 = p12inv_invdet*w_num_0_0;
+            const double w_1_0 = p12inv_invdet*w_num_1_0;
+            const double w_2_0 = p12inv_invdet*w_num_2_0;
             /* final velocity change */
-            const double tmp17 = dvi_0_0 + v0[0];
-            const double tmp18 = dvi_1_0 + v0[1];
-            const double dvf_0_0 = ((-phi_3_0)*r0[0]) - (phi_3_3*tmp17) - (phi_3_4*tmp18);
-            const double dvf_1_0 = ((-phi_4_0)*r0[0]) - (phi_4_3*tmp17) - (phi_4_4*tmp18);
-            const double dvf_2_0 = ((-phi_5_2)*r0[2]) - (phi_5_5*(dvi_2_0 + v0[2]));
+            const double dvf_0_0 = ((-phi_2_2)*w_0_0) - (phi_3_0*r0[0]) - (phi_3_4*w_1_0);
+            const double dvf_1_0 = ((-phi_4_0)*r0[0]) - (phi_4_3*w_0_0) - (phi_4_4*w_1_0);
+            const double dvf_2_0 = ((-phi_2_2)*w_2_0) - (phi_5_2*r0[2]);
             /* outputs */
-            cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(dvi_0_0) + fabs(dvi_1_0) + fabs(dvi_2_0);
+            cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(v0[0] - w_0_0) + fabs(v0[1] - w_1_0) + fabs(v0[2] - w_2_0);
         }
     }
     if (status != APO_OK) {
@@ -285,7 +261,7 @@ int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0
 
 /* apo_cwh_vprofile: Feedback velocity profile of the Clohessy-Wiltshire-Hill model.
  * Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
- * Operations: add 31, mul 48, div 2, sqrt 0, trig 2, other 14
+ * Operations: add 24, mul 37, div 1, sqrt 0, trig 2, other 14
  */
 int apo_cwh_vprofile(double n, double T, const double r[3], const double rf[3], double v_d[3])
 {
@@ -301,47 +277,39 @@ int apo_cwh_vprofile(double n, double T, const double r[3], const double rf[3], 
         /* Phi over the transfer */
         const double tmp0 = T*n;
         const double tmp1 = cos(tmp0);
-        const double tmp2 = (1.0/(n));
-        const double tmp3 = sin(tmp0);
-        const double tmp4 = tmp2*tmp3;
-        const double tmp5 = tmp1 - 1.0;
-        const double tmp6 = 2.0*tmp2;
         const double phi_0_0 = 4.0 - (3.0*tmp1);
-        const double phi_0_3 = tmp4;
-        const double phi_0_4 = (-tmp5)*tmp6;
-        const double phi_1_0 = ((-6.0)*tmp0) + (6.0*tmp3);
-        const double phi_1_3 = tmp5*tmp6;
-        const double phi_1_4 = ((-3.0)*T) + (4.0*tmp2*tmp3);
+        const double tmp2 = sin(tmp0);
+        const double phi_1_0 = 6.0*((-tmp0) + tmp2);
         const double phi_2_2 = tmp1;
-        const double phi_2_5 = tmp4;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double tmp7 = (phi_0_3*phi_0_3);
-        const double tmp8 = (phi_0_4*phi_0_4);
-        const double tmp9 = (phi_1_3*phi_1_3);
-        const double tmp10 = (phi_1_4*phi_1_4);
-        const double tmp11 = (phi_2_5*phi_2_5);
-        const double p12inv_fro2 = tmp10 + tmp11 + tmp7 + tmp8 + tmp9;
-        const double p12inv_adjfro2 = (tmp10*tmp11) + (tmp11*tmp7) + (tmp11*tmp8) + (tmp11*tmp9) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        /* M = (n) Phi12 (the same condition number), Phi12^-1 = (n) M^-1 */
+        const double p12m_0_0 = tmp2;
+        const double tmp3 = 2.0*(tmp1 - 1.0);
+        const double p12m_0_1 = -tmp3;
+        const double p12m_1_0 = tmp3;
+        const double p12m_1_1 = ((-3.0)*tmp0) + (4.0*tmp2);
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
+        const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
+        const double p12inv_det = p12inv_b0_det*p12m_0_0;
+        const double tmp4 = (p12m_0_0*p12m_0_0);
+        const double tmp5 = (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_fro2 = (2.0*tmp4) + tmp5;
+        const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp4*(tmp4 + tmp5));
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double tmp12 = p12inv_invdet*phi_2_5;
-            const double p12inv_0_0 = phi_1_4*tmp12;
-            const double p12inv_0_1 = (-phi_0_4)*tmp12;
-            const double p12inv_1_0 = (-phi_1_3)*tmp12;
-            const double p12inv_1_1 = phi_0_3*tmp12;
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
+            /* adj(Phi12) b, by blocks, times (n) prod_(o != b) det_o */
+            const double tmp6 = ((-phi_0_0)*r[0]) + rf[0];
+            const double tmp7 = ((-phi_1_0)*r[0]) - r[1] + rf[1];
+            const double tmp8 = n*p12m_0_0;
+            const double qd_num_0_0 = tmp8*(((-p12m_0_1)*tmp7) + (p12m_1_1*tmp6));
+            const double qd_num_1_0 = tmp8*((p12m_0_0*tmp7) - (p12m_1_0*tmp6));
+            const double qd_num_2_0 = n*p12inv_b0_det*(((-phi_2_2)*r[2]) + rf[2]);
             /* outputs */
-            const double tmp13 = ((-phi_0_0)*r[0]) + rf[0];
-            const double tmp14 = ((-phi_1_0)*r[0]) - r[1] + rf[1];
-            v_d[0] = (p12inv_0_0*tmp13) + (p12inv_0_1*tmp14);
-            v_d[1] = (p12inv_1_0*tmp13) + (p12inv_1_1*tmp14);
-            v_d[2] = p12inv_2_2*(((-phi_2_2)*r[2]) + rf[2]);
+            v_d[0] = p12inv_invdet*qd_num_0_0;
+            v_d[1] = p12inv_invdet*qd_num_1_0;
+            v_d[2] = p12inv_invdet*qd_num_2_0;
         }
     }
     if (status != APO_OK) {

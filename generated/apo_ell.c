@@ -6,7 +6,7 @@
 
 /* apo_ell_stm: State transition matrix of the elliptic target orbit in true anomaly (YATH) model.
  * Equations: A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2); r~ = (1 + e cos theta) r; Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)
- * Operations: add 191, mul 272, div 9, sqrt 2, trig 13, other 11
+ * Operations: add 185, mul 250, div 10, sqrt 1, trig 5, other 4
  */
 int apo_ell_stm(double e, double theta0, double theta, double phi[36])
 {
@@ -19,183 +19,175 @@ int apo_ell_stm(double e, double theta0, double theta, double phi[36])
             status = APO_ERR_DOMAIN;
         }
     } else {
-        /* whole revolutions in the span */
-        const double jrev = floor(((0.5)*(theta - theta0)/3.141592653589793) + 0.5);
-        /* the rest of the span, in [-pi, pi] */
-        const double jres = ((-2.0)*3.141592653589793*jrev) + theta - theta0;
-        /* half angles; kappa = sqrt((1 - e)/(1 + e)) */
+        /* the span theta - theta0 (any number of revolutions) */
+        const double jspan = theta - theta0;
+        /* half angles of theta0 and of the span; sqrt(1 - e^2) */
         const double tmp0 = (0.5)*theta0;
-        const double tmp1 = ((0.5)*jres) + tmp0;
         const double jch0 = cos(tmp0);
         const double jsh0 = sin(tmp0);
-        const double jch1 = cos(tmp1);
-        const double jsh1 = sin(tmp1);
-        const double jkap = sqrt((1.0 - e)/(e + 1.0));
-        /* eccentric anomaly increment dE and E0 (tan(E/2) = kappa tan(theta/2)) */
-        const double jde = (2.0*3.141592653589793*jrev) + (2.0*atan2(jkap*sin((0.5)*jres), (jch0*jch1) + ((jkap*jkap)*jsh0*jsh1)));
-        const double je0 = 2.0*atan2(jkap*jsh0, jch0);
-        /* sin(dE/2), sin(Ebar/2) */
-        const double jsde = sin((0.5)*jde);
-        const double jsb = sin(((0.25)*jde) + ((0.5)*je0));
-        /* dE - 2 sin(dE/2) */
-        const double jf = ((fabs(jde) < 0.5) ? (((-1.076457782186949e-08)*pow(jde, 9.0)) + ((3.1001984126984127e-06)*pow(jde, 7.0)) - (0.0005208333333333333*pow(jde, 5.0)) + ((0.041666666666666664)*(jde*jde*jde))) : (jde - (2.0*jsde)));
-        /* mean anomaly increment */
-        const double jdm = jf + (2.0*jsde*((2.0*e*(jsb*jsb)) - e + 1.0));
-        /* J = dM / (1 - e^2)^(3/2) */
-        const double jt = jdm/(((1.0 - e)*(e + 1.0))*sqrt((1.0 - e)*(e + 1.0)));
-        /* cos, sin of theta0; sin of the span and of its half */
-        const double c0 = cos(theta0);
-        const double s0 = sin(theta0);
-        const double sd = sin(theta - theta0);
-        const double hd = sin(((0.5)*theta) - (0.5*theta0));
-        /* increments over the span */
-        const double vd = 2.0*(hd*hd);
-        const double dc = ((-c0)*vd) - (s0*sd);
-        const double ds = (c0*sd) - (s0*vd);
-        const double tmp2 = 2.0*e;
-        const double tmp3 = 1.0 - e;
+        const double tmp1 = (0.5)*jspan;
+        const double jchd = cos(tmp1);
+        const double jshd = sin(tmp1);
+        const double tmp2 = e + 1.0;
+        const double tmp3 = e - 1.0;
+        const double jbeta = sqrt((-tmp2)*tmp3);
+        /* cos, sin of theta0 and theta and their increments over the span; rho, 1/rho */
+        const double c0 = (jch0 - jsh0)*(jch0 + jsh0);
+        const double s0 = 2.0*jch0*jsh0;
+        const double sind = 2.0*jchd*jshd;
+        const double vd = 2.0*(jshd*jshd);
+        const double dc = ((-c0)*vd) - (s0*sind);
+        const double ds = (c0*sind) - (s0*vd);
+        const double c = c0 + dc;
         const double s = ds + s0;
-        const double rho0 = ((jch0*jch0)*tmp2) + tmp3;
-        const double rho = ((jch1*jch1)*tmp2) + tmp3;
+        const double jch1 = (jch0*jchd) - (jsh0*jshd);
+        const double tmp5 = 2.0*e;
+        const double tmp6 = 1.0 - e;
+        const double rho0 = ((jch0*jch0)*tmp5) + tmp6;
+        const double rho = ((jch1*jch1)*tmp5) + tmp6;
+        const double q0 = (1.0/(rho0));
+        const double tmp7 = (1.0/(rho));
+        const double q = tmp7;
+        const double jgam = e/(jbeta + 1.0);
+        /* eccentric anomaly increment dE = d + 2 [(E - theta)/2 - (E0 - theta0)/2] */
+        const double jde = jspan + (2.0*atan2((-jgam)*(ds + (jgam*sind)), ((jgam*jgam)*(1.0 - vd)) + (jgam*(c + c0)) + 1.0));
+        /* mean anomaly increment dM = dE - e (sin E - sin E0) */
+        const double jdm = ((-e)*jbeta*q*q0*(ds + (e*sind))) + jde;
+        /* J = dM / (1 - e^2)^(3/2) */
+        const double tmp8 = (1.0/(tmp2));
+        const double jt = (-jdm)*tmp8/(jbeta*tmp3);
         /* Psi(theta) - Psi(theta0) */
-        const double tmp4 = ds*e;
-        const double tmp5 = e*s0;
-        const double tmp6 = (c0*tmp4) + (dc*tmp4) + (dc*tmp5);
-        const double tmp7 = (dc*dc);
-        const double tmp8 = 2.0*dc;
         const double tmp9 = c0*e;
-        const double tmp10 = (e*tmp7) + (tmp8*tmp9);
-        const double tmp11 = dc + tmp10;
-        const double tmp12 = 3.0*jt;
-        const double tmp13 = (e*e);
-        const double tmp14 = tmp12*tmp13;
-        const double tmp15 = c0*tmp14;
-        const double tmp16 = dc*tmp14;
-        const double tmp17 = tmp10 + tmp8;
-        const double tmp18 = 2.0*ds;
-        const double tmp19 = 6.0*jt;
-        const double tmp20 = dc*e;
-        const double tmp21 = (c0*c0);
-        const double tmp22 = tmp13*tmp21;
-        const double tmp23 = tmp13*tmp7;
-        const double tmp24 = c0*tmp13;
-        const double tmp25 = tmp19*tmp24;
-        const double tmp26 = (dc*tmp25) + (tmp12*tmp22) + (tmp12*tmp23);
-        const double tmp27 = (ds*ds);
-        const double tmp28 = ((-e)*tmp27) - (tmp18*tmp5);
-        const double tmp29 = (tmp18*tmp9) + (tmp4*tmp8) + (tmp5*tmp8);
-        const double tmp30 = tmp22 + (2.0*tmp9) + 1.0;
-        const double tmp31 = (1.0/(tmp30));
-        const double tmp32 = 3.0*tmp31;
-        const double tmp33 = (1.0/(((e*tmp8) + tmp23 + (tmp24*tmp8) + tmp30)));
-        const double tmp34 = 3.0*tmp33;
-        const double tmp35 = ds*tmp13;
-        const double tmp36 = tmp19*tmp35;
-        const double tmp37 = s0*tmp24;
-        const double tmp38 = dc*tmp34;
-        const double tmp39 = s0*tmp13;
-        const double dpsi_0_1 = ds + tmp6;
-        const double dpsi_0_2 = -tmp11;
-        const double dpsi_0_3 = (ds*tmp15) + (ds*tmp16) + (s0*tmp15) + (s0*tmp16) + (tmp12*tmp4) + (tmp12*tmp5);
-        const double dpsi_1_1 = tmp17;
-        const double dpsi_1_2 = tmp18 + tmp6;
-        const double dpsi_1_3 = tmp12 + (tmp19*tmp20) + (tmp19*tmp9) + tmp26;
-        const double dpsi_2_4 = dc;
-        const double dpsi_2_5 = ds;
-        const double dpsi_3_1 = tmp11 + tmp28;
-        const double dpsi_3_2 = ds + tmp29;
-        const double dpsi_3_3 = (ds*tmp24*tmp34) - ((s0*s0)*tmp14) - (s0*tmp36) + (tmp12*tmp20) + (tmp12*tmp9) - (tmp14*tmp27) + tmp26 - (tmp32*tmp37) - (tmp32*tmp5) + (tmp34*tmp37) + (tmp34*tmp4) + (tmp34*tmp5) + (tmp35*tmp38) + (tmp38*tmp39);
-        const double dpsi_4_1 = (-tmp18) - tmp29;
-        const double dpsi_4_2 = tmp17 + tmp28;
-        const double dpsi_4_3 = (6.0*c0*dc*tmp13*tmp33) + (6.0*c0*e*tmp33) + (6.0*dc*e*tmp33) - (dc*tmp19*tmp39) - (dc*tmp36) - (ds*tmp25) - (s0*tmp25) + (3.0*tmp13*tmp21*tmp33) + (3.0*tmp13*tmp33*tmp7) - (tmp19*tmp4) - (tmp19*tmp5) - (tmp22*tmp32) - (6.0*tmp31*tmp9) - tmp32 + (3.0*tmp33);
+        const double tmp10 = dc*e;
+        const double tmp11 = (ds*tmp10) + (ds*tmp9) + (s0*tmp10);
+        const double dpsi_0_1 = ds + tmp11;
+        const double tmp12 = (dc*dc);
+        const double tmp13 = 2.0*dc;
+        const double tmp14 = (e*tmp12) + (tmp13*tmp9);
+        const double tmp15 = dc + tmp14;
+        const double dpsi_0_2 = -tmp15;
+        const double tmp16 = 3.0*jt;
+        const double tmp17 = ds*e;
+        const double tmp18 = e*s0;
+        const double tmp19 = (e*e);
+        const double tmp20 = tmp16*tmp19;
+        const double tmp21 = c0*tmp20;
+        const double tmp22 = dc*tmp20;
+        const double dpsi_0_3 = (ds*tmp21) + (ds*tmp22) + (s0*tmp21) + (s0*tmp22) + (tmp16*tmp17) + (tmp16*tmp18);
+        const double tmp23 = tmp13 + tmp14;
+        const double dpsi_1_1 = tmp23;
+        const double tmp24 = 2.0*ds;
+        const double dpsi_1_2 = tmp11 + tmp24;
+        const double tmp25 = 6.0*jt;
+        const double tmp26 = (c0*c0);
+        const double tmp27 = tmp19*tmp26;
+        const double tmp28 = tmp12*tmp19;
+        const double tmp29 = c0*tmp19;
+        const double tmp30 = tmp25*tmp29;
+        const double tmp31 = (dc*tmp30) + (tmp16*tmp27) + (tmp16*tmp28);
+        const double dpsi_1_3 = (tmp10*tmp25) + tmp16 + (tmp25*tmp9) + tmp31;
+        const double tmp32 = (ds*ds);
+        const double tmp33 = ((-e)*tmp32) - (tmp18*tmp24);
+        const double dpsi_3_1 = tmp15 + tmp33;
+        const double tmp34 = e*tmp13;
+        const double tmp35 = (ds*tmp34) + (s0*tmp34) + (tmp24*tmp9);
+        const double dpsi_3_2 = ds + tmp35;
+        const double tmp36 = tmp27 + (2.0*tmp9) + 1.0;
+        const double tmp37 = (1.0/(tmp36));
+        const double tmp38 = 3.0*tmp37;
+        const double tmp39 = (s0*s0);
+        const double tmp40 = tmp19*tmp39;
+        const double tmp41 = (1.0/(((tmp13*tmp29) + tmp28 + tmp34 + tmp36)));
+        const double tmp42 = 3.0*tmp41;
+        const double tmp43 = ds*tmp19;
+        const double tmp44 = tmp25*tmp43;
+        const double tmp45 = s0*tmp29;
+        const double tmp46 = dc*tmp42;
+        const double tmp47 = s0*tmp19;
+        const double dpsi_3_3 = ((((ds*tmp29*tmp42) - (s0*tmp44)) + ((tmp10*tmp16) - (tmp16*tmp40))) + (((tmp16*tmp9) + (tmp17*tmp42)) + ((tmp18*tmp42) - (tmp18*tmp38)))) + (((tmp31 - (tmp20*tmp32)) + ((tmp42*tmp45) - (tmp38*tmp45))) + ((tmp43*tmp46) + (tmp46*tmp47)));
+        const double dpsi_4_1 = (-tmp24) - tmp35;
+        const double dpsi_4_2 = tmp23 + tmp33;
+        const double dpsi_4_3 = ((((6.0*c0*dc*tmp19*tmp41) + (6.0*c0*e*tmp41)) + ((6.0*dc*e*tmp41) - (dc*tmp25*tmp47))) + (((3.0*tmp12*tmp19*tmp41) - (s0*tmp30)) - ((dc*tmp44) + (ds*tmp30)))) + ((((3.0*tmp19*tmp26*tmp41) - (tmp27*tmp38)) - ((tmp17*tmp25) + (tmp18*tmp25))) + ((3.0*tmp41) - ((6.0*tmp37*tmp9) + tmp38)));
         const double dpsi_5_4 = -ds;
-        const double dpsi_5_5 = dc;
         /* Psi(theta0)^-1 = adj / det, det = 1 - e^2 */
-        const double tmp40 = c0*e;
-        const double tmp41 = tmp40 + 1.0;
-        const double tmp42 = (c0*c0);
-        const double tmp43 = (e*e);
-        const double tmp44 = (s0*s0);
-        const double tmp45 = (tmp42*tmp43) + (tmp43*tmp44);
-        const double tmp46 = tmp42 + tmp44;
-        const double tmp47 = 1.0/((e - 1.0)*(e + 1.0));
-        const double tmp48 = tmp46*tmp47;
-        const double tmp49 = s0*tmp48;
-        const double tmp50 = e*tmp42;
-        const double tmp51 = e*tmp44;
-        const double tmp52 = (tmp46*tmp46)*tmp47;
-        const double tmp53 = tmp45 - 1.0;
-        const double tmp54 = c0*tmp48*tmp53;
-        const double tmp55 = tmp49*tmp53;
-        const double psi0inv_1_0 = 3.0*tmp49*(tmp41 + tmp45)/tmp41;
-        const double psi0inv_1_3 = tmp48*((-c0) + tmp50 + (2.0*tmp51));
-        const double psi0inv_1_4 = tmp49*(tmp40 + 2.0);
-        const double psi0inv_2_0 = (-3.0)*tmp48*(c0 + tmp50 + tmp51);
-        const double psi0inv_2_3 = (-tmp41)*tmp49;
-        const double psi0inv_2_4 = (-tmp48)*((2.0*c0) + (2.0*tmp50) + tmp51);
-        const double psi0inv_3_0 = tmp52*((3.0*tmp40) + tmp45 + 2.0);
-        const double psi0inv_3_3 = e*s0*tmp41*tmp52;
-        const double psi0inv_3_4 = (tmp41*tmp41)*tmp52;
-        const double psi0inv_4_2 = tmp54;
-        const double psi0inv_4_5 = -tmp55;
-        const double psi0inv_5_2 = tmp55;
-        const double psi0inv_5_5 = tmp54;
+        const double tmp48 = tmp9 + 1.0;
+        const double tmp49 = tmp27 + tmp40;
+        const double tmp50 = tmp26 + tmp39;
+        const double tmp51 = tmp8/tmp3;
+        const double tmp52 = tmp50*tmp51;
+        const double tmp53 = s0*tmp52;
+        const double psi0inv_1_0 = 3.0*tmp53*(tmp48 + tmp49)/tmp48;
+        const double tmp54 = e*tmp26;
+        const double tmp55 = e*tmp39;
+        const double psi0inv_1_3 = tmp52*((-c0) + tmp54 + (2.0*tmp55));
+        const double psi0inv_1_4 = tmp53*(tmp9 + 2.0);
+        const double psi0inv_2_0 = (-3.0)*tmp52*(c0 + tmp54 + tmp55);
+        const double psi0inv_2_3 = (-tmp48)*tmp53;
+        const double psi0inv_2_4 = (-tmp52)*((2.0*c0) + (2.0*tmp54) + tmp55);
+        const double tmp56 = (tmp50*tmp50)*tmp51;
+        const double psi0inv_3_0 = tmp56*(tmp49 + (3.0*tmp9) + 2.0);
+        const double psi0inv_3_3 = tmp18*tmp48*tmp56;
+        const double psi0inv_3_4 = (tmp48*tmp48)*tmp56;
+        const double tmp57 = tmp49 - 1.0;
+        const double psi0inv_4_2 = c0*tmp52*tmp57;
+        const double tmp58 = tmp53*tmp57;
+        const double psi0inv_4_5 = -tmp58;
+        const double psi0inv_5_2 = tmp58;
         /* outputs */
-        const double tmp56 = (dpsi_0_1*psi0inv_1_3) + (dpsi_0_2*psi0inv_2_3) + (dpsi_0_3*psi0inv_3_3);
-        const double tmp57 = (1.0/(rho));
-        const double tmp58 = e*s0;
-        const double tmp59 = tmp57*tmp58;
-        const double tmp60 = (dpsi_0_1*psi0inv_1_0) + (dpsi_0_2*psi0inv_2_0) + (dpsi_0_3*psi0inv_3_0) + 1.0;
-        const double tmp61 = (dpsi_0_1*psi0inv_1_4) + (dpsi_0_2*psi0inv_2_4) + (dpsi_0_3*psi0inv_3_4);
-        const double tmp62 = rho0*tmp57;
-        const double tmp63 = (dpsi_1_1*psi0inv_1_0) + (dpsi_1_2*psi0inv_2_0) + (dpsi_1_3*psi0inv_3_0);
-        const double tmp64 = (dpsi_1_1*psi0inv_1_3) + (dpsi_1_2*psi0inv_2_3) + (dpsi_1_3*psi0inv_3_3);
-        const double tmp65 = (dpsi_1_1*psi0inv_1_4) + (dpsi_1_2*psi0inv_2_4) + (dpsi_1_3*psi0inv_3_4);
-        const double tmp66 = (dpsi_2_4*psi0inv_4_5) + (dpsi_2_5*psi0inv_5_5);
-        const double tmp67 = (dpsi_2_4*psi0inv_4_2) + (dpsi_2_5*psi0inv_5_2) + 1.0;
-        const double tmp68 = (1.0/(rho*rho));
-        const double tmp69 = e*s*tmp68;
-        const double tmp70 = (tmp56*tmp69) + (tmp57*((dpsi_3_1*psi0inv_1_3) + (dpsi_3_2*psi0inv_2_3) + (dpsi_3_3*psi0inv_3_3) + 1.0));
-        const double tmp71 = (tmp57*((dpsi_3_1*psi0inv_1_4) + (dpsi_3_2*psi0inv_2_4) + (dpsi_3_3*psi0inv_3_4))) + (tmp61*tmp69);
-        const double tmp72 = (tmp57*((dpsi_4_1*psi0inv_1_3) + (dpsi_4_2*psi0inv_2_3) + (dpsi_4_3*psi0inv_3_3))) + (tmp64*tmp69);
-        const double tmp73 = (tmp57*((dpsi_4_1*psi0inv_1_4) + (dpsi_4_2*psi0inv_2_4) + (dpsi_4_3*psi0inv_3_4) + 1.0)) + (tmp65*tmp69);
-        const double tmp74 = (tmp57*((dpsi_5_4*psi0inv_4_5) + (dpsi_5_5*psi0inv_5_5) + 1.0)) + (tmp66*tmp69);
-        phi[0] = (rho0*tmp57*tmp60) - (tmp56*tmp59);
-        phi[1] = (-tmp59)*tmp61;
+        const double tmp59 = (dpsi_0_1*psi0inv_1_3) + (dpsi_0_2*psi0inv_2_3) + (dpsi_0_3*psi0inv_3_3);
+        const double tmp60 = tmp18*tmp7;
+        const double tmp61 = (dpsi_0_1*psi0inv_1_0) + (dpsi_0_2*psi0inv_2_0) + (dpsi_0_3*psi0inv_3_0) + 1.0;
+        phi[0] = (rho0*tmp61*tmp7) - (tmp59*tmp60);
+        const double tmp62 = (dpsi_0_1*psi0inv_1_4) + (dpsi_0_2*psi0inv_2_4) + (dpsi_0_3*psi0inv_3_4);
+        phi[1] = (-tmp60)*tmp62;
         phi[2] = 0.0;
-        phi[3] = tmp56*tmp62;
-        phi[4] = tmp61*tmp62;
+        const double tmp63 = rho0*tmp7;
+        phi[3] = tmp59*tmp63;
+        phi[4] = tmp62*tmp63;
         phi[5] = 0.0;
-        phi[6] = (rho0*tmp57*tmp63) - (tmp59*tmp64);
-        phi[7] = (rho0*tmp57) - (tmp59*tmp65);
+        const double tmp64 = (dpsi_1_1*psi0inv_1_0) + (dpsi_1_2*psi0inv_2_0) + (dpsi_1_3*psi0inv_3_0);
+        const double tmp65 = (dpsi_1_1*psi0inv_1_3) + (dpsi_1_2*psi0inv_2_3) + (dpsi_1_3*psi0inv_3_3);
+        phi[6] = (rho0*tmp64*tmp7) - (tmp60*tmp65);
+        const double tmp66 = (dpsi_1_1*psi0inv_1_4) + (dpsi_1_2*psi0inv_2_4) + (dpsi_1_3*psi0inv_3_4);
+        phi[7] = (rho0*tmp7) - (tmp60*tmp66);
         phi[8] = 0.0;
-        phi[9] = tmp62*tmp64;
-        phi[10] = tmp62*tmp65;
+        phi[9] = tmp63*tmp65;
+        phi[10] = tmp63*tmp66;
         phi[11] = 0.0;
         phi[12] = 0.0;
         phi[13] = 0.0;
-        phi[14] = (rho0*tmp57*tmp67) - (tmp59*tmp66);
+        const double tmp67 = (dc*psi0inv_4_5) + (ds*psi0inv_4_2);
+        const double tmp68 = (dc*psi0inv_4_2) + 1.0;
+        const double tmp69 = (ds*psi0inv_5_2) + tmp68;
+        phi[14] = (rho0*tmp69*tmp7) - (tmp60*tmp67);
         phi[15] = 0.0;
         phi[16] = 0.0;
-        phi[17] = tmp62*tmp66;
-        phi[18] = (rho0*((tmp57*((dpsi_3_1*psi0inv_1_0) + (dpsi_3_2*psi0inv_2_0) + (dpsi_3_3*psi0inv_3_0))) + (tmp60*tmp69))) - (tmp58*tmp70);
-        phi[19] = (-tmp58)*tmp71;
+        phi[17] = tmp63*tmp67;
+        const double tmp70 = (1.0/(rho*rho));
+        const double tmp71 = e*s*tmp70;
+        const double tmp72 = (tmp59*tmp71) + (tmp7*((dpsi_3_1*psi0inv_1_3) + (dpsi_3_2*psi0inv_2_3) + (dpsi_3_3*psi0inv_3_3) + 1.0));
+        phi[18] = (rho0*((tmp61*tmp71) + (tmp7*((dpsi_3_1*psi0inv_1_0) + (dpsi_3_2*psi0inv_2_0) + (dpsi_3_3*psi0inv_3_0))))) - (tmp18*tmp72);
+        const double tmp73 = (tmp62*tmp71) + (tmp7*((dpsi_3_1*psi0inv_1_4) + (dpsi_3_2*psi0inv_2_4) + (dpsi_3_3*psi0inv_3_4)));
+        phi[19] = (-tmp18)*tmp73;
         phi[20] = 0.0;
-        phi[21] = rho0*tmp70;
-        phi[22] = rho0*tmp71;
+        phi[21] = rho0*tmp72;
+        phi[22] = rho0*tmp73;
         phi[23] = 0.0;
-        phi[24] = (rho0*((tmp57*((dpsi_4_1*psi0inv_1_0) + (dpsi_4_2*psi0inv_2_0) + (dpsi_4_3*psi0inv_3_0))) + (tmp63*tmp69))) - (tmp58*tmp72);
-        phi[25] = (e*rho0*s*tmp68) - (tmp58*tmp73);
+        const double tmp74 = (tmp65*tmp71) + (tmp7*((dpsi_4_1*psi0inv_1_3) + (dpsi_4_2*psi0inv_2_3) + (dpsi_4_3*psi0inv_3_3)));
+        phi[24] = (rho0*((tmp64*tmp71) + (tmp7*((dpsi_4_1*psi0inv_1_0) + (dpsi_4_2*psi0inv_2_0) + (dpsi_4_3*psi0inv_3_0))))) - (tmp18*tmp74);
+        const double tmp75 = (tmp66*tmp71) + (tmp7*((dpsi_4_1*psi0inv_1_4) + (dpsi_4_2*psi0inv_2_4) + (dpsi_4_3*psi0inv_3_4) + 1.0));
+        phi[25] = (e*rho0*s*tmp70) - (tmp18*tmp75);
         phi[26] = 0.0;
-        phi[27] = rho0*tmp72;
-        phi[28] = rho0*tmp73;
+        phi[27] = rho0*tmp74;
+        phi[28] = rho0*tmp75;
         phi[29] = 0.0;
         phi[30] = 0.0;
         phi[31] = 0.0;
-        phi[32] = (rho0*((tmp57*((dpsi_5_4*psi0inv_4_2) + (dpsi_5_5*psi0inv_5_2))) + (tmp67*tmp69))) - (tmp58*tmp74);
+        const double tmp76 = (tmp67*tmp71) + (tmp7*((dpsi_5_4*psi0inv_4_5) + tmp68));
+        phi[32] = (rho0*((tmp69*tmp71) + (tmp7*((dc*psi0inv_5_2) + (dpsi_5_4*psi0inv_4_2))))) - (tmp18*tmp76);
         phi[33] = 0.0;
         phi[34] = 0.0;
-        phi[35] = rho0*tmp74;
+        phi[35] = rho0*tmp76;
     }
     if (status != APO_OK) {
         phi[0] = 0.0;
@@ -240,217 +232,202 @@ int apo_ell_stm(double e, double theta0, double theta, double phi[36])
 
 /* apo_ell_tpbvp: Two-point boundary value solution (rendezvous) of the elliptic target orbit in true anomaly (YATH) model.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 247, mul 319, div 10, sqrt 2, trig 13, other 21
+ * Operations: add 233, mul 289, div 11, sqrt 1, trig 5, other 17
  */
 int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], const double v0[3], const double rf[3], double dv_i[3], double dv_f[3])
 {
     int status = APO_OK;
-    /* the inputs are inside the envelope */
-    if (!((e >= 0.0) && (e <= 0.8) && (fabs(theta0) <= 1000.0) && (fabs(thetaf) <= 1000.0) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000000000.0) && (fabs(v0[1]) <= 10000000000.0) && (fabs(v0[2]) <= 10000000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0))) {
+    /* the inputs are inside the envelope: 0 < theta_f - theta0 <= 2 pi rad (one revolution) */
+    if (!((e >= 0.0) && (e <= 0.8) && (fabs(theta0) <= 1000.0) && (fabs(thetaf) <= 1000.0) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000000000.0) && (fabs(v0[1]) <= 10000000000.0) && (fabs(v0[2]) <= 10000000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((((-theta0) + thetaf) <= 6.283185307179586) && (((-theta0) + thetaf) > 0.0)))) {
         if (!(isfinite(e) && isfinite(theta0) && isfinite(thetaf) && isfinite(r0[0]) && isfinite(r0[1]) && isfinite(r0[2]) && isfinite(v0[0]) && isfinite(v0[1]) && isfinite(v0[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {
             status = APO_ERR_DOMAIN;
         }
     } else {
-        /* whole revolutions in the span */
-        const double jrev = floor(((0.5)*((-theta0) + thetaf)/3.141592653589793) + 0.5);
-        /* the rest of the span, in [-pi, pi] */
-        const double jres = ((-2.0)*3.141592653589793*jrev) - theta0 + thetaf;
-        /* half angles; kappa = sqrt((1 - e)/(1 + e)) */
+        /* the span theta - theta0 (any number of revolutions) */
+        const double jspan = (-theta0) + thetaf;
+        /* half angles of theta0 and of the span; sqrt(1 - e^2) */
         const double tmp0 = (0.5)*theta0;
-        const double tmp1 = ((0.5)*jres) + tmp0;
         const double jch0 = cos(tmp0);
         const double jsh0 = sin(tmp0);
-        const double jch1 = cos(tmp1);
-        const double jsh1 = sin(tmp1);
-        const double jkap = sqrt((1.0 - e)/(e + 1.0));
-        /* eccentric anomaly increment dE and E0 (tan(E/2) = kappa tan(theta/2)) */
-        const double jde = (2.0*3.141592653589793*jrev) + (2.0*atan2(jkap*sin((0.5)*jres), (jch0*jch1) + ((jkap*jkap)*jsh0*jsh1)));
-        const double je0 = 2.0*atan2(jkap*jsh0, jch0);
-        /* sin(dE/2), sin(Ebar/2) */
-        const double jsde = sin((0.5)*jde);
-        const double jsb = sin(((0.25)*jde) + ((0.5)*je0));
-        /* dE - 2 sin(dE/2) */
-        const double jf = ((fabs(jde) < 0.5) ? (((-1.076457782186949e-08)*pow(jde, 9.0)) + ((3.1001984126984127e-06)*pow(jde, 7.0)) - (0.0005208333333333333*pow(jde, 5.0)) + ((0.041666666666666664)*(jde*jde*jde))) : (jde - (2.0*jsde)));
-        /* mean anomaly increment */
-        const double jdm = jf + (2.0*jsde*((2.0*e*(jsb*jsb)) - e + 1.0));
-        /* J = dM / (1 - e^2)^(3/2) */
-        const double jt = jdm/(((1.0 - e)*(e + 1.0))*sqrt((1.0 - e)*(e + 1.0)));
-        /* cos, sin of theta0; sin of the span and of its half */
-        const double c0 = cos(theta0);
-        const double s0 = sin(theta0);
-        const double sd = -sin(theta0 - thetaf);
-        const double hd = -sin(((0.5)*theta0) - (0.5*thetaf));
-        /* increments over the span */
-        const double vd = 2.0*(hd*hd);
-        const double dc = ((-c0)*vd) - (s0*sd);
-        const double ds = (c0*sd) - (s0*vd);
-        const double tmp2 = 2.0*e;
-        const double tmp3 = 1.0 - e;
+        const double tmp1 = (0.5)*jspan;
+        const double jchd = cos(tmp1);
+        const double jshd = sin(tmp1);
+        const double tmp2 = e + 1.0;
+        const double tmp3 = e - 1.0;
+        const double jbeta = sqrt((-tmp2)*tmp3);
+        /* cos, sin of theta0 and theta and their increments over the span; rho, 1/rho */
+        const double c0 = (jch0 - jsh0)*(jch0 + jsh0);
+        const double s0 = 2.0*jch0*jsh0;
+        const double sind = 2.0*jchd*jshd;
+        const double vd = 2.0*(jshd*jshd);
+        const double dc = ((-c0)*vd) - (s0*sind);
+        const double ds = (c0*sind) - (s0*vd);
+        const double c = c0 + dc;
         const double s = ds + s0;
-        const double rho0 = ((jch0*jch0)*tmp2) + tmp3;
-        const double rho = ((jch1*jch1)*tmp2) + tmp3;
+        const double jch1 = (jch0*jchd) - (jsh0*jshd);
+        const double tmp5 = 2.0*e;
+        const double tmp6 = 1.0 - e;
+        const double rho0 = ((jch0*jch0)*tmp5) + tmp6;
+        const double rho = ((jch1*jch1)*tmp5) + tmp6;
+        const double q0 = (1.0/(rho0));
+        const double tmp7 = (1.0/(rho));
+        const double q = tmp7;
+        const double jgam = e/(jbeta + 1.0);
+        /* eccentric anomaly increment dE = d + 2 [(E - theta)/2 - (E0 - theta0)/2] */
+        const double jde = jspan + (2.0*atan2((-jgam)*(ds + (jgam*sind)), ((jgam*jgam)*(1.0 - vd)) + (jgam*(c + c0)) + 1.0));
+        /* mean anomaly increment dM = dE - e (sin E - sin E0) */
+        const double jdm = ((-e)*jbeta*q*q0*(ds + (e*sind))) + jde;
+        /* J = dM / (1 - e^2)^(3/2) */
+        const double tmp8 = (1.0/(tmp2));
+        const double jt = (-jdm)*tmp8/(jbeta*tmp3);
         /* Psi(theta) - Psi(theta0) */
-        const double tmp4 = ds*e;
-        const double tmp5 = e*s0;
-        const double tmp6 = (c0*tmp4) + (dc*tmp4) + (dc*tmp5);
-        const double tmp7 = (dc*dc);
-        const double tmp8 = 2.0*dc;
         const double tmp9 = c0*e;
-        const double tmp10 = (e*tmp7) + (tmp8*tmp9);
-        const double tmp11 = dc + tmp10;
-        const double tmp12 = 3.0*jt;
-        const double tmp13 = (e*e);
-        const double tmp14 = tmp12*tmp13;
-        const double tmp15 = c0*tmp14;
-        const double tmp16 = dc*tmp14;
-        const double tmp17 = tmp10 + tmp8;
-        const double tmp18 = 2.0*ds;
-        const double tmp19 = 6.0*jt;
-        const double tmp20 = dc*e;
-        const double tmp21 = (c0*c0);
-        const double tmp22 = tmp13*tmp21;
-        const double tmp23 = tmp13*tmp7;
-        const double tmp24 = c0*tmp13;
-        const double tmp25 = tmp19*tmp24;
-        const double tmp26 = (dc*tmp25) + (tmp12*tmp22) + (tmp12*tmp23);
-        const double tmp27 = (ds*ds);
-        const double tmp28 = ((-e)*tmp27) - (tmp18*tmp5);
-        const double tmp29 = (tmp18*tmp9) + (tmp4*tmp8) + (tmp5*tmp8);
-        const double tmp30 = tmp22 + (2.0*tmp9) + 1.0;
-        const double tmp31 = (1.0/(tmp30));
-        const double tmp32 = 3.0*tmp31;
-        const double tmp33 = (1.0/(((e*tmp8) + tmp23 + (tmp24*tmp8) + tmp30)));
-        const double tmp34 = 3.0*tmp33;
-        const double tmp35 = ds*tmp13;
-        const double tmp36 = tmp19*tmp35;
-        const double tmp37 = s0*tmp24;
-        const double tmp38 = dc*tmp34;
-        const double tmp39 = s0*tmp13;
-        const double dpsi_0_1 = ds + tmp6;
-        const double dpsi_0_2 = -tmp11;
-        const double dpsi_0_3 = (ds*tmp15) + (ds*tmp16) + (s0*tmp15) + (s0*tmp16) + (tmp12*tmp4) + (tmp12*tmp5);
-        const double dpsi_1_1 = tmp17;
-        const double dpsi_1_2 = tmp18 + tmp6;
-        const double dpsi_1_3 = tmp12 + (tmp19*tmp20) + (tmp19*tmp9) + tmp26;
-        const double dpsi_2_4 = dc;
-        const double dpsi_2_5 = ds;
-        const double dpsi_3_1 = tmp11 + tmp28;
-        const double dpsi_3_2 = ds + tmp29;
-        const double dpsi_3_3 = (ds*tmp24*tmp34) - ((s0*s0)*tmp14) - (s0*tmp36) + (tmp12*tmp20) + (tmp12*tmp9) - (tmp14*tmp27) + tmp26 - (tmp32*tmp37) - (tmp32*tmp5) + (tmp34*tmp37) + (tmp34*tmp4) + (tmp34*tmp5) + (tmp35*tmp38) + (tmp38*tmp39);
-        const double dpsi_4_1 = (-tmp18) - tmp29;
-        const double dpsi_4_2 = tmp17 + tmp28;
-        const double dpsi_4_3 = (6.0*c0*dc*tmp13*tmp33) + (6.0*c0*e*tmp33) + (6.0*dc*e*tmp33) - (dc*tmp19*tmp39) - (dc*tmp36) - (ds*tmp25) - (s0*tmp25) + (3.0*tmp13*tmp21*tmp33) + (3.0*tmp13*tmp33*tmp7) - (tmp19*tmp4) - (tmp19*tmp5) - (tmp22*tmp32) - (6.0*tmp31*tmp9) - tmp32 + (3.0*tmp33);
+        const double tmp10 = dc*e;
+        const double tmp11 = (ds*tmp10) + (ds*tmp9) + (s0*tmp10);
+        const double dpsi_0_1 = ds + tmp11;
+        const double tmp12 = (dc*dc);
+        const double tmp13 = 2.0*dc;
+        const double tmp14 = (e*tmp12) + (tmp13*tmp9);
+        const double tmp15 = dc + tmp14;
+        const double dpsi_0_2 = -tmp15;
+        const double tmp16 = 3.0*jt;
+        const double tmp17 = ds*e;
+        const double tmp18 = e*s0;
+        const double tmp19 = (e*e);
+        const double tmp20 = tmp16*tmp19;
+        const double tmp21 = c0*tmp20;
+        const double tmp22 = dc*tmp20;
+        const double dpsi_0_3 = (ds*tmp21) + (ds*tmp22) + (s0*tmp21) + (s0*tmp22) + (tmp16*tmp17) + (tmp16*tmp18);
+        const double tmp23 = tmp13 + tmp14;
+        const double dpsi_1_1 = tmp23;
+        const double tmp24 = 2.0*ds;
+        const double dpsi_1_2 = tmp11 + tmp24;
+        const double tmp25 = 6.0*jt;
+        const double tmp26 = (c0*c0);
+        const double tmp27 = tmp19*tmp26;
+        const double tmp28 = tmp12*tmp19;
+        const double tmp29 = c0*tmp19;
+        const double tmp30 = tmp25*tmp29;
+        const double tmp31 = (dc*tmp30) + (tmp16*tmp27) + (tmp16*tmp28);
+        const double dpsi_1_3 = (tmp10*tmp25) + tmp16 + (tmp25*tmp9) + tmp31;
+        const double tmp32 = (ds*ds);
+        const double tmp33 = ((-e)*tmp32) - (tmp18*tmp24);
+        const double dpsi_3_1 = tmp15 + tmp33;
+        const double tmp34 = e*tmp13;
+        const double tmp35 = (ds*tmp34) + (s0*tmp34) + (tmp24*tmp9);
+        const double dpsi_3_2 = ds + tmp35;
+        const double tmp36 = tmp27 + (2.0*tmp9) + 1.0;
+        const double tmp37 = (1.0/(tmp36));
+        const double tmp38 = 3.0*tmp37;
+        const double tmp39 = (s0*s0);
+        const double tmp40 = tmp19*tmp39;
+        const double tmp41 = (1.0/(((tmp13*tmp29) + tmp28 + tmp34 + tmp36)));
+        const double tmp42 = 3.0*tmp41;
+        const double tmp43 = ds*tmp19;
+        const double tmp44 = tmp25*tmp43;
+        const double tmp45 = s0*tmp29;
+        const double tmp46 = dc*tmp42;
+        const double tmp47 = s0*tmp19;
+        const double dpsi_3_3 = ((((ds*tmp29*tmp42) - (s0*tmp44)) + ((tmp10*tmp16) - (tmp16*tmp40))) + (((tmp16*tmp9) + (tmp17*tmp42)) + ((tmp18*tmp42) - (tmp18*tmp38)))) + (((tmp31 - (tmp20*tmp32)) + ((tmp42*tmp45) - (tmp38*tmp45))) + ((tmp43*tmp46) + (tmp46*tmp47)));
+        const double dpsi_4_1 = (-tmp24) - tmp35;
+        const double dpsi_4_2 = tmp23 + tmp33;
+        const double dpsi_4_3 = ((((6.0*c0*dc*tmp19*tmp41) + (6.0*c0*e*tmp41)) + ((6.0*dc*e*tmp41) - (dc*tmp25*tmp47))) + (((3.0*tmp12*tmp19*tmp41) - (s0*tmp30)) - ((dc*tmp44) + (ds*tmp30)))) + ((((3.0*tmp19*tmp26*tmp41) - (tmp27*tmp38)) - ((tmp17*tmp25) + (tmp18*tmp25))) + ((3.0*tmp41) - ((6.0*tmp37*tmp9) + tmp38)));
         const double dpsi_5_4 = -ds;
-        const double dpsi_5_5 = dc;
         /* Psi(theta0)^-1 = adj / det, det = 1 - e^2 */
-        const double tmp40 = c0*e;
-        const double tmp41 = tmp40 + 1.0;
-        const double tmp42 = (c0*c0);
-        const double tmp43 = (e*e);
-        const double tmp44 = (s0*s0);
-        const double tmp45 = (tmp42*tmp43) + (tmp43*tmp44);
-        const double tmp46 = tmp42 + tmp44;
-        const double tmp47 = 1.0/((e - 1.0)*(e + 1.0));
-        const double tmp48 = tmp46*tmp47;
-        const double tmp49 = s0*tmp48;
-        const double tmp50 = e*tmp42;
-        const double tmp51 = e*tmp44;
-        const double tmp52 = (tmp46*tmp46)*tmp47;
-        const double tmp53 = tmp45 - 1.0;
-        const double tmp54 = c0*tmp48*tmp53;
-        const double tmp55 = tmp49*tmp53;
-        const double psi0inv_1_0 = 3.0*tmp49*(tmp41 + tmp45)/tmp41;
-        const double psi0inv_1_3 = tmp48*((-c0) + tmp50 + (2.0*tmp51));
-        const double psi0inv_1_4 = tmp49*(tmp40 + 2.0);
-        const double psi0inv_2_0 = (-3.0)*tmp48*(c0 + tmp50 + tmp51);
-        const double psi0inv_2_3 = (-tmp41)*tmp49;
-        const double psi0inv_2_4 = (-tmp48)*((2.0*c0) + (2.0*tmp50) + tmp51);
-        const double psi0inv_3_0 = tmp52*((3.0*tmp40) + tmp45 + 2.0);
-        const double psi0inv_3_3 = e*s0*tmp41*tmp52;
-        const double psi0inv_3_4 = (tmp41*tmp41)*tmp52;
-        const double psi0inv_4_2 = tmp54;
-        const double psi0inv_4_5 = -tmp55;
-        const double psi0inv_5_2 = tmp55;
-        const double psi0inv_5_5 = tmp54;
+        const double tmp48 = tmp9 + 1.0;
+        const double tmp49 = tmp27 + tmp40;
+        const double tmp50 = tmp26 + tmp39;
+        const double tmp51 = tmp8/tmp3;
+        const double tmp52 = tmp50*tmp51;
+        const double tmp53 = s0*tmp52;
+        const double psi0inv_1_0 = 3.0*tmp53*(tmp48 + tmp49)/tmp48;
+        const double tmp54 = e*tmp26;
+        const double tmp55 = e*tmp39;
+        const double psi0inv_1_3 = tmp52*((-c0) + tmp54 + (2.0*tmp55));
+        const double psi0inv_1_4 = tmp53*(tmp9 + 2.0);
+        const double psi0inv_2_0 = (-3.0)*tmp52*(c0 + tmp54 + tmp55);
+        const double psi0inv_2_3 = (-tmp48)*tmp53;
+        const double psi0inv_2_4 = (-tmp52)*((2.0*c0) + (2.0*tmp54) + tmp55);
+        const double tmp56 = (tmp50*tmp50)*tmp51;
+        const double psi0inv_3_0 = tmp56*(tmp49 + (3.0*tmp9) + 2.0);
+        const double psi0inv_3_3 = tmp18*tmp48*tmp56;
+        const double psi0inv_3_4 = (tmp48*tmp48)*tmp56;
+        const double tmp57 = tmp49 - 1.0;
+        const double psi0inv_4_2 = c0*tmp52*tmp57;
+        const double tmp58 = tmp53*tmp57;
+        const double psi0inv_4_5 = -tmp58;
+        const double psi0inv_5_2 = tmp58;
         /* Phi over the transfer */
-        const double tmp56 = (dpsi_0_1*psi0inv_1_3) + (dpsi_0_2*psi0inv_2_3) + (dpsi_0_3*psi0inv_3_3);
-        const double tmp57 = (1.0/(rho));
-        const double tmp58 = e*s0;
-        const double tmp59 = tmp57*tmp58;
-        const double tmp60 = (dpsi_0_1*psi0inv_1_0) + (dpsi_0_2*psi0inv_2_0) + (dpsi_0_3*psi0inv_3_0) + 1.0;
-        const double tmp61 = (dpsi_0_1*psi0inv_1_4) + (dpsi_0_2*psi0inv_2_4) + (dpsi_0_3*psi0inv_3_4);
-        const double tmp62 = rho0*tmp57;
+        const double tmp59 = (dpsi_0_1*psi0inv_1_3) + (dpsi_0_2*psi0inv_2_3) + (dpsi_0_3*psi0inv_3_3);
+        const double tmp60 = tmp18*tmp7;
+        const double tmp61 = (dpsi_0_1*psi0inv_1_0) + (dpsi_0_2*psi0inv_2_0) + (dpsi_0_3*psi0inv_3_0) + 1.0;
+        const double phi_0_0 = (rho0*tmp61*tmp7) - (tmp59*tmp60);
+        const double tmp62 = (dpsi_0_1*psi0inv_1_4) + (dpsi_0_2*psi0inv_2_4) + (dpsi_0_3*psi0inv_3_4);
+        const double phi_0_1 = (-tmp60)*tmp62;
         const double tmp63 = (dpsi_1_1*psi0inv_1_0) + (dpsi_1_2*psi0inv_2_0) + (dpsi_1_3*psi0inv_3_0);
         const double tmp64 = (dpsi_1_1*psi0inv_1_3) + (dpsi_1_2*psi0inv_2_3) + (dpsi_1_3*psi0inv_3_3);
+        const double phi_1_0 = (rho0*tmp63*tmp7) - (tmp60*tmp64);
         const double tmp65 = (dpsi_1_1*psi0inv_1_4) + (dpsi_1_2*psi0inv_2_4) + (dpsi_1_3*psi0inv_3_4);
-        const double tmp66 = (dpsi_2_4*psi0inv_4_5) + (dpsi_2_5*psi0inv_5_5);
-        const double tmp67 = (dpsi_2_4*psi0inv_4_2) + (dpsi_2_5*psi0inv_5_2) + 1.0;
-        const double tmp68 = (1.0/(rho*rho));
-        const double tmp69 = e*s*tmp68;
-        const double tmp70 = (tmp56*tmp69) + (tmp57*((dpsi_3_1*psi0inv_1_3) + (dpsi_3_2*psi0inv_2_3) + (dpsi_3_3*psi0inv_3_3) + 1.0));
-        const double tmp71 = (tmp57*((dpsi_3_1*psi0inv_1_4) + (dpsi_3_2*psi0inv_2_4) + (dpsi_3_3*psi0inv_3_4))) + (tmp61*tmp69);
-        const double tmp72 = (tmp57*((dpsi_4_1*psi0inv_1_3) + (dpsi_4_2*psi0inv_2_3) + (dpsi_4_3*psi0inv_3_3))) + (tmp64*tmp69);
-        const double tmp73 = (tmp57*((dpsi_4_1*psi0inv_1_4) + (dpsi_4_2*psi0inv_2_4) + (dpsi_4_3*psi0inv_3_4) + 1.0)) + (tmp65*tmp69);
-        const double tmp74 = (tmp57*((dpsi_5_4*psi0inv_4_5) + (dpsi_5_5*psi0inv_5_5) + 1.0)) + (tmp66*tmp69);
-        const double phi_0_0 = (rho0*tmp57*tmp60) - (tmp56*tmp59);
-        const double phi_0_1 = (-tmp59)*tmp61;
-        const double phi_0_3 = tmp56*tmp62;
-        const double phi_0_4 = tmp61*tmp62;
-        const double phi_1_0 = (rho0*tmp57*tmp63) - (tmp59*tmp64);
-        const double phi_1_1 = (rho0*tmp57) - (tmp59*tmp65);
-        const double phi_1_3 = tmp62*tmp64;
-        const double phi_1_4 = tmp62*tmp65;
-        const double phi_2_2 = (rho0*tmp57*tmp67) - (tmp59*tmp66);
-        const double phi_2_5 = tmp62*tmp66;
-        const double phi_3_0 = (rho0*((tmp57*((dpsi_3_1*psi0inv_1_0) + (dpsi_3_2*psi0inv_2_0) + (dpsi_3_3*psi0inv_3_0))) + (tmp60*tmp69))) - (tmp58*tmp70);
-        const double phi_3_1 = (-tmp58)*tmp71;
-        const double phi_3_3 = rho0*tmp70;
-        const double phi_3_4 = rho0*tmp71;
-        const double phi_4_0 = (rho0*((tmp57*((dpsi_4_1*psi0inv_1_0) + (dpsi_4_2*psi0inv_2_0) + (dpsi_4_3*psi0inv_3_0))) + (tmp63*tmp69))) - (tmp58*tmp72);
-        const double phi_4_1 = (e*rho0*s*tmp68) - (tmp58*tmp73);
-        const double phi_4_3 = rho0*tmp72;
-        const double phi_4_4 = rho0*tmp73;
-        const double phi_5_2 = (rho0*((tmp57*((dpsi_5_4*psi0inv_4_2) + (dpsi_5_5*psi0inv_5_2))) + (tmp67*tmp69))) - (tmp58*tmp74);
-        const double phi_5_5 = rho0*tmp74;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double tmp75 = (phi_0_3*phi_0_3);
-        const double tmp76 = (phi_0_4*phi_0_4);
-        const double tmp77 = (phi_1_3*phi_1_3);
-        const double tmp78 = (phi_1_4*phi_1_4);
-        const double tmp79 = (phi_2_5*phi_2_5);
-        const double p12inv_fro2 = tmp75 + tmp76 + tmp77 + tmp78 + tmp79;
-        const double p12inv_adjfro2 = (tmp75*tmp79) + (tmp76*tmp79) + (tmp77*tmp79) + (tmp78*tmp79) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        const double phi_1_1 = (rho0*tmp7) - (tmp60*tmp65);
+        const double tmp66 = (dc*psi0inv_4_5) + (ds*psi0inv_4_2);
+        const double tmp67 = (dc*psi0inv_4_2) + 1.0;
+        const double tmp68 = (ds*psi0inv_5_2) + tmp67;
+        const double phi_2_2 = (rho0*tmp68*tmp7) - (tmp60*tmp66);
+        const double tmp69 = (1.0/(rho*rho));
+        const double tmp70 = e*s*tmp69;
+        const double tmp71 = (tmp59*tmp70) + (tmp7*((dpsi_3_1*psi0inv_1_3) + (dpsi_3_2*psi0inv_2_3) + (dpsi_3_3*psi0inv_3_3) + 1.0));
+        const double phi_3_0 = (rho0*((tmp61*tmp70) + (tmp7*((dpsi_3_1*psi0inv_1_0) + (dpsi_3_2*psi0inv_2_0) + (dpsi_3_3*psi0inv_3_0))))) - (tmp18*tmp71);
+        const double tmp72 = (tmp62*tmp70) + (tmp7*((dpsi_3_1*psi0inv_1_4) + (dpsi_3_2*psi0inv_2_4) + (dpsi_3_3*psi0inv_3_4)));
+        const double phi_3_1 = (-tmp18)*tmp72;
+        const double phi_3_3 = rho0*tmp71;
+        const double phi_3_4 = rho0*tmp72;
+        const double tmp73 = (tmp64*tmp70) + (tmp7*((dpsi_4_1*psi0inv_1_3) + (dpsi_4_2*psi0inv_2_3) + (dpsi_4_3*psi0inv_3_3)));
+        const double phi_4_0 = (rho0*((tmp63*tmp70) + (tmp7*((dpsi_4_1*psi0inv_1_0) + (dpsi_4_2*psi0inv_2_0) + (dpsi_4_3*psi0inv_3_0))))) - (tmp18*tmp73);
+        const double tmp74 = (tmp65*tmp70) + (tmp7*((dpsi_4_1*psi0inv_1_4) + (dpsi_4_2*psi0inv_2_4) + (dpsi_4_3*psi0inv_3_4) + 1.0));
+        const double phi_4_1 = (e*rho0*s*tmp69) - (tmp18*tmp74);
+        const double phi_4_3 = rho0*tmp73;
+        const double phi_4_4 = rho0*tmp74;
+        const double tmp75 = (tmp66*tmp70) + (tmp7*((dpsi_5_4*psi0inv_4_5) + tmp67));
+        const double phi_5_2 = (rho0*((tmp68*tmp70) + (tmp7*((dc*psi0inv_5_2) + (dpsi_5_4*psi0inv_4_2))))) - (tmp18*tmp75);
+        const double phi_5_5 = rho0*tmp75;
+        /* M = (rho) Phi12 (the same condition number), Phi12^-1 = (rho) M^-1 */
+        const double p12m_0_0 = rho0*tmp59;
+        const double p12m_0_1 = rho0*tmp62;
+        const double p12m_1_0 = rho0*tmp64;
+        const double p12m_1_1 = rho0*tmp65;
+        const double p12m_2_2 = rho0*tmp66;
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
+        const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
+        const double p12inv_det = p12inv_b0_det*p12m_2_2;
+        const double tmp76 = (p12m_2_2*p12m_2_2);
+        const double tmp77 = (p12m_0_0*p12m_0_0) + (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_fro2 = tmp76 + tmp77;
+        const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp76*tmp77);
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double tmp80 = p12inv_invdet*phi_2_5;
-            const double p12inv_0_0 = phi_1_4*tmp80;
-            const double p12inv_0_1 = (-phi_0_4)*tmp80;
-            const double p12inv_1_0 = (-phi_1_3)*tmp80;
-            const double p12inv_1_1 = phi_0_3*tmp80;
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
-            /* initial velocity change (B-2) */
-            const double tmp81 = ((-phi_0_0)*r0[0]) - (phi_0_1*r0[1]) + rf[0];
-            const double tmp82 = ((-phi_1_0)*r0[0]) - (phi_1_1*r0[1]) + rf[1];
-            const double dvi_0_0 = (p12inv_0_0*tmp81) + (p12inv_0_1*tmp82) - v0[0];
-            const double dvi_1_0 = (p12inv_1_0*tmp81) + (p12inv_1_1*tmp82) - v0[1];
-            const double dvi_2_0 = (p12inv_2_2*(((-phi_2_2)*r0[2]) + rf[2])) - v0[2];
+            /* adj(Phi12) b, by blocks, times (rho) prod_(o != b) det_o */
+            const double tmp78 = ((-phi_1_0)*r0[0]) - (phi_1_1*r0[1]) + rf[1];
+            const double tmp79 = ((-phi_0_0)*r0[0]) - (phi_0_1*r0[1]) + rf[0];
+            const double tmp80 = p12m_2_2*rho;
+            const double w_num_0_0 = tmp80*(((-p12m_0_1)*tmp78) + (p12m_1_1*tmp79));
+            const double w_num_1_0 = tmp80*((p12m_0_0*tmp78) - (p12m_1_0*tmp79));
+            const double w_num_2_0 = p12inv_b0_det*rho*(((-phi_2_2)*r0[2]) + rf[2]);
+            /* rate after the first burn (B-2) */
+            const double w_0_0 = p12inv_invdet*w_num_0_0;
+            const double w_1_0 = p12inv_invdet*w_num_1_0;
+            const double w_2_0 = p12inv_invdet*w_num_2_0;
             /* outputs */
-            const double tmp83 = dvi_0_0 + v0[0];
-            const double tmp84 = dvi_1_0 + v0[1];
-            dv_i[0] = dvi_0_0;
-            dv_i[1] = dvi_1_0;
-            dv_i[2] = dvi_2_0;
-            dv_f[0] = ((-phi_3_0)*r0[0]) - (phi_3_1*r0[1]) - (phi_3_3*tmp83) - (phi_3_4*tmp84);
-            dv_f[1] = ((-phi_4_0)*r0[0]) - (phi_4_1*r0[1]) - (phi_4_3*tmp83) - (phi_4_4*tmp84);
-            dv_f[2] = ((-phi_5_2)*r0[2]) - (phi_5_5*(dvi_2_0 + v0[2]));
+            dv_i[0] = (-v0[0]) + w_0_0;
+            dv_i[1] = (-v0[1]) + w_1_0;
+            dv_i[2] = (-v0[2]) + w_2_0;
+            dv_f[0] = ((-phi_3_0)*r0[0]) - (phi_3_1*r0[1]) - (phi_3_3*w_0_0) - (phi_3_4*w_1_0);
+            dv_f[1] = ((-phi_4_0)*r0[0]) - (phi_4_1*r0[1]) - (phi_4_3*w_0_0) - (phi_4_4*w_1_0);
+            dv_f[2] = ((-phi_5_2)*r0[2]) - (phi_5_5*w_2_0);
         }
     }
     if (status != APO_OK) {
@@ -466,216 +443,201 @@ int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], co
 
 /* apo_ell_twoburn_cost: Two-burn cost of the elliptic target orbit in true anomaly (YATH) boundary value solution.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 252, mul 319, div 10, sqrt 2, trig 13, other 27
+ * Operations: add 238, mul 289, div 11, sqrt 1, trig 5, other 23
  */
 int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0[3], const double v0[3], const double rf[3], double cost[1])
 {
     int status = APO_OK;
-    /* the inputs are inside the envelope */
-    if (!((e >= 0.0) && (e <= 0.8) && (fabs(theta0) <= 1000.0) && (fabs(thetaf) <= 1000.0) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000000000.0) && (fabs(v0[1]) <= 10000000000.0) && (fabs(v0[2]) <= 10000000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0))) {
+    /* the inputs are inside the envelope: 0 < theta_f - theta0 <= 2 pi rad (one revolution) */
+    if (!((e >= 0.0) && (e <= 0.8) && (fabs(theta0) <= 1000.0) && (fabs(thetaf) <= 1000.0) && (fabs(r0[0]) <= 10000000.0) && (fabs(r0[1]) <= 10000000.0) && (fabs(r0[2]) <= 10000000.0) && (fabs(v0[0]) <= 10000000000.0) && (fabs(v0[1]) <= 10000000000.0) && (fabs(v0[2]) <= 10000000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((((-theta0) + thetaf) <= 6.283185307179586) && (((-theta0) + thetaf) > 0.0)))) {
         if (!(isfinite(e) && isfinite(theta0) && isfinite(thetaf) && isfinite(r0[0]) && isfinite(r0[1]) && isfinite(r0[2]) && isfinite(v0[0]) && isfinite(v0[1]) && isfinite(v0[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {
             status = APO_ERR_DOMAIN;
         }
     } else {
-        /* whole revolutions in the span */
-        const double jrev = floor(((0.5)*((-theta0) + thetaf)/3.141592653589793) + 0.5);
-        /* the rest of the span, in [-pi, pi] */
-        const double jres = ((-2.0)*3.141592653589793*jrev) - theta0 + thetaf;
-        /* half angles; kappa = sqrt((1 - e)/(1 + e)) */
+        /* the span theta - theta0 (any number of revolutions) */
+        const double jspan = (-theta0) + thetaf;
+        /* half angles of theta0 and of the span; sqrt(1 - e^2) */
         const double tmp0 = (0.5)*theta0;
-        const double tmp1 = ((0.5)*jres) + tmp0;
         const double jch0 = cos(tmp0);
         const double jsh0 = sin(tmp0);
-        const double jch1 = cos(tmp1);
-        const double jsh1 = sin(tmp1);
-        const double jkap = sqrt((1.0 - e)/(e + 1.0));
-        /* eccentric anomaly increment dE and E0 (tan(E/2) = kappa tan(theta/2)) */
-        const double jde = (2.0*3.141592653589793*jrev) + (2.0*atan2(jkap*sin((0.5)*jres), (jch0*jch1) + ((jkap*jkap)*jsh0*jsh1)));
-        const double je0 = 2.0*atan2(jkap*jsh0, jch0);
-        /* sin(dE/2), sin(Ebar/2) */
-        const double jsde = sin((0.5)*jde);
-        const double jsb = sin(((0.25)*jde) + ((0.5)*je0));
-        /* dE - 2 sin(dE/2) */
-        const double jf = ((fabs(jde) < 0.5) ? (((-1.076457782186949e-08)*pow(jde, 9.0)) + ((3.1001984126984127e-06)*pow(jde, 7.0)) - (0.0005208333333333333*pow(jde, 5.0)) + ((0.041666666666666664)*(jde*jde*jde))) : (jde - (2.0*jsde)));
-        /* mean anomaly increment */
-        const double jdm = jf + (2.0*jsde*((2.0*e*(jsb*jsb)) - e + 1.0));
-        /* J = dM / (1 - e^2)^(3/2) */
-        const double jt = jdm/(((1.0 - e)*(e + 1.0))*sqrt((1.0 - e)*(e + 1.0)));
-        /* cos, sin of theta0; sin of the span and of its half */
-        const double c0 = cos(theta0);
-        const double s0 = sin(theta0);
-        const double sd = -sin(theta0 - thetaf);
-        const double hd = -sin(((0.5)*theta0) - (0.5*thetaf));
-        /* increments over the span */
-        const double vd = 2.0*(hd*hd);
-        const double dc = ((-c0)*vd) - (s0*sd);
-        const double ds = (c0*sd) - (s0*vd);
-        const double tmp2 = 2.0*e;
-        const double tmp3 = 1.0 - e;
+        const double tmp1 = (0.5)*jspan;
+        const double jchd = cos(tmp1);
+        const double jshd = sin(tmp1);
+        const double tmp2 = e + 1.0;
+        const double tmp3 = e - 1.0;
+        const double jbeta = sqrt((-tmp2)*tmp3);
+        /* cos, sin of theta0 and theta and their increments over the span; rho, 1/rho */
+        const double c0 = (jch0 - jsh0)*(jch0 + jsh0);
+        const double s0 = 2.0*jch0*jsh0;
+        const double sind = 2.0*jchd*jshd;
+        const double vd = 2.0*(jshd*jshd);
+        const double dc = ((-c0)*vd) - (s0*sind);
+        const double ds = (c0*sind) - (s0*vd);
+        const double c = c0 + dc;
         const double s = ds + s0;
-        const double rho0 = ((jch0*jch0)*tmp2) + tmp3;
-        const double rho = ((jch1*jch1)*tmp2) + tmp3;
+        const double jch1 = (jch0*jchd) - (jsh0*jshd);
+        const double tmp5 = 2.0*e;
+        const double tmp6 = 1.0 - e;
+        const double rho0 = ((jch0*jch0)*tmp5) + tmp6;
+        const double rho = ((jch1*jch1)*tmp5) + tmp6;
+        const double q0 = (1.0/(rho0));
+        const double tmp7 = (1.0/(rho));
+        const double q = tmp7;
+        const double jgam = e/(jbeta + 1.0);
+        /* eccentric anomaly increment dE = d + 2 [(E - theta)/2 - (E0 - theta0)/2] */
+        const double jde = jspan + (2.0*atan2((-jgam)*(ds + (jgam*sind)), ((jgam*jgam)*(1.0 - vd)) + (jgam*(c + c0)) + 1.0));
+        /* mean anomaly increment dM = dE - e (sin E - sin E0) */
+        const double jdm = ((-e)*jbeta*q*q0*(ds + (e*sind))) + jde;
+        /* J = dM / (1 - e^2)^(3/2) */
+        const double tmp8 = (1.0/(tmp2));
+        const double jt = (-jdm)*tmp8/(jbeta*tmp3);
         /* Psi(theta) - Psi(theta0) */
-        const double tmp4 = ds*e;
-        const double tmp5 = e*s0;
-        const double tmp6 = (c0*tmp4) + (dc*tmp4) + (dc*tmp5);
-        const double tmp7 = (dc*dc);
-        const double tmp8 = 2.0*dc;
         const double tmp9 = c0*e;
-        const double tmp10 = (e*tmp7) + (tmp8*tmp9);
-        const double tmp11 = dc + tmp10;
-        const double tmp12 = 3.0*jt;
-        const double tmp13 = (e*e);
-        const double tmp14 = tmp12*tmp13;
-        const double tmp15 = c0*tmp14;
-        const double tmp16 = dc*tmp14;
-        const double tmp17 = tmp10 + tmp8;
-        const double tmp18 = 2.0*ds;
-        const double tmp19 = 6.0*jt;
-        const double tmp20 = dc*e;
-        const double tmp21 = (c0*c0);
-        const double tmp22 = tmp13*tmp21;
-        const double tmp23 = tmp13*tmp7;
-        const double tmp24 = c0*tmp13;
-        const double tmp25 = tmp19*tmp24;
-        const double tmp26 = (dc*tmp25) + (tmp12*tmp22) + (tmp12*tmp23);
-        const double tmp27 = (ds*ds);
-        const double tmp28 = ((-e)*tmp27) - (tmp18*tmp5);
-        const double tmp29 = (tmp18*tmp9) + (tmp4*tmp8) + (tmp5*tmp8);
-        const double tmp30 = tmp22 + (2.0*tmp9) + 1.0;
-        const double tmp31 = (1.0/(tmp30));
-        const double tmp32 = 3.0*tmp31;
-        const double tmp33 = (1.0/(((e*tmp8) + tmp23 + (tmp24*tmp8) + tmp30)));
-        const double tmp34 = 3.0*tmp33;
-        const double tmp35 = ds*tmp13;
-        const double tmp36 = tmp19*tmp35;
-        const double tmp37 = s0*tmp24;
-        const double tmp38 = dc*tmp34;
-        const double tmp39 = s0*tmp13;
-        const double dpsi_0_1 = ds + tmp6;
-        const double dpsi_0_2 = -tmp11;
-        const double dpsi_0_3 = (ds*tmp15) + (ds*tmp16) + (s0*tmp15) + (s0*tmp16) + (tmp12*tmp4) + (tmp12*tmp5);
-        const double dpsi_1_1 = tmp17;
-        const double dpsi_1_2 = tmp18 + tmp6;
-        const double dpsi_1_3 = tmp12 + (tmp19*tmp20) + (tmp19*tmp9) + tmp26;
-        const double dpsi_2_4 = dc;
-        const double dpsi_2_5 = ds;
-        const double dpsi_3_1 = tmp11 + tmp28;
-        const double dpsi_3_2 = ds + tmp29;
-        const double dpsi_3_3 = (ds*tmp24*tmp34) - ((s0*s0)*tmp14) - (s0*tmp36) + (tmp12*tmp20) + (tmp12*tmp9) - (tmp14*tmp27) + tmp26 - (tmp32*tmp37) - (tmp32*tmp5) + (tmp34*tmp37) + (tmp34*tmp4) + (tmp34*tmp5) + (tmp35*tmp38) + (tmp38*tmp39);
-        const double dpsi_4_1 = (-tmp18) - tmp29;
-        const double dpsi_4_2 = tmp17 + tmp28;
-        const double dpsi_4_3 = (6.0*c0*dc*tmp13*tmp33) + (6.0*c0*e*tmp33) + (6.0*dc*e*tmp33) - (dc*tmp19*tmp39) - (dc*tmp36) - (ds*tmp25) - (s0*tmp25) + (3.0*tmp13*tmp21*tmp33) + (3.0*tmp13*tmp33*tmp7) - (tmp19*tmp4) - (tmp19*tmp5) - (tmp22*tmp32) - (6.0*tmp31*tmp9) - tmp32 + (3.0*tmp33);
+        const double tmp10 = dc*e;
+        const double tmp11 = (ds*tmp10) + (ds*tmp9) + (s0*tmp10);
+        const double dpsi_0_1 = ds + tmp11;
+        const double tmp12 = (dc*dc);
+        const double tmp13 = 2.0*dc;
+        const double tmp14 = (e*tmp12) + (tmp13*tmp9);
+        const double tmp15 = dc + tmp14;
+        const double dpsi_0_2 = -tmp15;
+        const double tmp16 = 3.0*jt;
+        const double tmp17 = ds*e;
+        const double tmp18 = e*s0;
+        const double tmp19 = (e*e);
+        const double tmp20 = tmp16*tmp19;
+        const double tmp21 = c0*tmp20;
+        const double tmp22 = dc*tmp20;
+        const double dpsi_0_3 = (ds*tmp21) + (ds*tmp22) + (s0*tmp21) + (s0*tmp22) + (tmp16*tmp17) + (tmp16*tmp18);
+        const double tmp23 = tmp13 + tmp14;
+        const double dpsi_1_1 = tmp23;
+        const double tmp24 = 2.0*ds;
+        const double dpsi_1_2 = tmp11 + tmp24;
+        const double tmp25 = 6.0*jt;
+        const double tmp26 = (c0*c0);
+        const double tmp27 = tmp19*tmp26;
+        const double tmp28 = tmp12*tmp19;
+        const double tmp29 = c0*tmp19;
+        const double tmp30 = tmp25*tmp29;
+        const double tmp31 = (dc*tmp30) + (tmp16*tmp27) + (tmp16*tmp28);
+        const double dpsi_1_3 = (tmp10*tmp25) + tmp16 + (tmp25*tmp9) + tmp31;
+        const double tmp32 = (ds*ds);
+        const double tmp33 = ((-e)*tmp32) - (tmp18*tmp24);
+        const double dpsi_3_1 = tmp15 + tmp33;
+        const double tmp34 = e*tmp13;
+        const double tmp35 = (ds*tmp34) + (s0*tmp34) + (tmp24*tmp9);
+        const double dpsi_3_2 = ds + tmp35;
+        const double tmp36 = tmp27 + (2.0*tmp9) + 1.0;
+        const double tmp37 = (1.0/(tmp36));
+        const double tmp38 = 3.0*tmp37;
+        const double tmp39 = (s0*s0);
+        const double tmp40 = tmp19*tmp39;
+        const double tmp41 = (1.0/(((tmp13*tmp29) + tmp28 + tmp34 + tmp36)));
+        const double tmp42 = 3.0*tmp41;
+        const double tmp43 = ds*tmp19;
+        const double tmp44 = tmp25*tmp43;
+        const double tmp45 = s0*tmp29;
+        const double tmp46 = dc*tmp42;
+        const double tmp47 = s0*tmp19;
+        const double dpsi_3_3 = ((((ds*tmp29*tmp42) - (s0*tmp44)) + ((tmp10*tmp16) - (tmp16*tmp40))) + (((tmp16*tmp9) + (tmp17*tmp42)) + ((tmp18*tmp42) - (tmp18*tmp38)))) + (((tmp31 - (tmp20*tmp32)) + ((tmp42*tmp45) - (tmp38*tmp45))) + ((tmp43*tmp46) + (tmp46*tmp47)));
+        const double dpsi_4_1 = (-tmp24) - tmp35;
+        const double dpsi_4_2 = tmp23 + tmp33;
+        const double dpsi_4_3 = ((((6.0*c0*dc*tmp19*tmp41) + (6.0*c0*e*tmp41)) + ((6.0*dc*e*tmp41) - (dc*tmp25*tmp47))) + (((3.0*tmp12*tmp19*tmp41) - (s0*tmp30)) - ((dc*tmp44) + (ds*tmp30)))) + ((((3.0*tmp19*tmp26*tmp41) - (tmp27*tmp38)) - ((tmp17*tmp25) + (tmp18*tmp25))) + ((3.0*tmp41) - ((6.0*tmp37*tmp9) + tmp38)));
         const double dpsi_5_4 = -ds;
-        const double dpsi_5_5 = dc;
         /* Psi(theta0)^-1 = adj / det, det = 1 - e^2 */
-        const double tmp40 = c0*e;
-        const double tmp41 = tmp40 + 1.0;
-        const double tmp42 = (c0*c0);
-        const double tmp43 = (e*e);
-        const double tmp44 = (s0*s0);
-        const double tmp45 = (tmp42*tmp43) + (tmp43*tmp44);
-        const double tmp46 = tmp42 + tmp44;
-        const double tmp47 = 1.0/((e - 1.0)*(e + 1.0));
-        const double tmp48 = tmp46*tmp47;
-        const double tmp49 = s0*tmp48;
-        const double tmp50 = e*tmp42;
-        const double tmp51 = e*tmp44;
-        const double tmp52 = (tmp46*tmp46)*tmp47;
-        const double tmp53 = tmp45 - 1.0;
-        const double tmp54 = c0*tmp48*tmp53;
-        const double tmp55 = tmp49*tmp53;
-        const double psi0inv_1_0 = 3.0*tmp49*(tmp41 + tmp45)/tmp41;
-        const double psi0inv_1_3 = tmp48*((-c0) + tmp50 + (2.0*tmp51));
-        const double psi0inv_1_4 = tmp49*(tmp40 + 2.0);
-        const double psi0inv_2_0 = (-3.0)*tmp48*(c0 + tmp50 + tmp51);
-        const double psi0inv_2_3 = (-tmp41)*tmp49;
-        const double psi0inv_2_4 = (-tmp48)*((2.0*c0) + (2.0*tmp50) + tmp51);
-        const double psi0inv_3_0 = tmp52*((3.0*tmp40) + tmp45 + 2.0);
-        const double psi0inv_3_3 = e*s0*tmp41*tmp52;
-        const double psi0inv_3_4 = (tmp41*tmp41)*tmp52;
-        const double psi0inv_4_2 = tmp54;
-        const double psi0inv_4_5 = -tmp55;
-        const double psi0inv_5_2 = tmp55;
-        const double psi0inv_5_5 = tmp54;
+        const double tmp48 = tmp9 + 1.0;
+        const double tmp49 = tmp27 + tmp40;
+        const double tmp50 = tmp26 + tmp39;
+        const double tmp51 = tmp8/tmp3;
+        const double tmp52 = tmp50*tmp51;
+        const double tmp53 = s0*tmp52;
+        const double psi0inv_1_0 = 3.0*tmp53*(tmp48 + tmp49)/tmp48;
+        const double tmp54 = e*tmp26;
+        const double tmp55 = e*tmp39;
+        const double psi0inv_1_3 = tmp52*((-c0) + tmp54 + (2.0*tmp55));
+        const double psi0inv_1_4 = tmp53*(tmp9 + 2.0);
+        const double psi0inv_2_0 = (-3.0)*tmp52*(c0 + tmp54 + tmp55);
+        const double psi0inv_2_3 = (-tmp48)*tmp53;
+        const double psi0inv_2_4 = (-tmp52)*((2.0*c0) + (2.0*tmp54) + tmp55);
+        const double tmp56 = (tmp50*tmp50)*tmp51;
+        const double psi0inv_3_0 = tmp56*(tmp49 + (3.0*tmp9) + 2.0);
+        const double psi0inv_3_3 = tmp18*tmp48*tmp56;
+        const double psi0inv_3_4 = (tmp48*tmp48)*tmp56;
+        const double tmp57 = tmp49 - 1.0;
+        const double psi0inv_4_2 = c0*tmp52*tmp57;
+        const double tmp58 = tmp53*tmp57;
+        const double psi0inv_4_5 = -tmp58;
+        const double psi0inv_5_2 = tmp58;
         /* Phi over the transfer */
-        const double tmp56 = (dpsi_0_1*psi0inv_1_3) + (dpsi_0_2*psi0inv_2_3) + (dpsi_0_3*psi0inv_3_3);
-        const double tmp57 = (1.0/(rho));
-        const double tmp58 = e*s0;
-        const double tmp59 = tmp57*tmp58;
-        const double tmp60 = (dpsi_0_1*psi0inv_1_0) + (dpsi_0_2*psi0inv_2_0) + (dpsi_0_3*psi0inv_3_0) + 1.0;
-        const double tmp61 = (dpsi_0_1*psi0inv_1_4) + (dpsi_0_2*psi0inv_2_4) + (dpsi_0_3*psi0inv_3_4);
-        const double tmp62 = rho0*tmp57;
+        const double tmp59 = (dpsi_0_1*psi0inv_1_3) + (dpsi_0_2*psi0inv_2_3) + (dpsi_0_3*psi0inv_3_3);
+        const double tmp60 = tmp18*tmp7;
+        const double tmp61 = (dpsi_0_1*psi0inv_1_0) + (dpsi_0_2*psi0inv_2_0) + (dpsi_0_3*psi0inv_3_0) + 1.0;
+        const double phi_0_0 = (rho0*tmp61*tmp7) - (tmp59*tmp60);
+        const double tmp62 = (dpsi_0_1*psi0inv_1_4) + (dpsi_0_2*psi0inv_2_4) + (dpsi_0_3*psi0inv_3_4);
+        const double phi_0_1 = (-tmp60)*tmp62;
         const double tmp63 = (dpsi_1_1*psi0inv_1_0) + (dpsi_1_2*psi0inv_2_0) + (dpsi_1_3*psi0inv_3_0);
         const double tmp64 = (dpsi_1_1*psi0inv_1_3) + (dpsi_1_2*psi0inv_2_3) + (dpsi_1_3*psi0inv_3_3);
+        const double phi_1_0 = (rho0*tmp63*tmp7) - (tmp60*tmp64);
         const double tmp65 = (dpsi_1_1*psi0inv_1_4) + (dpsi_1_2*psi0inv_2_4) + (dpsi_1_3*psi0inv_3_4);
-        const double tmp66 = (dpsi_2_4*psi0inv_4_5) + (dpsi_2_5*psi0inv_5_5);
-        const double tmp67 = (dpsi_2_4*psi0inv_4_2) + (dpsi_2_5*psi0inv_5_2) + 1.0;
-        const double tmp68 = (1.0/(rho*rho));
-        const double tmp69 = e*s*tmp68;
-        const double tmp70 = (tmp56*tmp69) + (tmp57*((dpsi_3_1*psi0inv_1_3) + (dpsi_3_2*psi0inv_2_3) + (dpsi_3_3*psi0inv_3_3) + 1.0));
-        const double tmp71 = (tmp57*((dpsi_3_1*psi0inv_1_4) + (dpsi_3_2*psi0inv_2_4) + (dpsi_3_3*psi0inv_3_4))) + (tmp61*tmp69);
-        const double tmp72 = (tmp57*((dpsi_4_1*psi0inv_1_3) + (dpsi_4_2*psi0inv_2_3) + (dpsi_4_3*psi0inv_3_3))) + (tmp64*tmp69);
-        const double tmp73 = (tmp57*((dpsi_4_1*psi0inv_1_4) + (dpsi_4_2*psi0inv_2_4) + (dpsi_4_3*psi0inv_3_4) + 1.0)) + (tmp65*tmp69);
-        const double tmp74 = (tmp57*((dpsi_5_4*psi0inv_4_5) + (dpsi_5_5*psi0inv_5_5) + 1.0)) + (tmp66*tmp69);
-        const double phi_0_0 = (rho0*tmp57*tmp60) - (tmp56*tmp59);
-        const double phi_0_1 = (-tmp59)*tmp61;
-        const double phi_0_3 = tmp56*tmp62;
-        const double phi_0_4 = tmp61*tmp62;
-        const double phi_1_0 = (rho0*tmp57*tmp63) - (tmp59*tmp64);
-        const double phi_1_1 = (rho0*tmp57) - (tmp59*tmp65);
-        const double phi_1_3 = tmp62*tmp64;
-        const double phi_1_4 = tmp62*tmp65;
-        const double phi_2_2 = (rho0*tmp57*tmp67) - (tmp59*tmp66);
-        const double phi_2_5 = tmp62*tmp66;
-        const double phi_3_0 = (rho0*((tmp57*((dpsi_3_1*psi0inv_1_0) + (dpsi_3_2*psi0inv_2_0) + (dpsi_3_3*psi0inv_3_0))) + (tmp60*tmp69))) - (tmp58*tmp70);
-        const double phi_3_1 = (-tmp58)*tmp71;
-        const double phi_3_3 = rho0*tmp70;
-        const double phi_3_4 = rho0*tmp71;
-        const double phi_4_0 = (rho0*((tmp57*((dpsi_4_1*psi0inv_1_0) + (dpsi_4_2*psi0inv_2_0) + (dpsi_4_3*psi0inv_3_0))) + (tmp63*tmp69))) - (tmp58*tmp72);
-        const double phi_4_1 = (e*rho0*s*tmp68) - (tmp58*tmp73);
-        const double phi_4_3 = rho0*tmp72;
-        const double phi_4_4 = rho0*tmp73;
-        const double phi_5_2 = (rho0*((tmp57*((dpsi_5_4*psi0inv_4_2) + (dpsi_5_5*psi0inv_5_2))) + (tmp67*tmp69))) - (tmp58*tmp74);
-        const double phi_5_5 = rho0*tmp74;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double tmp75 = (phi_0_3*phi_0_3);
-        const double tmp76 = (phi_0_4*phi_0_4);
-        const double tmp77 = (phi_1_3*phi_1_3);
-        const double tmp78 = (phi_1_4*phi_1_4);
-        const double tmp79 = (phi_2_5*phi_2_5);
-        const double p12inv_fro2 = tmp75 + tmp76 + tmp77 + tmp78 + tmp79;
-        const double p12inv_adjfro2 = (tmp75*tmp79) + (tmp76*tmp79) + (tmp77*tmp79) + (tmp78*tmp79) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        const double phi_1_1 = (rho0*tmp7) - (tmp60*tmp65);
+        const double tmp66 = (dc*psi0inv_4_5) + (ds*psi0inv_4_2);
+        const double tmp67 = (dc*psi0inv_4_2) + 1.0;
+        const double tmp68 = (ds*psi0inv_5_2) + tmp67;
+        const double phi_2_2 = (rho0*tmp68*tmp7) - (tmp60*tmp66);
+        const double tmp69 = (1.0/(rho*rho));
+        const double tmp70 = e*s*tmp69;
+        const double tmp71 = (tmp59*tmp70) + (tmp7*((dpsi_3_1*psi0inv_1_3) + (dpsi_3_2*psi0inv_2_3) + (dpsi_3_3*psi0inv_3_3) + 1.0));
+        const double phi_3_0 = (rho0*((tmp61*tmp70) + (tmp7*((dpsi_3_1*psi0inv_1_0) + (dpsi_3_2*psi0inv_2_0) + (dpsi_3_3*psi0inv_3_0))))) - (tmp18*tmp71);
+        const double tmp72 = (tmp62*tmp70) + (tmp7*((dpsi_3_1*psi0inv_1_4) + (dpsi_3_2*psi0inv_2_4) + (dpsi_3_3*psi0inv_3_4)));
+        const double phi_3_1 = (-tmp18)*tmp72;
+        const double phi_3_3 = rho0*tmp71;
+        const double phi_3_4 = rho0*tmp72;
+        const double tmp73 = (tmp64*tmp70) + (tmp7*((dpsi_4_1*psi0inv_1_3) + (dpsi_4_2*psi0inv_2_3) + (dpsi_4_3*psi0inv_3_3)));
+        const double phi_4_0 = (rho0*((tmp63*tmp70) + (tmp7*((dpsi_4_1*psi0inv_1_0) + (dpsi_4_2*psi0inv_2_0) + (dpsi_4_3*psi0inv_3_0))))) - (tmp18*tmp73);
+        const double tmp74 = (tmp65*tmp70) + (tmp7*((dpsi_4_1*psi0inv_1_4) + (dpsi_4_2*psi0inv_2_4) + (dpsi_4_3*psi0inv_3_4) + 1.0));
+        const double phi_4_1 = (e*rho0*s*tmp69) - (tmp18*tmp74);
+        const double phi_4_3 = rho0*tmp73;
+        const double phi_4_4 = rho0*tmp74;
+        const double tmp75 = (tmp66*tmp70) + (tmp7*((dpsi_5_4*psi0inv_4_5) + tmp67));
+        const double phi_5_2 = (rho0*((tmp68*tmp70) + (tmp7*((dc*psi0inv_5_2) + (dpsi_5_4*psi0inv_4_2))))) - (tmp18*tmp75);
+        const double phi_5_5 = rho0*tmp75;
+        /* M = (rho) Phi12 (the same condition number), Phi12^-1 = (rho) M^-1 */
+        const double p12m_0_0 = rho0*tmp59;
+        const double p12m_0_1 = rho0*tmp62;
+        const double p12m_1_0 = rho0*tmp64;
+        const double p12m_1_1 = rho0*tmp65;
+        const double p12m_2_2 = rho0*tmp66;
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
+        const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
+        const double p12inv_det = p12inv_b0_det*p12m_2_2;
+        const double tmp76 = (p12m_2_2*p12m_2_2);
+        const double tmp77 = (p12m_0_0*p12m_0_0) + (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_fro2 = tmp76 + tmp77;
+        const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp76*tmp77);
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double tmp80 = p12inv_invdet*phi_2_5;
-            const double p12inv_0_0 = phi_1_4*tmp80;
-            const double p12inv_0_1 = (-phi_0_4)*tmp80;
-            const double p12inv_1_0 = (-phi_1_3)*tmp80;
-            const double p12inv_1_1 = phi_0_3*tmp80;
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
-            /* initial velocity change (B-2) */
-            const double tmp81 = ((-phi_0_0)*r0[0]) - (phi_0_1*r0[1]) + rf[0];
-            const double tmp82 = ((-phi_1_0)*r0[0]) - (phi_1_1*r0[1]) + rf[1];
-            const double dvi_0_0 = (p12inv_0_0*tmp81) + (p12inv_0_1*tmp82) - v0[0];
-            const double dvi_1_0 = (p12inv_1_0*tmp81) + (p12inv_1_1*tmp82) - v0[1];
-            const double dvi_2_0 = (p12inv_2_2*(((-phi_2_2)*r0[2]) + rf[2])) - v0[2];
+            /* adj(Phi12) b, by blocks, times (rho) prod_(o != b) det_o */
+            const double tmp78 = ((-phi_1_0)*r0[0]) - (phi_1_1*r0[1]) + rf[1];
+            const double tmp79 = ((-phi_0_0)*r0[0]) - (phi_0_1*r0[1]) + rf[0];
+            const double tmp80 = p12m_2_2*rho;
+            const double w_num_0_0 = tmp80*(((-p12m_0_1)*tmp78) + (p12m_1_1*tmp79));
+            const double w_num_1_0 = tmp80*((p12m_0_0*tmp78) - (p12m_1_0*tmp79));
+            const double w_num_2_0 = p12inv_b0_det*rho*(((-phi_2_2)*r0[2]) + rf[2]);
+            /* rate after the first burn (B-2) */
+            const double w_0_0 = p12inv_invdet*w_num_0_0;
+            const double w_1_0 = p12inv_invdet*w_num_1_0;
+            const double w_2_0 = p12inv_invdet*w_num_2_0;
             /* final velocity change */
-            const double tmp83 = dvi_0_0 + v0[0];
-            const double tmp84 = dvi_1_0 + v0[1];
-            const double dvf_0_0 = ((-phi_3_0)*r0[0]) - (phi_3_1*r0[1]) - (phi_3_3*tmp83) - (phi_3_4*tmp84);
-            const double dvf_1_0 = ((-phi_4_0)*r0[0]) - (phi_4_1*r0[1]) - (phi_4_3*tmp83) - (phi_4_4*tmp84);
-            const double dvf_2_0 = ((-phi_5_2)*r0[2]) - (phi_5_5*(dvi_2_0 + v0[2]));
+            const double dvf_0_0 = ((-phi_3_0)*r0[0]) - (phi_3_1*r0[1]) - (phi_3_3*w_0_0) - (phi_3_4*w_1_0);
+            const double dvf_1_0 = ((-phi_4_0)*r0[0]) - (phi_4_1*r0[1]) - (phi_4_3*w_0_0) - (phi_4_4*w_1_0);
+            const double dvf_2_0 = ((-phi_5_2)*r0[2]) - (phi_5_5*w_2_0);
             /* outputs */
-            cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(dvi_0_0) + fabs(dvi_1_0) + fabs(dvi_2_0);
+            cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(v0[0] - w_0_0) + fabs(v0[1] - w_1_0) + fabs(v0[2] - w_2_0);
         }
     }
     if (status != APO_OK) {
@@ -686,156 +648,144 @@ int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0
 
 /* apo_ell_vprofile: Feedback velocity profile of the elliptic target orbit in true anomaly (YATH) model.
  * Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
- * Operations: add 130, mul 191, div 7, sqrt 2, trig 13, other 18
+ * Operations: add 120, mul 165, div 8, sqrt 1, trig 5, other 14
  */
 int apo_ell_vprofile(double e, double theta, double thetaf, const double r[3], const double rf[3], double v_d[3])
 {
     int status = APO_OK;
-    /* the inputs are inside the envelope */
-    if (!((e >= 0.0) && (e <= 0.8) && (fabs(theta) <= 1000.0) && (fabs(thetaf) <= 1000.0) && (fabs(r[0]) <= 10000000.0) && (fabs(r[1]) <= 10000000.0) && (fabs(r[2]) <= 10000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0))) {
+    /* the inputs are inside the envelope: 0 < theta_f - theta0 <= 2 pi rad (one revolution) */
+    if (!((e >= 0.0) && (e <= 0.8) && (fabs(theta) <= 1000.0) && (fabs(thetaf) <= 1000.0) && (fabs(r[0]) <= 10000000.0) && (fabs(r[1]) <= 10000000.0) && (fabs(r[2]) <= 10000000.0) && (fabs(rf[0]) <= 10000000.0) && (fabs(rf[1]) <= 10000000.0) && (fabs(rf[2]) <= 10000000.0) && ((((-theta) + thetaf) <= 6.283185307179586) && (((-theta) + thetaf) > 0.0)))) {
         if (!(isfinite(e) && isfinite(theta) && isfinite(thetaf) && isfinite(r[0]) && isfinite(r[1]) && isfinite(r[2]) && isfinite(rf[0]) && isfinite(rf[1]) && isfinite(rf[2]))) {
             status = APO_ERR_NONFINITE;
         } else {
             status = APO_ERR_DOMAIN;
         }
     } else {
-        /* whole revolutions in the span */
-        const double jrev = floor(((0.5)*((-theta) + thetaf)/3.141592653589793) + 0.5);
-        /* the rest of the span, in [-pi, pi] */
-        const double jres = ((-2.0)*3.141592653589793*jrev) - theta + thetaf;
-        /* half angles; kappa = sqrt((1 - e)/(1 + e)) */
+        /* the span theta - theta0 (any number of revolutions) */
+        const double jspan = (-theta) + thetaf;
+        /* half angles of theta0 and of the span; sqrt(1 - e^2) */
         const double tmp0 = (0.5)*theta;
-        const double tmp1 = ((0.5)*jres) + tmp0;
         const double jch0 = cos(tmp0);
         const double jsh0 = sin(tmp0);
-        const double jch1 = cos(tmp1);
-        const double jsh1 = sin(tmp1);
-        const double jkap = sqrt((1.0 - e)/(e + 1.0));
-        /* eccentric anomaly increment dE and E0 (tan(E/2) = kappa tan(theta/2)) */
-        const double jde = (2.0*3.141592653589793*jrev) + (2.0*atan2(jkap*sin((0.5)*jres), (jch0*jch1) + ((jkap*jkap)*jsh0*jsh1)));
-        const double je0 = 2.0*atan2(jkap*jsh0, jch0);
-        /* sin(dE/2), sin(Ebar/2) */
-        const double jsde = sin((0.5)*jde);
-        const double jsb = sin(((0.25)*jde) + ((0.5)*je0));
-        /* dE - 2 sin(dE/2) */
-        const double jf = ((fabs(jde) < 0.5) ? (((-1.076457782186949e-08)*pow(jde, 9.0)) + ((3.1001984126984127e-06)*pow(jde, 7.0)) - (0.0005208333333333333*pow(jde, 5.0)) + ((0.041666666666666664)*(jde*jde*jde))) : (jde - (2.0*jsde)));
-        /* mean anomaly increment */
-        const double jdm = jf + (2.0*jsde*((2.0*e*(jsb*jsb)) - e + 1.0));
+        const double tmp1 = (0.5)*jspan;
+        const double jchd = cos(tmp1);
+        const double jshd = sin(tmp1);
+        const double tmp2 = e + 1.0;
+        const double tmp3 = e - 1.0;
+        const double jbeta = sqrt((-tmp2)*tmp3);
+        /* cos, sin of theta0 and theta and their increments over the span; rho, 1/rho */
+        const double c0 = (jch0 - jsh0)*(jch0 + jsh0);
+        const double s0 = 2.0*jch0*jsh0;
+        const double sind = 2.0*jchd*jshd;
+        const double vd = 2.0*(jshd*jshd);
+        const double dc = ((-c0)*vd) - (s0*sind);
+        const double ds = (c0*sind) - (s0*vd);
+        const double c = c0 + dc;
+        const double jch1 = (jch0*jchd) - (jsh0*jshd);
+        const double tmp5 = 2.0*e;
+        const double tmp6 = 1.0 - e;
+        const double rho0 = ((jch0*jch0)*tmp5) + tmp6;
+        const double rho = ((jch1*jch1)*tmp5) + tmp6;
+        const double q0 = (1.0/(rho0));
+        const double tmp7 = (1.0/(rho));
+        const double q = tmp7;
+        const double jgam = e/(jbeta + 1.0);
+        /* eccentric anomaly increment dE = d + 2 [(E - theta)/2 - (E0 - theta0)/2] */
+        const double jde = jspan + (2.0*atan2((-jgam)*(ds + (jgam*sind)), ((jgam*jgam)*(1.0 - vd)) + (jgam*(c + c0)) + 1.0));
+        /* mean anomaly increment dM = dE - e (sin E - sin E0) */
+        const double jdm = ((-e)*jbeta*q*q0*(ds + (e*sind))) + jde;
         /* J = dM / (1 - e^2)^(3/2) */
-        const double jt = jdm/(((1.0 - e)*(e + 1.0))*sqrt((1.0 - e)*(e + 1.0)));
-        /* cos, sin of theta0; sin of the span and of its half */
-        const double c0 = cos(theta);
-        const double s0 = sin(theta);
-        const double sd = -sin(theta - thetaf);
-        const double hd = -sin(((0.5)*theta) - (0.5*thetaf));
-        /* increments over the span */
-        const double vd = 2.0*(hd*hd);
-        const double tmp2 = 2.0*e;
-        const double tmp3 = 1.0 - e;
-        const double dc = ((-c0)*vd) - (s0*sd);
-        const double ds = (c0*sd) - (s0*vd);
-        const double rho0 = ((jch0*jch0)*tmp2) + tmp3;
-        const double rho = ((jch1*jch1)*tmp2) + tmp3;
+        const double tmp8 = (1.0/(tmp2));
+        const double jt = (-jdm)*tmp8/(jbeta*tmp3);
         /* Psi(theta) - Psi(theta0) */
-        const double tmp4 = ds*e;
-        const double tmp5 = e*s0;
-        const double tmp6 = (c0*tmp4) + (dc*tmp4) + (dc*tmp5);
-        const double tmp7 = (dc*dc);
-        const double tmp8 = 2.0*dc;
         const double tmp9 = c0*e;
-        const double tmp10 = (e*tmp7) + (tmp8*tmp9);
-        const double tmp11 = 3.0*jt;
-        const double tmp12 = (e*e);
-        const double tmp13 = tmp11*tmp12;
-        const double tmp14 = c0*tmp13;
-        const double tmp15 = dc*tmp13;
-        const double tmp16 = 6.0*jt;
-        const double tmp17 = dc*tmp16;
-        const double dpsi_0_1 = ds + tmp6;
-        const double dpsi_0_2 = (-dc) - tmp10;
-        const double dpsi_0_3 = (ds*tmp14) + (ds*tmp15) + (s0*tmp14) + (s0*tmp15) + (tmp11*tmp4) + (tmp11*tmp5);
-        const double dpsi_1_1 = tmp10 + tmp8;
-        const double dpsi_1_2 = (2.0*ds) + tmp6;
-        const double dpsi_1_3 = ((c0*c0)*tmp13) + (c0*tmp12*tmp17) + (e*tmp17) + tmp11 + (tmp13*tmp7) + (tmp16*tmp9);
-        const double dpsi_2_4 = dc;
-        const double dpsi_2_5 = ds;
+        const double tmp10 = dc*e;
+        const double tmp11 = (ds*tmp10) + (ds*tmp9) + (s0*tmp10);
+        const double dpsi_0_1 = ds + tmp11;
+        const double tmp12 = (dc*dc);
+        const double tmp13 = 2.0*dc;
+        const double tmp14 = (e*tmp12) + (tmp13*tmp9);
+        const double dpsi_0_2 = (-dc) - tmp14;
+        const double tmp15 = 3.0*jt;
+        const double tmp16 = e*tmp15;
+        const double tmp17 = (e*e);
+        const double tmp18 = tmp15*tmp17;
+        const double tmp19 = c0*tmp18;
+        const double tmp20 = dc*tmp18;
+        const double dpsi_0_3 = (ds*tmp16) + (ds*tmp19) + (ds*tmp20) + (s0*tmp16) + (s0*tmp19) + (s0*tmp20);
+        const double dpsi_1_1 = tmp13 + tmp14;
+        const double dpsi_1_2 = (2.0*ds) + tmp11;
+        const double tmp21 = 6.0*jt;
+        const double tmp22 = (c0*c0);
+        const double tmp23 = tmp17*tmp22;
+        const double dpsi_1_3 = (c0*dc*tmp17*tmp21) + (tmp10*tmp21) + (tmp12*tmp18) + (tmp15*tmp23) + tmp15 + (tmp21*tmp9);
         /* Psi(theta0)^-1 = adj / det, det = 1 - e^2 */
-        const double tmp18 = c0*e;
-        const double tmp19 = tmp18 + 1.0;
-        const double tmp20 = (c0*c0);
-        const double tmp21 = (e*e);
-        const double tmp22 = (s0*s0);
-        const double tmp23 = (tmp20*tmp21) + (tmp21*tmp22);
-        const double tmp24 = tmp20 + tmp22;
-        const double tmp25 = 1.0/((e - 1.0)*(e + 1.0));
-        const double tmp26 = tmp24*tmp25;
-        const double tmp27 = s0*tmp26;
-        const double tmp28 = e*tmp20;
-        const double tmp29 = e*tmp22;
-        const double tmp30 = (tmp24*tmp24)*tmp25;
-        const double tmp31 = tmp23 - 1.0;
-        const double tmp32 = c0*tmp26*tmp31;
-        const double tmp33 = tmp27*tmp31;
-        const double psi0inv_1_0 = 3.0*tmp27*(tmp19 + tmp23)/tmp19;
-        const double psi0inv_1_3 = tmp26*((-c0) + tmp28 + (2.0*tmp29));
-        const double psi0inv_1_4 = tmp27*(tmp18 + 2.0);
-        const double psi0inv_2_0 = (-3.0)*tmp26*(c0 + tmp28 + tmp29);
-        const double psi0inv_2_3 = (-tmp19)*tmp27;
-        const double psi0inv_2_4 = (-tmp26)*((2.0*c0) + (2.0*tmp28) + tmp29);
-        const double psi0inv_3_0 = tmp30*((3.0*tmp18) + tmp23 + 2.0);
-        const double psi0inv_3_3 = e*s0*tmp19*tmp30;
-        const double psi0inv_3_4 = (tmp19*tmp19)*tmp30;
-        const double psi0inv_4_2 = tmp32;
-        const double psi0inv_4_5 = -tmp33;
-        const double psi0inv_5_2 = tmp33;
-        const double psi0inv_5_5 = tmp32;
+        const double tmp24 = tmp9 + 1.0;
+        const double tmp25 = (s0*s0);
+        const double tmp26 = (tmp17*tmp25) + tmp23;
+        const double tmp27 = tmp22 + tmp25;
+        const double tmp28 = tmp8/tmp3;
+        const double tmp29 = tmp27*tmp28;
+        const double tmp30 = s0*tmp29;
+        const double psi0inv_1_0 = 3.0*tmp30*(tmp24 + tmp26)/tmp24;
+        const double tmp31 = e*tmp22;
+        const double tmp32 = e*tmp25;
+        const double psi0inv_1_3 = tmp29*((-c0) + tmp31 + (2.0*tmp32));
+        const double psi0inv_1_4 = tmp30*(tmp9 + 2.0);
+        const double psi0inv_2_0 = (-3.0)*tmp29*(c0 + tmp31 + tmp32);
+        const double psi0inv_2_3 = (-tmp24)*tmp30;
+        const double psi0inv_2_4 = (-tmp29)*((2.0*c0) + (2.0*tmp31) + tmp32);
+        const double tmp33 = (tmp27*tmp27)*tmp28;
+        const double psi0inv_3_0 = tmp33*(tmp26 + (3.0*tmp9) + 2.0);
+        const double tmp34 = e*s0;
+        const double psi0inv_3_3 = tmp24*tmp33*tmp34;
+        const double psi0inv_3_4 = (tmp24*tmp24)*tmp33;
+        const double tmp35 = tmp26 - 1.0;
+        const double psi0inv_4_2 = c0*tmp29*tmp35;
+        const double tmp36 = tmp30*tmp35;
+        const double psi0inv_4_5 = -tmp36;
+        const double psi0inv_5_2 = tmp36;
         /* Phi over the transfer */
-        const double tmp34 = (dpsi_0_1*psi0inv_1_3) + (dpsi_0_2*psi0inv_2_3) + (dpsi_0_3*psi0inv_3_3);
-        const double tmp35 = (1.0/(rho));
-        const double tmp36 = e*s0*tmp35;
-        const double tmp37 = (dpsi_0_1*psi0inv_1_4) + (dpsi_0_2*psi0inv_2_4) + (dpsi_0_3*psi0inv_3_4);
-        const double tmp38 = rho0*tmp35;
-        const double tmp39 = (dpsi_1_1*psi0inv_1_3) + (dpsi_1_2*psi0inv_2_3) + (dpsi_1_3*psi0inv_3_3);
-        const double tmp40 = (dpsi_1_1*psi0inv_1_4) + (dpsi_1_2*psi0inv_2_4) + (dpsi_1_3*psi0inv_3_4);
-        const double tmp41 = (dpsi_2_4*psi0inv_4_5) + (dpsi_2_5*psi0inv_5_5);
-        const double phi_0_0 = (rho0*tmp35*((dpsi_0_1*psi0inv_1_0) + (dpsi_0_2*psi0inv_2_0) + (dpsi_0_3*psi0inv_3_0) + 1.0)) - (tmp34*tmp36);
-        const double phi_0_1 = (-tmp36)*tmp37;
-        const double phi_0_3 = tmp34*tmp38;
-        const double phi_0_4 = tmp37*tmp38;
-        const double phi_1_0 = (rho0*tmp35*((dpsi_1_1*psi0inv_1_0) + (dpsi_1_2*psi0inv_2_0) + (dpsi_1_3*psi0inv_3_0))) - (tmp36*tmp39);
-        const double phi_1_1 = (rho0*tmp35) - (tmp36*tmp40);
-        const double phi_1_3 = tmp38*tmp39;
-        const double phi_1_4 = tmp38*tmp40;
-        const double phi_2_2 = (rho0*tmp35*((dpsi_2_4*psi0inv_4_2) + (dpsi_2_5*psi0inv_5_2) + 1.0)) - (tmp36*tmp41);
-        const double phi_2_5 = tmp38*tmp41;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_4*phi_1_3*phi_2_5);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double tmp42 = (phi_0_3*phi_0_3);
-        const double tmp43 = (phi_0_4*phi_0_4);
-        const double tmp44 = (phi_1_3*phi_1_3);
-        const double tmp45 = (phi_1_4*phi_1_4);
-        const double tmp46 = (phi_2_5*phi_2_5);
-        const double p12inv_fro2 = tmp42 + tmp43 + tmp44 + tmp45 + tmp46;
-        const double p12inv_adjfro2 = (tmp42*tmp46) + (tmp43*tmp46) + (tmp44*tmp46) + (tmp45*tmp46) + (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3)));
+        const double tmp37 = (dpsi_0_1*psi0inv_1_3) + (dpsi_0_2*psi0inv_2_3) + (dpsi_0_3*psi0inv_3_3);
+        const double tmp38 = tmp34*tmp7;
+        const double phi_0_0 = (rho0*tmp7*((dpsi_0_1*psi0inv_1_0) + (dpsi_0_2*psi0inv_2_0) + (dpsi_0_3*psi0inv_3_0) + 1.0)) - (tmp37*tmp38);
+        const double tmp39 = (dpsi_0_1*psi0inv_1_4) + (dpsi_0_2*psi0inv_2_4) + (dpsi_0_3*psi0inv_3_4);
+        const double phi_0_1 = (-tmp38)*tmp39;
+        const double tmp40 = (dpsi_1_1*psi0inv_1_3) + (dpsi_1_2*psi0inv_2_3) + (dpsi_1_3*psi0inv_3_3);
+        const double phi_1_0 = (rho0*tmp7*((dpsi_1_1*psi0inv_1_0) + (dpsi_1_2*psi0inv_2_0) + (dpsi_1_3*psi0inv_3_0))) - (tmp38*tmp40);
+        const double tmp41 = (dpsi_1_1*psi0inv_1_4) + (dpsi_1_2*psi0inv_2_4) + (dpsi_1_3*psi0inv_3_4);
+        const double phi_1_1 = (rho0*tmp7) - (tmp38*tmp41);
+        const double tmp42 = (dc*psi0inv_4_5) + (ds*psi0inv_4_2);
+        const double phi_2_2 = (rho0*tmp7*((dc*psi0inv_4_2) + (ds*psi0inv_5_2) + 1.0)) - (tmp38*tmp42);
+        /* M = (rho) Phi12 (the same condition number), Phi12^-1 = (rho) M^-1 */
+        const double p12m_0_0 = rho0*tmp37;
+        const double p12m_0_1 = rho0*tmp39;
+        const double p12m_1_0 = rho0*tmp40;
+        const double p12m_1_1 = rho0*tmp41;
+        const double p12m_2_2 = rho0*tmp42;
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
+        const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
+        const double p12inv_det = p12inv_b0_det*p12m_2_2;
+        const double tmp43 = (p12m_2_2*p12m_2_2);
+        const double tmp44 = (p12m_0_0*p12m_0_0) + (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_fro2 = tmp43 + tmp44;
+        const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp43*tmp44);
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double tmp47 = p12inv_invdet*phi_2_5;
-            const double p12inv_0_0 = phi_1_4*tmp47;
-            const double p12inv_0_1 = (-phi_0_4)*tmp47;
-            const double p12inv_1_0 = (-phi_1_3)*tmp47;
-            const double p12inv_1_1 = phi_0_3*tmp47;
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
+            /* adj(Phi12) b, by blocks, times (rho) prod_(o != b) det_o */
+            const double tmp45 = ((-phi_1_0)*r[0]) - (phi_1_1*r[1]) + rf[1];
+            const double tmp46 = ((-phi_0_0)*r[0]) - (phi_0_1*r[1]) + rf[0];
+            const double tmp47 = p12m_2_2*rho;
+            const double qd_num_0_0 = tmp47*(((-p12m_0_1)*tmp45) + (p12m_1_1*tmp46));
+            const double qd_num_1_0 = tmp47*((p12m_0_0*tmp45) - (p12m_1_0*tmp46));
+            const double qd_num_2_0 = p12inv_b0_det*rho*(((-phi_2_2)*r[2]) + rf[2]);
             /* outputs */
-            const double tmp48 = ((-phi_0_0)*r[0]) - (phi_0_1*r[1]) + rf[0];
-            const double tmp49 = ((-phi_1_0)*r[0]) - (phi_1_1*r[1]) + rf[1];
-            v_d[0] = (p12inv_0_0*tmp48) + (p12inv_0_1*tmp49);
-            v_d[1] = (p12inv_1_0*tmp48) + (p12inv_1_1*tmp49);
-            v_d[2] = p12inv_2_2*(((-phi_2_2)*r[2]) + rf[2]);
+            v_d[0] = p12inv_invdet*qd_num_0_0;
+            v_d[1] = p12inv_invdet*qd_num_1_0;
+            v_d[2] = p12inv_invdet*qd_num_2_0;
         }
     }
     if (status != APO_OK) {

@@ -20,12 +20,12 @@ int apo_saa_stm(double t, double phi[36])
         }
     } else {
         /* modal functions exp(sigma t) cos(w t), exp(sigma t) sin(w t) */
+        const double mode0c = exp((-0.12588314875928908)*t);
         const double tmp0 = exp(0.06294157437964454*t);
         const double tmp1 = 0.2918419561794051*t;
-        const double tmp2 = 0.4330127018922193*t;
-        const double mode0c = exp((-0.12588314875928908)*t);
         const double mode2c = tmp0*cos(tmp1);
         const double mode2s = tmp0*sin(tmp1);
+        const double tmp2 = 0.4330127018922193*t;
         const double mode3c = cos(tmp2);
         const double mode3s = sin(tmp2);
         /* outputs */
@@ -109,7 +109,7 @@ int apo_saa_stm(double t, double phi[36])
 
 /* apo_saa_tpbvp: Two-point boundary value solution (rendezvous) of the small-angle relative attitude, tumbling target model.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 335, mul 331, div 1, sqrt 0, trig 4, other 14
+ * Operations: add 308, mul 298, div 1, sqrt 0, trig 4, other 14
  */
 int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const double alphaf[3], double dv_i[3], double dv_f[3])
 {
@@ -123,12 +123,12 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
         }
     } else {
         /* modal functions exp(sigma t) cos(w t), exp(sigma t) sin(w t) */
+        const double mode0c = exp((-0.12588314875928908)*T);
         const double tmp0 = exp(0.06294157437964454*T);
         const double tmp1 = 0.2918419561794051*T;
-        const double tmp2 = 0.4330127018922193*T;
-        const double mode0c = exp((-0.12588314875928908)*T);
         const double mode2c = tmp0*cos(tmp1);
         const double mode2s = tmp0*sin(tmp1);
+        const double tmp2 = 0.4330127018922193*T;
         const double mode3c = cos(tmp2);
         const double mode3s = sin(tmp2);
         /* Phi over the transfer */
@@ -177,43 +177,43 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
         const double vt_0_0 = ((-0.017607829276442912)*mode0c) + (0.004453006907533496*mode2c) - (0.14477346398585922*mode2s) + (0.1381548223689094*mode3c) + (0.16825104477412936*mode3s) - 0.125;
         const double vt_1_0 = (0.027236873036232647*mode0c) - (0.3670239632083564*mode2c) - (0.05040319594683363*mode2s) + (0.21478709017212377*mode3c) - (0.03552006343973749*mode3s) + 0.125;
         const double vt_2_0 = (0.006994254570096896*mode0c) + (0.041373477626688755*mode2c) + (0.06589796585522943*mode2s) + (0.07663226780321435*mode3c) - (0.20377110821386685*mode3s) - 0.125;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_3*phi_1_5*phi_2_4) - (phi_0_4*phi_1_3*phi_2_5) + (phi_0_4*phi_1_5*phi_2_3) + (phi_0_5*phi_1_3*phi_2_4) - (phi_0_5*phi_1_4*phi_2_3);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double p12inv_fro2 = (phi_0_3*phi_0_3) + (phi_0_4*phi_0_4) + (phi_0_5*phi_0_5) + (phi_1_3*phi_1_3) + (phi_1_4*phi_1_4) + (phi_1_5*phi_1_5) + (phi_2_3*phi_2_3) + (phi_2_4*phi_2_4) + (phi_2_5*phi_2_5);
-        const double p12inv_adjfro2 = (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))) + ((((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3))*(((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3))) + ((((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3))*(((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3))) + (((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3))*((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3))) + (((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4))*((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4))) + ((((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4))*(((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4))) + (((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3))*((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3))) + ((((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3))*(((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3))) + (((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4))*((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4)));
+        /* adj(Phi12) */
+        const double p12inv_adj_0_0 = (phi_1_4*phi_2_5) - (phi_1_5*phi_2_4);
+        const double p12inv_adj_0_1 = ((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4);
+        const double p12inv_adj_0_2 = (phi_0_4*phi_1_5) - (phi_0_5*phi_1_4);
+        const double p12inv_adj_1_0 = ((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3);
+        const double p12inv_adj_1_1 = (phi_0_3*phi_2_5) - (phi_0_5*phi_2_3);
+        const double p12inv_adj_1_2 = ((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3);
+        const double p12inv_adj_2_0 = (phi_1_3*phi_2_4) - (phi_1_4*phi_2_3);
+        const double p12inv_adj_2_1 = ((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3);
+        const double p12inv_adj_2_2 = (phi_0_3*phi_1_4) - (phi_0_4*phi_1_3);
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+        const double p12inv_det = (p12inv_adj_0_0*phi_0_3) + (p12inv_adj_1_0*phi_0_4) + (p12inv_adj_2_0*phi_0_5);
+        const double p12inv_fro2 = ((((phi_0_3*phi_0_3) + (phi_0_4*phi_0_4)) + ((phi_0_5*phi_0_5) + (phi_1_3*phi_1_3))) + (((phi_1_4*phi_1_4) + (phi_1_5*phi_1_5)) + ((phi_2_3*phi_2_3) + (phi_2_4*phi_2_4)))) + (phi_2_5*phi_2_5);
+        const double p12inv_adjfro2 = ((((p12inv_adj_0_0*p12inv_adj_0_0) + (p12inv_adj_0_1*p12inv_adj_0_1)) + ((p12inv_adj_0_2*p12inv_adj_0_2) + (p12inv_adj_1_0*p12inv_adj_1_0))) + (((p12inv_adj_1_1*p12inv_adj_1_1) + (p12inv_adj_1_2*p12inv_adj_1_2)) + ((p12inv_adj_2_0*p12inv_adj_2_0) + (p12inv_adj_2_1*p12inv_adj_2_1)))) + (p12inv_adj_2_2*p12inv_adj_2_2);
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double p12inv_0_0 = p12inv_invdet*((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4));
-            const double p12inv_0_1 = p12inv_invdet*(((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4));
-            const double p12inv_0_2 = p12inv_invdet*((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4));
-            const double p12inv_1_0 = p12inv_invdet*(((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3));
-            const double p12inv_1_1 = p12inv_invdet*((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3));
-            const double p12inv_1_2 = p12inv_invdet*(((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3));
-            const double p12inv_2_0 = p12inv_invdet*((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3));
-            const double p12inv_2_1 = p12inv_invdet*(((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3));
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
-            /* initial velocity change (B-2) */
+            /* adj(Phi12) b, by blocks, times (1) prod_(o != b) det_o */
             const double tmp4 = ((-alpha0[0])*phi_0_0) - (alpha0[1]*phi_0_1) - (alpha0[2]*phi_0_2) + alphaf[0] - qt_0_0;
             const double tmp5 = ((-alpha0[0])*phi_1_0) - (alpha0[1]*phi_1_1) - (alpha0[2]*phi_1_2) + alphaf[1] - qt_1_0;
             const double tmp6 = ((-alpha0[0])*phi_2_0) - (alpha0[1]*phi_2_1) - (alpha0[2]*phi_2_2) + alphaf[2] - qt_2_0;
-            const double dvi_0_0 = (p12inv_0_0*tmp4) + (p12inv_0_1*tmp5) + (p12inv_0_2*tmp6) - rate0[0];
-            const double dvi_1_0 = (p12inv_1_0*tmp4) + (p12inv_1_1*tmp5) + (p12inv_1_2*tmp6) - rate0[1];
-            const double dvi_2_0 = (p12inv_2_0*tmp4) + (p12inv_2_1*tmp5) + (p12inv_2_2*tmp6) - rate0[2];
+            const double w_num_0_0 = (p12inv_adj_0_0*tmp4) + (p12inv_adj_0_1*tmp5) + (p12inv_adj_0_2*tmp6);
+            const double w_num_1_0 = (p12inv_adj_1_0*tmp4) + (p12inv_adj_1_1*tmp5) + (p12inv_adj_1_2*tmp6);
+            const double w_num_2_0 = (p12inv_adj_2_0*tmp4) + (p12inv_adj_2_1*tmp5) + (p12inv_adj_2_2*tmp6);
+            /* rate after the first burn (B-2) */
+            const double w_0_0 = p12inv_invdet*w_num_0_0;
+            const double w_1_0 = p12inv_invdet*w_num_1_0;
+            const double w_2_0 = p12inv_invdet*w_num_2_0;
             /* outputs */
-            const double tmp7 = dvi_0_0 + rate0[0];
-            const double tmp8 = dvi_1_0 + rate0[1];
-            const double tmp9 = dvi_2_0 + rate0[2];
-            dv_i[0] = dvi_0_0;
-            dv_i[1] = dvi_1_0;
-            dv_i[2] = dvi_2_0;
-            dv_f[0] = ((-alpha0[0])*phi_3_0) - (alpha0[1]*phi_3_1) - (alpha0[2]*phi_3_2) - (phi_3_3*tmp7) - (phi_3_4*tmp8) - (phi_3_5*tmp9) - vt_0_0;
-            dv_f[1] = ((-alpha0[0])*phi_4_0) - (alpha0[1]*phi_4_1) - (alpha0[2]*phi_4_2) - (phi_4_3*tmp7) - (phi_4_4*tmp8) - (phi_4_5*tmp9) - vt_1_0;
-            dv_f[2] = ((-alpha0[0])*phi_5_0) - (alpha0[1]*phi_5_1) - (alpha0[2]*phi_5_2) - (phi_5_3*tmp7) - (phi_5_4*tmp8) - (phi_5_5*tmp9) - vt_2_0;
+            dv_i[0] = (-rate0[0]) + w_0_0;
+            dv_i[1] = (-rate0[1]) + w_1_0;
+            dv_i[2] = (-rate0[2]) + w_2_0;
+            dv_f[0] = ((-alpha0[0])*phi_3_0) - (alpha0[1]*phi_3_1) - (alpha0[2]*phi_3_2) - (phi_3_3*w_0_0) - (phi_3_4*w_1_0) - (phi_3_5*w_2_0) - vt_0_0;
+            dv_f[1] = ((-alpha0[0])*phi_4_0) - (alpha0[1]*phi_4_1) - (alpha0[2]*phi_4_2) - (phi_4_3*w_0_0) - (phi_4_4*w_1_0) - (phi_4_5*w_2_0) - vt_1_0;
+            dv_f[2] = ((-alpha0[0])*phi_5_0) - (alpha0[1]*phi_5_1) - (alpha0[2]*phi_5_2) - (phi_5_3*w_0_0) - (phi_5_4*w_1_0) - (phi_5_5*w_2_0) - vt_2_0;
         }
     }
     if (status != APO_OK) {
@@ -229,7 +229,7 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
 
 /* apo_saa_twoburn_cost: Two-burn cost of the small-angle relative attitude, tumbling target boundary value solution.
  * Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
- * Operations: add 340, mul 331, div 1, sqrt 0, trig 4, other 20
+ * Operations: add 313, mul 298, div 1, sqrt 0, trig 4, other 20
  */
 int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3], const double alphaf[3], double cost[1])
 {
@@ -243,12 +243,12 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
         }
     } else {
         /* modal functions exp(sigma t) cos(w t), exp(sigma t) sin(w t) */
+        const double mode0c = exp((-0.12588314875928908)*T);
         const double tmp0 = exp(0.06294157437964454*T);
         const double tmp1 = 0.2918419561794051*T;
-        const double tmp2 = 0.4330127018922193*T;
-        const double mode0c = exp((-0.12588314875928908)*T);
         const double mode2c = tmp0*cos(tmp1);
         const double mode2s = tmp0*sin(tmp1);
+        const double tmp2 = 0.4330127018922193*T;
         const double mode3c = cos(tmp2);
         const double mode3s = sin(tmp2);
         /* Phi over the transfer */
@@ -297,42 +297,42 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
         const double vt_0_0 = ((-0.017607829276442912)*mode0c) + (0.004453006907533496*mode2c) - (0.14477346398585922*mode2s) + (0.1381548223689094*mode3c) + (0.16825104477412936*mode3s) - 0.125;
         const double vt_1_0 = (0.027236873036232647*mode0c) - (0.3670239632083564*mode2c) - (0.05040319594683363*mode2s) + (0.21478709017212377*mode3c) - (0.03552006343973749*mode3s) + 0.125;
         const double vt_2_0 = (0.006994254570096896*mode0c) + (0.041373477626688755*mode2c) + (0.06589796585522943*mode2s) + (0.07663226780321435*mode3c) - (0.20377110821386685*mode3s) - 0.125;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_3*phi_1_5*phi_2_4) - (phi_0_4*phi_1_3*phi_2_5) + (phi_0_4*phi_1_5*phi_2_3) + (phi_0_5*phi_1_3*phi_2_4) - (phi_0_5*phi_1_4*phi_2_3);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double p12inv_fro2 = (phi_0_3*phi_0_3) + (phi_0_4*phi_0_4) + (phi_0_5*phi_0_5) + (phi_1_3*phi_1_3) + (phi_1_4*phi_1_4) + (phi_1_5*phi_1_5) + (phi_2_3*phi_2_3) + (phi_2_4*phi_2_4) + (phi_2_5*phi_2_5);
-        const double p12inv_adjfro2 = (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))) + ((((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3))*(((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3))) + ((((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3))*(((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3))) + (((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3))*((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3))) + (((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4))*((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4))) + ((((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4))*(((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4))) + (((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3))*((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3))) + ((((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3))*(((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3))) + (((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4))*((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4)));
+        /* adj(Phi12) */
+        const double p12inv_adj_0_0 = (phi_1_4*phi_2_5) - (phi_1_5*phi_2_4);
+        const double p12inv_adj_0_1 = ((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4);
+        const double p12inv_adj_0_2 = (phi_0_4*phi_1_5) - (phi_0_5*phi_1_4);
+        const double p12inv_adj_1_0 = ((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3);
+        const double p12inv_adj_1_1 = (phi_0_3*phi_2_5) - (phi_0_5*phi_2_3);
+        const double p12inv_adj_1_2 = ((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3);
+        const double p12inv_adj_2_0 = (phi_1_3*phi_2_4) - (phi_1_4*phi_2_3);
+        const double p12inv_adj_2_1 = ((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3);
+        const double p12inv_adj_2_2 = (phi_0_3*phi_1_4) - (phi_0_4*phi_1_3);
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+        const double p12inv_det = (p12inv_adj_0_0*phi_0_3) + (p12inv_adj_1_0*phi_0_4) + (p12inv_adj_2_0*phi_0_5);
+        const double p12inv_fro2 = ((((phi_0_3*phi_0_3) + (phi_0_4*phi_0_4)) + ((phi_0_5*phi_0_5) + (phi_1_3*phi_1_3))) + (((phi_1_4*phi_1_4) + (phi_1_5*phi_1_5)) + ((phi_2_3*phi_2_3) + (phi_2_4*phi_2_4)))) + (phi_2_5*phi_2_5);
+        const double p12inv_adjfro2 = ((((p12inv_adj_0_0*p12inv_adj_0_0) + (p12inv_adj_0_1*p12inv_adj_0_1)) + ((p12inv_adj_0_2*p12inv_adj_0_2) + (p12inv_adj_1_0*p12inv_adj_1_0))) + (((p12inv_adj_1_1*p12inv_adj_1_1) + (p12inv_adj_1_2*p12inv_adj_1_2)) + ((p12inv_adj_2_0*p12inv_adj_2_0) + (p12inv_adj_2_1*p12inv_adj_2_1)))) + (p12inv_adj_2_2*p12inv_adj_2_2);
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double p12inv_0_0 = p12inv_invdet*((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4));
-            const double p12inv_0_1 = p12inv_invdet*(((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4));
-            const double p12inv_0_2 = p12inv_invdet*((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4));
-            const double p12inv_1_0 = p12inv_invdet*(((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3));
-            const double p12inv_1_1 = p12inv_invdet*((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3));
-            const double p12inv_1_2 = p12inv_invdet*(((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3));
-            const double p12inv_2_0 = p12inv_invdet*((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3));
-            const double p12inv_2_1 = p12inv_invdet*(((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3));
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
-            /* initial velocity change (B-2) */
+            /* adj(Phi12) b, by blocks, times (1) prod_(o != b) det_o */
             const double tmp4 = ((-alpha0[0])*phi_0_0) - (alpha0[1]*phi_0_1) - (alpha0[2]*phi_0_2) + alphaf[0] - qt_0_0;
             const double tmp5 = ((-alpha0[0])*phi_1_0) - (alpha0[1]*phi_1_1) - (alpha0[2]*phi_1_2) + alphaf[1] - qt_1_0;
             const double tmp6 = ((-alpha0[0])*phi_2_0) - (alpha0[1]*phi_2_1) - (alpha0[2]*phi_2_2) + alphaf[2] - qt_2_0;
-            const double dvi_0_0 = (p12inv_0_0*tmp4) + (p12inv_0_1*tmp5) + (p12inv_0_2*tmp6) - rate0[0];
-            const double dvi_1_0 = (p12inv_1_0*tmp4) + (p12inv_1_1*tmp5) + (p12inv_1_2*tmp6) - rate0[1];
-            const double dvi_2_0 = (p12inv_2_0*tmp4) + (p12inv_2_1*tmp5) + (p12inv_2_2*tmp6) - rate0[2];
+            const double w_num_0_0 = (p12inv_adj_0_0*tmp4) + (p12inv_adj_0_1*tmp5) + (p12inv_adj_0_2*tmp6);
+            const double w_num_1_0 = (p12inv_adj_1_0*tmp4) + (p12inv_adj_1_1*tmp5) + (p12inv_adj_1_2*tmp6);
+            const double w_num_2_0 = (p12inv_adj_2_0*tmp4) + (p12inv_adj_2_1*tmp5) + (p12inv_adj_2_2*tmp6);
+            /* rate after the first burn (B-2) */
+            const double w_0_0 = p12inv_invdet*w_num_0_0;
+            const double w_1_0 = p12inv_invdet*w_num_1_0;
+            const double w_2_0 = p12inv_invdet*w_num_2_0;
             /* final velocity change */
-            const double tmp7 = dvi_0_0 + rate0[0];
-            const double tmp8 = dvi_1_0 + rate0[1];
-            const double tmp9 = dvi_2_0 + rate0[2];
-            const double dvf_0_0 = ((-alpha0[0])*phi_3_0) - (alpha0[1]*phi_3_1) - (alpha0[2]*phi_3_2) - (phi_3_3*tmp7) - (phi_3_4*tmp8) - (phi_3_5*tmp9) - vt_0_0;
-            const double dvf_1_0 = ((-alpha0[0])*phi_4_0) - (alpha0[1]*phi_4_1) - (alpha0[2]*phi_4_2) - (phi_4_3*tmp7) - (phi_4_4*tmp8) - (phi_4_5*tmp9) - vt_1_0;
-            const double dvf_2_0 = ((-alpha0[0])*phi_5_0) - (alpha0[1]*phi_5_1) - (alpha0[2]*phi_5_2) - (phi_5_3*tmp7) - (phi_5_4*tmp8) - (phi_5_5*tmp9) - vt_2_0;
+            const double dvf_0_0 = ((-alpha0[0])*phi_3_0) - (alpha0[1]*phi_3_1) - (alpha0[2]*phi_3_2) - (phi_3_3*w_0_0) - (phi_3_4*w_1_0) - (phi_3_5*w_2_0) - vt_0_0;
+            const double dvf_1_0 = ((-alpha0[0])*phi_4_0) - (alpha0[1]*phi_4_1) - (alpha0[2]*phi_4_2) - (phi_4_3*w_0_0) - (phi_4_4*w_1_0) - (phi_4_5*w_2_0) - vt_1_0;
+            const double dvf_2_0 = ((-alpha0[0])*phi_5_0) - (alpha0[1]*phi_5_1) - (alpha0[2]*phi_5_2) - (phi_5_3*w_0_0) - (phi_5_4*w_1_0) - (phi_5_5*w_2_0) - vt_2_0;
             /* outputs */
-            cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(dvi_0_0) + fabs(dvi_1_0) + fabs(dvi_2_0);
+            cost[0] = fabs(dvf_0_0) + fabs(dvf_1_0) + fabs(dvf_2_0) + fabs(rate0[0] - w_0_0) + fabs(rate0[1] - w_1_0) + fabs(rate0[2] - w_2_0);
         }
     }
     if (status != APO_OK) {
@@ -343,7 +343,7 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
 
 /* apo_saa_vprofile: Feedback velocity profile of the small-angle relative attitude, tumbling target model.
  * Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
- * Operations: add 200, mul 208, div 1, sqrt 0, trig 4, other 11
+ * Operations: add 176, mul 175, div 1, sqrt 0, trig 4, other 11
  */
 int apo_saa_vprofile(double T, const double alpha[3], const double alphaf[3], double rate_d[3])
 {
@@ -357,12 +357,12 @@ int apo_saa_vprofile(double T, const double alpha[3], const double alphaf[3], do
         }
     } else {
         /* modal functions exp(sigma t) cos(w t), exp(sigma t) sin(w t) */
+        const double mode0c = exp((-0.12588314875928908)*T);
         const double tmp0 = exp(0.06294157437964454*T);
         const double tmp1 = 0.2918419561794051*T;
-        const double tmp2 = 0.4330127018922193*T;
-        const double mode0c = exp((-0.12588314875928908)*T);
         const double mode2c = tmp0*cos(tmp1);
         const double mode2s = tmp0*sin(tmp1);
+        const double tmp2 = 0.4330127018922193*T;
         const double mode3c = cos(tmp2);
         const double mode3s = sin(tmp2);
         /* Phi over the transfer */
@@ -389,33 +389,36 @@ int apo_saa_vprofile(double T, const double alpha[3], const double alphaf[3], do
         const double qt_0_0 = (0.13987439502416807*mode0c) + (0.47716417087194724*mode2c) - (0.08765174678646757*mode2s) - (0.3885591439671175*mode3c) + (0.31905489553813915*mode3s) - tmp3 - 0.2284794219289978;
         const double qt_1_0 = ((-0.2163663151476643)*mode0c) - (0.09414317953559359*mode2c) - (1.2373081924152851*mode2s) + (0.0820300727542601*mode3c) + (0.4960295373173283*mode3s) + tmp3 + 0.2284794219289978;
         const double qt_2_0 = ((-0.05556148411469396)*mode0c) - (0.18654831067768582*mode2c) + (0.18199960928837008*mode2s) + (0.47058921672137755*mode3c) + (0.17697464177918917*mode3s) - tmp3 - 0.2284794219289978;
-        /* det(Phi12) */
-        const double p12inv_det = (phi_0_3*phi_1_4*phi_2_5) - (phi_0_3*phi_1_5*phi_2_4) - (phi_0_4*phi_1_3*phi_2_5) + (phi_0_4*phi_1_5*phi_2_3) + (phi_0_5*phi_1_3*phi_2_4) - (phi_0_5*phi_1_4*phi_2_3);
-        /* ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
-        const double p12inv_fro2 = (phi_0_3*phi_0_3) + (phi_0_4*phi_0_4) + (phi_0_5*phi_0_5) + (phi_1_3*phi_1_3) + (phi_1_4*phi_1_4) + (phi_1_5*phi_1_5) + (phi_2_3*phi_2_3) + (phi_2_4*phi_2_4) + (phi_2_5*phi_2_5);
-        const double p12inv_adjfro2 = (((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3))) + ((((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3))*(((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3))) + ((((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3))*(((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3))) + (((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3))*((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3))) + (((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4))*((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4))) + ((((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4))*(((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4))) + (((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3))*((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3))) + ((((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3))*(((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3))) + (((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4))*((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4)));
+        /* adj(Phi12) */
+        const double p12inv_adj_0_0 = (phi_1_4*phi_2_5) - (phi_1_5*phi_2_4);
+        const double p12inv_adj_0_1 = ((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4);
+        const double p12inv_adj_0_2 = (phi_0_4*phi_1_5) - (phi_0_5*phi_1_4);
+        const double p12inv_adj_1_0 = ((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3);
+        const double p12inv_adj_1_1 = (phi_0_3*phi_2_5) - (phi_0_5*phi_2_3);
+        const double p12inv_adj_1_2 = ((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3);
+        const double p12inv_adj_2_0 = (phi_1_3*phi_2_4) - (phi_1_4*phi_2_3);
+        const double p12inv_adj_2_1 = ((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3);
+        const double p12inv_adj_2_2 = (phi_0_3*phi_1_4) - (phi_0_4*phi_1_3);
+        /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 */
+        const double p12inv_det = (p12inv_adj_0_0*phi_0_3) + (p12inv_adj_1_0*phi_0_4) + (p12inv_adj_2_0*phi_0_5);
+        const double p12inv_fro2 = ((((phi_0_3*phi_0_3) + (phi_0_4*phi_0_4)) + ((phi_0_5*phi_0_5) + (phi_1_3*phi_1_3))) + (((phi_1_4*phi_1_4) + (phi_1_5*phi_1_5)) + ((phi_2_3*phi_2_3) + (phi_2_4*phi_2_4)))) + (phi_2_5*phi_2_5);
+        const double p12inv_adjfro2 = ((((p12inv_adj_0_0*p12inv_adj_0_0) + (p12inv_adj_0_1*p12inv_adj_0_1)) + ((p12inv_adj_0_2*p12inv_adj_0_2) + (p12inv_adj_1_0*p12inv_adj_1_0))) + (((p12inv_adj_1_1*p12inv_adj_1_1) + (p12inv_adj_1_2*p12inv_adj_1_2)) + ((p12inv_adj_2_0*p12inv_adj_2_0) + (p12inv_adj_2_1*p12inv_adj_2_1)))) + (p12inv_adj_2_2*p12inv_adj_2_2);
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
         if (!((p12inv_det*p12inv_det) > (1.0e-12*p12inv_adjfro2*p12inv_fro2))) {
             status = APO_ERR_SINGULAR;
         } else {
             const double p12inv_invdet = (1.0/(p12inv_det));
-            /* Phi12^-1 by the adjugate */
-            const double p12inv_0_0 = p12inv_invdet*((phi_1_4*phi_2_5) - (phi_1_5*phi_2_4));
-            const double p12inv_0_1 = p12inv_invdet*(((-phi_0_4)*phi_2_5) + (phi_0_5*phi_2_4));
-            const double p12inv_0_2 = p12inv_invdet*((phi_0_4*phi_1_5) - (phi_0_5*phi_1_4));
-            const double p12inv_1_0 = p12inv_invdet*(((-phi_1_3)*phi_2_5) + (phi_1_5*phi_2_3));
-            const double p12inv_1_1 = p12inv_invdet*((phi_0_3*phi_2_5) - (phi_0_5*phi_2_3));
-            const double p12inv_1_2 = p12inv_invdet*(((-phi_0_3)*phi_1_5) + (phi_0_5*phi_1_3));
-            const double p12inv_2_0 = p12inv_invdet*((phi_1_3*phi_2_4) - (phi_1_4*phi_2_3));
-            const double p12inv_2_1 = p12inv_invdet*(((-phi_0_3)*phi_2_4) + (phi_0_4*phi_2_3));
-            const double p12inv_2_2 = p12inv_invdet*((phi_0_3*phi_1_4) - (phi_0_4*phi_1_3));
-            /* outputs */
+            /* adj(Phi12) b, by blocks, times (1) prod_(o != b) det_o */
             const double tmp4 = ((-alpha[0])*phi_0_0) - (alpha[1]*phi_0_1) - (alpha[2]*phi_0_2) + alphaf[0] - qt_0_0;
             const double tmp5 = ((-alpha[0])*phi_1_0) - (alpha[1]*phi_1_1) - (alpha[2]*phi_1_2) + alphaf[1] - qt_1_0;
             const double tmp6 = ((-alpha[0])*phi_2_0) - (alpha[1]*phi_2_1) - (alpha[2]*phi_2_2) + alphaf[2] - qt_2_0;
-            rate_d[0] = (p12inv_0_0*tmp4) + (p12inv_0_1*tmp5) + (p12inv_0_2*tmp6);
-            rate_d[1] = (p12inv_1_0*tmp4) + (p12inv_1_1*tmp5) + (p12inv_1_2*tmp6);
-            rate_d[2] = (p12inv_2_0*tmp4) + (p12inv_2_1*tmp5) + (p12inv_2_2*tmp6);
+            const double qd_num_0_0 = (p12inv_adj_0_0*tmp4) + (p12inv_adj_0_1*tmp5) + (p12inv_adj_0_2*tmp6);
+            const double qd_num_1_0 = (p12inv_adj_1_0*tmp4) + (p12inv_adj_1_1*tmp5) + (p12inv_adj_1_2*tmp6);
+            const double qd_num_2_0 = (p12inv_adj_2_0*tmp4) + (p12inv_adj_2_1*tmp5) + (p12inv_adj_2_2*tmp6);
+            /* outputs */
+            rate_d[0] = p12inv_invdet*qd_num_0_0;
+            rate_d[1] = p12inv_invdet*qd_num_1_0;
+            rate_d[2] = p12inv_invdet*qd_num_2_0;
         }
     }
     if (status != APO_OK) {

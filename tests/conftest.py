@@ -62,8 +62,14 @@ def float_dir(tmp_path_factory):
 def fresh_tree(tmp_path_factory):
     """One cold `apogen generate --no-cache` through the command line (the registry entries
     derived in parallel worker processes), under a fixed hash seed, into a temporary folder (the
-    generation tests share it). It also fills this run's derivation cache."""
+    generation tests share it) that holds the committed measurement record, an input of the
+    generation like the configuration (apogen.measured). It also fills this run's derivation
+    cache."""
     def make(out):
+        import shutil
+
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copy(GENERATED / "measured.json", out / "measured.json")
         res = run_cli("generate", "--quiet", "--no-cache", "--out", str(out), env={"PYTHONHASHSEED": "987654"})
         assert res.returncode == 0, res.stderr
 

@@ -66,6 +66,8 @@ def test_generate_finds_apogen_toml_and_writes_beside_it(tmp_path, fresh_tree):
     (tmp_path / "apogen.toml").write_text('out = "fsw/guidance"\nprecision = "double"\n')
     (tmp_path / "fsw" / "guidance").mkdir(parents=True)
     (tmp_path / "fsw" / "guidance" / "Makefile.local").write_text("# the user's\n")
+    # the committed measurement record: an input of the generation (apogen.measured)
+    (tmp_path / "fsw" / "guidance" / "measured.json").write_bytes((GENERATED / "measured.json").read_bytes())
     res = run_cli("generate", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     out = tmp_path / "fsw" / "guidance"
