@@ -56,7 +56,9 @@ ACCURACY = {
     "saa": ({"double": 1e-10, "float": 1e-5}, _LINEAR_REF),
     "lq_cwh": ({"double": 1e-9, "float": 1e-5}, "backward integration of the differential Riccati equation "
                "(solve_ivp) and expm of the Hamiltonian"),
-    "lq_two_dof": ({"double": 1e-8, "float": 1e-5}, "quadrature of the series recurrence (solve_ivp)"),
+    # float: the partial sums are polynomials of degree up to 7 in t - t_f over spans of 20 s,
+    # whose terms reach about 250 times |S|: the order-7 PI series is at 1.1e-5 of max|S|
+    "lq_two_dof": ({"double": 1e-8, "float": 3e-5}, "quadrature of the series recurrence (solve_ivp)"),
     "lq_ell_final": ({"double": 1e-8, "float": 1e-5}, "quadrature of the series recurrence (solve_ivp)"),
     "guid_cwh": ({"double": 1e-12, "float": 1e-5}, "the NumPy truth model of the law (harness/check/guidance_ref.py); "
                  "1e-9 for estimates that reach the projection box"),

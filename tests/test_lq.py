@@ -96,7 +96,8 @@ def test_float_variant_of_the_lq_kernels(lib, flib):
             sd, Sd, _ = lib.functions[name](*args)
             sf, Sf, _ = flib.functions[name](*args)
             assert sd == sf == 0, name
-            assert np.abs(Sf - Sd).max() <= 1e-5 * np.abs(Sd).max(), name
+            target = flib.functions[name].entry["accuracy"]["target"]  # 1e-5; the 2-DOF series 3e-5
+            assert np.abs(Sf - Sd).max() <= target * np.abs(Sd).max(), name
     for k in range(5):
         st, S, K = flib.functions[f"lq_ell_final_hc2_k{k}"](0.05)
         assert st in (0, flib.status["APO_ERR_SINGULAR"], flib.status["APO_ERR_RESULT"])
