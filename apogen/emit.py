@@ -188,6 +188,20 @@ def share_lets(steps: list) -> tuple[list, dict]:
     return out, alias
 
 
+def _uses(e: sp.Expr, names: set, tdef: dict) -> bool:
+    """Whether ``e`` reads one of ``names``, directly or through the temporaries ``tdef`` defines."""
+    seen: set = set()
+    stack = [e]
+    while stack:
+        for s in stack.pop().free_symbols:
+            if s in names:
+                return True
+            if s in tdef and s not in seen:
+                seen.add(s)
+                stack.append(tdef[s])
+    return False
+
+
 def lower(kernel: Kernel, precision: str) -> CFunction:
     """The C body of one kernel, with op counts of everything it evaluates.
 
@@ -454,9 +468,26 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
         else:
             if step.doc:
                 line(f"/* {step.doc} */")
+            # the temporaries of the whole step first, in CSE order, then its entries: the libm
+            # calls of a step come before the products that use them, so that fewer values are
+            # live across a call (x86-64 keeps no floating-point register across one; saa_stm:
+            # 952 -> 908 instructions per call)
+            # (by chunks whose entries do not use each other: a temporary may use an entry)
+            chunk: list[int] = []
+            defined: set = set()
+
+            def flush() -> None:
+                need([reduced[k + i] for i in chunk])
+                for i in chunk:
+                    assign(step.symbols[i].name, reduced[k + i], True)
+
             for i, s in enumerate(step.symbols):
-                need([reduced[k + i]])
-                assign(s.name, reduced[k + i], True)
+                if _uses(reduced[k + i], defined, tdef):
+                    flush()
+                    chunk, defined = [], set()
+                chunk.append(i)
+                defined.add(s)
+            flush()
 
     line("/* outputs" + (" and the new state" if nxt else "") + " */")
     for lhs, _ in pairs:
