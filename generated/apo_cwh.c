@@ -125,29 +125,29 @@ int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], co
         /* Phi over the transfer */
         const double tmp0 = T*n;
         const double tmp1 = cos(tmp0);
-        const double phi_0_0 = 4.0 - (3.0*tmp1);
         const double tmp2 = sin(tmp0);
+        const double tmp3 = n*tmp2;
+        const double tmp4 = 2.0*tmp2;
+        const double phi_0_0 = 4.0 - (3.0*tmp1);
         const double phi_1_0 = 6.0*((-tmp0) + tmp2);
         const double phi_2_2 = tmp1;
-        const double tmp3 = n*tmp2;
         const double phi_3_0 = 3.0*tmp3;
-        const double tmp4 = 2.0*tmp2;
         const double phi_3_4 = tmp4;
         const double phi_4_0 = 6.0*n*(tmp1 - 1.0);
         const double phi_4_3 = -tmp4;
         const double phi_4_4 = (4.0*tmp1) - 3.0;
         const double phi_5_2 = -tmp3;
         /* M = (n) Phi12 (the same condition number), Phi12^-1 = (n) M^-1 */
-        const double p12m_0_0 = tmp2;
         const double tmp5 = 2.0*(tmp1 - 1.0);
+        const double p12m_0_0 = tmp2;
         const double p12m_0_1 = -tmp5;
         const double p12m_1_0 = tmp5;
         const double p12m_1_1 = ((-3.0)*tmp0) + (4.0*tmp2);
         /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
         const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
-        const double p12inv_det = p12inv_b0_det*p12m_0_0;
         const double tmp6 = (p12m_0_0*p12m_0_0);
         const double tmp7 = (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_det = p12inv_b0_det*p12m_0_0;
         const double p12inv_fro2 = (2.0*tmp6) + tmp7;
         const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp6*(tmp6 + tmp7));
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
@@ -204,29 +204,29 @@ int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0
         /* Phi over the transfer */
         const double tmp0 = T*n;
         const double tmp1 = cos(tmp0);
-        const double phi_0_0 = 4.0 - (3.0*tmp1);
         const double tmp2 = sin(tmp0);
+        const double tmp3 = n*tmp2;
+        const double tmp4 = 2.0*tmp2;
+        const double phi_0_0 = 4.0 - (3.0*tmp1);
         const double phi_1_0 = 6.0*((-tmp0) + tmp2);
         const double phi_2_2 = tmp1;
-        const double tmp3 = n*tmp2;
         const double phi_3_0 = 3.0*tmp3;
-        const double tmp4 = 2.0*tmp2;
         const double phi_3_4 = tmp4;
         const double phi_4_0 = 6.0*n*(tmp1 - 1.0);
         const double phi_4_3 = -tmp4;
         const double phi_4_4 = (4.0*tmp1) - 3.0;
         const double phi_5_2 = -tmp3;
         /* M = (n) Phi12 (the same condition number), Phi12^-1 = (n) M^-1 */
-        const double p12m_0_0 = tmp2;
         const double tmp5 = 2.0*(tmp1 - 1.0);
+        const double p12m_0_0 = tmp2;
         const double p12m_0_1 = -tmp5;
         const double p12m_1_0 = tmp5;
         const double p12m_1_1 = ((-3.0)*tmp0) + (4.0*tmp2);
         /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
         const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
-        const double p12inv_det = p12inv_b0_det*p12m_0_0;
         const double tmp6 = (p12m_0_0*p12m_0_0);
         const double tmp7 = (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_det = p12inv_b0_det*p12m_0_0;
         const double p12inv_fro2 = (2.0*tmp6) + tmp7;
         const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp6*(tmp6 + tmp7));
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */
@@ -277,21 +277,21 @@ int apo_cwh_vprofile(double n, double T, const double r[3], const double rf[3], 
         /* Phi over the transfer */
         const double tmp0 = T*n;
         const double tmp1 = cos(tmp0);
-        const double phi_0_0 = 4.0 - (3.0*tmp1);
         const double tmp2 = sin(tmp0);
+        const double phi_0_0 = 4.0 - (3.0*tmp1);
         const double phi_1_0 = 6.0*((-tmp0) + tmp2);
         const double phi_2_2 = tmp1;
         /* M = (n) Phi12 (the same condition number), Phi12^-1 = (n) M^-1 */
-        const double p12m_0_0 = tmp2;
         const double tmp3 = 2.0*(tmp1 - 1.0);
+        const double p12m_0_0 = tmp2;
         const double p12m_0_1 = -tmp3;
         const double p12m_1_0 = tmp3;
         const double p12m_1_1 = ((-3.0)*tmp0) + (4.0*tmp2);
         /* det(Phi12), ||Phi12||_F^2 and ||adj(Phi12)||_F^2 by diagonal blocks */
         const double p12inv_b0_det = (p12m_0_0*p12m_1_1) - (p12m_0_1*p12m_1_0);
-        const double p12inv_det = p12inv_b0_det*p12m_0_0;
         const double tmp4 = (p12m_0_0*p12m_0_0);
         const double tmp5 = (p12m_0_1*p12m_0_1) + (p12m_1_0*p12m_1_0) + (p12m_1_1*p12m_1_1);
+        const double p12inv_det = p12inv_b0_det*p12m_0_0;
         const double p12inv_fro2 = (2.0*tmp4) + tmp5;
         const double p12inv_adjfro2 = (p12inv_b0_det*p12inv_b0_det) + (tmp4*(tmp4 + tmp5));
         /* Phi12 singular or ill-conditioned: kappa_F >= 1e+06 */

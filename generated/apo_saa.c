@@ -20,12 +20,12 @@ int apo_saa_stm(double t, double phi[36])
         }
     } else {
         /* modal functions exp(sigma t) cos(w t), exp(sigma t) sin(w t) */
-        const double mode0c = exp((-0.12588314875928908)*t);
         const double tmp0 = exp(0.06294157437964454*t);
         const double tmp1 = 0.2918419561794051*t;
+        const double tmp2 = 0.4330127018922193*t;
+        const double mode0c = exp((-0.12588314875928908)*t);
         const double mode2c = tmp0*cos(tmp1);
         const double mode2s = tmp0*sin(tmp1);
-        const double tmp2 = 0.4330127018922193*t;
         const double mode3c = cos(tmp2);
         const double mode3s = sin(tmp2);
         /* outputs */
@@ -123,12 +123,12 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
         }
     } else {
         /* modal functions exp(sigma t) cos(w t), exp(sigma t) sin(w t) */
-        const double mode0c = exp((-0.12588314875928908)*T);
         const double tmp0 = exp(0.06294157437964454*T);
         const double tmp1 = 0.2918419561794051*T;
+        const double tmp2 = 0.4330127018922193*T;
+        const double mode0c = exp((-0.12588314875928908)*T);
         const double mode2c = tmp0*cos(tmp1);
         const double mode2s = tmp0*sin(tmp1);
-        const double tmp2 = 0.4330127018922193*T;
         const double mode3c = cos(tmp2);
         const double mode3s = sin(tmp2);
         /* Phi over the transfer */
@@ -243,12 +243,12 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
         }
     } else {
         /* modal functions exp(sigma t) cos(w t), exp(sigma t) sin(w t) */
-        const double mode0c = exp((-0.12588314875928908)*T);
         const double tmp0 = exp(0.06294157437964454*T);
         const double tmp1 = 0.2918419561794051*T;
+        const double tmp2 = 0.4330127018922193*T;
+        const double mode0c = exp((-0.12588314875928908)*T);
         const double mode2c = tmp0*cos(tmp1);
         const double mode2s = tmp0*sin(tmp1);
-        const double tmp2 = 0.4330127018922193*T;
         const double mode3c = cos(tmp2);
         const double mode3s = sin(tmp2);
         /* Phi over the transfer */
@@ -357,12 +357,12 @@ int apo_saa_vprofile(double T, const double alpha[3], const double alphaf[3], do
         }
     } else {
         /* modal functions exp(sigma t) cos(w t), exp(sigma t) sin(w t) */
-        const double mode0c = exp((-0.12588314875928908)*T);
         const double tmp0 = exp(0.06294157437964454*T);
         const double tmp1 = 0.2918419561794051*T;
+        const double tmp2 = 0.4330127018922193*T;
+        const double mode0c = exp((-0.12588314875928908)*T);
         const double mode2c = tmp0*cos(tmp1);
         const double mode2s = tmp0*sin(tmp1);
-        const double tmp2 = 0.4330127018922193*T;
         const double mode3c = cos(tmp2);
         const double mode3s = sin(tmp2);
         /* Phi over the transfer */
