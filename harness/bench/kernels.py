@@ -42,7 +42,8 @@ from apogen.derive.ir import Kernel
 from apogen.harness.bench.common import (BATCH_S, CFLAGS, TABLE, WALL_S, BenchError, Counts, _gcc,
                                         count_instructions, counter_note, fmt_count, fmt_ratio, parse_times,
                                         scheme_note, time_args)
-from apogen.harness.bench.converters import SYMPY_PRELUDE, Unsupported, casadi_source, inline, sympy_source
+from apogen.harness.bench.converters import (SYMPY_PRELUDE, Unsupported, casadi_source, has_solve, inline,
+                                              sympy_source)
 from apogen.harness.bench.kernels_driver import CHECKED, VARIANTS, driver_source, input_table
 from apogen.harness.build.library import generated_dir
 
@@ -176,7 +177,7 @@ def _other_suite(entry: dict) -> str | None:
     """The suite that times ``entry``'s function, if not this one (stateful steps, LQ gains)."""
     if "state" in entry or entry["family"] in OTHER_SUITES:
         return OTHER_SUITES.get(entry["family"], "guidance")
-    if entry["family"].startswith("lq_"):
+    if entry["family"].startswith("lq_") and entry["family"] != "lq_cwh":  # the LTI gains are timed here too
         return "lq"
     return None
 
@@ -262,7 +263,7 @@ def _run(tmp: Path, calls, only, gen_dir, sympy_max_ops, seconds, icount, batch_
         t0 = time.perf_counter()
         try:
             tables[n] = input_table(entries_all[n], lib, rng)
-            outs = inline(k)
+            outs = None if has_solve(k) else inline(k)
             src, row.ops["casadi"], cas_opts = casadi_source(k, outs, tmp)
         except Unsupported as exc:
             if only:
@@ -273,10 +274,15 @@ def _run(tmp: Path, calls, only, gen_dir, sympy_max_ops, seconds, icount, batch_
             del rows[n]
             continue
         row.ops["apogen"] = int(sum(entries_all[n]["ops"].values()))
-        row.ops["sympy"] = int(sum(sum(count_ops(e).values()) for v in outs.values() for e in v))
         row.size["apogen"] = apo_sizes.get(f"apo_{n}", 0)
         row.size["casadi"] = _casadi_size(src, n)
         units.append((src, src.stat().st_size))
+        if outs is None:  # a solve: no inlined form for sympy.ccode
+            row.ops["sympy"] = row.size["sympy"] = 0
+            variants[n] = tuple(v for v in VARIANTS if v != "sympy")
+            _progress(f"{n}: casadi source, step by step ({time.perf_counter() - t0:.1f} s); no sympy.ccode variant")
+            continue
+        row.ops["sympy"] = int(sum(sum(count_ops(e).values()) for v in outs.values() for e in v))
         text = SYMPY_PRELUDE + sympy_source(k, outs)
         row.size["sympy"] = len(text.encode()) - len(SYMPY_PRELUDE.encode())
         if row.ops["sympy"] <= max_ops:
@@ -413,7 +419,11 @@ def format_table(result: Result) -> str:
         f"agree: casadi and sympy outputs within {AGREE_RTOL:g} of apogen on the first input, relative to the largest "
         f"|output| of each output array; max rel: the worst such difference over the first {CHECKED} inputs.",
     ]
-    skipped = [r for r in result.rows if "sympy" not in r.ns]
+    solves = [r.name for r in result.rows if "sympy" not in r.ns and r.ops["sympy"] == 0]
+    if solves:
+        notes.append(f"sympy -: {', '.join(solves)} solve a linear system (the LTI gains' 6x6 elimination), which has "
+                     "no inlined form; their CasADi variant is built step by step with CasADi's solve of the SX matrices.")
+    skipped = [r for r in result.rows if "sympy" not in r.ns and r.ops["sympy"] > 0]
     if skipped:
         notes.append(f"sympy -: not compiled, the inlined expressions exceed {result.sympy_max_ops} operations "
                      f"(gcc -O2 then needs over a minute and more than 1 GB per function; set "

@@ -36,7 +36,7 @@ def draw_inputs(entry: dict, rng) -> list[np.ndarray]:
         elif role == "parameter" and name == "e":
             v = _uniform(rng, 0.0, 0.8, size)
         elif role == "time" and units == "s":
-            span = {"cwh": (100.0, 3000.0), "saa": (1.0, 30.0)}.get(fam)
+            span = {"cwh": (100.0, 3000.0), "saa": (1.0, 30.0), "lq_cwh": (0.0, 50.0)}.get(fam)
             if span is None:
                 raise Unsupported(f"{entry['name']}: no time range for family {fam}")
             v = _uniform(rng, *span, size)
