@@ -122,6 +122,52 @@ def solve(name: str, a: sp.Matrix, b: sp.Matrix, tol: float, doc: str) -> tuple[
     return Solve(sp.Matrix(a), sp.Matrix(b), tuple(syms), tol, doc), sp.Matrix(b.rows, b.cols, syms)
 
 
+def solve_blocks(name: str, a: sp.Matrix, b: sp.Matrix, tol: float, doc: str) -> tuple[list[Solve], sp.Matrix]:
+    """``x = a^-1 b`` as one :class:`Solve` per block of ``a``: the connected components of its
+    structural non-zeros (row i and column j joined where ``a[i, j]`` is not identically zero).
+    A block's rows hold the equations of its columns' unknowns only, so ``x`` restricted to those
+    columns is the block's inverse times ``b``'s rows of the block, and is zero in the columns of
+    ``b`` those rows do not touch. The result symbols are ``name<k>_i_j`` of block k (local
+    indices); the returned matrix has them in place and zeros elsewhere. One block: :func:`solve`."""
+    n, m = a.rows, b.cols
+    parent = list(range(2 * n))  # union-find over rows 0..n-1 and columns n..2n-1
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(n):
+            if a[i, j] != 0:
+                parent[find(i)] = find(n + j)
+    groups: dict[int, tuple[list[int], list[int]]] = {}
+    for i in range(n):
+        groups.setdefault(find(i), ([], []))[0].append(i)
+    for j in range(n):
+        groups.setdefault(find(n + j), ([], []))[1].append(j)
+    blocks = sorted(groups.values(), key=lambda rc: rc[1][0])
+    if len(blocks) == 1 or any(len(r) != len(c) for r, c in blocks):
+        st, x = solve(name, a, b, tol, doc)
+        return [st], x
+    x = sp.zeros(n, m)
+    steps = []
+    for k, (rows, cols) in enumerate(blocks):
+        rhs = [j for j in range(m) if any(b[i, j] != 0 for i in rows)]
+        if not rhs:
+            continue
+        sub_a = sp.Matrix([[a[i, j] for j in cols] for i in rows])
+        sub_b = sp.Matrix([[b[i, j] for j in rhs] for i in rows])
+        st, xs = solve(f"{name}{k}", sub_a, sub_b, tol, f"{doc}: block {k + 1} of {len(blocks)}, "
+                       f"unknowns {cols} x columns {rhs}")
+        steps.append(st)
+        for p, c in enumerate(cols):
+            for q, j in enumerate(rhs):
+                x[c, j] = xs[p, q]
+    return steps, x
+
+
 @dataclass
 class Kernel:
     """One generated function."""

@@ -89,7 +89,7 @@ def _f(x, scale=None) -> sp.Float:
 
 def riccati_steps(A, B, Q, R, Sf, tau: sp.Symbol, tol: float):
     """Steps computing S(tau) and the gain K = R^-1 B^T S; returns (steps, S, K)."""
-    from apogen.derive.ir import let, let_matrix, solve
+    from apogen.derive.ir import let, let_matrix, solve_blocks
 
     n = A.rows
     W, blocks, G = modal_form(A, B, Q, R, Sf)
@@ -147,8 +147,9 @@ def riccati_steps(A, B, Q, R, Sf, tau: sp.Symbol, tol: float):
     U = Wm[:n, :n] + Wm[:n, n:] * F
     V = Wm[n:, :n] + Wm[n:, n:] * F
     # S U = V  <=>  U^T S^T = V^T
-    sv, St = solve("sol", U.T, V.T, tol, "S^T = U'^-T V'^T by elimination (fixed cost)")
+    # one elimination per block of U' (CWH: the in-plane 4 x 4 and the out-of-plane 2 x 2)
+    sv, St = solve_blocks("sol", U.T, V.T, tol, "S^T = U'^-T V'^T by elimination (fixed cost)")
     S = (St + St.T) / 2
     st_S, S = let_matrix("s", S, "S, symmetrised")
     K = R.inv() * B.T * S
-    return [st_e, st_f, sv, st_S], S, K
+    return [st_e, st_f, *sv, st_S], S, K
