@@ -17,7 +17,7 @@ extern "C" {
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
- *   Note: the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost)' is at least 2.62e-04 over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]' is at least 6.43e-02; the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]' is at least 3.17e-02 over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for them
  */
 int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
 
@@ -30,7 +30,7 @@ int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
- *   Note: the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost)' is at least 5.75e-02 over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
+ *   Note: the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]' is at least 1.68e-01; the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]' is at least 1.60e-01 over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for them
  */
 int apo_lq_final_approach_gain(double tau, double S[36], double K[18]);
 
