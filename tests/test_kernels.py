@@ -69,8 +69,12 @@ def test_singular_transfer_time_is_reported_not_inf(lib):
         assert not dvi.any() and not dvf.any()
         st, qd = lib.cwh_vprofile(n, T, [500, 500, 500], [0, 0, 0])
         assert st == lib.status["APO_ERR_SINGULAR"] and not qd.any()
-    st, dvi, dvf = lib.ell_tpbvp(0.3, 1.0, 1.0, [1, 2, 3], [0, 0, 0], [0, 0, 0])
+    # elliptic: the out-of-plane entry vanishes at a span of pi; a zero span is outside the
+    # envelope (0 < theta_f - theta0 <= 2 pi)
+    st, dvi, dvf = lib.ell_tpbvp(0.3, 1.0, 1.0 + np.pi, [1, 2, 3], [0, 0, 0], [0, 0, 0])
     assert st == lib.status["APO_ERR_SINGULAR"] and not dvi.any()
+    st, dvi, dvf = lib.ell_tpbvp(0.3, 1.0, 1.0, [1, 2, 3], [0, 0, 0], [0, 0, 0])
+    assert st == lib.status["APO_ERR_DOMAIN"] and not dvi.any()
     # close to, but not at, a singularity: finite answers
     st, dvi, dvf = lib.cwh_tpbvp(n, 0.999 * np.pi / n, [500, 500, 500], [0, 0, 0], [0, 0, 0])
     assert st == 0 and np.all(np.isfinite(dvi))

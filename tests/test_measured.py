@@ -84,7 +84,8 @@ def test_the_committed_tree_carries_a_current_measurement_of_every_function():
         flight = {"double": "m7", "float": "m4f"}[MANIFEST["precision"]]
         assert set(m["resources"]["targets"]) == {flight, "host"}, f["name"]
         for t, c in m["resources"]["targets"].items():
-            assert c["stack_bytes"] > 0 and c["code_bytes"] > 0 and c["stack_kind"] == "static", (f["name"], t)
+            # a leaf function may need no frame at all (stack 0)
+            assert c["stack_bytes"] >= 0 and c["code_bytes"] > 0 and c["stack_kind"] == "static", (f["name"], t)
 
 
 @pytest.mark.slow
