@@ -96,6 +96,9 @@ class Solve:
     status: str = "ERR_SINGULAR"
     #: False when the pivot test cannot fail over the envelope (derive/certify.py): no branch
     checked: bool = True
+    #: True when, moreover, the pivots in the natural order (no row exchanges) are certified: the
+    #: emitter writes the elimination out as straight-line code (derive/linalg.py elimination_steps)
+    unrolled: bool = False
 
 
 Step = Let | Guard | Solve
@@ -122,15 +125,10 @@ def solve(name: str, a: sp.Matrix, b: sp.Matrix, tol: float, doc: str) -> tuple[
     return Solve(sp.Matrix(a), sp.Matrix(b), tuple(syms), tol, doc), sp.Matrix(b.rows, b.cols, syms)
 
 
-def solve_blocks(name: str, a: sp.Matrix, b: sp.Matrix, tol: float, doc: str) -> tuple[list[Solve], sp.Matrix]:
-    """``x = a^-1 b`` as one :class:`Solve` per block of ``a``: the connected components of its
-    structural non-zeros (row i and column j joined where ``a[i, j]`` is not identically zero).
-    A block's rows hold the equations of its columns' unknowns only, so ``x`` restricted to those
-    columns is the block's inverse times ``b``'s rows of the block, and is zero in the columns of
-    ``b`` those rows do not touch. The result symbols are ``name<k>_i_j`` of block k (local
-    indices); the returned matrix has them in place and zeros elsewhere. One block: :func:`solve`."""
-    n, m = a.rows, b.cols
-    parent = list(range(2 * n))  # union-find over rows 0..n-1 and columns n..2n-1
+def components(n: int, linked) -> list[list[int]]:
+    """The connected components of the graph on 0..n-1 with an edge where ``linked(i, j)``
+    (i < j), each sorted, in the order of their smallest node."""
+    parent = list(range(n))
 
     def find(i):
         while parent[i] != i:
@@ -139,15 +137,27 @@ def solve_blocks(name: str, a: sp.Matrix, b: sp.Matrix, tol: float, doc: str) ->
         return i
 
     for i in range(n):
-        for j in range(n):
-            if a[i, j] != 0:
-                parent[find(i)] = find(n + j)
-    groups: dict[int, tuple[list[int], list[int]]] = {}
+        for j in range(i + 1, n):
+            if linked(i, j):
+                parent[find(i)] = find(j)
+    groups: dict[int, list[int]] = {}
     for i in range(n):
-        groups.setdefault(find(i), ([], []))[0].append(i)
-    for j in range(n):
-        groups.setdefault(find(n + j), ([], []))[1].append(j)
-    blocks = sorted(groups.values(), key=lambda rc: rc[1][0])
+        groups.setdefault(find(i), []).append(i)
+    return sorted(groups.values())
+
+
+def solve_blocks(name: str, a: sp.Matrix, b: sp.Matrix, tol: float, doc: str) -> tuple[list[Solve], sp.Matrix]:
+    """``x = a^-1 b`` as one :class:`Solve` per block of ``a``: the connected components of its
+    structural non-zeros (row i and column j joined where ``a[i, j]`` is not identically zero).
+    A block's rows hold the equations of its columns' unknowns only, so ``x`` restricted to those
+    columns is the block's inverse times ``b``'s rows of the block, and is zero in the columns of
+    ``b`` those rows do not touch. The result symbols are ``name<k>_i_j`` of block k (local
+    indices); the returned matrix has them in place and zeros elsewhere. One block: :func:`solve`."""
+    n, m = a.rows, b.cols
+    # nodes 0..n-1 are the rows, n..2n-1 the columns
+    comps = components(2 * n, lambda i, j: i < n <= j and a[i, j - n] != 0)
+    blocks = sorted((([i for i in c if i < n], [j - n for j in c if j >= n]) for c in comps),
+                    key=lambda rc: rc[1][0] if rc[1] else n)
     if len(blocks) == 1 or any(len(r) != len(c) for r, c in blocks):
         st, x = solve(name, a, b, tol, doc)
         return [st], x

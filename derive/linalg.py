@@ -5,7 +5,7 @@ from typing import Callable
 
 import sympy as sp
 
-from apogen.derive.ir import Guard, Let, let, let_matrix
+from apogen.derive.ir import Guard, Let, Solve, components, let, let_matrix
 
 
 def guarded_inverse(name: str, m: sp.Matrix, tol: float, what: str) -> tuple[list, sp.Matrix]:
@@ -87,16 +87,7 @@ def norm1(v: sp.Matrix) -> sp.Expr:
 
 def _diagonal_blocks(m: sp.Matrix) -> list[list[int]]:
     """Index groups of the diagonal blocks of ``m`` (connected through non-zero entries)."""
-    groups = [{i} for i in range(m.rows)]
-    for i in range(m.rows):
-        for j in range(m.cols):
-            if i != j and (m[i, j] != 0 or m[j, i] != 0):
-                gi = next(g for g in groups if i in g)
-                gj = next(g for g in groups if j in g)
-                if gi is not gj:
-                    gi |= gj
-                    groups.remove(gj)
-    return sorted(sorted(g) for g in groups)
+    return components(m.rows, lambda i, j: m[i, j] != 0 or m[j, i] != 0)
 
 
 def conditioned_solver(name: str, m: sp.Matrix, tol: float, what: str,
@@ -172,3 +163,54 @@ def conditioned_solver(name: str, m: sp.Matrix, tol: float, what: str,
         return st, num * inv_det
 
     return steps, apply
+
+
+def elimination_steps(step: Solve) -> list[Let]:
+    """The Solve ``x = a^-1 b`` as straight-line Let steps: Gaussian elimination in the natural
+    pivot order (no row exchanges), structural zeros skipped, one reciprocal per pivot, then back
+    substitution into the Solve's own result symbols. Only for a solve whose pivots without
+    exchanges are certified far from zero over the envelope (derive/certify.py)."""
+    n, m = step.b.rows, step.b.cols
+    tag = step.x[0].name.rsplit("_", 2)[0]
+    st_a, A = let_matrix(f"{tag}_u0", step.a, f"{step.doc}: the matrix")
+    st_b, B = let_matrix(f"{tag}_c0", step.b, "the right-hand side")
+    steps = [st_a, st_b]
+    recip = []
+    for k in range(n):
+        r = sp.Symbol(f"{tag}_r{k}", real=True)
+        steps.append(let([(r, 1 / A[k, k])], f"pivot {k}: its reciprocal"))
+        recip.append(r)
+        rows = [i for i in range(k + 1, n) if A[i, k] != 0]
+        if not rows:
+            continue
+        new_a, new_b = A.copy(), B.copy()
+        for i in rows:
+            f = A[i, k] * r
+            for j in range(k + 1, n):
+                new_a[i, j] = A[i, j] - f * A[k, j]
+            for j in range(m):
+                new_b[i, j] = B[i, j] - f * B[k, j]
+        pairs = []
+        for i in rows:
+            for j in range(k + 1, n):
+                if new_a[i, j] != 0 and not new_a[i, j].is_Atom:
+                    sym = sp.Symbol(f"{tag}_u{k + 1}_{i}_{j}", real=True)
+                    pairs.append((sym, new_a[i, j]))
+                    new_a[i, j] = sym
+            for j in range(m):
+                if new_b[i, j] != 0 and not new_b[i, j].is_Atom:
+                    sym = sp.Symbol(f"{tag}_c{k + 1}_{i}_{j}", real=True)
+                    pairs.append((sym, new_b[i, j]))
+                    new_b[i, j] = sym
+        A, B = new_a, new_b
+        if pairs:
+            steps.append(let(pairs, f"eliminate column {k} below the pivot"))
+    X = sp.zeros(n, m)
+    for i in reversed(range(n)):
+        pairs = []
+        for j in range(m):
+            acc = B[i, j] - sum((A[i, p] * X[p, j] for p in range(i + 1, n)), sp.Integer(0))
+            pairs.append((step.x[i * m + j], acc * recip[i]))
+            X[i, j] = step.x[i * m + j]
+        steps.append(let(pairs, f"back substitution, row {i}"))
+    return steps

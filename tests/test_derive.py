@@ -147,3 +147,57 @@ def test_lq_gain_evaluates_each_exponential_once():
     f = _calls_per_step(ks["lq_final_approach_gain"], (sp.exp, sp.sin, sp.cos))
     assert r == {"exp": 4, "sin": 2, "cos": 2}, r
     assert f == {"exp": 3, "sin": 3, "cos": 3}, f
+
+
+def test_solve_blocks_splits_along_the_structural_blocks_and_solves_the_same_system():
+    """A 4 x 4 system whose unknowns {0, 2} and {1, 3} are coupled only among themselves: two
+    Solve steps of 2 x 2, and the same solution as one dense solve (numerically, by numpy)."""
+    import numpy as np
+
+    from apogen.derive.ir import Solve, solve_blocks
+
+    p = sp.symbols("p0:8", real=True)
+    a = sp.Matrix([[p[0], 0, p[1], 0], [0, p[2], 0, p[3]], [p[4], 0, 2, 0], [0, 1, 0, p[5]]])
+    b = sp.Matrix([[p[6], 0], [0, 1], [1, 0], [0, p[7]]])
+    steps, x = solve_blocks("z", a, b, 1e-12, "test")
+    assert [(s.a.shape, s.b.shape) for s in steps] == [((2, 2), (2, 1)), ((2, 2), (2, 1))]
+    vals = dict(zip(p, [3.0, 1.0, 2.0, -1.0, 0.5, 4.0, 2.0, -3.0]))
+    env = dict(vals)
+    for s in steps:
+        assert isinstance(s, Solve)
+        sol = np.linalg.solve(np.array(s.a.subs(vals), float), np.array(s.b.subs(vals), float))
+        env.update(zip(s.x, sol.ravel()))
+    got = np.array(x.subs(env), float)
+    ref = np.linalg.solve(np.array(a.subs(vals), float), np.array(b.subs(vals), float))
+    assert np.allclose(got, ref, rtol=1e-14, atol=1e-14)
+    # one block: the plain solve
+    steps, _ = solve_blocks("w", sp.Matrix([[p[0], p[1]], [p[2], p[3]]]), sp.eye(2), 1e-12, "dense")
+    assert len(steps) == 1 and steps[0].a.shape == (2, 2)
+
+
+def test_elimination_steps_solve_in_the_natural_order_into_the_solve_symbols():
+    """The unrolled elimination of a certified solve, evaluated step by step, against numpy's
+    solve of the same system (a 4 x 4 with a structural zero below a pivot, three columns)."""
+    import numpy as np
+
+    from apogen.derive.ir import Let, solve
+    from apogen.derive.linalg import elimination_steps
+
+    p = sp.symbols("q0:6", real=True)
+    a = sp.Matrix([[4 + p[0], 1, 0, p[1]], [1, 3, p[2], 0], [0, p[3], 5, 1], [p[4], 0, 1, 6]])
+    b = sp.Matrix([[1, p[5], 0], [0, 1, 2], [p[0], 0, 1], [1, 1, 1]])
+    st, x = solve("e", a, b, 1e-12, "test")
+    steps = elimination_steps(st)
+    assert all(isinstance(s, Let) for s in steps)
+    vals = dict(zip(p, [0.5, -1.0, 0.25, 2.0, -0.75, 3.0]))
+    env = dict(vals)
+    for s in steps:
+        for sym, e in zip(s.symbols, s.exprs):
+            env[sym] = float(e.subs(env))
+    got = np.array([[env[x[i, j]] for j in range(3)] for i in range(4)])
+    ref = np.linalg.solve(np.array(a.subs(vals), float), np.array(b.subs(vals), float))
+    assert np.allclose(got, ref, rtol=1e-13, atol=1e-14)
+    # one reciprocal per pivot, no other division
+    divisions = sum(1 for s in steps for e in s.exprs for q in sp.preorder_traversal(e)
+                    if q.is_Pow and q.exp.is_negative)
+    assert divisions == 4
