@@ -18,6 +18,7 @@ from apogen.config import Config
 from apogen.paths import templates_dir
 from apogen.printer import OP_KINDS, ApoCPrinter, count_ops
 from apogen.derive.ir import STATUS, Arg, Guard, Kernel, Let, Solve
+from apogen.derive.linalg import elimination_steps
 
 PREFIX = "apo_"
 #: partial sums of the finiteness test of the inputs (a multiple of the vector width)
@@ -245,6 +246,8 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
     fabs = "fabsf" if precision == "float" else "fabs"
     read = [dataclasses.replace(m, name=f"state->{m.name}") for m in members] if kernel.state_reads else []
     lead, steps = _input_guards(kernel, _live_steps(kernel))
+    # a solve certified in the natural pivot order is written out as straight-line elimination
+    steps = [x for st in steps for x in (elimination_steps(st) if isinstance(st, Solve) and st.unrolled else [st])]
     hot, finite, free, looped = [], [], [], []
     for a in read + list(kernel.inputs):
         elems = [a.name] if not a.shape else [f"{a.name}[{i}]" for i in range(a.size)]

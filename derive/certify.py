@@ -19,6 +19,11 @@ from apogen.derive.ir import Guard, Kernel, Let, Solve
 
 #: how far above its tolerance the pivot ratio must stay at every grid point
 MARGIN = 10.0
+#: a certified solve of at most this size, whose pivots in the natural order (no exchanges) keep
+#: the same margin and whose multipliers stay at most GROWTH in magnitude over the grid, is
+#: emitted as straight-line elimination (derive/linalg.py elimination_steps)
+UNROLL_MAX = 4
+GROWTH = 100.0
 
 
 def pivot_ratio(a: np.ndarray) -> float:
@@ -36,9 +41,26 @@ def pivot_ratio(a: np.ndarray) -> float:
     return min(piv) / max(piv)
 
 
-def _ratios(kernel: Kernel, points: list[dict]) -> dict[int, float]:
+def natural_order(a: np.ndarray) -> tuple[float, float]:
+    """(smallest over largest pivot, largest |multiplier|) of Gaussian elimination without row
+    exchanges; (0, inf) if a pivot is zero."""
+    a = np.array(a, dtype=float)
+    n = a.shape[0]
+    piv, lmax = [], 0.0
+    for k in range(n):
+        piv.append(abs(a[k, k]))
+        if a[k, k] == 0:
+            return 0.0, np.inf
+        lk = a[k + 1:, k] / a[k, k]
+        lmax = max(lmax, float(np.max(np.abs(lk))) if lk.size else 0.0)
+        a[k + 1:] -= np.outer(lk, a[k])
+    return min(piv) / max(piv), lmax
+
+
+def _ratios(kernel: Kernel, points: list[dict], natural: dict | None = None) -> dict[int, float]:
     """The worst pivot ratio of every Solve step (by index) over ``points`` (double arithmetic:
-    the ratio is a conditioning estimate, far from the round-off)."""
+    the ratio is a conditioning estimate, far from the round-off); ``natural`` (if given) gets
+    each Solve's worst (pivot ratio, largest multiplier) without row exchanges."""
     fns: dict[int, tuple] = {}
 
     def value(expr, env):
@@ -73,6 +95,10 @@ def _ratios(kernel: Kernel, points: list[dict]) -> dict[int, float]:
                 A = np.array([[value(step.a[r, c], env) for c in range(step.a.cols)] for r in range(step.a.rows)])
                 B = np.array([[value(step.b[r, c], env) for c in range(step.b.cols)] for r in range(step.b.rows)])
                 worst[i] = min(worst.get(i, np.inf), pivot_ratio(A))
+                if natural is not None:
+                    r, lm = natural_order(A)
+                    r0, lm0 = natural.get(i, (np.inf, 0.0))
+                    natural[i] = (min(r0, r), max(lm0, lm))
                 X = np.linalg.solve(A, B)
                 for k, s in enumerate(step.x):
                     env[s] = float(X[k // step.b.cols, k % step.b.cols])
@@ -85,7 +111,8 @@ def certify_solves(kernel: Kernel, points: list[dict], what: str) -> Kernel:
     A Solve whose worst pivot ratio over ``points`` is at least MARGIN times its tolerance
     becomes unchecked; once every Solve is, the ERR_SINGULAR guards that protect them (a column
     scaling by 1/max|U_ij|: U is then nonsingular, so no column is zero) go too."""
-    worst = _ratios(kernel, points)
+    natural: dict[int, tuple[float, float]] = {}
+    worst = _ratios(kernel, points, natural)
 
     def ok(i: int) -> bool:
         step = kernel.steps[i]
@@ -99,6 +126,12 @@ def certify_solves(kernel: Kernel, points: list[dict], what: str) -> Kernel:
     steps, notes = [], []
     for i, step in enumerate(kernel.steps):
         if i in certified and isinstance(step, Solve):
+            r, lm = natural.get(i, (0.0, np.inf))
+            if step.b.rows <= UNROLL_MAX and r >= MARGIN * step.tol and lm <= GROWTH:
+                steps.append(dataclasses.replace(step, checked=False, unrolled=True))
+                notes.append(f"'{step.doc}' is eliminated in the natural pivot order, unrolled: its pivot ratio "
+                             f"is at least {r:.2e} and its multipliers at most {lm:.2g} in magnitude")
+                continue
             steps.append(dataclasses.replace(step, checked=False))
             notes.append(f"the pivot ratio of '{step.doc}' is at least {worst[i]:.2e}")
         elif i in certified:
