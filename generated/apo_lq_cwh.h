@@ -17,7 +17,7 @@ extern "C" {
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
- *   Note: the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]' is at least 6.43e-02; the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]' is at least 3.17e-02 over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for them
+ *   Note: 'S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]' is eliminated in the natural pivot order, unrolled: its pivot ratio is at least 7.54e-03 and its multipliers at most 8.5 in magnitude; 'S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]' is eliminated in the natural pivot order, unrolled: its pivot ratio is at least 2.04e-02 and its multipliers at most 1.5 in magnitude over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for them
  */
 int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
 
@@ -30,7 +30,7 @@ int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
- *   Note: the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]' is at least 1.68e-01; the pivot ratio of 'S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]' is at least 1.60e-01 over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for them
+ *   Note: 'S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]' is eliminated in the natural pivot order, unrolled: its pivot ratio is at least 2.11e-03 and its multipliers at most 19 in magnitude; 'S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]' is eliminated in the natural pivot order, unrolled: its pivot ratio is at least 1.60e-01 and its multipliers at most 1 in magnitude over tau in [0, 1e+30] s (0 and a geometric grid from 1 ms) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for them
  */
 int apo_lq_final_approach_gain(double tau, double S[36], double K[18]);
 
