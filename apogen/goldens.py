@@ -21,7 +21,7 @@ Points, per function (deterministic: the draws are seeded by the function's name
 - one input per listed failure status found cheaply from an OK point: a NaN (ERR_NONFINITE), a
   value beyond a range or a matrix parameter negated (ERR_DOMAIN), dt = 0 (ERR_PERIOD), the
   position on the goal (HANDOVER), an exactly singular horizon (ERR_SINGULAR, where n T = 2 pi or
-  theta_f - theta_0 = 2 pi gives one), and the kernel's own ``witnesses``; a failure a draw
+  theta_f - theta_0 = pi gives one), and the kernel's own ``witnesses``; a failure a draw
   happens to give is kept too. Statuses found no cheap way (ERR_RESULT, the SAA singular
   horizons) are left out.
 
@@ -383,7 +383,7 @@ def _mutations(kernel: Kernel, base: dict, precision: str, state: dict | None = 
                      and b.name == a.name + "f"), None)
         if a.role == "state" and goal is not None:
             with_(a.name, list(base[goal.name]), f"{a.name} = {goal.name}")
-    # exactly singular horizons: n T = 2 pi (n an input or a state member read), theta_f - theta_0 = 2 pi
+    # exactly singular horizons: n T = 2 pi (n an input or a state member read), theta_f - theta_0 = pi
     scal = [a for a in kernel.inputs if not a.shape]
     rates = [(n.name, base[n.name][0]) for n in scal if n.role == "parameter"]
     if state is not None and kernel.state_reads:
@@ -396,7 +396,9 @@ def _mutations(kernel: Kernel, base: dict, precision: str, state: dict | None = 
                 with_(t.name, [rounded(2 * math.pi / n, precision)], f"{name} {t.name} = 2 pi")
         for t0 in scal:
             if t0 is not t and t0.role == "time" and kernel.inputs.index(t0) < kernel.inputs.index(t):
-                with_(t.name, [rounded(base[t0.name][0] + 2 * math.pi, precision)], f"{t.name} - {t0.name} = 2 pi")
+                # a span of pi: the out-of-plane entry of Phi12 vanishes (2 pi, rounded, may fall
+                # past the envelope's one revolution)
+                with_(t.name, [rounded(base[t0.name][0] + math.pi, precision)], f"{t.name} - {t0.name} = pi")
     return out
 
 

@@ -13,7 +13,7 @@
 #include <math.h>
 
 /*
- * Golden vectors: 341 checks over 57 functions. Each row holds the inputs (rounded
+ * Golden vectors: 343 checks over 57 functions. Each row holds the inputs (rounded
  * to double), the state before the call (stateful functions), the expected outputs and state, and
  * one tolerance per output and per state member. The expected values are the kernel's IR
  * evaluated in 40-digit arithmetic from the rounded inputs (apogen.goldens), not this C.
@@ -429,16 +429,16 @@ static int selftest_ell_stm(void)
     return failed;
 }
 
-/* apo_ell_tpbvp: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_ell_tpbvp: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: e[1], theta0[1], thetaf[1], r0[3], v0[3], rf[3], expected dv_i[3], expected dv_f[3],
  *   tolerances
  */
 static int selftest_ell_tpbvp(void)
 {
-    static const int expected[6] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[6][20] = {
+    static const double data[7][20] = {
         {
             3.0437765844732514e-07, 0.2324858115783363, 0.90002099213031, -8426980.16957492, -25.94186563534582, 0.3035280541946723,
             -336.9779121723676, 31.198124930646618, 34.451876379246556, 229.83083005747605, 1718361.0450656973, -0.8118786691752052,
@@ -474,11 +474,17 @@ static int selftest_ell_tpbvp(void)
             -336.9779121723676, 31.198124930646618, 34.451876379246556, 229.83083005747605, 1718361.0450656973, -0.8118786691752052,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             0.0, 0.0
+        },
+        {
+            3.0437765844732514e-07, 0.2324858115783363, 3.3740784651681293, -8426980.16957492, -25.94186563534582, 0.3035280541946723,
+            -336.9779121723676, 31.198124930646618, 34.451876379246556, 229.83083005747605, 1718361.0450656973, -0.8118786691752052,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0.0, 0.0
         }
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 6; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_dv_i[3];
         double out_dv_f[3];
@@ -502,15 +508,15 @@ static int selftest_ell_tpbvp(void)
     return failed;
 }
 
-/* apo_ell_twoburn_cost: 6 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN)
+/* apo_ell_twoburn_cost: 7 vectors (4 APO_OK, 1 APO_ERR_NONFINITE, 1 APO_ERR_DOMAIN, 1 APO_ERR_SINGULAR)
  * row: e[1], theta0[1], thetaf[1], r0[3], v0[3], rf[3], expected cost[1], tolerances
  */
 static int selftest_ell_twoburn_cost(void)
 {
-    static const int expected[6] = {
-        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+    static const int expected[7] = {
+        APO_OK, APO_OK, APO_OK, APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
     };
-    static const double data[6][14] = {
+    static const double data[7][14] = {
         {
             0.013224554805109782, 18.523485167160747, 18.572565967450203, -0.15435499521995852, -5.558386986600663e-05, 1.5087909546193325,
             3347938609.231127, 5084000202.419643, 4618148682.88471, -0.22220341674696248, 44.27812173443318, -8237000.904108139,
@@ -540,11 +546,16 @@ static int selftest_ell_twoburn_cost(void)
             0.801, 18.523485167160747, 18.572565967450203, -0.15435499521995852, -5.558386986600663e-05, 1.5087909546193325,
             3347938609.231127, 5084000202.419643, 4618148682.88471, -0.22220341674696248, 44.27812173443318, -8237000.904108139,
             0.0, 0.0
+        },
+        {
+            0.013224554805109782, 18.523485167160747, 21.66507782075054, -0.15435499521995852, -5.558386986600663e-05, 1.5087909546193325,
+            3347938609.231127, 5084000202.419643, 4618148682.88471, -0.22220341674696248, 44.27812173443318, -8237000.904108139,
+            0.0, 0.0
         }
     };
     int v;
     int failed = 0;
-    for (v = 0; v < 6; ++v) {
+    for (v = 0; v < 7; ++v) {
         const double *x = data[v];
         double out_cost[1];
         int status;

@@ -63,6 +63,8 @@ def test_init_then_generate_from_an_empty_folder_reproduces_the_committed_tree(i
     _run(["apogen", "init"], proj, env)
     (proj / "generated").mkdir()
     (proj / "generated" / "my_notes.txt").write_text("the user's\n")
+    # the committed measurement record: an input of the generation (apogen.measured)
+    (proj / "generated" / "measured.json").write_bytes((clone / "generated" / "measured.json").read_bytes())
     res = _run(["apogen", "generate"], proj, env)
     assert "deriving" in res.stderr  # cold: timestamped stage lines, not a terminal
     out = proj / "generated"
