@@ -7,7 +7,7 @@ transcription: N intervals of length T/N, the control constant on each, the stat
 a decision variable, one RK4 step of ``substeps`` per interval as the shooting map (the
 re-propagation with DOP853 measures what that costs at the end), IPOPT from CasADi's wheel.
 The text's altitude constraint (200 to 1000 km) is not imposed: over the 50 s of this problem the
-chaser stays within a few metres of 600 km.
+chaser stays within a kilometre of the target's 600 km.
 """
 from __future__ import annotations
 
