@@ -87,18 +87,21 @@ def min_time(N: int = 40, substeps: int = 2, f_max: float = F_MAX, T_guess: floa
                     str(sol.stats()["return_status"]), dt, N)
 
 
+def _two_body(y, mu, u=None):
+    """d/dt [r_c v_c r_t v_t] (NumPy), the chaser thrusting ``u`` (or coasting)."""
+    out = np.empty(12)
+    for i, a in ((0, u), (6, None)):
+        r = y[i:i + 3]
+        out[i:i + 3] = y[i + 3:i + 6]
+        out[i + 3:i + 6] = -mu * r / np.linalg.norm(r) ** 3 + (0.0 if a is None else a)
+    return out
+
+
 def _coast(x0, t, mu):
     from scipy.integrate import solve_ivp
 
-    def rhs(_, x):
-        out = np.empty(12)
-        for i in (0, 6):
-            r = x[i:i + 3]
-            out[i:i + 3] = x[i + 3:i + 6]
-            out[i + 3:i + 6] = -mu * r / np.linalg.norm(r) ** 3
-        return out
-
-    return solve_ivp(rhs, (t[0], t[-1]), x0, t_eval=t, method="DOP853", rtol=1e-12, atol=1e-6).y.T
+    return solve_ivp(lambda _, x: _two_body(x, mu), (t[0], t[-1]), x0, t_eval=t, method="DOP853",
+                     rtol=1e-12, atol=1e-6).y.T
 
 
 def repropagate(sol: Solution) -> np.ndarray:
@@ -109,15 +112,6 @@ def repropagate(sol: Solution) -> np.ndarray:
     mu = gm_earth()
     x = np.concatenate([CHASER0, TARGET0])
     for k in range(sol.N):
-        u = sol.u[k]
-
-        def rhs(_, y, u=u):
-            out = np.empty(12)
-            for i, a in ((0, u), (6, np.zeros(3))):
-                r = y[i:i + 3]
-                out[i:i + 3] = y[i + 3:i + 6]
-                out[i + 3:i + 6] = -mu * r / np.linalg.norm(r) ** 3 + a
-            return out
-
-        x = solve_ivp(rhs, (sol.t[k], sol.t[k + 1]), x, method="DOP853", rtol=1e-13, atol=1e-8).y[:, -1]
+        x = solve_ivp(lambda _, y, u=sol.u[k]: _two_body(y, mu, u), (sol.t[k], sol.t[k + 1]), x, method="DOP853",
+                      rtol=1e-13, atol=1e-8).y[:, -1]
     return x[0:6] - x[6:12]
