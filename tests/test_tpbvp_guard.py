@@ -79,7 +79,7 @@ def lib3(request, tmp_path_factory):
 
 
 # -- the 50-digit reference (harness/check/singular.py) ----------------------------------------
-reference, kappa_F, _err, _outside_envelope = S.reference, S.kappa_F, S.rel_err, S.outside_envelope
+reference, kappa_F, _err, _outside_envelope = S.reference, S.kappa_F, R.rel_err, S.outside_envelope
 
 
 def _saa_params(lib):

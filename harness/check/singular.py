@@ -224,10 +224,6 @@ def kappa_F(P):
     return float(np.linalg.norm(P) * np.linalg.norm(np.linalg.inv(P)))
 
 
-def rel_err(got, ref) -> float:
-    return float(np.max(np.abs(np.asarray(got, float) - ref)) / np.max(np.abs(ref)))
-
-
 # -- the singular horizons --------------------------------------------------------------------
 def cwh_roots(k_max: int = 3):
     """n T of the CWH singular horizons: k pi for odd k < 2 k_max (out of plane), the first
@@ -432,7 +428,7 @@ def probe(lib, rng, cases):
                 s = stats[f]
                 s[0] += 1
                 if st == OK:
-                    s[1] = max(s[1], rel_err(got, ref))
+                    s[1] = max(s[1], R.rel_err(got, ref))
                 elif st == SINGULAR:
                     s[2] += 1
                 else:
