@@ -290,17 +290,11 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
                 sizes.setdefault(n - n % lanes, []).append(name)
 
         def sums(term, decl: bool) -> None:
-            rest = list(free)
-            if looped or not decl:
-                for j in range(lanes):
-                    v = pr.literal(0.0) if looped else term(rest[j])
-                    line(f"{real + ' ' if decl else ''}fin_{j} = {v};")
-                if not looped:
-                    rest = rest[lanes:]
-            else:
-                for j in range(lanes):
-                    line(f"{real} fin_{j} = {term(rest[j])};")
-                rest = rest[lanes:]
+            # the partial sums start at 0 where loops follow, else at the first inputs
+            first = [pr.literal(0.0)] * lanes if looped else [term(x) for x in free[:lanes]]
+            rest = list(free) if looped else free[lanes:]
+            for j in range(lanes):
+                line(f"{real + ' ' if decl else ''}fin_{j} = {first[j]};")
             for i, x in enumerate(rest):
                 line(f"fin_{i % lanes} = fin_{i % lanes} + {term(x)};")
             for n, group in (sizes.items() if looped else ()):
