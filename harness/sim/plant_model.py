@@ -4,6 +4,12 @@ as ECI differences from it, then thruster lag states, wheel speeds and delivered
 chaser's thrusters and wheels (``apogen.harness.sim.actuators``) with its continuous eigenaxis
 attitude hold, the derivative ``Plant.rhs`` and ``Plant.advance``, which integrates between
 thrust commands with solve_ivp, split at every thruster switch and wheel speed-limit event.
+
+Hooks for flying a planned trajectory (``apogen.harness.ocp.tracking``), both off by default so
+that every existing run is unchanged: ``Plant.attitude_law``, a callable ``(t, q, w) -> tau_c``
+(body, N m) that replaces the fixed-reference hold inside the derivative (a time-varying
+reference, a torque feed-forward); ``attitude_torque(q, w, q_ref)`` with another reference; and
+``command_force_eci``, a thrust command given in ECI.
 """
 from __future__ import annotations
 
@@ -61,6 +67,8 @@ class Plant:
         self.nfev = 0
         self.atol = self._atol() * sc.atol_scale
         self._bodies = [(self.i_c, True)] + ([(self.i_o, False)] if self.has_obs else [])
+        #: None: the eigenaxis hold of q_chaser(t0); else (t, q, w) -> commanded body torque (N m)
+        self.attitude_law = None
 
     def _atol(self):
         a = [1e-4] * 3 + [1e-7] * 3 + [1e-11] * 4 + [1e-12] * 3
@@ -85,10 +93,11 @@ class Plant:
         return self.rel(self.i_o, y) if self.has_obs else (None, None)
 
     # -- dynamics ----------------------------------------------------------------------------
-    def attitude_torque(self, q, w):
-        """Eigenaxis command -k J eps_e - c J w + w x J w (body, N m); floats, no numpy."""
+    def attitude_torque(self, q, w, q_ref=None):
+        """Eigenaxis command -k J eps_e - c J w + w x J w (body, N m); floats, no numpy.
+        ``q_ref`` (unit, scalar last; default the fixed q_chaser(t0)) is the reference."""
         e1, e2, e3, et = (float(x) for x in q)
-        r1, r2, r3, rt = self._q_ref
+        r1, r2, r3, rt = self._q_ref if q_ref is None else q_ref
         # q_e = q (x) q_ref^-1 (C_e = C(q) C(q_ref)^T), eta_e >= 0
         a1 = rt * e1 - et * r1 + (e2 * r3 - e3 * r2)
         a2 = rt * e2 - et * r2 + (e3 * r1 - e1 * r3)
@@ -134,7 +143,10 @@ class Plant:
         Om = y[self.i_w:self.i_w + 3]
         wc = yc[10:13]
         F_body = self.bank.force(f_act, t)
-        tau_c = self.attitude_torque(yc[6:10], wc)
+        if self.attitude_law is None:
+            tau_c = self.attitude_torque(yc[6:10], wc)
+        else:
+            tau_c = self.attitude_law(t, yc[6:10], wc)
         dOm, tau_b = self._wheels(Om, tau_c, wc)
         dc = rigid_body_rhs(t, yc, cfg, body, f_ctrl_body=F_body, tau_ctrl=tau_b)
         out[ic:ic + 6] = dc[0:6] - dt_[0:6]
@@ -156,6 +168,14 @@ class Plant:
         C_l, _ = lvlh(self.y[0:3], self.y[3:6])
         qc = self.y[self.i_c + 6:self.i_c + 10]
         F_body = quat_to_dcm(qc) @ (C_l.T @ np.asarray(F_lvlh, float))
+        self.bank.command(self.t, F_body)
+        return F_body
+
+    def command_force_eci(self, F_eci):
+        """Issue a thrust command (N, ECI) at the current time, rotated into the body axes with
+        the chaser's attitude now (the jets then hold it in body axes). Returns the body command."""
+        qc = self.y[self.i_c + 6:self.i_c + 10]
+        F_body = quat_to_dcm(qc) @ np.asarray(F_eci, float)
         self.bank.command(self.t, F_body)
         return F_body
 
