@@ -174,3 +174,34 @@ def test_table_4_1_cwh_quick():
     assert abs(out["min_time"]["value"] - 2 * np.sqrt(out["x0_lvlh"][2])) <= 0.01 * out["min_time"]["value"]
     assert out["min_effort_500s"]["miss"]["miss_position_m"] <= 1e-5
     assert out["lq_500s_bounded"]["value"] >= out["lq_500s_unbounded_riccati"]
+
+
+@pytest.mark.slow
+def test_canonical_lq_gain_is_the_riccati_gain_of_the_canonical_problem():
+    """The 4.3.3 weights read in canonical units: the generated gain made with the converted SI
+    weights equals the gain of the problem posed in canonical units (state r/DU, v TU/DU, control
+    u TU^2/DU, time t/TU), its Riccati equation integrated backward by DOP853 there, and mapped
+    back to SI: K_SI = (DU/TU^2) K_can diag(I/DU, I TU/DU)."""
+    from scipy.integrate import solve_ivp
+
+    from apogen.config import DEFAULT_LTI_LQ
+    from apogen.harness.check.reference import cwh_matrix
+    from apogen.harness.ocp import gap
+    from apogen.harness.ocp.rendezvous import lq_units
+
+    base = next(x for x in DEFAULT_LTI_LQ if x.name == "rendezvous")
+    L, tu = lq_units("canonical")
+    A = cwh_matrix(base.n * tu)
+    B = np.vstack([np.zeros((3, 3)), np.eye(3)])
+    Q, R, Sf = np.diag(base.q), np.diag(base.r), np.diag(base.sf)
+    Ri = np.linalg.inv(R)
+
+    def dre(_s, y):
+        S = y.reshape(6, 6)
+        return -(A.T @ S + S @ A - S @ B @ Ri @ B.T @ S + Q).ravel()
+
+    S0 = solve_ivp(dre, (base.tf / tu, 0.0), Sf.ravel(), method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
+    K_can = Ri @ B.T @ S0.reshape(6, 6)
+    K_ref = (L / tu ** 2) * K_can @ np.diag([1 / L] * 3 + [tu / L] * 3)
+    K = gap.canonical_lq_gain(base.tf)
+    assert np.abs(K - K_ref).max() <= 1e-8 * np.abs(K_ref).max(), (K, K_ref)

@@ -28,6 +28,11 @@ generated ``apo_cwh_stm`` for the coast; the laws are the generated C through cf
   Gamma); effort ``sum ||u||_1 dt`` (m/s). At the campaign's dt = 1 s the sampled loop is unstable
   (``lq_spectral_radius`` in the result); ``lq_fine`` flies the same law at dt = 0.02 s, where the
   unsaturated sampled loop is stable.
+* ``lq_canonical``: the same generated kernel, generated (once, into the user's cache) with the
+  section 4.3.3 weights read in canonical units (DU = R_E, TU = sqrt(DU^3/GM), the reading the
+  magnitudes of Figure 4-4 support, ``apogen.harness.ocp.rendezvous.lq``) and converted to SI
+  (``canonical_weights``), flown as ``lq`` at the campaign's dt = 1 s: a law with closed-loop time
+  constants of 27 to 76 s instead of 0.03 to 0.1 s.
 
 The optimum (``apogen.harness.ocp.cwh``, CasADi Opti + IPOPT, exact zero-order-hold transcription on
 N equal intervals): for every method row, the minimum ``int ||u||_1 dt`` over the **same time** as
@@ -72,7 +77,7 @@ import numpy as np
 
 from apogen.harness.ocp import cwh
 
-METHODS = ("two_burn", "apf", "aapf_fixed", "aapf_ttg", "lq", "lq_fine", "optimal")
+METHODS = ("two_burn", "apf", "aapf_fixed", "aapf_ttg", "lq", "lq_fine", "lq_canonical", "optimal")
 #: the impulsive plans (compared with the bounded-thrust optimum: impulses are less constrained)
 IMPULSIVE = ("two_burn", "apf", "aapf_fixed", "aapf_ttg")
 N_CWH = 0.0012
@@ -158,6 +163,38 @@ def lq_gain(lib, tau: float = cwh.TF_433) -> np.ndarray:
     if st != 0:
         raise RuntimeError(f"apo_lq_rendezvous_gain status {st}")
     return np.asarray(K, float).reshape(3, 6)
+
+
+def canonical_weights(lq_config=None) -> tuple:
+    """(q, r, sf) diagonals in SI (state m, m/s; control m/s^2; time s) of the 4.3.3 weights read
+    in canonical units: with L = DU, tau = TU, the cost 1/2 e_f'Sf e_f + 1/2 int (e'Qe + w'Rw) dt/tau
+    of e = [r/L; v tau/L], w = u tau^2/L. Scaled by a common factor so that R is 1: the gain
+    K = R^-1 B'S does not change when Q, R and Sf are scaled together."""
+    from apogen.config import DEFAULT_LTI_LQ
+    from apogen.harness.ocp.rendezvous import lq_units
+
+    c = lq_config or next(x for x in DEFAULT_LTI_LQ if x.name == "rendezvous")
+    L, tau = lq_units("canonical")
+    sx = np.array([1 / L] * 3 + [tau / L] * 3) ** 2
+    q = np.asarray(c.q) * sx / tau
+    r = np.asarray(c.r) * (tau ** 2 / L) ** 2 / tau
+    sf = np.asarray(c.sf) * sx
+    k = 1.0 / float(r.max())
+    return tuple(map(float, q * k)), tuple(map(float, r * k)), tuple(map(float, sf * k))
+
+
+def canonical_lq_gain(tau: float = cwh.TF_433) -> np.ndarray:
+    """K(tau) of the generated ``apo_lq_rendezvous_gain`` generated with ``canonical_weights``
+    (registry entry lq_cwh only, in the user's cache; made on first use, a few seconds)."""
+    import apogen
+    from apogen.config import DEFAULT_LTI_LQ, Config, LtiLQConfig
+    from apogen.harness.build.library import Library
+
+    base = next(x for x in DEFAULT_LTI_LQ if x.name == "rendezvous")
+    q, r, sf = canonical_weights(base)
+    cfg = Config(lq=(LtiLQConfig("rendezvous", base.n, q, r, sf, base.tf,
+                                 "section 4.3.3 weights read in canonical units, in SI"),))
+    return lq_gain(Library(str(apogen.cached_generation(cfg, ["lq_cwh"]))), tau)
 
 
 def fly_lq(x0s, n, dt: float, t_max, K, f_max: float = F_MAX) -> list[dict]:
@@ -320,17 +357,20 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None) -> dict:
     cs = cases(2 if quick else n_samples)
     ns = per_call_ns(lib, 2000 if quick else 20000)
     K = lq_gain(lib)
+    K_can = canonical_lq_gain()
     rho = {}
     for dt in (DT, DT_LQ_FINE):
         P, G = cwh.zoh(N_CWH, dt)
         rho[dt] = float(np.abs(np.linalg.eigvals(P - G @ K)).max())
+    P, G = cwh.zoh(N_CWH, DT)
+    rho_can = float(np.abs(np.linalg.eigvals(P - G @ K_can)).max())
     say(f"gap: {len(cs)} cases, optimum on N = {N} intervals")
 
     # the LQ flights, vectorised over the cases (quick: the fine-period run stops at 600 s)
     lq_res = {}
-    for name, dt in (("lq", DT), ("lq_fine", DT_LQ_FINE)):
+    for name, dt, gain in (("lq", DT, K), ("lq_fine", DT_LQ_FINE, K), ("lq_canonical", DT, K_can)):
         tm = [min(c["t_max"], 600.0) if (quick and name == "lq_fine") else c["t_max"] for c in cs]
-        res = fly_lq([c["x0"] for c in cs], [c["n"] for c in cs], dt, tm, K)
+        res = fly_lq([c["x0"] for c in cs], [c["n"] for c in cs], dt, tm, gain)
         for c, r in zip(cs, res):
             lq_res[(c["case"], name)] = r
     say(f"gap: LQ flights done ({time.perf_counter() - t_start:.1f} s)")
@@ -344,7 +384,8 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None) -> dict:
                    "apf": _fly_pf(case, "apf", "fixed", lib),
                    "aapf_fixed": _fly_pf(case, "aapf", "fixed", lib),
                    "aapf_ttg": _fly_pf(case, "aapf", "time_to_go", lib),
-                   "lq": lq_res[(case["case"], "lq")], "lq_fine": lq_res[(case["case"], "lq_fine")]}
+                   "lq": lq_res[(case["case"], "lq")], "lq_fine": lq_res[(case["case"], "lq_fine")],
+                   "lq_canonical": lq_res[(case["case"], "lq_canonical")]}
         if opt.T_star is not None:
             flights["two_burn"]["effort_at_min_time"] = _two_burn_cost(lib, case, opt.T_star)
         for method, f in flights.items():
@@ -385,7 +426,8 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None) -> dict:
 
     summary = summarize(rows)
     out = {"rows": rows, "summary": summary, "per_call_ns": ns, "N": N, "f_max_m_s2": F_MAX,
-           "lq_spectral_radius": {f"dt={k:g}s": v for k, v in rho.items()}, "n_cases": len(cs),
+           "lq_spectral_radius": {f"dt={k:g}s": v for k, v in rho.items()},
+           "lq_canonical_spectral_radius": rho_can, "n_cases": len(cs),
            "ipopt_total_s": ipopt_total, "wall_s": time.perf_counter() - t_start}
     if not quick:
         out["refinement"] = refinement(cs[:3], lib)
@@ -403,7 +445,7 @@ def _two_burn_cost(lib, case, T):
 def _calls(method, f):
     if method == "two_burn":
         return {"cwh_tpbvp": 1}
-    if method in ("lq", "lq_fine"):
+    if method in ("lq", "lq_fine", "lq_canonical"):
         return {"lq_rendezvous_gain": 1}
     k = int(f.get("steps") or 0)
     if method == "apf":
@@ -512,7 +554,11 @@ def notes(res) -> list[str]:
     if rl:
         out.append("lq: the 4.3.3 gain sampled at the campaign's 1 s has spectral radius "
                    f"{rl.get('dt=1s', float('nan')):.3g} (unstable); at 0.02 s {rl.get('dt=0.02s', float('nan')):.3g}; "
-                   "saturated at 1 m/s^2 per axis its closed loop is a relay that oscillates for many swings.")
+                   "saturated at 1 m/s^2 per axis its closed loop is a relay that oscillates for many swings: the "
+                   "weights read in SI (state m, m/s) make a law no rendezvous would fly.")
+    if "lq_canonical_spectral_radius" in res:
+        out.append("lq_canonical: the same weights read in canonical units (the reading Figure 4-4 supports) "
+                   f"give a law whose sampled loop at 1 s has spectral radius {res['lq_canonical_spectral_radius']:.4g}.")
     opt = s.get("optimal")
     if opt:
         n10 = sum(v["optimal_within_10m"] for k, v in s.items())
