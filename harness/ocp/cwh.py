@@ -57,12 +57,11 @@ OPTIONS = dict(IPOPT_OPTIONS, max_iter=1000)
 
 # -- the model ---------------------------------------------------------------------------------
 def cwh_A(n: float) -> np.ndarray:
-    """A of (A-6) for [r; v] (x radial, y along-track, z normal), n in rad/s."""
-    A = np.zeros((6, 6))
-    A[:3, 3:] = np.eye(3)
-    A[3, 0], A[5, 2] = 3 * n * n, -n * n
-    A[3, 4], A[4, 3] = 2 * n, -2 * n
-    return A
+    """A of (A-6) for [r; v] (x radial, y along-track, z normal), n in rad/s: the independent
+    references' matrix (``apogen.harness.check.reference.cwh_matrix``)."""
+    from apogen.harness.check.reference import cwh_matrix
+
+    return cwh_matrix(n)
 
 
 B = np.vstack([np.zeros((3, 3)), np.eye(3)])

@@ -378,7 +378,7 @@ def lq_units(units: str) -> tuple[float, float]:
     raise ValueError(units)
 
 
-def lq(N: int = 100, T: float = 500.0, bounded: bool = True, units: str = "km", substeps: int = 2,
+def lq(N: int = 100, T: float = 500.0, bounded: bool = True, units: str = "canonical", substeps: int = 2,
        grid=None, f_max: float = F_MAX) -> Solution:
     """Section 4.3.3: J = 1/2 x(tf)' Sf x(tf) + 1/2 int (x'Qx + u'Ru) dt, tf = T (s), free
     final state, Sf = Q = diag(1e4 I, 1e2 I), R = 0.1 I.

@@ -69,10 +69,12 @@ period is the **mean** of the interpolant over the period (its exact antiderivat
 period delivers the planned impulse; sampling at the command instant would add a dt/2 lag.
 The ECI force is rotated into body axes with the true attitude at the command and then held in
 body axes (``ff_frame="command"``): while the body slews at w the delivered force turns by
-w dt/2 on average, which over the LQ slew's 60 s of saturated thrust (w ~ 0.05 rad/s) alone puts
-the undisturbed, ideal-actuator flight 234 m off the plan after 500 s (0.6 m without the slew,
-5 m after 150 s at dt = 0.1 s); ``ff_frame="mid"`` rotates with the attitude predicted at
-mid-period, exp(-[w x] dt/2) C(q), instead (our remedy, not the dissertation's). The torque
+w dt/2 on average, which on the minimum-time plan (|w| up to 0.16 rad/s, thrust at the bound)
+alone puts the undisturbed, ideal-actuator flight 26 m off the target (0.19 m without the slew);
+``ff_frame="mid"`` rotates with the attitude predicted at mid-period, exp(-[w x] dt/2) C(q),
+instead (our remedy, not the dissertation's: 1.2 m). The jets' deadband (0.01 m/s^2 per jet)
+drops the small tail of a plan: 64 % of the LQ plan's interval controls lie below it, which puts
+its force tracking about 315 m off (16 m with ideal actuators). The torque
 command is the period mean of the torque interpolant too, held on the wheels (a zero-order hold
 at the control rate, like the jets). After the slew's end the final attitude is held by the
 eigenaxis law (``force_hold=True``, the default, in both modes): the fixed-time LQ slew has a
@@ -535,8 +537,9 @@ def flights(solutions: dict, quick: bool = False, progress=None, *, ideal_undist
     undisturbed runs (default: modelled actuators everywhere). ``variants`` (full path only) adds
     ``"variants"``: {name: TrackResult}: the rate-error attitude law on the minimum-time slew
     (disturbed); the midpoint-knot PCHIP on the undisturbed LQ force tracking; force tracking with
-    no attitude hold after the slew (each kind, disturbed); the LQ force tracking
-    with the force rotated into body axes at the mid-period attitude (disturbed)."""
+    no attitude hold after the slew (each kind, disturbed); force tracking with the force rotated
+    into body axes at the mid-period attitude (LQ disturbed, minimum time undisturbed); the
+    undisturbed LQ force tracking with ideal actuators (no deadband)."""
     log = progress or (lambda _m: None)
     out: dict = {}
     for kind in KINDS:
@@ -560,8 +563,10 @@ def flights(solutions: dict, quick: bool = False, progress=None, *, ideal_undist
                     f"(max {f['to_optimal_max_m']:.3g}), attitude {f['attitude_to_optimal_final_deg']:.3g} deg "
                     f"(max {f['attitude_to_optimal_max_deg']:.3g}), wall {r.wall:.1f} s")
     if variants and not quick:
-        # the rate-error attitude law (w - C_e w*) on the minimum-time slew, and the PCHIP through the
-        # interval midpoints (the dissertation's interpolation) on the undisturbed LQ force tracking
+        # the rate-error attitude law (w - C_e w*) on the minimum-time slew; the PCHIP through the
+        # interval midpoints (the dissertation's interpolation) on the undisturbed LQ force tracking;
+        # no attitude hold after the slew; the force rotated with the mid-period attitude (what the
+        # body's turn within a period costs); ideal actuators (what the jets' deadband costs)
         var = {}
         for key, kind, mode, disturbed, kw in (
                 ("min_time_trajectory_disturbed_rate_error", "min_time", "trajectory", True, {"rate_error": True}),
@@ -569,12 +574,15 @@ def flights(solutions: dict, quick: bool = False, progress=None, *, ideal_undist
                 ("min_time_force_disturbed_no_hold", "min_time", "force", True, {"force_hold": False}),
                 ("min_effort_force_disturbed_no_hold", "min_effort", "force", True, {"force_hold": False}),
                 ("lq_force_disturbed_no_hold", "lq", "force", True, {"force_hold": False}),
-                ("lq_force_disturbed_mid_frame", "lq", "force", True, {"ff_frame": "mid"})):
+                ("lq_force_disturbed_mid_frame", "lq", "force", True, {"ff_frame": "mid"}),
+                ("min_time_force_undisturbed_mid_frame", "min_time", "force", False, {"ff_frame": "mid"}),
+                ("lq_force_undisturbed_ideal", "lq", "force", False, {"ideal": True})):
             rs, ss = solutions.get(f"rendezvous_{kind}"), solutions.get(f"slew_{kind}")
             if rs is None:
                 continue
-            r = fly(rs, ss, mode, disturbed=disturbed, ideal=ideal_undisturbed and not disturbed, kind=kind,
-                    name=key, **kw)
+            kw = dict(kw)
+            ideal = kw.pop("ideal", ideal_undisturbed and not disturbed)
+            r = fly(rs, ss, mode, disturbed=disturbed, ideal=ideal, kind=kind, name=key, **kw)
             var[key] = r
             f = r.final()
             log(f"variant {key}: to target {f['to_target_final_m']:.3g} m, to optimal {f['to_optimal_final_m']:.3g} m "
