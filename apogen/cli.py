@@ -193,7 +193,15 @@ def cmd_report(args) -> int:
         from apogen.harness.report import lq
 
         return lq.main(args)
+    if args.what == "ocp":
+        from apogen.harness.report import ocp
+
+        args.gap_samples = 100 if args.samples is None else args.samples
+        return ocp.main(args)
     from apogen.harness.report import guidance
+
+    if args.samples is None:
+        args.samples = 1000
 
     return guidance.main(args)
 
@@ -317,16 +325,20 @@ def parser() -> argparse.ArgumentParser:
     r = cmd("report", "reproduce the dissertation's tables and figures",
             "Reproduce the dissertation's tables from the generated C and print them next to its values; "
             "optionally write JSON and PNG figures.")
-    r.add_argument("what", choices=("lq", "guidance"),
+    r.add_argument("what", choices=("lq", "guidance", "ocp"),
                    help="lq: chapter 7 (Tables 7-2 to 7-6 and 7-3); guidance: chapters 5, 6 and 8.1 "
-                   "(Tables 5-1, 5-2, 6-1, 6-2, the Monte Carlo campaigns of Tables 8-1, 8-2)")
+                   "(Tables 5-1, 5-2, 6-1, 6-2, the Monte Carlo campaigns of Tables 8-1, 8-2); ocp: chapter 4's "
+                   "optimal-control baselines, their chapter 8.2 flights in the plant and the optimality gap")
     _gen_option(r)
     r.add_argument("--json", metavar="FILE", help="write the tables as JSON to this file")
     r.add_argument("--plots", metavar="DIR", help="write PNG figures into this folder")
-    r.add_argument("--samples", type=_count, default=1000, help="guidance: Monte Carlo samples per campaign")
+    r.add_argument("--samples", type=_count, default=None,
+                   help="guidance: Monte Carlo samples per campaign (default 1000); ocp: initial conditions "
+                   "of the gap table (default 100)")
+    r.add_argument("--quick", action="store_true", help="ocp: coarse grids, short flights, few gap cases (tests)")
     r.add_argument("--workers", type=_count, default=None, help="guidance: worker processes (default: all cores)")
     r.add_argument("--seed", type=int, default=2011, help="guidance: campaign seed")
-    r.add_argument("--quiet", action="store_true", help="guidance: no progress")
+    r.add_argument("--quiet", action="store_true", help="guidance, ocp: no progress")
     r.set_defaults(func=cmd_report)
 
     s = cmd("simulate", "fly a chapter 8.2 scenario in the high-fidelity plant",

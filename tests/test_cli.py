@@ -102,6 +102,7 @@ def test_list_json_is_machine_readable(fresh_tree):
     (["generate", "--jobs", "0"], ["--jobs"]),
     (["validate", "--gen", "missing/"], ["--gen missing/", "no generated tree"]),
     (["report", "lq", "--gen", "missing/"], ["--gen missing/"]),
+    (["report", "ocp", "--json", "."], ["--json .", "folder"]),
     (["bench", "--gen", "missing/"], ["--gen missing/"]),
     (["generate", "--config", "nosuch.toml"], ["--config nosuch.toml", "no such file"]),
     (["list", "--only", "cwh,nosuch"], ["nosuch", "unknown registry entry"]),
