@@ -93,28 +93,37 @@ def rendezvous_figure(name, sol, path) -> str:
 
 
 def obstacle_snapshots(sol, path, times=(130.0, 250.0, 380.0, 500.0), keep_out=100.0) -> str:
-    """Like Figure 4-5: chaser and obstacle relative to the target at four instants (the path so
-    far and a circle of the keep-out radius around the obstacle, projected on the x-y plane)."""
+    """Like Figure 4-5: chaser and obstacle relative to the target at four instants, in 3-D (the
+    keep-out is a sphere: a plane projection would seem to cross it), the paths so far and the
+    keep-out sphere around the obstacle at that instant."""
     plt = _plt()
     r, _ = relative_states(sol)
     ro, _ = relative_states(sol, body=2)
     t = np.asarray(sol.t)
-    fig, axs = plt.subplots(1, len(times), figsize=(4 * len(times), 4.2), sharex=True, sharey=True)
-    ang = np.linspace(0, 2 * np.pi, 90)
-    for ax, tk in zip(axs, times):
+    fig = plt.figure(figsize=(4.6 * len(times), 4.8))
+    u, w = np.meshgrid(np.linspace(0, 2 * np.pi, 25), np.linspace(0, np.pi, 13))
+    pts = np.vstack([r, ro])
+    lo, hi = pts.min(axis=0) - keep_out, pts.max(axis=0) + keep_out
+    for i, tk in enumerate(times):
+        ax = fig.add_subplot(1, len(times), i + 1, projection="3d")
         k = int(np.searchsorted(t, min(tk, t[-1]) - 1e-9))
-        ax.plot(r[:k + 1, 0], r[:k + 1, 1], "b-", label="chaser")
-        ax.plot(ro[:k + 1, 0], ro[:k + 1, 1], "r--", label="obstacle")
-        ax.plot(ro[k, 0] + keep_out * np.cos(ang), ro[k, 1] + keep_out * np.sin(ang), "r-", lw=0.8,
-                label=f"{keep_out:g} m")
-        ax.plot([0], [0], "k*", ms=9, label="target")
-        ax.set_title(f"t = {t[k]:.0f} s")
+        d = float(np.linalg.norm(r[k] - ro[k]))
+        ax.plot(r[:k + 1, 0], r[:k + 1, 1], r[:k + 1, 2], "b-", label="chaser")
+        ax.plot(ro[:k + 1, 0], ro[:k + 1, 1], ro[:k + 1, 2], "r--", label="obstacle")
+        ax.plot_wireframe(ro[k, 0] + keep_out * np.cos(u) * np.sin(w), ro[k, 1] + keep_out * np.sin(u) * np.sin(w),
+                          ro[k, 2] + keep_out * np.cos(w), color="r", lw=0.3, alpha=0.5)
+        ax.plot([0], [0], [0], "k*", ms=9, label="target")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
+        ax.set_title(f"t = {t[k]:.0f} s, distance {d:.0f} m")
         ax.set_xlabel("x, radial (m)")
-        ax.set_aspect("equal", adjustable="box")
-        ax.grid(alpha=0.3)
-    axs[0].set_ylabel("y, along-track (m)")
-    axs[0].legend(fontsize=7)
-    fig.suptitle("Constrained minimum-effort rendezvous at four instants (like Figure 4-5), LVLH x-y plane")
+        ax.set_ylabel("y, along-track (m)")
+        ax.set_zlabel("z, normal (m)")
+        if i == 0:
+            ax.legend(fontsize=7)
+    fig.suptitle(f"Constrained minimum-effort rendezvous at four instants (like Figure 4-5), LVLH; "
+                 f"sphere: the {keep_out:g} m keep-out")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
