@@ -410,7 +410,7 @@ def lq(N: int = 100, T: float = 500.0, bounded: bool = True, units: str = "canon
     ef = S @ (nlp.X[0:6, N] - nlp.X[6:12, N])
     nlp.opti.minimize(0.5 * ef.T @ ca.DM(LQ_SF) @ ef + sum(nlp.L))
     _guess(nlp, T)
-    sol = _solve(nlp, "rendezvous_lq", f"{'bounded' if bounded else 'unbounded'} {units}", "1 (weights in " + units + ")")
+    sol = _solve(nlp, "rendezvous_lq", f"{'bounded' if bounded else 'unbounded'} {units}", "- (" + units + " units)")
     sol.extra.update(units=units, bounded=bounded, u_peak_m_s2=float(np.abs(sol.u).max()),
                      dv_peak_m_s=float(np.abs(sol.x[:, 3:6] - sol.x[:, 9:12]).max()),
                      final_rel_m=float(np.linalg.norm(sol.x[-1, 0:3] - sol.x[-1, 6:9])))

@@ -37,6 +37,13 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
 def relative_states(sol, body: int = 0):
     """(r, v) (N+1, 3) of a rendezvous solution's chaser (body 0) or obstacle (body 2) relative to
     the target, LVLH, m and m/s."""
@@ -85,11 +92,8 @@ def rendezvous_figure(name, sol, path) -> str:
     a.set_title("D  optimal control (inertial axes)")
     a.legend(fontsize=8)
     a.grid(alpha=0.3)
-    fig.suptitle(f"{title} (like Figure {fig_no}): {sol.units} = {sol.value:.4g}, reading {sol.reading}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
+    fig.suptitle(f"{title} (like Figure {fig_no}): {sol.value:.4g} {sol.units}, reading {sol.reading}")
+    return _save(plt, fig, path)
 
 
 def obstacle_snapshots(sol, path, times=(130.0, 250.0, 380.0, 500.0), keep_out=100.0) -> str:
@@ -124,10 +128,7 @@ def obstacle_snapshots(sol, path, times=(130.0, 250.0, 380.0, 500.0), keep_out=1
             ax.legend(fontsize=7)
     fig.suptitle(f"Constrained minimum-effort rendezvous at four instants (like Figure 4-5), LVLH; "
                  f"sphere: the {keep_out:g} m keep-out")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
+    return _save(plt, fig, path)
 
 
 def slew_figure(name, sol, path) -> str:
@@ -152,11 +153,8 @@ def slew_figure(name, sol, path) -> str:
         a.set_xlabel("t (s)")
         a.legend(fontsize=8)
         a.grid(alpha=0.3)
-    fig.suptitle(f"{title} (like Figure {fig_no}): {sol.units} = {sol.value:.4g}, N = {sol.N}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
+    fig.suptitle(f"{title} (like Figure {fig_no}): {sol.value:.4g} {sol.units}, N = {sol.N}")
+    return _save(plt, fig, path)
 
 
 def refinement_figure(records: dict, path) -> str:
@@ -176,10 +174,7 @@ def refinement_figure(records: dict, path) -> str:
     ax.set_title("Grid refinement of the chapter 4 problems")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
+    return _save(plt, fig, path)
 
 
 def write(problems: dict, records: dict, out_dir) -> list[str]:
