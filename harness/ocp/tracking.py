@@ -70,9 +70,9 @@ period delivers the planned impulse; sampling at the command instant would add a
 The ECI force is rotated into body axes with the true attitude at the command and then held in
 body axes (``ff_frame="command"``): while the body slews at w the delivered force turns by
 w dt/2 on average, which on the minimum-time plan (|w| up to 0.16 rad/s, thrust at the bound)
-alone puts the undisturbed, ideal-actuator flight 26 m off the target (0.19 m without the slew);
+alone puts the undisturbed flight 26 m off the target;
 ``ff_frame="mid"`` rotates with the attitude predicted at mid-period, exp(-[w x] dt/2) C(q),
-instead (our remedy, not the dissertation's: 1.2 m). The jets' deadband (0.01 m/s^2 per jet)
+instead (our remedy, not the dissertation's: 1.1 m). The jets' deadband (0.01 m/s^2 per jet)
 drops the small tail of a plan: 64 % of the LQ plan's interval controls lie below it, which puts
 its force tracking about 315 m off (16 m with ideal actuators). The torque
 command is the period mean of the torque interpolant too, held on the wheels (a zero-order hold
