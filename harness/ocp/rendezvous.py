@@ -26,7 +26,8 @@ interval and converges as O(1/N) from above (6.13 m/s at N = 25, 5.92 at N = 200
 Choices the dissertation leaves open, and how each is settled here:
 
 - the thrust bound |f_i| <= f_max = 0.001 km/s^2 = 1 m/s^2 is on the inertial axes (reading
-  "inertial", the quoted one: it is the reading the 49.86 s and 6.61 m/s support, see `problems`)
+  "inertial", the quoted one: it is the reading the 49.86 s supports; neither reproduces 6.61 m/s
+  on a resolved grid, see `problems`)
   or on the target's LVLH axes (reading "lvlh": the decision variable is the LVLH components of
   the thrust at the start of each interval, bounded, rotated to ECI with the target's LVLH frame
   at that node and held in ECI over the interval; the frame turns by n h, 0.5 % of a component at
