@@ -31,20 +31,32 @@ def mean_motion(r, v, mu) -> float:
 
 
 def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False, t_end: float | None = None,
-        cfg: PlantConfig | None = None, method: str = "DOP853", on_step=None) -> SimResult:
+        cfg: PlantConfig | None = None, method: str = "DOP853", on_step=None,
+        plant: str = "reference") -> SimResult:
     """Fly one scenario. ``on_step(k, t, plant, status)`` is called after every guidance step
-    (tests). Any guidance status other than OK (or HANDOVER for the AAPF) raises RuntimeError."""
+    (tests). Any guidance status other than OK (or HANDOVER for the AAPF) raises RuntimeError.
+    ``plant``: "reference" (``Plant``, Python) or "fast" (``FastPlant``, the same physics in C),
+    or a callable ``(scenario, ideal=, cfg=) -> plant``."""
     from apogen.progress import Progress
     from apogen.harness.sim.closed_loop import theta_to_R
     from apogen.harness.build.laws import library, make_law
 
+    if not (plant in ("reference", "fast") or callable(plant)):
+        raise ValueError(f"plant must be 'reference' or 'fast', got {plant!r}")
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
     gd = guidance_dir(sc, quiet=not progress)
     if gd != sc.gen_dir:
         sc = replace(sc, gen_dir=gd)
     t_end = float(sc.t_end if t_end is None else t_end)
     dt = float(sc.dt)
-    plant = Plant(sc, ideal=ideal, cfg=cfg)
+    if plant == "reference":
+        plant = Plant(sc, ideal=ideal, cfg=cfg)
+    elif plant == "fast":
+        from apogen.harness.sim.fast_plant import FastPlant
+
+        plant = FastPlant(sc, ideal=ideal, cfg=cfg)
+    else:
+        plant = plant(sc, ideal=ideal, cfg=cfg)
     m = plant.m
     Kn = int(math.floor(t_end / dt + 1e-9)) + 1
     lib = library(sc.gen_dir) if sc.gen_dir else library()
