@@ -1,52 +1,92 @@
-"""``apogen bench --suite plant``: simulated seconds per wall-clock second of the plant's closed loop
-(``apogen.harness.sim.runner``) per chapter 8.2 scenario over its first 100 s, with modelled and
-with ideal actuators side by side, the integrator comparison (DOP853 against LSODA and Radau) on
-the APF scenario, and a cProfile top-10 of one APF run.
+"""``apogen bench --suite plant``: simulated seconds per CPU second of the closed loop in the plant
+(``apogen.harness.sim.runner``), the fast plant (``FastPlant``, C) against the reference
+(``Plant``, Python), modelled and ideal actuators, per chapter 8.2 scenario; campaign samples per
+second with 1 and 2 workers (``apogen.harness.campaign.plant_campaign``, when present), and what a
+1000-sample final_approach campaign would take on 2 cores and on a 64-core cluster by the measured
+scaling.
+
+Timing: the variants run side by side in one process, in interleaved short batches (reference,
+fast, reference, fast, ...), and each keeps the minimum over the rounds (a shared machine only
+adds time). CPU seconds are ``time.process_time`` of this process (the plant runs in it). Each
+reference batch flies ``t_ref`` simulated seconds, each fast batch ``t_fast`` (the reference is
+~100 times slower, so equal batches would leave the fast one's timer at a few milliseconds). The
+guidance generations and the fast plant's C are built before timing.
 """
 from __future__ import annotations
+
+import time
 
 from apogen.harness.sim import runner
 from apogen.harness.sim.scenarios import SCENARIOS, guidance_dir
 
 
-def run(t_end: float = 100.0, names=None, profile: str | None = "apf") -> dict:
-    """Simulated seconds per wall-clock second per scenario (its first t_end s), with modelled
-    and with ideal actuators side by side, the integrator comparison on the APF scenario, and a
-    cProfile top-10 of one run. Scenario guidance generations are made (cached) before timing."""
-    import cProfile
-    import io
-    import pstats
+def _cpu_per_sim(name, plant, ideal, t_end) -> float:
+    t0 = time.process_time()
+    runner.run(name, progress=False, t_end=t_end, ideal=ideal, plant=plant)
+    return (time.process_time() - t0) / t_end
 
+
+def plant_speed(names=None, t_ref: float = 10.0, t_fast: float = 100.0, rounds: int = 3, log=print) -> dict:
+    """Per scenario and actuator model: simulated s per CPU s of each plant (best of ``rounds``
+    interleaved batches) and their ratio."""
     names = list(names or SCENARIOS)
     for nm in names:
         guidance_dir(SCENARIOS[nm], quiet=True)
+        runner.run(nm, progress=False, t_end=1.0, plant="fast")  # build and load everything once
     out = {}
-    print(f"{'scenario':16s} {'modelled':>10s} {'ideal':>10s}  sim s / wall s   (rhs calls modelled / ideal)")
+    log(f"{'scenario':16s} {'actuators':9s} {'reference':>10s} {'fast':>10s} {'ratio':>7s}   sim s / CPU s, "
+        f"best of {rounds} interleaved rounds ({t_ref:g} s / {t_fast:g} s batches)")
     for nm in names:
-        te = min(t_end, SCENARIOS[nm].t_end)
-        res = runner.run(nm, progress=False, t_end=te)
-        res_i = runner.run(nm, progress=False, t_end=te, ideal=True)
-        out[nm] = {"sim_per_wall": te / res.wall, "sim_per_wall_ideal": te / res_i.wall, "wall": res.wall,
-                   "nfev": res.nfev, "nfev_ideal": res_i.nfev, "t_end": te}
-        print(f"{nm:16s} {te / res.wall:10.2f} {te / res_i.wall:10.2f}  over {te:g} s   ({res.nfev} / {res_i.nfev})")
-    for meth in ("LSODA", "Radau"):
-        te = 20.0
-        res = runner.run("apf", progress=False, t_end=te, method=meth)
-        out[f"apf/{meth}"] = {"sim_per_wall": te / res.wall, "nfev": res.nfev, "t_end": te}
-        print(f"apf with {meth:6s}  {te / res.wall:8.2f} sim s / wall s   ({res.nfev} rhs calls for {te:g} s)")
-    if profile:
-        pr = cProfile.Profile()
-        pr.enable()
-        runner.run(profile, progress=False, t_end=min(t_end, 50.0))
-        pr.disable()
-        s = io.StringIO()
-        pstats.Stats(pr, stream=s).sort_stats("tottime").print_stats(10)
-        txt = s.getvalue()
-        print(txt)
-        out["profile"] = txt
+        for ideal in (False, True):
+            tr = min(t_ref, SCENARIOS[nm].t_end)
+            tf = min(t_fast, SCENARIOS[nm].t_end)
+            best = {"reference": float("inf"), "fast": float("inf")}
+            for _ in range(rounds):
+                best["reference"] = min(best["reference"], _cpu_per_sim(nm, "reference", ideal, tr))
+                best["fast"] = min(best["fast"], _cpu_per_sim(nm, "fast", ideal, tf))
+            row = {"reference": 1.0 / best["reference"], "fast": 1.0 / best["fast"],
+                   "ratio": best["reference"] / best["fast"], "t_ref": tr, "t_fast": tf}
+            out[f"{nm}/{'ideal' if ideal else 'modelled'}"] = row
+            log(f"{nm:16s} {'ideal' if ideal else 'modelled':9s} {row['reference']:10.1f} {row['fast']:10.1f} "
+                f"{row['ratio']:7.1f}")
+    return out
+
+
+def campaign_speed(samples: int = 8, log=print) -> dict | None:
+    """final_approach samples per second with 1 and 2 local workers, and the 1000-sample
+    projections; None when the campaign module is absent."""
+    try:
+        from apogen.harness.campaign import plant_campaign
+    except ImportError:
+        return None
+    bench = getattr(plant_campaign, "bench_throughput", None)
+    if bench is None:
+        return None
+    res = bench("final_approach", samples=samples, workers=(1, 2))
+    r1, r2 = res[1], res[2]
+    eff = r2 / (2 * r1) if r1 > 0 else float("nan")  # parallel efficiency at 2 workers
+    out = {"samples_per_s": {"1": r1, "2": r2}, "efficiency_2": eff,
+           "final_approach_1000_on_2_cores_s": 1000.0 / r2 if r2 > 0 else None,
+           "final_approach_1000_on_64_cores_s": 1000.0 / (64 * r1 * eff) if r1 > 0 else None}
+    log(f"final_approach campaign: {r1:.3g} samples/s with 1 worker, {r2:.3g} with 2 (efficiency {eff:.2f}); "
+        f"1000 samples: {out['final_approach_1000_on_2_cores_s']:.0f} s on 2 cores, "
+        f"{out['final_approach_1000_on_64_cores_s']:.0f} s on 64 cores at the measured efficiency")
+    return out
+
+
+def run(names=None, rounds: int = 3) -> dict:
+    out = {"plant": plant_speed(names, rounds=rounds)}
+    c = campaign_speed()
+    if c is not None:
+        out["campaign"] = c
     return out
 
 
 def main(args) -> int:
-    run()
+    import json
+    from pathlib import Path
+
+    res = run()
+    if getattr(args, "json", None):
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
     return 0

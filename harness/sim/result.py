@@ -40,12 +40,14 @@ class SimResult:
     nfev: int
     ideal: bool
     disturbed: bool = True  # False: PlantConfig.undisturbed() (two-body gravity only)
+    plant: str = "reference"  # which plant flew it: "reference" (Python) or "fast" (C)
     notes: str = ""
     dissertation: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         return {"name": self.name, "ideal": self.ideal, "disturbed": self.disturbed, "t_end": float(self.t[-1]),
-                "final_range": self.final_range, "min_obstacle_distance": self.min_obstacle_distance,
+                "plant": self.plant, "final_range": self.final_range, "final_range_m": self.final_range,
+                "min_obstacle_distance": self.min_obstacle_distance,
                 "effort": self.effort, "settle_time": self.settle_time, "handover_time": self.handover_time,
                 "statuses": self.statuses, "dissertation": self.dissertation, "wall": self.wall,
                 "maneuvers": maneuvers(self) if self.kind in ("apf", "aapf") else None,

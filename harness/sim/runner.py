@@ -49,6 +49,7 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         sc = replace(sc, gen_dir=gd)
     t_end = float(sc.t_end if t_end is None else t_end)
     dt = float(sc.dt)
+    plant_name = plant if isinstance(plant, str) else getattr(plant, "__name__", type(plant).__name__)
     if plant == "reference":
         plant = Plant(sc, ideal=ideal, cfg=cfg)
     elif plant == "fast":
@@ -156,5 +157,5 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         min_obstacle_distance=None if dist is None else float(dist.min()),
         effort=float(EF[-1, 0]), settle_time=settle_time, settle_radius=sc.settle_radius,
         statuses={str(s): c for s, c in statuses.items()}, handover_time=handover_time, wall=wall,
-        nfev=plant.nfev, ideal=ideal, disturbed=plant.cfg != PlantConfig.undisturbed(), notes=sc.notes,
+        nfev=plant.nfev, ideal=ideal, disturbed=plant.cfg != PlantConfig.undisturbed(), plant=plant_name, notes=sc.notes,
         dissertation=dict(sc.dissertation))
