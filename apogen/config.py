@@ -183,7 +183,8 @@ def _table(key: str, value: object, allowed: set[str]) -> dict:
 def from_dict(data: dict) -> Config:
     """Validate a parsed TOML document."""
     top = _table("config", data, {"precision", "saa", "tpbvp", "lq", "lq_series", "lq_elliptic",
-                                        "guidance"})
+                                        "guidance", "campaign"})
+    campaigns_from_dict(top)  # [campaign.NAME]: validated here, read with `campaign_config`
     precision = _check_precision("precision", top.get("precision", "double"))
     saa_t = _table("saa", top.get("saa", {}), {"inertia", "omega_t"})
     saa = SaaConfig()
@@ -307,6 +308,107 @@ def _lti_lq(name: str, body: object) -> LtiLQConfig:
         raise ConfigError(f"{key}: q and r must be positive, sf non-negative")
     tf = _number(f"{key}.tf", t["tf"])
     return LtiLQConfig(name, n, q, r, sf, tf, str(t.get("doc", "")))
+
+
+# -- [campaign.NAME]: dispersed campaigns in the plant -------------------------------------------
+@dataclass(frozen=True)
+class CampaignConfig:
+    """One ``[campaign.NAME]`` table: the dispersions and errors of a plant campaign
+    (``apogen campaign``; drawn by ``apogen.harness.campaign.dispersions``). Every spread is a
+    standard deviation (section 8.1's ``N(0, s I)`` read with s a per-axis standard deviation);
+    0 leaves the quantity at the scenario's nominal value.
+
+    initial: "nominal" (the scenario's LVLH relative state plus N(0, diag(r0_std^2)) and
+    N(0, diag(v0_std^2))) or "section_8_1" (r0 ~ N(0, 500^2 I) m redrawn until 250 <= |r0| <= 1000 m
+    and 50 m clear of the 14 obstacles, v0 ~ N(0, I) m/s: the section 8.1 CWH draw of the same
+    sample); mass_std kg; inertia_std relative (J = S J0 S, S = diag(sqrt(1 + e)), e ~ N(0, s^2));
+    thruster_misalignment_std rad (each jet's direction tilted by a small rotation with per-axis
+    N(0, s^2) angles); thruster_scale_std relative (jet force x (1 + N(0, s^2)));
+    failed_jet: 0 none, 1..6 that jet failed off, "random" one drawn per sample; wheel_friction_std
+    relative (Coulomb and viscous coefficients x max(0, 1 + N(0, s^2)), one factor per wheel);
+    nav_*_noise_std white per control step, nav_*_bias_std drawn once per sample (m, m/s, rad per
+    axis), seen by the guidance while the plant flies the truth; dt the control period (s, None:
+    the scenario's); t_end (s, None: the scenario's); wall_budget s per sample; success_radius m
+    (None: the scenario's settling radius); min_clearance m (obstacle runs)."""
+
+    initial: str = "nominal"
+    r0_std: tuple = (0.0, 0.0, 0.0)
+    v0_std: tuple = (0.0, 0.0, 0.0)
+    mass_std: float = 0.0
+    inertia_std: float = 0.0
+    thruster_misalignment_std: float = 0.0
+    thruster_scale_std: float = 0.0
+    failed_jet: int | str = 0
+    wheel_friction_std: float = 0.0
+    nav_pos_noise_std: tuple = (0.0, 0.0, 0.0)
+    nav_pos_bias_std: tuple = (0.0, 0.0, 0.0)
+    nav_vel_noise_std: tuple = (0.0, 0.0, 0.0)
+    nav_vel_bias_std: tuple = (0.0, 0.0, 0.0)
+    nav_att_noise_std: tuple = (0.0, 0.0, 0.0)
+    nav_att_bias_std: tuple = (0.0, 0.0, 0.0)
+    dt: float | None = None
+    t_end: float | None = None
+    ideal: bool = False
+    undisturbed: bool = False
+    wall_budget: float = 600.0
+    success_radius: float | None = None
+    min_clearance: float = 0.0
+
+
+_CAMPAIGN_VECTORS = {"r0_std", "v0_std", "nav_pos_noise_std", "nav_pos_bias_std", "nav_vel_noise_std",
+                     "nav_vel_bias_std", "nav_att_noise_std", "nav_att_bias_std"}
+_CAMPAIGN_KEYS = {f.name for f in dataclasses.fields(CampaignConfig)}
+
+
+def _campaign(name: str, body: object) -> CampaignConfig:
+    key = f"campaign.{name}"
+    t = _table(key, body, _CAMPAIGN_KEYS)
+    kw: dict = {}
+    for k, v in t.items():
+        kk = f"{key}.{k}"
+        if k == "initial":
+            if v not in ("nominal", "section_8_1"):
+                raise ConfigError(f"{kk}: must be \"nominal\" or \"section_8_1\", got {v!r}")
+            kw[k] = v
+        elif k == "failed_jet":
+            if v != "random" and (isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 6):
+                raise ConfigError(f"{kk}: must be 0 (none), a jet 1..6 or \"random\", got {v!r}")
+            kw[k] = v
+        elif k in ("ideal", "undisturbed"):
+            if not isinstance(v, bool):
+                raise ConfigError(f"{kk}: must be true or false, got {v!r}")
+            kw[k] = v
+        elif k in _CAMPAIGN_VECTORS:
+            vec = (_number(kk, v),) * 3 if not isinstance(v, list) else _vector(kk, v, 3)
+            if min(vec) < 0:
+                raise ConfigError(f"{kk}: standard deviations must be >= 0, got {v!r}")
+            kw[k] = vec
+        else:
+            x = _number(kk, v)
+            if k in ("dt", "t_end", "wall_budget", "success_radius") and not x > 0:
+                raise ConfigError(f"{kk}: must be > 0, got {v!r}")
+            if x < 0:
+                raise ConfigError(f"{kk}: must be >= 0, got {v!r}")
+            kw[k] = x
+    return CampaignConfig(**kw)
+
+
+def campaigns_from_dict(data: dict) -> dict[str, CampaignConfig]:
+    """Every ``[campaign.NAME]`` table of a parsed TOML document, validated (unknown keys and bad
+    values are a ConfigError naming the key)."""
+    body = data.get("campaign", {})
+    if not isinstance(body, dict):
+        raise ConfigError("campaign: must be a table of [campaign.NAME] tables")
+    return {name: _campaign(name, t) for name, t in body.items()}
+
+
+def campaign_config(path: str | Path | None, name: str) -> CampaignConfig:
+    """The ``[campaign.NAME]`` table of a configuration file (None or no such table: the defaults,
+    no dispersion)."""
+    if path is None:
+        return CampaignConfig()
+    tables = campaigns_from_dict(read_toml(path))
+    return tables.get(name, CampaignConfig())
 
 
 def read_toml(path: str | Path) -> dict:

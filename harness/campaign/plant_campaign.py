@@ -1,0 +1,711 @@
+"""Dispersed Monte Carlo campaigns of the chapter 8.2 scenarios in the plant (``apogen campaign``).
+
+One sample (``SampleTask(...)(i)``) draws its dispersions (``apogen.harness.campaign.dispersions``)
+and flies the scenario with ``fly``, a copy of the closed loop of ``apogen.harness.sim.runner.run``
+with the hooks the campaign needs and the plant does not have:
+
+* **navigation error**: the guidance sees ``r + b_r + n_r``, ``v + b_v + n_v`` (LVLH; biases drawn
+  once per sample, white noise per control step) and turns its LVLH command into body axes with
+  an attitude estimate ``R(b_a + n_a) C_true``; the plant flies the truth, and the figures of
+  merit are of the truth. The obstacle's state is passed to the guidance exactly (its sensor is
+  not modelled).
+* **what the guidance knows**: the nominal mass (``F = m_nom dv / dt``, ``-m_nom K x``), the
+  nominal inertia in the eigenaxis hold, the nominal jet geometry in the allocation; the plant
+  flies the dispersed mass and inertia and the dispersed jets (``DispersedThrusterBank``: tilt,
+  scale, one jet failed off), the jets' limits stay the hardware's (Table 8-4 at the nominal mass).
+* **wall budget**: the plant's derivative is wrapped so that a sample past its wall budget stops
+  inside the integrator (a crawling integration included) and is recorded ``over budget``.
+
+Results: ``DIR/samples.csv``, one line per finished sample, appended, flushed and fsynced
+(``ResultsFile``); on reading, rows are deduplicated by sample id and a half-written last line is
+dropped (and cut off the file before anything is appended), so a campaign killed at any moment
+continues with ``--resume`` with no sample lost or flown twice. ``DIR/campaign.json`` records
+what the campaign is (scenario, seed, dispersions) so that a resume cannot mix two campaigns;
+``DIR/summary.json`` (written whole, atomically) holds ``completed``, ``sample_ids``, the success
+rate and the percentiles; the figures are ``DIR/histograms.png``, ``DIR/final_range_vs_dispersion.png``
+and ``DIR/closest_approach.png``.
+
+Engines (``execute``): in this process (``workers=1``), a local process pool, or Dask
+(``dask.distributed``, optional: ``pip install apogen[cluster]``): ``scheduler="local"`` starts a
+``LocalCluster`` of ``workers`` processes with one thread each, an address (``tcp://host:8786``)
+connects to an existing cluster. Results are written as they complete, in any order; Dask
+re-runs the task of a worker that dies (up to its ``allowed-failures``), and the file keeps one
+row per sample id whatever happens.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import socket
+import tempfile
+import time
+import uuid
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from apogen.config import CampaignConfig
+from apogen.errors import ApogenError
+from apogen.harness.campaign import dispersions as D
+from apogen.harness.sim.fast_plant import PlantOverBudget
+
+
+class CampaignError(ApogenError):
+    """A campaign cannot start or continue (bad scenario, scheduler, folder)."""
+
+
+class OverBudget(Exception):
+    """Raised inside the integration when a sample passes its wall budget."""
+
+
+OK, HANDOVER = 0, 6
+FAR = 1.0e7
+
+RESULT_COLUMNS = ("sample_id", "status", "success", "final_range_m", "effort_mps", "closest_approach_m",
+                  "min_obstacle_distance_m", "settle_time_s", "handover_time_s", "t_flown_s",
+                  "guidance_statuses", "wall_s", "worker", "message")
+COLUMNS = RESULT_COLUMNS + D.INPUT_COLUMNS
+FLOAT_COLUMNS = {"final_range_m", "effort_mps", "closest_approach_m", "min_obstacle_distance_m",
+                 "settle_time_s", "handover_time_s", "t_flown_s", "wall_s"} | \
+    {c for c in D.INPUT_COLUMNS if c != "failed_jet"}
+
+
+# -- plants ----------------------------------------------------------------------------------------
+def make_plant(kind, sc, ideal: bool, cfg, budget: float | None = None):
+    """The plant a sample flies: "reference" (``apogen.harness.sim.plant_model.Plant``), "fast"
+    (``apogen.harness.sim.fast_plant.FastPlant``, with the wall ``budget`` in s enforced inside its
+    C integrator), or a callable ``(scenario, ideal, cfg) -> plant`` with the reference plant's
+    interface."""
+    if callable(kind):
+        return kind(sc, ideal, cfg)
+    if kind == "reference":
+        from apogen.harness.sim.plant_model import Plant
+
+        return Plant(sc, ideal=ideal, cfg=cfg)
+    if kind == "fast":
+        from apogen.harness.sim import fast_plant
+
+        return fast_plant.FastPlant(sc, ideal=ideal, cfg=cfg, budget_s=budget)
+    raise CampaignError(f"unknown plant {kind!r} (reference or fast)")
+
+
+# -- one sample --------------------------------------------------------------------------------------
+def dispersed_scenario(sc, d: D.Draw, initial: str = "nominal"):
+    """The scenario with the sample's initial relative state, mass and inertia."""
+    from apogen.harness.sim.environment import initial_state
+    from apogen.harness.sim.relative import lvlh_to_eci, relative_lvlh
+    from apogen.harness.sim.scenarios import KM
+
+    yt = initial_state(np.array(sc.target_r) * KM, np.array(sc.target_v) * KM, sc.q_target)
+    if initial == "section_8_1":
+        r, v = np.array(d.dr0), np.array(d.dv0)
+    else:
+        yc = np.concatenate([np.array(sc.chaser_r) * KM, np.array(sc.chaser_v) * KM])
+        r0, v0 = relative_lvlh(yt, yc)
+        r, v = r0 + np.array(d.dr0), v0 + np.array(d.dv0)
+    rc, vc = lvlh_to_eci(yt, r, v)
+    return replace(sc, chaser_r=tuple(rc / KM), chaser_v=tuple(vc / KM), mass=float(d.mass),
+                   inertia=D.dispersed_inertia(sc.inertia, d.inertia_scale))
+
+
+def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, plant="reference",
+        budget: float | None = None, method: str = "DOP853") -> dict:
+    """Fly one dispersed sample (``sc`` nominal, with its ``gen_dir`` resolved). Returns the
+    figures of merit: status "ok", "over budget" or "error", final range, effort, closest approach
+    (min |r| at the control instants), min obstacle distance, settling time, guidance statuses."""
+    from apogen.harness.build.laws import library, make_law
+    from apogen.harness.check.reference import lvlh
+    from apogen.harness.sim.attitude import quat_to_dcm
+    from apogen.harness.sim.closed_loop import theta_to_R
+    from apogen.harness.sim.environment import PlantConfig
+    from apogen.harness.sim.runner import mean_motion
+
+    t_wall0 = time.perf_counter()
+    budget = float(cc.wall_budget if budget is None else budget)
+    deadline = t_wall0 + budget
+    m_nom = float(sc.mass)
+    J_nom = tuple(tuple(float(x) for x in row) for row in np.asarray(sc.inertia, float))
+    if cc.dt is not None:  # (the APF/AAPF impulse bound is the caller's: `campaign` uses with_period)
+        sc = replace(sc, dt=float(cc.dt))
+    dt = float(sc.dt)
+    t_end = float(sc.t_end if cc.t_end is None else cc.t_end)
+    ideal = bool(cc.ideal)
+    pcfg = PlantConfig.undisturbed() if cc.undisturbed else None
+    psc = dispersed_scenario(sc, d, cc.initial)
+    p = make_plant(plant, psc, ideal, pcfg, budget)
+    if D.supports_actuator_dispersions(p):
+        from apogen.harness.sim.actuators import ThrusterConfig
+
+        p.bank = D.DispersedThrusterBank(ThrusterConfig(mass=m_nom), D.jet_matrix(d), ideal=ideal)
+        p.wheels, p._wheels_ff = D.friction_wheels(p.wheels.config, d.friction_scale, ideal)
+    elif any(s != 1.0 for s in d.jet_scale) or any(any(t) for t in d.jet_tilt):
+        raise CampaignError("this plant has no jet hook (bank); jet dispersions need the reference plant")
+    if hasattr(p, "_J"):
+        p._J = J_nom  # the eigenaxis hold knows the nominal inertia
+    if hasattr(p, "rhs"):
+        rhs0 = p.rhs
+        count = [0]
+
+        def rhs(t, y):
+            count[0] += 1
+            if not count[0] & 63 and time.perf_counter() > deadline:
+                raise OverBudget
+            return rhs0(t, y)
+
+        p.rhs = rhs
+
+    Kn = int(math.floor(t_end / dt + 1e-9)) + 1
+    lib = library(sc.gen_dir) if sc.gen_dir else library()
+    law, n_obs, k_gen = None, 0, None
+    if sc.kind in ("apf", "aapf"):
+        law = make_law("cwh", sc.kind, gen_dir=sc.gen_dir)
+        n_obs = law.n_obstacles
+        if sc.kind == "aapf":
+            st = law.init(n=mean_motion(p.y[0:3], p.y[3:6], p.cfg.mu), T=sc.T, theta0=np.asarray(sc.theta0, float))
+        else:
+            st = law.init()
+        if st != OK:
+            raise RuntimeError(f"{sc.name}: guidance init returned {st}")
+        k_gen = float(law._step.entry["generation_parameters"]["k"])
+    elif sc.kind == "lq":
+        gain = lib.functions["lq_final_approach_gain"]
+    elif sc.kind != "coast":
+        raise CampaignError(f"unknown scenario kind {sc.kind!r}")
+
+    obs = np.full((max(n_obs, 1), 3), FAR)
+    obs_v = np.zeros_like(obs)
+    P = np.asarray(sc.P, float)
+    rf, vf = np.asarray(sc.rf, float), np.zeros(3)
+    pb, vb, ab = (np.asarray(x) for x in (d.nav_pos_bias, d.nav_vel_bias, d.nav_att_bias))
+    pn, vn, an = (np.asarray(x) for x in (cc.nav_pos_noise_std, cc.nav_vel_noise_std, cc.nav_att_noise_std))
+    att_nav = bool(np.any(ab) or np.any(an))
+    statuses: dict[int, int] = {}
+    out = {"status": "ok", "message": "", "final_range_m": math.nan, "effort_mps": math.nan,
+           "closest_approach_m": math.inf, "min_obstacle_distance_m": math.nan, "settle_time_s": None,
+           "handover_time_s": None, "t_flown_s": 0.0}
+    min_obs = math.inf
+    r = np.full(3, math.nan)
+    tk = 0.0
+    try:
+        for k in range(Kn):
+            tk = k * dt
+            if k:
+                if time.perf_counter() > deadline:
+                    raise OverBudget
+                p.advance(tk, method=method)
+            r, v = p.rel()
+            rng_ = float(np.linalg.norm(r - rf))
+            out["closest_approach_m"] = min(out["closest_approach_m"], float(np.linalg.norm(r)))
+            if p.has_obs:
+                ro, vo = p.obstacle_rel()
+                obs[0], obs_v[0] = ro, vo
+                min_obs = min(min_obs, float(np.linalg.norm(r - ro)))
+            if out["settle_time_s"] is None and rng_ <= sc.settle_radius:
+                out["settle_time_s"] = float(tk)
+            out["t_flown_s"] = float(tk)
+            if k == Kn - 1:
+                break
+            # navigation: what the guidance sees (noise drawn every step, used or not)
+            e_r, e_v, e_a = (noise_rng.normal(0.0, 1.0, 3) for _ in range(3))
+            r_n, v_n = r + pb + pn * e_r, v + vb + vn * e_v
+            F = np.zeros(3)
+            status = OK
+            if law is not None:
+                status, dv, _ = law.step(dt, r_n, v_n, rf, vf, obs, obs_v, P)
+                if status == HANDOVER and sc.kind == "aapf" and out["handover_time_s"] is None:
+                    statuses[status] = statuses.get(status, 0) + 1
+                    Rm = theta_to_R(law.state["theta"])
+                    P = Rm.T @ Rm / k_gen
+                    law = make_law("cwh", "apf", gen_dir=sc.gen_dir)
+                    law.init()
+                    out["handover_time_s"] = float(tk)
+                    status, dv, _ = law.step(dt, r_n, v_n, rf, vf, obs, obs_v, P)
+                statuses[status] = statuses.get(status, 0) + 1
+                if status != OK:
+                    raise RuntimeError(f"guidance returned status {status} at t = {tk:g} s")
+                F = m_nom * dv / dt
+            elif sc.kind == "lq":
+                tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk, 0.0)
+                status, S, K = gain(tau)
+                statuses[status] = statuses.get(status, 0) + 1
+                if status != OK:
+                    raise RuntimeError(f"lq gain returned status {status} at t = {tk:g} s")
+                F = -m_nom * (K @ np.concatenate([r_n, v_n]))
+            if law is not None or sc.kind == "lq" or k == 0:
+                if att_nav and hasattr(p, "bank"):
+                    C_l, _ = lvlh(p.y[0:3], p.y[3:6])
+                    C_true = quat_to_dcm(p.y[p.i_c + 6:p.i_c + 10])
+                    C_est = D._rot(ab + an * e_a) @ C_true
+                    p.bank.command(p.t, C_est @ (C_l.T @ F))
+                else:
+                    p.command_force_lvlh(F)
+    except (OverBudget, PlantOverBudget):
+        out["status"] = "over budget"
+        out["message"] = f"wall budget {budget:g} s passed at t = {getattr(p, 't', tk):g} s simulated"
+    except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+        out["status"] = "error"
+        out["message"] = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+    if out["status"] == "ok":
+        out["final_range_m"] = float(np.linalg.norm(r - rf))
+    out["effort_mps"] = float(p.y[p.i_e]) if hasattr(p, "i_e") else math.nan
+    if not math.isfinite(out["closest_approach_m"]):
+        out["closest_approach_m"] = math.nan
+    out["min_obstacle_distance_m"] = min_obs if math.isfinite(min_obs) else math.nan
+    out["guidance_statuses"] = json.dumps({str(s): c for s, c in sorted(statuses.items())})
+    out["wall_s"] = time.perf_counter() - t_wall0
+    return out
+
+
+def success(row: dict, radius: float, clearance: float) -> bool:
+    """ok, final range within ``radius`` and (obstacle runs) at least ``clearance`` from the obstacle."""
+    if row["status"] != "ok":
+        return False
+    fr = _f(row["final_range_m"])
+    if not (fr <= radius):
+        return False
+    mo = _f(row["min_obstacle_distance_m"])
+    return not (math.isfinite(mo) and mo < clearance)
+
+
+def _f(x) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+@dataclass
+class SampleTask:
+    """Picklable per-sample job: ``SampleTask(...)(i)`` draws sample i and flies it; returns the
+    results row (a dict of ``COLUMNS``). ``scenario`` has its ``gen_dir`` resolved by the caller
+    (so that no worker generates guidance)."""
+
+    scenario: object
+    cc: CampaignConfig
+    seed: int
+    plant: object = "reference"
+
+    def __call__(self, i: int) -> dict:
+        d = D.draw(self.cc, self.seed, i, nominal_mass=float(self.scenario.mass))
+        _, noise = D.streams(self.seed, i)
+        res = fly(self.scenario, self.cc, d, noise, plant=self.plant)
+        radius = self.cc.success_radius if self.cc.success_radius is not None else self.scenario.settle_radius
+        row = {"sample_id": int(i), **res, "success": success(res, radius, self.cc.min_clearance),
+               "worker": f"{socket.gethostname()}:{os.getpid()}"}
+        row.update(d.inputs())
+        return {c: row.get(c) for c in COLUMNS}
+
+
+# -- the results file --------------------------------------------------------------------------------
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""  # NaN (not applicable) and inf: empty cell
+    return str(v)
+
+
+class ResultsFile:
+    """``DIR/samples.csv``: a header, then one row per finished sample, each appended, flushed and
+    fsynced. ``read`` drops a half-written last line and keeps the first row of each sample id."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def read(self, repair: bool = False) -> dict[int, dict]:
+        """{sample id: row} of the complete rows. ``repair``: cut a half-written tail off the file."""
+        if not self.path.exists():
+            return {}
+        raw = self.path.read_bytes()
+        end = raw.rfind(b"\n") + 1  # bytes after the last newline: a line cut short
+        if repair and end < len(raw):
+            with open(self.path, "r+b") as f:
+                f.truncate(end)
+                f.flush()
+                os.fsync(f.fileno())
+        text = raw[:end].decode("utf-8", errors="replace")
+        rows: dict[int, dict] = {}
+        reader = csv.reader(io.StringIO(text))
+        header = next(reader, None)
+        if header is None:
+            return {}
+        if tuple(header) != COLUMNS:
+            raise CampaignError(f"{self.path}: not a samples file of this apogen (its columns differ)")
+        for cells in reader:
+            if len(cells) != len(COLUMNS):
+                continue
+            row = dict(zip(COLUMNS, cells))
+            try:
+                i = int(row["sample_id"])
+            except ValueError:
+                continue
+            if i in rows:
+                continue
+            rows[i] = _parse(row)
+        return rows
+
+    def open(self):
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        f = open(self.path, "a", newline="", encoding="utf-8")
+        if new:
+            f.write(",".join(COLUMNS) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        return f
+
+    @staticmethod
+    def append(f, row: dict) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow([_cell(row.get(c)) for c in COLUMNS])
+        f.write(buf.getvalue())
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _parse(row: dict) -> dict:
+    out = dict(row)
+    for c in FLOAT_COLUMNS:
+        out[c] = None if row[c] == "" else _f(row[c])
+    out["sample_id"] = int(row["sample_id"])
+    out["success"] = row["success"] == "1"
+    out["failed_jet"] = int(row["failed_jet"]) if row["failed_jet"] else 0
+    return out
+
+
+def write_json_atomic(path, data) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=1, default=_json_default, allow_nan=True)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return repr(o)
+
+
+# -- summary and figures -----------------------------------------------------------------------------
+def _finite_or_none(x):
+    return x if isinstance(x, (int, float)) and math.isfinite(x) else None
+
+
+def _stats(vals) -> dict:
+    from apogen.harness.campaign.runner import summarize
+
+    s = summarize([v for v in vals if v is not None])
+    return {k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in s.items()}
+
+
+def summary(rows: dict[int, dict], meta: dict) -> dict:
+    """The campaign summary: completed, sample_ids, success rate, statuses and the statistics
+    (``apogen.harness.campaign.runner.summarize``: mean, median, std, p5..p95, min, max) of the
+    final range, effort, closest approach, obstacle distance, settling time and wall time, the
+    final range over the samples that ended ok."""
+    ids = sorted(rows)
+    rs = [rows[i] for i in ids]
+    n = len(rs)
+    ok = [r for r in rs if r["status"] == "ok"]
+    n_succ = sum(1 for r in rs if r["success"])
+    by_status: dict[str, int] = {}
+    for r in rs:
+        by_status[r["status"]] = by_status.get(r["status"], 0) + 1
+    return {
+        **meta, "completed": n, "sample_ids": ids, "successes": n_succ,
+        "success_rate": (n_succ / n) if n else None, "statuses": by_status,
+        "final_range_m": _stats([r["final_range_m"] for r in ok]),
+        "effort_mps": _stats([r["effort_mps"] for r in ok]),
+        "closest_approach_m": _stats([r["closest_approach_m"] for r in ok]),
+        "min_obstacle_distance_m": _stats([r["min_obstacle_distance_m"] for r in ok]),
+        "settle_time_s": _stats([r["settle_time_s"] for r in ok]),
+        "wall_s": _stats([r["wall_s"] for r in rs]),
+        "failed_jet_success_rate": _by_jet(rs),
+    }
+
+
+def _by_jet(rs) -> dict:
+    out = {}
+    for j in sorted({r["failed_jet"] for r in rs}):
+        sub = [r for r in rs if r["failed_jet"] == j]
+        out[str(j)] = {"n": len(sub), "success_rate": sum(r["success"] for r in sub) / len(sub)}
+    return out
+
+
+#: the dispersed inputs the final range is plotted against (label, function of a row)
+_AGAINST = (
+    ("initial offset |dr0| (m)", lambda r: math.sqrt(sum((r[f"dr0_{a}"] or 0.0) ** 2 for a in "xyz"))),
+    ("initial rate offset |dv0| (m/s)", lambda r: math.sqrt(sum((r[f"dv0_{a}"] or 0.0) ** 2 for a in "xyz"))),
+    ("chaser mass (kg)", lambda r: r["mass"]),
+    ("navigation position bias |b_r| (m)", lambda r: math.sqrt(sum((r[f"nav_pos_bias_{a}"] or 0.0) ** 2 for a in "xyz"))),
+    ("largest jet tilt (rad)", lambda r: r["jet_tilt_max"]),
+    ("failed jet (0 = none)", lambda r: r["failed_jet"]),
+)
+
+
+def figures(rows: dict[int, dict], out_dir, title: str) -> list[str]:
+    """Three labelled PNGs: histograms (final range, effort, settling time), the final range
+    against each dispersed input that varies, and the closest-approach distribution."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    out_dir = Path(out_dir)
+    ok = [rows[i] for i in sorted(rows) if rows[i]["status"] == "ok"]
+    files = []
+
+    def save(fig, name):
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        path = out_dir / name
+        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{name}.", suffix=".png")
+        os.close(fd)
+        fig.savefig(tmp, dpi=100)
+        os.replace(tmp, path)
+        files.append(str(path))
+
+    def hist(ax, vals, label):
+        a = np.array([v for v in vals if v is not None and math.isfinite(v)], float)
+        ax.set_xlabel(label)
+        ax.set_ylabel("samples (count)")
+        if a.size:
+            ax.hist(a, bins=min(30, max(5, a.size // 3)), color="tab:blue", edgecolor="black", linewidth=0.4)
+            ax.set_title(f"median {np.median(a):.4g}, n = {a.size}", fontsize=9)
+        else:
+            ax.set_title("no data", fontsize=9)
+
+    fig = Figure(figsize=(12, 3.6))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3)
+    hist(axes[0], [r["final_range_m"] for r in ok], "final range (m)")
+    hist(axes[1], [r["effort_mps"] for r in ok], "effort, delivered delta-v (m/s)")
+    hist(axes[2], [r["settle_time_s"] for r in ok], "settling time (s)")
+    save(fig, "histograms.png")
+
+    varying = [(lab, fn) for lab, fn in _AGAINST if len({fn(r) for r in ok}) > 1] or list(_AGAINST[:1])
+    fig = Figure(figsize=(4.2 * len(varying), 3.6))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(varying), squeeze=False)[0]
+    for ax, (lab, fn) in zip(axes, varying):
+        ax.scatter([fn(r) for r in ok], [r["final_range_m"] for r in ok], s=10, color="tab:blue")
+        ax.set_xlabel(lab)
+        ax.set_ylabel("final range (m)")
+        ax.set_title(f"final range against {lab.split(' (')[0]}", fontsize=9)
+    save(fig, "final_range_vs_dispersion.png")
+
+    fig = Figure(figsize=(8, 3.6))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    hist(axes[0], [r["closest_approach_m"] for r in ok], "closest approach to the target (m)")
+    hist(axes[1], [r["min_obstacle_distance_m"] for r in ok], "closest approach to the obstacle (m)")
+    save(fig, "closest_approach.png")
+    return files
+
+
+# -- engines -----------------------------------------------------------------------------------------
+def _dask():
+    try:
+        import distributed
+    except ImportError:
+        raise CampaignError("--scheduler needs dask.distributed: pip install 'apogen[cluster]'") from None
+    return distributed
+
+
+def dask_client(scheduler: str, workers: int, timeout: float = 5.0):
+    """(client, cluster or None). ``scheduler``: "local" (a LocalCluster of ``workers`` processes,
+    one thread each) or the address of an existing scheduler."""
+    distributed = _dask()
+    if scheduler == "local":
+        cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, silence_logs=40)
+        return distributed.Client(cluster), cluster
+    _probe(scheduler, timeout)
+    try:
+        return distributed.Client(scheduler, timeout=timeout), None
+    except (OSError, TimeoutError, ValueError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CampaignError(f"cannot reach the scheduler {scheduler!r}: {msg}") from None
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Fail at once, in one line, when nothing listens at a tcp:// (or tls://) address."""
+    from urllib.parse import urlsplit
+
+    u = urlsplit(address if "://" in address else f"tcp://{address}")
+    if u.scheme not in ("tcp", "tls"):
+        return  # another transport (inproc, ucx, ...): let dask try
+    try:
+        host, port = u.hostname, u.port
+    except ValueError:
+        host = port = None
+    if not host or not port:
+        raise CampaignError(f"--scheduler {address!r}: not local or an address like tcp://host:8786")
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        raise CampaignError(f"cannot reach the scheduler {address!r}: {exc.strerror or exc}") from None
+
+
+def execute(task, ids, on_result, *, scheduler: str | None = None, workers: int = 1, client=None):
+    """Run ``task(i)`` for every id, calling ``on_result(row)`` as each one finishes (any order).
+    ``client``: an existing ``dask.distributed.Client`` (tests); ``scheduler`` "local" or an
+    address: Dask; otherwise ``workers`` > 1: a local process pool, else this process."""
+    ids = list(ids)
+    if client is not None or scheduler:
+        distributed = _dask()
+        own = None
+        if client is None:
+            client, own = dask_client(scheduler, workers)
+        try:
+            tag = uuid.uuid4().hex[:12]
+            futures = [client.submit(task, i, key=f"apogen-sample-{i}-{tag}", pure=False, retries=1)
+                       for i in ids]
+            for fut in distributed.as_completed(futures):
+                on_result(fut.result())
+                fut.release()
+        finally:
+            if own is not None:
+                client.close()
+                own.close()
+        return
+    if workers > 1:
+        import concurrent.futures as cf
+
+        from apogen.harness.campaign.runner import local_executor
+
+        with local_executor(workers) as ex:
+            futs = [ex.submit(task, i) for i in ids]
+            try:
+                for f in cf.as_completed(futs):
+                    on_result(f.result())
+            except BaseException:
+                for f in futs:
+                    f.cancel()
+                raise
+        return
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        for i in ids:
+            on_result(task(i))
+
+
+# -- the campaign --------------------------------------------------------------------------------------
+def campaign(scenario: str, samples: int, out, *, seed: int = 2011, cc: CampaignConfig | None = None,
+             scheduler: str | None = None, workers: int = 1, resume: bool = False, plant="reference",
+             progress: bool = True, client=None, figures_too: bool = True) -> dict:
+    """Fly samples 0 .. samples-1 of ``scenario`` (a ``SCENARIOS`` key) under ``cc``; results into
+    ``out``. ``resume``: keep the rows already in ``out/samples.csv`` and fly only the missing ids
+    (the folder must hold the same campaign). Returns the summary (also ``out/summary.json``)."""
+    from apogen.harness.sim.scenarios import SCENARIOS, with_period
+
+    if scenario not in SCENARIOS:
+        raise CampaignError(f"unknown scenario {scenario!r}; one of {', '.join(SCENARIOS)}")
+    if samples < 1:
+        raise CampaignError(f"--samples must be at least 1, got {samples}")
+    cc = cc or CampaignConfig()
+    sc = SCENARIOS[scenario]
+    if cc.dt is not None and sc.kind in ("apf", "aapf"):
+        sc = with_period(sc, cc.dt)  # the impulse bound follows the period: another cached generation
+    out = Path(out)
+    results = ResultsFile(out / "samples.csv")
+    meta = {"scenario": scenario, "seed": int(seed), "dispersions": asdict(cc),
+            "plant": plant if isinstance(plant, str) else repr(plant)}
+    meta_path = out / "campaign.json"
+    if out.exists() and not out.is_dir():
+        raise CampaignError(f"--out {out}: an existing file, not a folder")
+    if meta_path.exists():
+        old = json.loads(meta_path.read_text())
+        same = {k: old.get(k) for k in ("scenario", "seed", "dispersions")} == \
+            json.loads(json.dumps({k: meta[k] for k in ("scenario", "seed", "dispersions")}))
+        if not resume:
+            raise CampaignError(f"--out {out} already holds a campaign; add --resume to continue it "
+                                "or choose another folder")
+        if not same:
+            raise CampaignError(f"--out {out} holds another campaign (scenario, seed or dispersions differ)")
+    elif resume and results.path.exists():
+        raise CampaignError(f"--out {out}: samples.csv without campaign.json; cannot tell what it is")
+    own_client = own_cluster = None
+    if client is None and scheduler:  # connect before anything is written: an unreachable one fails here
+        own_client, own_cluster = dask_client(scheduler, workers)
+        client = own_client
+    try:
+        return _campaign(sc, scenario, samples, out, results, meta, meta_path, seed, cc, workers, plant,
+                         progress, client, figures_too)
+    finally:
+        if own_client is not None:
+            own_client.close()
+        if own_cluster is not None:
+            own_cluster.close()
+
+
+def _campaign(sc, scenario, samples, out, results, meta, meta_path, seed, cc, workers, plant, progress, client,
+              figures_too):
+    from apogen.harness.sim.scenarios import guidance_dir
+    from apogen.progress import Progress
+
+    out.mkdir(parents=True, exist_ok=True)
+    if not meta_path.exists():
+        write_json_atomic(meta_path, meta)
+    done = results.read(repair=True)
+    todo = [i for i in range(samples) if i not in done]
+    sc = replace(sc, gen_dir=guidance_dir(sc, quiet=not progress))
+    task = SampleTask(sc, cc, int(seed), plant)
+    pr = Progress(quiet=not progress)
+    with pr:
+        if done:
+            pr.log(f"campaign {scenario}: {len(done)} samples on file, {len(todo)} to fly")
+        with results.open() as f, pr.task(f"campaign {scenario} (samples)", total=len(todo)) as bar:
+            def on_result(row):
+                if row["sample_id"] in done:  # a retried task that had already reported
+                    return
+                results.append(f, row)
+                done[row["sample_id"]] = _parse({c: _cell(row.get(c)) for c in COLUMNS})
+                bar.advance(f"#{row['sample_id']} {row['status']}")
+
+            if todo:
+                execute(task, todo, on_result, workers=workers, client=client)
+    rows = results.read()
+    meta["samples_requested"] = int(samples)
+    rows = {i: r for i, r in rows.items() if i < samples}
+    summ = summary(rows, meta)
+    if figures_too:
+        title = (f"{scenario}: {summ['completed']} samples, seed {seed}, success "
+                 f"{100 * (summ['success_rate'] or 0):.1f} %")
+        summ["figures"] = [Path(f).name for f in figures(rows, out, title)]
+    write_json_atomic(out / "summary.json", summ)
+    return summ
+
+
+def main(args) -> int:
+    """``apogen campaign``: args.scenario, samples, scheduler, workers, seed, out, resume, config,
+    name (the [campaign.NAME] table; default the scenario's name), quiet, plant."""
+    from apogen.config import campaign_config
+    from apogen.project import find
+
+    path = find(getattr(args, "config", None))
+    cc = campaign_config(path, getattr(args, "name", None) or args.scenario)
+    summ = campaign(args.scenario, args.samples, args.out, seed=args.seed, cc=cc, scheduler=args.scheduler,
+                    workers=args.workers, resume=args.resume, plant=getattr(args, "plant", "reference"),
+                    progress=not getattr(args, "quiet", False))
+    fr = summ["final_range_m"]
+    rate = summ["success_rate"]
+    print(f"{args.scenario}: {summ['completed']} samples, success {100 * rate:.1f} %, statuses {summ['statuses']}, "
+          f"final range median {fr['median']} m, p95 {fr['p95']} m; closest approach min "
+          f"{summ['closest_approach_m']['min']} m; wrote {Path(args.out) / 'summary.json'}")
+    return 0
