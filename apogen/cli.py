@@ -212,6 +212,12 @@ def cmd_simulate(args) -> int:
     return plant.main(args)
 
 
+def cmd_campaign(args) -> int:
+    from apogen.harness.campaign import plant_campaign
+
+    return plant_campaign.main(args)
+
+
 # -- the parser -----------------------------------------------------------------------------------
 
 def _config_options(p, precision=True):
@@ -358,8 +364,34 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--dt", type=_positive, default=None, metavar="S",
                    help="control period, s (default: the scenario's, 1 s; final approach 0.1 s); the APF/AAPF "
                         "impulse bound follows as f_max dt")
+    s.add_argument("--plant", choices=("fast", "reference"), default="fast",
+                   help="fast: the plant in C (default); reference: the Python plant it is validated against")
     s.add_argument("--quiet", action="store_true", help="no progress")
     s.set_defaults(func=cmd_simulate)
+
+    c = cmd("campaign", "a dispersed Monte Carlo campaign of a chapter 8.2 scenario in the plant",
+            "Fly N dispersed samples of a chapter 8.2 scenario in the high-fidelity plant (dispersions and "
+            "navigation errors from the [campaign.NAME] table of the configuration), on this machine or a "
+            "Dask cluster. Each finished sample is appended to DIR/samples.csv at once; DIR/summary.json holds "
+            "the success rate and percentiles; figures go to DIR. A killed campaign continues with --resume.")
+    c.add_argument("scenario", metavar="SCENARIO", help="one of " + ", ".join(SCENARIOS[:-1]))
+    c.add_argument("--samples", type=_count, required=True, metavar="N", help="number of samples (ids 0 .. N-1)")
+    c.add_argument("--scheduler", metavar="local|ADDRESS", default=None,
+                   help="Dask: local starts a LocalCluster of --workers processes; an address (tcp://host:8786) "
+                        "uses an existing cluster (needs pip install 'apogen[cluster]'; default: no Dask, "
+                        "--workers local processes)")
+    c.add_argument("--workers", type=_count, default=1, metavar="K", help="worker processes (default: 1)")
+    c.add_argument("--seed", type=int, default=2011, help="campaign seed (default: 2011); sample i depends only on "
+                   "the seed and i")
+    c.add_argument("--out", required=True, metavar="DIR", help="results folder")
+    c.add_argument("--resume", action="store_true", help="continue the campaign in --out, flying only the missing samples")
+    c.add_argument("--config", metavar="FILE", help="TOML with a [campaign.NAME] table (default: apogen.toml in the "
+                   "working folder, if any; no table: no dispersion)")
+    c.add_argument("--name", metavar="NAME", help="the [campaign.NAME] table to use (default: the scenario's name)")
+    c.add_argument("--plant", choices=("fast", "reference"), default="fast",
+                   help="fast: the plant in C (default); reference: the Python plant it is validated against")
+    c.add_argument("--quiet", action="store_true", help="no progress")
+    c.set_defaults(func=cmd_campaign)
     return p
 
 

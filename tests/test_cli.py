@@ -32,7 +32,7 @@ def test_every_subcommand_has_a_description_and_every_option_a_help_text():
 
     p = parser()
     subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
-    assert set(subs.choices) == {"init", "generate", "list", "validate", "bench", "report", "simulate", "fuzz"}
+    assert set(subs.choices) == {"init", "generate", "list", "validate", "bench", "report", "simulate", "fuzz", "campaign"}
     for name, sp in subs.choices.items():
         assert sp.description and len(sp.description) > 30, name
         for a in sp._actions:

@@ -46,8 +46,8 @@ typedef struct {
     double mass, side, J[9], Ji[9];
     double eph_t0, eph_h, sun3[9], moon3[9];
     int has_obs, ideal;
-    double qref[4], keig, ceig;
-    double fw_I, fw_cc, fw_cv, fw_amax, fw_smax, fw_width;
+    double qref[4], keig, ceig, Jh[9];
+    double fw_I, fw_cc, fw_cv, fw_amax, fw_smax, fw_width, fw_scale[3];
     int fw_ff;
     double t_seg, lam, Fc[3], Fd[3];
     long nfev;
@@ -279,7 +279,7 @@ static void eigenaxis(const fp_params *p, const double *q, const double *w, doub
     double a3 = rt * e3 - et * r3 + (e1 * r2 - e2 * r1);
     if (et * rt + e1 * r1 + e2 * r2 + e3 * r3 < 0.0) { a1 = -a1; a2 = -a2; a3 = -a3; }
     const double wx = w[0], wy = w[1], wz = w[2];
-    const double *J = p->J;
+    const double *J = p->Jh; /* the inertia the attitude hold assumes (the body's unless dispersed) */
     const double hx = J[0] * wx + J[1] * wy + J[2] * wz;
     const double hy = J[3] * wx + J[4] * wy + J[5] * wz;
     const double hz = J[6] * wx + J[7] * wy + J[8] * wz;
@@ -303,7 +303,7 @@ static void wheels(const fp_params *p, const double *Om, const double *tc, const
     }
     for (int k = 0; k < 3; ++k) {
         const double s = p->fw_width > 0.0 ? tanh(Om[k] / p->fw_width) : (Om[k] > 0.0 ? 1.0 : (Om[k] < 0.0 ? -1.0 : 0.0));
-        const double tf = p->fw_cc * s + p->fw_cv * Om[k];
+        const double tf = p->fw_scale[k] * (p->fw_cc * s + p->fw_cv * Om[k]);
         double tm = -tc[k] - g[k];                      /* gyroscopic feed-forward */
         if (p->fw_ff) tm += tf;
         double acc = (tm - tf) / I;

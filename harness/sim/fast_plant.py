@@ -170,9 +170,22 @@ class FastPlant(Plant):
         if not wc.gyro_feedforward:
             raise FastPlantUnsupported("the fast plant models the wheels with the gyroscopic feed-forward")
         p.fw_ff = int(wc.friction_feedforward)
+        self.sync_actuators()
         p.lam = self.bank.config.bandwidth
         p.t_seg = 0.0
         self._set_ephemeris(0.0, 1.0)
+
+    def sync_actuators(self) -> None:
+        """Copy into the C parameters what a caller may have replaced after construction (as the
+        reference plant reads them at every derivative): the inertia the attitude hold assumes
+        (``_J``) and the wheels' per-wheel friction factors (``wheels.friction_scale``, default 1).
+        The jets' force matrix (``bank.matrix``, default L1) is read at every thrust segment."""
+        p = self._p
+        for k in range(9):
+            p.Jh[k] = self._J[k // 3][k % 3]
+        scale = getattr(self.wheels, "friction_scale", (1.0, 1.0, 1.0))
+        for k in range(3):
+            p.fw_scale[k] = float(scale[k])
 
     def _ephem_at(self, t: float):
         hit = self._eph_cache.get(t)
@@ -208,7 +221,8 @@ class FastPlant(Plant):
             return F, None
         fcmd = self.bank.commanded(t)
         f0 = self.y[self.i_f:self.i_f + 6]
-        Fc, Fd = L1 @ fcmd, L1 @ (f0 - fcmd)
+        M = getattr(self.bank, "matrix", L1)  # a dispersed bank's jet directions and scales
+        Fc, Fd = M @ fcmd, M @ (f0 - fcmd)
         for k in range(3):
             p.Fc[k], p.Fd[k] = float(Fc[k]), float(Fd[k])
         p.t_seg = t
@@ -231,7 +245,7 @@ class FastPlant(Plant):
     # -- the derivative (for tests and diagnostics) ------------------------------------------------
     def rhs(self, t, y):
         """dy/dt of the full state vector as the reference's ``Plant.rhs`` gives it, from the C
-        derivative (lag states: b (f_cmd - f_act); effort: |L1 f_act|_1 / m)."""
+        derivative (lag states: b (f_cmd - f_act); effort: |F_body|_1 / m, F_body = bank.force(f_act))."""
         y = np.asarray(y, float)
         self._set_ephemeris(t - 0.5, t + 0.5)
         p = self._p
@@ -241,7 +255,7 @@ class FastPlant(Plant):
             for k in range(3):
                 p.Fc[k], p.Fd[k] = float(F[k]), 0.0
         else:
-            F = L1 @ f_act
+            F = self.bank.force(f_act, t)
             for k in range(3):
                 p.Fc[k], p.Fd[k] = float(F[k]), 0.0
             p.t_seg = t
@@ -279,6 +293,7 @@ class FastPlant(Plant):
         t1 = float(t1)
         w0 = time.perf_counter()
         p = self._p
+        self.sync_actuators()
         try:
             while self.t < t1 - 1e-12:
                 ta = self.t

@@ -37,7 +37,7 @@ def table(res: SimResult) -> str:
     w0 = max(len(r[0]) for r in rows)
     w1 = max(max(len(r[1]) for r in rows), len("this plant"))
     head = (f"{res.name} ({'ideal' if res.ideal else 'modelled'} actuators, "
-            f"{'all disturbances' if res.disturbed else 'two-body gravity only'}, t_end {res.t[-1]:g} s, "
+            f"{'all disturbances' if res.disturbed else 'two-body gravity only'}, {res.plant} plant, t_end {res.t[-1]:g} s, "
             f"wall {res.wall:.1f} s, guidance statuses {res.statuses}"
             + (f", hand-over at {res.handover_time:g} s" if res.handover_time is not None else "") + ")")
     lines = [head, f"  {'quantity':<{w0}}  {'this plant':<{w1}}  dissertation (section 8.2 text)"]
@@ -47,8 +47,8 @@ def table(res: SimResult) -> str:
 
 def main(args) -> int:
     """``apogen simulate``: args.scenario (a SCENARIOS key or "all"), args.out, args.quiet,
-    args.ideal, args.undisturbed, args.t_end and args.dt (None: the scenario's), args.json (a file
-    for the summaries)."""
+    args.ideal, args.undisturbed, args.t_end and args.dt (None: the scenario's), args.plant ("fast",
+    the default, or "reference"), args.json (a file for the summaries)."""
     import json
 
     name = getattr(args, "scenario", "all")
@@ -66,7 +66,7 @@ def main(args) -> int:
     summaries = []
     for sc in scenarios:
         res = run(sc, progress=not getattr(args, "quiet", False), ideal=bool(getattr(args, "ideal", False)),
-                  t_end=getattr(args, "t_end", None), cfg=cfg)
+                  t_end=getattr(args, "t_end", None), cfg=cfg, plant=getattr(args, "plant", "fast"))
         files = res.write(out)
         print(table(res))
         print(f"  wrote {', '.join(str(f) for f in files)}")
