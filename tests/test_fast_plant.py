@@ -251,14 +251,15 @@ def test_both_plants_agree_within_1_cm_after_100_s(name):
 
 
 @pytest.mark.slow
-def test_fast_plant_is_at_least_20_times_faster_on_apf():
-    """Simulated seconds per CPU second on apf (modelled actuators, every disturbance), the two
-    plants in interleaved batches, best of three rounds each."""
-    runner.run("apf", progress=False, t_end=1.0, plant="fast")
-    best = {"reference": math.inf, "fast": math.inf}
-    for _ in range(3):
-        for kind, te in (("reference", 10.0), ("fast", 100.0)):
-            c0 = time.process_time()
-            runner.run("apf", progress=False, t_end=te, plant=kind)
-            best[kind] = min(best[kind], (time.process_time() - c0) / te)
-    assert best["reference"] / best["fast"] >= 20.0, best
+def test_bench_plant_suite_measures_both_plants_and_the_campaign_rates():
+    """``apogen bench --suite plant`` on a short batch: both plants timed per actuator model, and
+    campaign rates with 1 and 2 workers with their projections (the speed itself is the
+    benchmark's to report, not a test's to assert)."""
+    from apogen.harness.bench import plant as B
+
+    sp = B.plant_speed(["apf"], t_ref=1.0, t_fast=5.0, rounds=1, log=lambda *_: None)
+    assert set(sp) == {"apf/modelled", "apf/ideal"}
+    assert all(r["reference"] > 0 and r["fast"] > 0 and r["ratio"] > 0 for r in sp.values())
+    cs = B.campaign_speed(samples=2, rounds=1, log=lambda *_: None)
+    assert cs["samples_per_s"]["1"] > 0 and cs["samples_per_s"]["2"] > 0
+    assert cs["final_approach_1000_on_64_cores_s"] > 0

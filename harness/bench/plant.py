@@ -1,7 +1,7 @@
 """``apogen bench --suite plant``: simulated seconds per CPU second of the closed loop in the plant
 (``apogen.harness.sim.runner``), the fast plant (``FastPlant``, C) against the reference
 (``Plant``, Python), modelled and ideal actuators, per chapter 8.2 scenario; campaign samples per
-second with 1 and 2 workers (``apogen.harness.campaign.plant_campaign``, when present), and what a
+second with 1 and 2 workers (``apogen.harness.campaign.plant_campaign``), and what a
 1000-sample final_approach campaign would take on 2 cores and on a 64-core cluster by the measured
 scaling.
 
@@ -52,34 +52,41 @@ def plant_speed(names=None, t_ref: float = 10.0, t_fast: float = 100.0, rounds: 
     return out
 
 
-def campaign_speed(samples: int = 8, log=print) -> dict | None:
-    """final_approach samples per second with 1 and 2 local workers, and the 1000-sample
-    projections; None when the campaign module is absent."""
-    try:
-        from apogen.harness.campaign import plant_campaign
-    except ImportError:
-        return None
-    bench = getattr(plant_campaign, "bench_throughput", None)
-    if bench is None:
-        return None
-    res = bench("final_approach", samples=samples, workers=(1, 2))
-    r1, r2 = res[1], res[2]
-    eff = r2 / (2 * r1) if r1 > 0 else float("nan")  # parallel efficiency at 2 workers
+def campaign_speed(samples: int = 12, rounds: int = 2, log=print) -> dict:
+    """final_approach samples per second (fast plant, modelled actuators, every disturbance, the
+    nominal scenario) with 1 and 2 local worker processes, best of ``rounds``, and the 1000-sample
+    projections: on 2 cores at the 2-worker rate, on 64 cores at 64 times the 1-worker rate
+    times the measured 2-worker parallel efficiency (the samples are independent; the scheduler's
+    per-task overhead is in the measured rates)."""
+    import shutil
+    import tempfile
+
+    from apogen.harness.campaign.plant_campaign import campaign
+
+    rate = {1: 0.0, 2: 0.0}
+    for _ in range(rounds):
+        for w in (1, 2):
+            d = tempfile.mkdtemp(prefix="apogen-bench-campaign-")
+            try:
+                t0 = time.perf_counter()
+                campaign("final_approach", samples, f"{d}/out", workers=w, plant="fast", progress=False,
+                         figures_too=False)
+                rate[w] = max(rate[w], samples / (time.perf_counter() - t0))
+            finally:
+                shutil.rmtree(d, ignore_errors=True)
+    r1, r2 = rate[1], rate[2]
+    eff = r2 / (2 * r1)
     out = {"samples_per_s": {"1": r1, "2": r2}, "efficiency_2": eff,
-           "final_approach_1000_on_2_cores_s": 1000.0 / r2 if r2 > 0 else None,
-           "final_approach_1000_on_64_cores_s": 1000.0 / (64 * r1 * eff) if r1 > 0 else None}
-    log(f"final_approach campaign: {r1:.3g} samples/s with 1 worker, {r2:.3g} with 2 (efficiency {eff:.2f}); "
-        f"1000 samples: {out['final_approach_1000_on_2_cores_s']:.0f} s on 2 cores, "
-        f"{out['final_approach_1000_on_64_cores_s']:.0f} s on 64 cores at the measured efficiency")
+           "final_approach_1000_on_2_cores_s": 1000.0 / r2,
+           "final_approach_1000_on_64_cores_s": 1000.0 / (64 * r1 * eff)}
+    log(f"final_approach campaign (fast plant): {r1:.3g} samples/s with 1 worker, {r2:.3g} with 2 "
+        f"(parallel efficiency {eff:.2f}); 1000 samples: {out['final_approach_1000_on_2_cores_s']:.0f} s on 2 "
+        f"cores, {out['final_approach_1000_on_64_cores_s']:.0f} s on 64 cores at that efficiency")
     return out
 
 
 def run(names=None, rounds: int = 3) -> dict:
-    out = {"plant": plant_speed(names, rounds=rounds)}
-    c = campaign_speed()
-    if c is not None:
-        out["campaign"] = c
-    return out
+    return {"plant": plant_speed(names, rounds=rounds), "campaign": campaign_speed()}
 
 
 def main(args) -> int:
