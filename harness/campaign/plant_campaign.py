@@ -117,12 +117,12 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
     """Fly one dispersed sample (``sc`` nominal, with its ``gen_dir`` resolved). Returns the
     figures of merit: status "ok", "over budget" or "error", final range, effort, closest approach
     (min |r| at the control instants), min obstacle distance, settling time, guidance statuses."""
-    from apogen.harness.build.laws import library, make_law
+    from apogen.harness.build.laws import make_law
     from apogen.harness.check.reference import lvlh
     from apogen.harness.sim.attitude import quat_to_dcm
     from apogen.harness.sim.closed_loop import theta_to_R
     from apogen.harness.sim.environment import PlantConfig
-    from apogen.harness.sim.runner import mean_motion
+    from apogen.harness.sim.runner import guidance
 
     t_wall0 = time.perf_counter()
     budget = float(cc.wall_budget if budget is None else budget)
@@ -159,22 +159,7 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
         p.rhs = rhs
 
     Kn = int(math.floor(t_end / dt + 1e-9)) + 1
-    lib = library(sc.gen_dir) if sc.gen_dir else library()
-    law, n_obs, k_gen = None, 0, None
-    if sc.kind in ("apf", "aapf"):
-        law = make_law("cwh", sc.kind, gen_dir=sc.gen_dir)
-        n_obs = law.n_obstacles
-        if sc.kind == "aapf":
-            st = law.init(n=mean_motion(p.y[0:3], p.y[3:6], p.cfg.mu), T=sc.T, theta0=np.asarray(sc.theta0, float))
-        else:
-            st = law.init()
-        if st != OK:
-            raise RuntimeError(f"{sc.name}: guidance init returned {st}")
-        k_gen = float(law._step.entry["generation_parameters"]["k"])
-    elif sc.kind == "lq":
-        gain = lib.functions["lq_final_approach_gain"]
-    elif sc.kind != "coast":
-        raise CampaignError(f"unknown scenario kind {sc.kind!r}")
+    law, n_obs, k_gen, gain = guidance(sc, p)
 
     obs = np.full((max(n_obs, 1), 3), FAR)
     obs_v = np.zeros_like(obs)

@@ -30,6 +30,33 @@ def mean_motion(r, v, mu) -> float:
     return math.sqrt(mu / a**3)
 
 
+def guidance(sc: Scenario, plant):
+    """The guidance a scenario flies, initialised on the plant's state: (law, its number of
+    obstacle slots, the gain k of its generation, the LQ gain function). APF/AAPF: the generated
+    CWH law (the AAPF with n from the target's osculating orbit); lq: ``lq_final_approach_gain``;
+    coast: none."""
+    from apogen.harness.build.laws import library, make_law
+
+    law, n_obs, k_gen, gain = None, 0, None, None
+    if sc.kind in ("apf", "aapf"):
+        law = make_law("cwh", sc.kind, gen_dir=sc.gen_dir)
+        n_obs = law.n_obstacles
+        if sc.kind == "aapf":
+            n = mean_motion(plant.y[0:3], plant.y[3:6], plant.cfg.mu)
+            st = law.init(n=n, T=sc.T, theta0=np.asarray(sc.theta0, float))
+        else:
+            st = law.init()
+        if st != OK:
+            raise RuntimeError(f"{sc.name}: guidance init returned {st}")
+        k_gen = float(law._step.entry["generation_parameters"]["k"])
+    elif sc.kind == "lq":
+        lib = library(sc.gen_dir) if sc.gen_dir else library()
+        gain = lib.functions["lq_final_approach_gain"]
+    elif sc.kind != "coast":
+        raise ValueError(f"unknown scenario kind {sc.kind!r}")
+    return law, n_obs, k_gen, gain
+
+
 def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False, t_end: float | None = None,
         cfg: PlantConfig | None = None, method: str = "DOP853", on_step=None,
         plant: str = "reference") -> SimResult:
@@ -39,7 +66,7 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
     or a callable ``(scenario, ideal=, cfg=) -> plant``."""
     from apogen.progress import Progress
     from apogen.harness.sim.closed_loop import theta_to_R
-    from apogen.harness.build.laws import library, make_law
+    from apogen.harness.build.laws import make_law
 
     if not (plant in ("reference", "fast") or callable(plant)):
         raise ValueError(f"plant must be 'reference' or 'fast', got {plant!r}")
@@ -60,25 +87,7 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         plant = plant(sc, ideal=ideal, cfg=cfg)
     m = plant.m
     Kn = int(math.floor(t_end / dt + 1e-9)) + 1
-    lib = library(sc.gen_dir) if sc.gen_dir else library()
-
-    law = None
-    n_obs = 0
-    if sc.kind in ("apf", "aapf"):
-        law = make_law("cwh", sc.kind, gen_dir=sc.gen_dir)
-        n_obs = law.n_obstacles
-        if sc.kind == "aapf":
-            n = mean_motion(plant.y[0:3], plant.y[3:6], plant.cfg.mu)
-            st = law.init(n=n, T=sc.T, theta0=np.asarray(sc.theta0, float))
-        else:
-            st = law.init()
-        if st != OK:
-            raise RuntimeError(f"{sc.name}: guidance init returned {st}")
-        k_gen = float(law._step.entry["generation_parameters"]["k"])
-    elif sc.kind == "lq":
-        gain = lib.functions["lq_final_approach_gain"]
-    elif sc.kind != "coast":
-        raise ValueError(f"unknown scenario kind {sc.kind!r}")
+    law, n_obs, k_gen, gain = guidance(sc, plant)
 
     obs = np.full((max(n_obs, 1), 3), FAR)
     obs_v = np.zeros_like(obs)
