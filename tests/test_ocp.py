@@ -179,6 +179,7 @@ def obstacle_quick():
     return R.obstacle(N=30, starts=1)
 
 
+@pytest.mark.slow
 def test_obstacle_keeps_out_between_the_nodes(obstacle_quick):
     s = obstacle_quick
     assert _ok(s)

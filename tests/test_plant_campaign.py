@@ -106,6 +106,7 @@ def test_inertia_dispersion_stays_positive_definite():
 
 
 # -- one sample ---------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_undispersed_sample_is_the_reference_run(lib):
     """With no dispersion the campaign's copy of the loop flies exactly what runner.run flies.
     (``lib``: the session's cffi build of generated/, which the plant runs load.)"""
@@ -177,6 +178,7 @@ def test_results_file_drops_half_line_and_duplicates(tmp_path):
 
 
 # -- campaigns ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_campaign_is_reproducible_across_workers_and_resume(tmp_path, lib):
     s1 = PC.campaign("final_approach", 4, tmp_path / "a", seed=3, cc=QUICK, progress=False)
     PC.campaign("final_approach", 4, tmp_path / "b", seed=3, cc=QUICK, workers=2, progress=False,
@@ -319,8 +321,8 @@ def test_sigkill_then_resume_gives_every_sample_once(tmp_path, lib):
     assert summ["completed"] == 8 and summ["sample_ids"] == list(range(8))
     rows = PC.ResultsFile(csv_path).read()
     cc = PC.CampaignConfig(t_end=2.0, r0_std=(0.5,) * 3, mass_std=2.0)
-    for i in (0, 7):  # one flown before the kill, one after the resume
-        assert rows[i]["final_range_m"] == PC.SampleTask(FA, cc, 4)(i)["final_range_m"]
+    for i in (0, 7):  # one flown before the kill, one after the resume (the command flies the fast plant)
+        assert rows[i]["final_range_m"] == PC.SampleTask(FA, cc, 4, plant="fast")(i)["final_range_m"]
 
 
 @pytest.mark.slow
