@@ -77,26 +77,22 @@ def generated_dir(gen_dir=None) -> Path:
     return default_generated()
 
 
-def build_module(gen_dir: Path | None = None, opt: str = "-O2"):
-    """Compile (or reuse) the extension for ``gen_dir``; return the imported module."""
-    gen_dir = generated_dir(gen_dir).resolve()
-    manifest = json.loads((gen_dir / "manifest.json").read_text())
-    digest = _digest(gen_dir, opt)
-    name = f"_apogen_{digest}"
-    bdir = CACHE / name
+def cached_extension(name: str, root: Path, make):
+    """The cffi extension module ``name``, imported from ``root/name`` and built there first when
+    absent: ``make(ffi, tmp)`` declares it and sets its source (it may compile objects into the
+    scratch folder ``tmp``). The build runs in a scratch folder and the module is moved into place
+    by one rename, so concurrent builders and a kill at any instant leave no half-built module."""
+    bdir = root / name
     so = next(bdir.glob(f"{name}*.so"), None) if bdir.is_dir() else None
     if so is None:
-        tmp = CACHE / f".{name}.tmp-{os.getpid()}"
+        tmp = root / f".{name}.tmp-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
-        objs = compile_strict(gen_dir, tmp / "obj", opt=opt)
+        tmp.mkdir(parents=True)
         ffi = cffi.FFI()
-        ffi.cdef(_cdef(manifest))
-        headers = "".join(f'#include "apo_{fam}.h"\n' for fam in sorted({f["family"] for f in manifest["functions"]}))
-        ffi.set_source(name, headers, include_dirs=[str(gen_dir)], extra_objects=[str(o) for o in objs],
-                       libraries=["m"], extra_compile_args=["-O2"])
+        make(ffi, tmp)
         ffi.compile(tmpdir=str(tmp), verbose=False)
         so_tmp = next(tmp.glob(f"{name}*.so"))
-        bdir_tmp = CACHE / f".{name}.dir-{os.getpid()}"
+        bdir_tmp = root / f".{name}.dir-{os.getpid()}"
         bdir_tmp.mkdir(parents=True, exist_ok=True)
         shutil.copy2(so_tmp, bdir_tmp / so_tmp.name)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -108,6 +104,24 @@ def build_module(gen_dir: Path | None = None, opt: str = "-O2"):
     spec = importlib.util.spec_from_file_location(name, so)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod
+
+
+def build_module(gen_dir: Path | None = None, opt: str = "-O2"):
+    """Compile (or reuse) the extension for ``gen_dir``; return the imported module."""
+    gen_dir = generated_dir(gen_dir).resolve()
+    manifest = json.loads((gen_dir / "manifest.json").read_text())
+    digest = _digest(gen_dir, opt)
+    name = f"_apogen_{digest}"
+
+    def make(ffi, tmp):
+        objs = compile_strict(gen_dir, tmp / "obj", opt=opt)
+        ffi.cdef(_cdef(manifest))
+        headers = "".join(f'#include "apo_{fam}.h"\n' for fam in sorted({f["family"] for f in manifest["functions"]}))
+        ffi.set_source(name, headers, include_dirs=[str(gen_dir)], extra_objects=[str(o) for o in objs],
+                       libraries=["m"], extra_compile_args=["-O2"])
+
+    mod = cached_extension(name, CACHE, make)
     return mod, manifest
 
 

@@ -62,9 +62,6 @@ class OverBudget(Exception):
     """Raised inside the integration when a sample passes its wall budget."""
 
 
-OK, HANDOVER = 0, 6
-FAR = 1.0e7
-
 RESULT_COLUMNS = ("sample_id", "status", "success", "final_range_m", "effort_mps", "closest_approach_m",
                   "min_obstacle_distance_m", "settle_time_s", "handover_time_s", "t_flown_s",
                   "guidance_statuses", "wall_s", "worker", "message")
@@ -117,12 +114,10 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
     """Fly one dispersed sample (``sc`` nominal, with its ``gen_dir`` resolved). Returns the
     figures of merit: status "ok", "over budget" or "error", final range, effort, closest approach
     (min |r| at the control instants), min obstacle distance, settling time, guidance statuses."""
-    from apogen.harness.build.laws import make_law
     from apogen.harness.check.reference import lvlh
     from apogen.harness.sim.attitude import quat_to_dcm
-    from apogen.harness.sim.closed_loop import theta_to_R
     from apogen.harness.sim.environment import PlantConfig
-    from apogen.harness.sim.runner import guidance
+    from apogen.harness.sim.runner import FAR, Guidance
 
     t_wall0 = time.perf_counter()
     budget = float(cc.wall_budget if budget is None else budget)
@@ -159,16 +154,13 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
         p.rhs = rhs
 
     Kn = int(math.floor(t_end / dt + 1e-9)) + 1
-    law, n_obs, k_gen, gain = guidance(sc, p)
-
-    obs = np.full((max(n_obs, 1), 3), FAR)
+    g = Guidance(sc, p)
+    obs = np.full((max(g.n_obs, 1), 3), FAR)
     obs_v = np.zeros_like(obs)
-    P = np.asarray(sc.P, float)
-    rf, vf = np.asarray(sc.rf, float), np.zeros(3)
+    rf = g.rf
     pb, vb, ab = (np.asarray(x) for x in (d.nav_pos_bias, d.nav_vel_bias, d.nav_att_bias))
     pn, vn, an = (np.asarray(x) for x in (cc.nav_pos_noise_std, cc.nav_vel_noise_std, cc.nav_att_noise_std))
     att_nav = bool(np.any(ab) or np.any(an))
-    statuses: dict[int, int] = {}
     out = {"status": "ok", "message": "", "final_range_m": math.nan, "effort_mps": math.nan,
            "closest_approach_m": math.inf, "min_obstacle_distance_m": math.nan, "settle_time_s": None,
            "handover_time_s": None, "t_flown_s": 0.0}
@@ -197,30 +189,8 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
             # navigation: what the guidance sees (noise drawn every step, used or not)
             e_r, e_v, e_a = (noise_rng.normal(0.0, 1.0, 3) for _ in range(3))
             r_n, v_n = r + pb + pn * e_r, v + vb + vn * e_v
-            F = np.zeros(3)
-            status = OK
-            if law is not None:
-                status, dv, _ = law.step(dt, r_n, v_n, rf, vf, obs, obs_v, P)
-                if status == HANDOVER and sc.kind == "aapf" and out["handover_time_s"] is None:
-                    statuses[status] = statuses.get(status, 0) + 1
-                    Rm = theta_to_R(law.state["theta"])
-                    P = Rm.T @ Rm / k_gen
-                    law = make_law("cwh", "apf", gen_dir=sc.gen_dir)
-                    law.init()
-                    out["handover_time_s"] = float(tk)
-                    status, dv, _ = law.step(dt, r_n, v_n, rf, vf, obs, obs_v, P)
-                statuses[status] = statuses.get(status, 0) + 1
-                if status != OK:
-                    raise RuntimeError(f"guidance returned status {status} at t = {tk:g} s")
-                F = m_nom * dv / dt
-            elif sc.kind == "lq":
-                tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk, 0.0)
-                status, S, K = gain(tau)
-                statuses[status] = statuses.get(status, 0) + 1
-                if status != OK:
-                    raise RuntimeError(f"lq gain returned status {status} at t = {tk:g} s")
-                F = -m_nom * (K @ np.concatenate([r_n, v_n]))
-            if law is not None or sc.kind == "lq" or k == 0:
+            F, _ = g.command(tk, dt, r_n, v_n, obs, obs_v, m_nom)
+            if g.active or k == 0:
                 if att_nav and hasattr(p, "bank"):
                     C_l, _ = lvlh(p.y[0:3], p.y[3:6])
                     C_true = quat_to_dcm(p.y[p.i_c + 6:p.i_c + 10])
@@ -240,7 +210,8 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
     if not math.isfinite(out["closest_approach_m"]):
         out["closest_approach_m"] = math.nan
     out["min_obstacle_distance_m"] = min_obs if math.isfinite(min_obs) else math.nan
-    out["guidance_statuses"] = json.dumps({str(s): c for s, c in sorted(statuses.items())})
+    out["handover_time_s"] = g.handover_time
+    out["guidance_statuses"] = json.dumps({str(s): c for s, c in sorted(g.statuses.items())})
     out["wall_s"] = time.perf_counter() - t_wall0
     return out
 

@@ -139,21 +139,6 @@ def format_cwh(report) -> str:
                   f"n = {c['n_rad_s']:.6g} rad/s)")
 
 
-def _flat(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if str(k).startswith("_"):
-            continue
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flat(v, key + "."))
-        elif isinstance(v, (list, tuple)) and len(v) > 6:
-            continue
-        else:
-            out[key] = v
-    return out
-
-
 def _text(d, *keys):
     v = [str(d[k]) for k in keys if k in d]
     return "; ".join(v) if v else "-"

@@ -22,13 +22,11 @@ Python version (``build``); SymPy runs only when the cache misses (about a secon
 from __future__ import annotations
 
 import hashlib
-import importlib.util
-import os
-import shutil
 import sys
 from functools import lru_cache
 from pathlib import Path
 
+from apogen.harness.build.library import cached_extension
 from apogen.paths import cache_dir
 
 #: bumped whenever the template below changes meaning (part of the cache key with the template)
@@ -524,31 +522,12 @@ def build():
     key = hashlib.sha256((VERSION + _TEMPLATE + CDEF + " ".join(_FLAGS) + cffi.__version__ + sys.version
                           + _generator_fingerprint()).encode()).hexdigest()[:16]
     name = f"_apogen_fastplant_{key}"
-    root = cache_dir("build")
-    bdir = root / name
-    so = next(bdir.glob(f"{name}*.so"), None) if bdir.is_dir() else None
-    if so is None:
-        root.mkdir(parents=True, exist_ok=True)
-        tmp = root / f".{name}.tmp-{os.getpid()}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        ffi = cffi.FFI()
+
+    def make(ffi, _tmp):
         ffi.cdef(CDEF)
         ffi.set_source(name, source(), libraries=["m"], extra_compile_args=_FLAGS)
-        ffi.compile(tmpdir=str(tmp), verbose=False)
-        so_tmp = next(tmp.glob(f"{name}*.so"))
-        dtmp = root / f".{name}.dir-{os.getpid()}"
-        dtmp.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(so_tmp, dtmp / so_tmp.name)
-        shutil.rmtree(tmp, ignore_errors=True)
-        try:
-            os.rename(dtmp, bdir)
-        except OSError:  # built concurrently
-            shutil.rmtree(dtmp, ignore_errors=True)
-        so = next(bdir.glob(f"{name}*.so"))
-    spec = importlib.util.spec_from_file_location(name, so)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+
+    mod = cached_extension(name, cache_dir("build"), make)
     return mod.ffi, mod.lib
 
 

@@ -30,31 +30,74 @@ def mean_motion(r, v, mu) -> float:
     return math.sqrt(mu / a**3)
 
 
-def guidance(sc: Scenario, plant):
-    """The guidance a scenario flies, initialised on the plant's state: (law, its number of
-    obstacle slots, the gain k of its generation, the LQ gain function). APF/AAPF: the generated
-    CWH law (the AAPF with n from the target's osculating orbit); lq: ``lq_final_approach_gain``;
-    coast: none."""
-    from apogen.harness.build.laws import library, make_law
+class Guidance:
+    """The guidance a scenario flies, initialised on the plant's state. APF/AAPF: the generated
+    CWH law (the AAPF with n from the target's osculating orbit, handed over on ``APO_HANDOVER`` to
+    the APF with P = R'R / k, the AAPF law with frozen estimates); lq: ``lq_final_approach_gain``,
+    u = -K(tau) x; coast: none. ``command`` is one control instant; ``statuses`` counts the
+    statuses returned, ``handover_time`` is when the AAPF handed over (or None)."""
 
-    law, n_obs, k_gen, gain = None, 0, None, None
-    if sc.kind in ("apf", "aapf"):
-        law = make_law("cwh", sc.kind, gen_dir=sc.gen_dir)
-        n_obs = law.n_obstacles
-        if sc.kind == "aapf":
-            n = mean_motion(plant.y[0:3], plant.y[3:6], plant.cfg.mu)
-            st = law.init(n=n, T=sc.T, theta0=np.asarray(sc.theta0, float))
-        else:
-            st = law.init()
-        if st != OK:
-            raise RuntimeError(f"{sc.name}: guidance init returned {st}")
-        k_gen = float(law._step.entry["generation_parameters"]["k"])
-    elif sc.kind == "lq":
-        lib = library(sc.gen_dir) if sc.gen_dir else library()
-        gain = lib.functions["lq_final_approach_gain"]
-    elif sc.kind != "coast":
-        raise ValueError(f"unknown scenario kind {sc.kind!r}")
-    return law, n_obs, k_gen, gain
+    def __init__(self, sc: Scenario, plant):
+        from apogen.harness.build.laws import library, make_law
+
+        self.sc = sc
+        self.law, self.n_obs, self.k_gen, self.gain = None, 0, None, None
+        if sc.kind in ("apf", "aapf"):
+            self.law = make_law("cwh", sc.kind, gen_dir=sc.gen_dir)
+            self.n_obs = self.law.n_obstacles
+            if sc.kind == "aapf":
+                n = mean_motion(plant.y[0:3], plant.y[3:6], plant.cfg.mu)
+                st = self.law.init(n=n, T=sc.T, theta0=np.asarray(sc.theta0, float))
+            else:
+                st = self.law.init()
+            if st != OK:
+                raise RuntimeError(f"{sc.name}: guidance init returned {st}")
+            self.k_gen = float(self.law._step.entry["generation_parameters"]["k"])
+        elif sc.kind == "lq":
+            lib = library(sc.gen_dir) if sc.gen_dir else library()
+            self.gain = lib.functions["lq_final_approach_gain"]
+        elif sc.kind != "coast":
+            raise ValueError(f"unknown scenario kind {sc.kind!r}")
+        self.P = np.asarray(sc.P, float)
+        self.rf, self.vf = np.asarray(sc.rf, float), np.zeros(3)
+        self.statuses: dict[int, int] = {}
+        self.handover_time = None
+
+    @property
+    def active(self) -> bool:
+        """Whether the guidance commands anything (coast: no)."""
+        return self.law is not None or self.gain is not None
+
+    def command(self, tk, dt, r, v, obs, obs_v, m):
+        """(force in N, LVLH, to hold over the period; the status) from the relative state r, v the
+        guidance sees at tk, the obstacle slots obs, obs_v and the mass m it assumes. Any status
+        other than OK (HANDOVER for the AAPF, once) raises RuntimeError."""
+        from apogen.harness.build.laws import make_law
+        from apogen.harness.sim.closed_loop import theta_to_R
+
+        sc = self.sc
+        if self.law is not None:
+            status, dv, _ = self.law.step(dt, r, v, self.rf, self.vf, obs, obs_v, self.P)
+            if status == HANDOVER and sc.kind == "aapf" and self.handover_time is None:
+                self.statuses[status] = self.statuses.get(status, 0) + 1
+                Rm = theta_to_R(self.law.state["theta"])
+                self.P = Rm.T @ Rm / self.k_gen
+                self.law = make_law("cwh", "apf", gen_dir=sc.gen_dir)
+                self.law.init()
+                self.handover_time = float(tk)
+                status, dv, _ = self.law.step(dt, r, v, self.rf, self.vf, obs, obs_v, self.P)
+            self.statuses[status] = self.statuses.get(status, 0) + 1
+            if status != OK:
+                raise RuntimeError(f"{sc.name}: guidance returned status {status} at t = {tk:g} s")
+            return m * dv / dt, status
+        if self.gain is not None:
+            tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk, 0.0)
+            status, S, K = self.gain(tau)
+            self.statuses[status] = self.statuses.get(status, 0) + 1
+            if status != OK:
+                raise RuntimeError(f"{sc.name}: lq gain returned status {status} at t = {tk:g} s")
+            return -m * (K @ np.concatenate([r, v])), status
+        return np.zeros(3), OK
 
 
 def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False, t_end: float | None = None,
@@ -65,8 +108,6 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
     ``plant``: "reference" (``Plant``, Python) or "fast" (``FastPlant``, the same physics in C),
     or a callable ``(scenario, ideal=, cfg=) -> plant``."""
     from apogen.progress import Progress
-    from apogen.harness.sim.closed_loop import theta_to_R
-    from apogen.harness.build.laws import make_law
 
     if not (plant in ("reference", "fast") or callable(plant)):
         raise ValueError(f"plant must be 'reference' or 'fast', got {plant!r}")
@@ -87,18 +128,14 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         plant = plant(sc, ideal=ideal, cfg=cfg)
     m = plant.m
     Kn = int(math.floor(t_end / dt + 1e-9)) + 1
-    law, n_obs, k_gen, gain = guidance(sc, plant)
-
-    obs = np.full((max(n_obs, 1), 3), FAR)
+    g = Guidance(sc, plant)
+    obs = np.full((max(g.n_obs, 1), 3), FAR)
     obs_v = np.zeros_like(obs)
-    P = np.asarray(sc.P, float)
-    rf, vf = np.asarray(sc.rf, float), np.zeros(3)
+    rf = g.rf
 
     T = np.arange(Kn) * dt
     R_, V_, Q_, AE, FC, FJ, W_, EF = (np.zeros((Kn, d)) for d in (3, 3, 4, 1, 3, 6, 3, 1))
     OR = np.zeros((Kn, 3)) if plant.has_obs else None
-    statuses: dict[int, int] = {}
-    handover_time = None
     settle_time = None
     with Progress(quiet=not progress).task(f"{sc.name} (simulated s)", total=int(math.ceil(t_end))) as bar:
         shown = 0
@@ -123,33 +160,9 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
                 settle_time = float(tk)
             if k == Kn - 1:
                 break
-            # guidance
-            F = np.zeros(3)
-            status = OK
-            if law is not None:
-                status, dv, _ = law.step(dt, r, v, rf, vf, obs, obs_v, P)
-                if status == HANDOVER and sc.kind == "aapf" and handover_time is None:
-                    statuses[status] = statuses.get(status, 0) + 1
-                    th = law.state["theta"]
-                    Rm = theta_to_R(th)
-                    P = Rm.T @ Rm / k_gen
-                    law = make_law("cwh", "apf", gen_dir=sc.gen_dir)
-                    law.init()
-                    handover_time = float(tk)
-                    status, dv, _ = law.step(dt, r, v, rf, vf, obs, obs_v, P)
-                statuses[status] = statuses.get(status, 0) + 1
-                if status != OK:
-                    raise RuntimeError(f"{sc.name}: guidance returned status {status} at t = {tk:g} s")
-                F = m * dv / dt
-            elif sc.kind == "lq":
-                tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk, 0.0)
-                status, S, K = gain(tau)
-                statuses[status] = statuses.get(status, 0) + 1
-                if status != OK:
-                    raise RuntimeError(f"{sc.name}: lq gain returned status {status} at t = {tk:g} s")
-                F = -m * (K @ np.concatenate([r, v]))
+            F, status = g.command(tk, dt, r, v, obs, obs_v, m)
             FC[k] = F
-            if law is not None or sc.kind == "lq" or k == 0:
+            if g.active or k == 0:
                 plant.command_force_lvlh(F)
             if on_step is not None:
                 on_step(k, tk, plant, status)
@@ -165,6 +178,6 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         final_range=float(np.linalg.norm(R_[-1] - rf)),
         min_obstacle_distance=None if dist is None else float(dist.min()),
         effort=float(EF[-1, 0]), settle_time=settle_time, settle_radius=sc.settle_radius,
-        statuses={str(s): c for s, c in statuses.items()}, handover_time=handover_time, wall=wall,
+        statuses={str(s): c for s, c in g.statuses.items()}, handover_time=g.handover_time, wall=wall,
         nfev=plant.nfev, ideal=ideal, disturbed=plant.cfg != PlantConfig.undisturbed(), plant=plant_name, notes=sc.notes,
         dissertation=dict(sc.dissertation))
