@@ -49,7 +49,7 @@ def generate(config, out, only=None, *, progress=None, jobs=None):
     (apogen.measured) in the manifest. Returns the names written, unchanged and removed."""
     from apogen import measured, output, pipeline
 
-    out = output.check_out(out)
+    out = output.check_tree(out)
     return output.write_tree(pipeline.render(config, only, progress=progress, jobs=jobs,
                                              record=measured.read(out)), out)
 

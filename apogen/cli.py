@@ -93,7 +93,7 @@ def cmd_generate(args) -> int:
         if out.exists() and not out.is_dir():
             raise UsageError(f"output folder {out} is an existing file")
     else:
-        output.check_out(out)
+        output.check_tree(out)
     progress = _progress(args)
     t0 = time.perf_counter()
     with progress:
@@ -108,7 +108,8 @@ def cmd_generate(args) -> int:
                 return 1
             print(f"{out}: up to date ({len(files)} files)")
             return 0
-        res = output.write_tree(files, out)
+        res = output.write_tree(files, out, on_wait=lambda: progress.log(
+            f"{out}: another apogen run is writing it; waiting for it to end"))
     if not args.quiet:
         parts = [f"{len(res['written'])} written", f"{len(res['unchanged'])} unchanged"]
         if res["removed"]:
