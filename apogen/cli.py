@@ -396,9 +396,20 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_outputs(args) -> None:
+    """Every file and folder a command will write is checked before it does any work."""
+    from apogen import output
+
+    if isinstance(getattr(args, "json", None), str):
+        output.check_file_target(args.json, "--json")
+    if getattr(args, "plots", None):
+        output.check_out(Path(args.plots))
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
+        _check_outputs(args)
         return args.func(args)
     except ApogenError as exc:
         print(f"apogen: {exc.prefix}{exc}", file=sys.stderr)
