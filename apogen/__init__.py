@@ -56,15 +56,16 @@ def generate(config, out, only=None, *, progress=None, jobs=None):
 
 def cached_generation(config, only=None, *, progress=None):
     """A generation of ``config`` (or of its registry entries ``only``) in the user's cache,
-    keyed like the derivation cache and made once: concurrent callers each build into a
-    temporary folder and the first rename wins. Returns the folder."""
+    keyed on the whole configuration (``apogen.pipeline.tree_key``: its manifest records it) and
+    made once: concurrent callers each build into a temporary folder and the first rename wins.
+    Returns the folder."""
     import os
     import shutil
     from pathlib import Path
 
     from apogen import paths, pipeline
 
-    key = pipeline.cache_key(config, "+".join(only) if only else "all")
+    key = pipeline.tree_key(config, only)
     out = paths.cache_dir("gen", f"{config.precision}-{key}")
     if not (out / "manifest.json").is_file():
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -12,6 +12,27 @@ from apogen import __version__
 from apogen.errors import ApogenError, UsageError
 
 SCENARIOS = ("apf", "aapf", "apf_obstacle", "aapf_obstacle", "final_approach", "all")
+# the commands that build and fly the C, and the modules they need beyond the core install
+HARNESS_COMMANDS = ("validate", "fuzz", "bench", "report", "simulate", "campaign")
+HARNESS_MODULES = ("cffi", "scipy", "casadi", "brahe", "matplotlib", "threadpoolctl")
+
+
+def _needs_extra(args) -> bool:
+    """Whether the command builds or flies the C through the harness extra (fuzz and the
+    generator bench need only a compiler)."""
+    if args.command == "bench":
+        return args.suite != "generator"
+    return args.command in ("validate", "report", "simulate", "campaign")
+
+
+def _find_spec(name: str):
+    from importlib.util import find_spec
+
+    return find_spec(name)
+
+
+def _extra_message(command: str, module: str) -> str:
+    return f"apogen: {command} needs the harness extra: pip install 'apogen[harness]' (missing module {module})"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -66,11 +87,35 @@ def _gen_dir(args) -> str:
         if not (g / "manifest.json").is_file():
             raise UsageError(f"--gen {args.gen}: no generated tree there (no manifest.json); "
                              "run `apogen generate --out` first")
-        return str(g)
+        return str(_whole_generation(g, f"--gen {args.gen}"))
     out = project.load(getattr(args, "config", None)).out
     if (out / "manifest.json").is_file():
-        return str(out)
+        return str(_whole_generation(out, f"the project's output folder {out}"))
     return str(default_generated(progress=_progress(args)))
+
+
+def _whole_generation(folder: Path, what: str) -> Path:
+    """``folder`` if its manifest.json is apogen's and every file it lists is there (before any
+    build: a missing source would otherwise stop the compiler halfway), else a UsageError."""
+    again = f"run `apogen generate --out {folder}` again"
+    try:
+        m = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise UsageError(f"{what}: manifest.json is not readable as JSON ({exc}); {again}") from None
+    funcs = m.get("functions") if isinstance(m, dict) else None
+    if not (isinstance(m, dict) and str(m.get("generator", "")).startswith("apogen")
+            and m.get("precision") in ("double", "float") and isinstance(funcs, list)):
+        raise UsageError(f"{what}: manifest.json is not the manifest of an apogen generation; {again}")
+    names = m.get("files")
+    if not isinstance(names, list):  # generations before the manifest listed its files
+        names = ["apo_status.h"] + [f"apo_{f.get('family')}.{x}" for f in funcs if isinstance(f, dict)
+                                    for x in ("c", "h")]
+    missing = sorted({str(n) for n in names if not (folder / str(n)).is_file()})
+    if missing:
+        more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+        raise UsageError(f"{what}: the generation is incomplete: {', '.join(missing[:3])}{more} missing "
+                         f"(listed in its manifest.json); {again}")
+    return folder
 
 
 # -- commands -------------------------------------------------------------------------------------
@@ -103,6 +148,9 @@ def cmd_generate(args) -> int:
             diff = output.diff_tree(files, out)
             if diff:
                 print(f"apogen: {out} is stale: it is not what `apogen generate` produces", file=sys.stderr)
+                inputs = _other_inputs(out, files)
+                if inputs:
+                    print("  " + inputs, file=sys.stderr)
                 for line in diff[:40]:
                     print("  " + line, file=sys.stderr)
                 return 1
@@ -116,6 +164,31 @@ def cmd_generate(args) -> int:
             parts.append(f"{len(res['removed'])} removed ({', '.join(res['removed'])})")
         print(f"{out}: {', '.join(parts)} ({cfg.precision}, {time.perf_counter() - t0:.1f} s)")
     return 0
+
+
+def _other_inputs(out: Path, files: dict) -> str | None:
+    """When the versions of the derivation inputs (sympy, mpmath, numpy, jinja2) recorded in the
+    folder's manifest are not those running: a line naming them and the pins that reproduce it."""
+    def inputs(text):
+        try:
+            recorded = json.loads(text).get("derivation_inputs")
+        except (ValueError, AttributeError):
+            return {}
+        return recorded if isinstance(recorded, dict) else {}
+
+    try:
+        made = inputs((out / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError):
+        return None
+    this = inputs(files["manifest.json"])
+    other = [n for n in made if this.get(n) != made[n]]
+    if not other:
+        return None
+    was = ", ".join(f"{n} {made[n]}" for n in other)
+    now = ", ".join(f"{n} {this.get(n, 'absent')}" for n in other)
+    pins = " ".join(f"'{n}=={made[n]}'" for n in other)
+    return (f"it was generated with {was}; this is {now} (to reproduce it: pip install {pins}; constraints.txt "
+            "in a source checkout pins those of its committed generated/)")
 
 
 def cmd_list(args) -> int:
@@ -189,7 +262,8 @@ def cmd_bench(args) -> int:
 
 
 def cmd_report(args) -> int:
-    args.gen = _gen_dir(args)
+    # the generated folder is found (or made) once the report has checked its outputs
+    args.resolve_gen = lambda: _gen_dir(args)
     if args.what == "lq":
         from apogen.harness.report import lq
 
@@ -278,12 +352,16 @@ def parser() -> argparse.ArgumentParser:
     v = cmd("validate", "compare the generated C with independent numerics",
             "Draw cases over each function's envelope and compare the generated C (built with cffi) with "
             "independent numerics: DOP853 integration, matrix exponentials, shooting, NumPy truth models. "
-            "Exit 1 if any row misses its target.")
+            "By default the everyday check (the --gen tree's precision, every row, fewer cases: below a "
+            "minute of CPU); --full checks both precisions with more cases. Exit 1 if any row misses its target.")
     _gen_option(v)
-    v.add_argument("--precision", choices=("double", "float", "both"), default="both",
+    v.add_argument("--precision", choices=("double", "float", "both"), default=None,
                    help="the --gen tree is validated at its own precision, the other on a generation made in a "
-                   "temporary folder (default: both)")
-    v.add_argument("--cases", type=_count, default=60, help="random cases per kernel (default: 60)")
+                   "temporary folder (default: the --gen tree's precision; --full: both)")
+    v.add_argument("--cases", type=_count, default=None, help="random cases per kernel (default: 30; --full: 60)")
+    v.add_argument("--full", action="store_true", help="the complete check, several minutes: both precisions (the "
+                   "other one generated in a temporary folder, cold the first time) and 60 cases per kernel; "
+                   "--precision and --cases still choose")
     v.add_argument("--seed", type=int, default=2011, help="random seed (default: 2011)")
     v.add_argument("--json", metavar="FILE", help="also write the rows as JSON to this file")
     v.add_argument("--record", action="store_true", help="write each function's largest error into the measurement "
@@ -338,33 +416,40 @@ def parser() -> argparse.ArgumentParser:
                    "optimal-control baselines, their chapter 8.2 flights in the plant and the optimality gap")
     _gen_option(r)
     r.add_argument("--json", metavar="FILE", help="write the tables as JSON to this file")
-    r.add_argument("--plots", metavar="DIR", help="write PNG figures into this folder")
+    r.add_argument("--plots", metavar="DIR", help="write PNG figures into this folder; apogen replaces only files it "
+                   "wrote there, and a second run on the folder stops")
     r.add_argument("--samples", type=_count, default=None,
                    help="guidance: Monte Carlo samples per campaign (default 1000); ocp: initial conditions "
                    "of the gap table (default 100)")
     r.add_argument("--quick", action="store_true", help="ocp: coarse grids, short flights, few gap cases (tests)")
     r.add_argument("--workers", type=_count, default=None, help="guidance: worker processes (default: all cores)")
     r.add_argument("--seed", type=int, default=2011, help="guidance: campaign seed")
-    r.add_argument("--quiet", action="store_true", help="guidance, ocp: no progress")
+    r.add_argument("--quiet", action="store_true", help="no progress")
     r.set_defaults(func=cmd_report)
 
     s = cmd("simulate", "fly a chapter 8.2 scenario in the high-fidelity plant",
             "Fly a chapter 8.2 scenario in the high-fidelity plant (brahe gravity and ephemerides, drag, "
-            "solar pressure, thrusters, reaction wheels) with the generated C in the loop; write the time "
-            "histories (NPZ) and figures (PNG) and print the results next to the dissertation's.")
+            "solar pressure, thrusters, reaction wheels) with the generated C of the project's configuration in "
+            "the loop (its [guidance.cwh] keys win over the scenario's own values); write the time histories (NPZ) "
+            "and figures (PNG) and print the results next to the dissertation's, with the configuration flown.")
     s.add_argument("scenario", choices=SCENARIOS, metavar="SCENARIO",
                    help="one of " + ", ".join(SCENARIOS))
     s.add_argument("--out", default="sim_out", metavar="DIR",
-                   help="folder for the time histories (NPZ) and figures (PNG) (default: sim_out)")
+                   help="folder for the time histories (NPZ) and figures (PNG) (default: sim_out); apogen "
+                        "replaces only files it wrote there, and a second run on the folder stops")
+    s.add_argument("--config", metavar="FILE",
+                   help="the project configuration whose [guidance.cwh] and [lq.final_approach] the scenarios "
+                        "fly (default: apogen.toml in the working folder, else the built-in defaults)")
     s.add_argument("--ideal", action="store_true", help="ideal thrusters and wheels (for comparison)")
     s.add_argument("--undisturbed", action="store_true",
                    help="two-body gravity only: no J2-J6, drag, solar pressure, Sun or Moon (for comparison)")
     s.add_argument("--json", metavar="FILE", help="write each scenario's summary (final range, effort, ...) to this file")
     s.add_argument("--t-end", dest="t_end", type=_positive, default=None, metavar="S",
-                   help="end time, s (default: the scenario's)")
+                   help="end time, s (default: the scenario's); at most 1,000,000 control periods")
     s.add_argument("--dt", type=_positive, default=None, metavar="S",
-                   help="control period, s (default: the scenario's, 1 s; final approach 0.1 s); the APF/AAPF "
-                        "impulse bound follows as f_max dt")
+                   help="control period, s, at most the end time (default: the scenario's, 1 s; final approach "
+                        "0.1 s); the APF/AAPF impulse bound follows as f_max dt unless the configuration sets "
+                        "[guidance.cwh] bound")
     s.add_argument("--plant", choices=("fast", "reference"), default="fast",
                    help="fast: the plant in C (default); reference: the Python plant it is validated against")
     s.add_argument("--quiet", action="store_true", help="no progress")
@@ -384,10 +469,12 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--workers", type=_count, default=1, metavar="K", help="worker processes (default: 1)")
     c.add_argument("--seed", type=int, default=2011, help="campaign seed (default: 2011); sample i depends only on "
                    "the seed and i")
-    c.add_argument("--out", required=True, metavar="DIR", help="results folder")
+    c.add_argument("--out", required=True, metavar="DIR", help="results folder; apogen writes only its own files "
+                   "there, and a second campaign on the folder stops")
     c.add_argument("--resume", action="store_true", help="continue the campaign in --out, flying only the missing samples")
-    c.add_argument("--config", metavar="FILE", help="TOML with a [campaign.NAME] table (default: apogen.toml in the "
-                   "working folder, if any; no table: no dispersion)")
+    c.add_argument("--config", metavar="FILE", help="the project configuration: its [campaign.NAME] table (no table: "
+                   "no dispersion) and the [guidance.cwh] and [lq.final_approach] the samples fly (default: "
+                   "apogen.toml in the working folder, else the built-in defaults)")
     c.add_argument("--name", metavar="NAME", help="the [campaign.NAME] table to use (default: the scenario's name)")
     c.add_argument("--plant", choices=("fast", "reference"), default="fast",
                    help="fast: the plant in C (default); reference: the Python plant it is validated against")
@@ -406,17 +493,44 @@ def _check_outputs(args) -> None:
         output.check_out(Path(args.plots))
 
 
-def main(argv=None) -> int:
-    args = parser().parse_args(argv)
+def _stdout_closed() -> int:
+    """The reader of stdout went away (``apogen list --json | head -1``): stop quietly, as Unix
+    tools do, with the status a shell gives a command ended by SIGPIPE (128 + 13). Python's idiom:
+    stdout goes to /dev/null, so that the interpreter's last flush at exit finds no closed pipe."""
+    import os
+
     try:
-        _check_outputs(args)
-        return args.func(args)
-    except ApogenError as exc:
-        print(f"apogen: {exc.prefix}{exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("apogen: interrupted", file=sys.stderr)
-        return 130
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    return 141
+
+
+def main(argv=None) -> int:
+    try:
+        try:
+            args = parser().parse_args(argv)
+            missing = [m for m in HARNESS_MODULES if _needs_extra(args) and _find_spec(m) is None]
+            if missing:  # before any work
+                print(_extra_message(args.command, missing[0]), file=sys.stderr)
+                return 2
+            _check_outputs(args)
+            return args.func(args)
+        except ApogenError as exc:
+            print(f"apogen: {exc.prefix}{exc}", file=sys.stderr)
+            return 2
+        except ModuleNotFoundError as exc:
+            if args.command not in HARNESS_COMMANDS or (exc.name or "").partition(".")[0] not in HARNESS_MODULES:
+                raise
+            print(_extra_message(args.command, exc.name), file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("apogen: interrupted", file=sys.stderr)
+            return 130
+        finally:
+            sys.stdout.flush()  # a closed pipe on stdout shows here (--help too), not as an error at exit
+    except BrokenPipeError:
+        return _stdout_closed()
 
 
 if __name__ == "__main__":

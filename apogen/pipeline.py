@@ -4,9 +4,11 @@ Each registry entry is derived (SymPy) and lowered (CSE, printing) on its own, s
 run in parallel worker processes and are cached one by one. The cache holds the lowered
 functions, with their self-test vectors, as JSON under ``cache_dir("derive")``, keyed by a
 digest of the derivation sources (``derive/`` and the configuration, emitter, printer, pipeline
-and goldens modules), the configuration (precision included), the SymPy version and the entry's
-name. A cache entry is only ever read back whole:
-it is written to a temporary name and renamed.
+and goldens modules), the precision, the parts of the configuration the entry reads (declared in
+``apogen.derive.registry.READS``; an entry that declares nothing is keyed on the whole
+configuration), the SymPy version and the entry's name: an edit of ``[guidance.cwh]`` derives
+``guid_cwh`` again and nothing else. A cache entry is only ever read back whole: it is written
+to a temporary name and renamed.
 """
 from __future__ import annotations
 
@@ -73,6 +75,13 @@ def _lower_entry(config: Config, name: str) -> list[dict]:
     return [f.to_json() for f in funcs]
 
 
+def _worker_start() -> None:
+    """A worker leaves Ctrl-C to the parent, which stops the pool (no traceback per worker)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _lower_named(job: tuple) -> tuple[str, list[dict]]:
     config, name = job
     return name, _lower_entry(config, name)
@@ -93,13 +102,42 @@ def _sources_digest() -> str:
     return _SOURCES_DIGEST
 
 
-def cache_key(config: Config, name: str) -> str:
-    """The digest a cached entry is stored under."""
+def reads(name: str) -> tuple[str, ...] | None:
+    """The parts of the configuration registry entry ``name`` reads besides the precision
+    (``Config`` fields, or dotted paths into them such as ``guidance.cwh``); None: not declared,
+    so the whole configuration."""
+    from apogen.derive.registry import READS
+
+    return READS.get(name)
+
+
+def _part(data: dict, path: str):
+    for key in path.split("."):
+        data = data[key]
+    return data
+
+
+def _digest(config: Config, name: str, parts: tuple[str, ...] | None) -> str:
     import sympy
 
-    cfg = json.dumps(dataclasses.asdict(config), sort_keys=True, default=repr)
+    data = dataclasses.asdict(config)
+    if parts is not None:
+        data = {p: _part(data, p) for p in parts}
+    cfg = json.dumps(data, sort_keys=True, default=repr)
     h = hashlib.sha256("\0".join([_sources_digest(), cfg, config.precision, sympy.__version__, name]).encode())
     return h.hexdigest()[:24]
+
+
+def cache_key(config: Config, name: str) -> str:
+    """The digest the cached registry entry ``name`` is stored under: the precision and the parts
+    of the configuration the entry reads (``reads``)."""
+    return _digest(config, name, reads(name))
+
+
+def tree_key(config: Config, only: list[str] | None = None) -> str:
+    """The digest a whole generation of ``config`` (or of its entries ``only``) is stored under
+    (``apogen.cached_generation``): the whole configuration, which its manifest records."""
+    return _digest(config, "tree:" + ("+".join(only) if only else "all"), None)
 
 
 def _cache_path(config: Config, name: str) -> Path:
@@ -158,16 +196,21 @@ def lowered(config: Config, only: list[str] | None = None, *, progress: Progress
         with progress.task("deriving", total=len(todo)) as task:
             if work == 1:
                 for n in todo:
+                    task.running(n)
                     done[n] = _lower_entry(config, n)
                     task.advance(n)
             else:
                 ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods()
                                                   else None)
                 # the pool's exit terminates its workers: on an error (a configuration with no
-                # derivation, found by one entry) the others are not waited for
-                with ctx.Pool(work) as pool:
+                # derivation, found by one entry) the others are not waited for. The workers take
+                # the entries one at a time in this order, so those under way are the first
+                # `work` of the ones not finished (the heartbeat names them).
+                task.running(*todo[:work])
+                with ctx.Pool(work, initializer=_worker_start) as pool:
                     for n, funcs in pool.imap_unordered(_lower_named, [(config, n) for n in todo]):
                         done[n] = funcs
+                        task.running(*[x for x in todo if x not in done][:work])
                         task.advance(n)
         for n in todo:
             _write_cache(_cache_path(config, n), done[n])

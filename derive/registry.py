@@ -43,6 +43,23 @@ _BUILDERS: dict[str, Callable] = {
     + guidance.aapf_kernels("saa", cfg.guidance["saa"], cfg.singular_tol, cfg.saa.inertia),
 }
 
+#: the configuration each entry's builder reads besides the precision (which every entry reads):
+#: ``Config`` fields, or dotted paths into them (``guidance.cwh``, ``saa.inertia``). The
+#: derivation cache keys an entry on these alone (apogen.pipeline.cache_key), so an edit of one
+#: table derives only the entries that read it again; an entry missing here is keyed on the whole
+#: configuration. ``tpbvp`` is the singular tolerance (``Config.singular_tol``).
+#: tests/test_pipeline_cache.py changes every part an entry does not declare and checks its kernels.
+READS: dict[str, tuple[str, ...]] = {
+    "cwh": ("tpbvp",),
+    "ell": ("tpbvp",),
+    "saa": ("saa", "tpbvp"),
+    "lq_cwh": ("lq",),
+    "lq_two_dof": ("series",),
+    "lq_ell_final": ("lq_elliptic",),
+    "guid_cwh": ("guidance.cwh", "tpbvp"),
+    "guid_saa": ("guidance.saa", "saa.inertia", "tpbvp"),
+}
+
 
 _METRIC = "normwise relative: max|x - x_ref| / max|x_ref| over each output"
 _LINEAR_REF = ("scipy solve_ivp (DOP853) of the model's equations for the STM, shooting for the boundary value "

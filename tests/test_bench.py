@@ -228,3 +228,34 @@ def test_guidance_table_marks_the_slower_steps():
     assert "| cwh_apf_step | 40.0 | 50.0 | 1.25 | 508 | 384 |" in text
     assert "apogen slower than CasADi: saa_apf_step (0.75)" in lines
     assert "instr: n/a (none here)." in text
+
+
+def test_generator_suite_times_an_edited_key_and_states_the_machine(monkeypatch):
+    """``--suite generator`` on a stand-in runner: every round of the edited key gives
+    ``[guidance.cwh] k`` a new value in a project of its own (so ``guid_cwh`` alone is derived
+    again); the table gives measurements with the cores and the load, and no verdicts."""
+    import tomllib
+
+    from apogen.harness.bench import generator
+
+    calls = []
+
+    def fake(args, cwd, cache):
+        toml = cwd / "apogen.toml"
+        calls.append((args, cwd.name, cache.name, tomllib.loads(toml.read_text()) if toml.is_file() else None))
+        return 100.0 + len(calls)  # slower than any goal the documents once set
+
+    monkeypatch.setattr(generator, "_run", fake)
+    result = generator.run(rounds=3)
+    edited = [c for c in calls if c[3] is not None]
+    assert len(edited) == 3 and all(c[0] == ["generate", "--quiet"] and c[2] == "cache" for c in edited)
+    ks = [c[3]["guidance"]["cwh"]["k"] for c in edited]
+    assert len(set(ks)) == 3 and 0.002 not in ks and all(c[3].keys() == {"guidance"} for c in edited)
+    assert {c[1] for c in calls if c[3] is None} == {"project"} and {c[1] for c in edited} == {"edited"}
+    times = result["times"]
+    assert times[generator.EDITED] == min(100.0 + i + 1 for i, c in enumerate(calls) if c[3] is not None)
+    text = generator.table(result)
+    assert not re.search(r"MISSED|\bgoal|\bmet\b", text)
+    assert re.search(r"measured on \d+ cores available \(of \d+\).*load average \(1, 5, 15 min\) [\d.]+, [\d.]+, "
+                     r"[\d.]+ before", text.splitlines()[0])
+    assert re.search(r"generate \(warm, \[guidance.cwh\] k edited\)\s+\d+\.\d\d$", text, re.M)

@@ -3,6 +3,7 @@ exit 2, no traceback), help texts, machine-readable output and progress off a te
 import argparse
 import json
 import re
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -149,6 +150,57 @@ def test_validate_json_rows(tmp_path, monkeypatch):
     assert data["within_target"] == 1 and data["total"] == 2
     assert data["rows"][1] == {"function": "ell_stm", "precision": "float", "against": "default", "cases": 3,
                                "max_error": 1.0, "target": 1e-5, "ok": False}
+
+
+@pytest.mark.parametrize("args,precisions,cases", [
+    ([], ("double",), 30),  # the everyday check: the tree's own precision, fewer cases
+    (["--full"], ("double", "float"), 60),
+    (["--full", "--cases", "12"], ("double", "float"), 12),
+    (["--precision", "float"], ("float",), 30),
+])
+def test_validate_is_an_everyday_check_and_full_is_the_complete_one(args, precisions, cases, monkeypatch):
+    from apogen.cli import main
+    from apogen.harness.check import validate as V
+
+    seen = []
+    monkeypatch.setattr(V, "run", lambda *a, **k: seen.append(a[:2]) or [V.Row("cwh_stm", "double", "default", 3,
+                                                                                   0.0, 1e-10)])
+    assert main(["validate", "--gen", str(GENERATED), "--quiet", *args]) == 0
+    assert seen == [(precisions, cases)]
+
+
+@pytest.mark.parametrize("remove,words", [
+    (["apo_ell.c"], ["apo_ell.c missing"]),
+    (["apo_saa.h", "apo_cwh.c"], ["apo_cwh.c, apo_saa.h missing"]),
+])
+def test_validate_on_an_incomplete_tree_is_one_line_before_any_work(tmp_path, remove, words):
+    gen = tmp_path / "gen"
+    shutil.copytree(GENERATED, gen)
+    for name in remove:
+        (gen / name).unlink()
+    res = run_cli("validate", "--gen", str(gen))
+    _one_line_error(res, f"--gen {gen}", "incomplete", *words)
+    assert "validating" not in res.stderr and res.stdout == ""
+    (gen / "manifest.json").write_text('{"functions": []}\n')  # not a generation's manifest
+    _one_line_error(run_cli("bench", "--gen", str(gen)), f"--gen {gen}", "not the manifest of an apogen generation")
+
+
+@pytest.mark.parametrize("args", [["list", "--json", "--only", "cwh"], ["--help"]])
+def test_a_closed_stdout_ends_quietly(args):
+    """``apogen list --json | head -1``: the reader is gone before apogen writes (a pipe whose
+    read end is closed), so every write fails; apogen stops as a Unix tool does."""
+    import os
+
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        res = subprocess.run([sys.executable, "-m", "apogen", *args], stdout=w, stderr=subprocess.PIPE, text=True,
+                             cwd=ROOT)
+    finally:
+        os.close(w)
+    assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr, res.stderr
+    assert res.returncode in (0, 141), res.returncode
+    assert args == ["--help"] or res.returncode == 141
 
 
 def test_nothing_imports_the_command_line_but_the_entry_points():

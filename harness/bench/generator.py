@@ -8,23 +8,28 @@ counted:
   available, and the same with ``--jobs 1`` (one process, as a serial pipeline would);
 * warm ``generate`` (nothing to write), ``generate --check`` and ``list``: the derivation cache
   filled by the cold run;
+* ``generate`` after one edited key: ``[guidance.cwh] k`` changed in the project's
+  ``apogen.toml``, so that one registry entry (``guid_cwh``) is derived again and the others come
+  from the cache;
 * ``--version``: the start-up alone.
 
 Cold runs are made once each (they fill the cache they are measured without, so a second one
-needs a new cache folder); warm runs are interleaved over ``rounds`` and the minimum is kept,
-since this machine is shared and noisy. Goals on 2 cores: warm ``--check`` <= 5 s, cold
-``generate`` <= 30 s.
+needs a new cache folder); warm runs are interleaved over ``rounds`` and the minimum is kept, and
+each round of the edited key gives ``k`` a value not derived before. The machine is usually
+shared: the table says what it was measured on (cores, load average before and after), and the
+figures are measurements of this run, not goals.
 """
 from __future__ import annotations
 
 import os
+import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-GOALS = {"generate (cold)": 30.0, "generate --check (warm)": 5.0}
+EDITED = "generate (warm, [guidance.cwh] k edited)"
 
 
 def _run(args: list[str], cwd: Path, cache: Path) -> float:
@@ -37,47 +42,84 @@ def _run(args: list[str], cwd: Path, cache: Path) -> float:
     return wall
 
 
-def run(rounds: int = 3, log=print) -> dict[str, float]:
-    """Seconds of wall-clock time per command (cold: one run; warm: minimum over ``rounds``)."""
-    out: dict[str, float] = {}
-    with tempfile.TemporaryDirectory(prefix="apogen-bench-gen-") as td:
+def cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def machine() -> dict:
+    """What a measurement was made on: cores available and in all, the load averages (1, 5 and
+    15 min), the processor and Python."""
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {"cores": cores(), "cpu_count": os.cpu_count(), "load": load,
+            "processor": platform.processor() or platform.machine(), "python": platform.python_version()}
+
+
+def run(rounds: int = 3, progress=None) -> dict:
+    """Seconds of wall-clock time per command (cold: one run; warm and edited: minimum over
+    ``rounds``), with the machine before and after: ``{"times": ..., "before": ..., "after": ...}``."""
+    from apogen.progress import Progress
+
+    progress = progress or Progress(quiet=True)
+    before = machine()
+    times: dict[str, float] = {}
+    warm = {"generate (warm)": ["generate", "--quiet"],
+            "generate --check (warm)": ["generate", "--check", "--quiet"],
+            "list (warm)": ["list", "--quiet"],
+            "--version": ["--version"]}
+    with tempfile.TemporaryDirectory(prefix="apogen-bench-gen-") as td, \
+            progress.task("bench generator", total=2 + rounds * (len(warm) + 1)) as task:
         root = Path(td)
-        proj = root / "project"
+        proj, edited = root / "project", root / "edited"  # the edited key: a project of its own
         proj.mkdir()
-        log("cold generate, one process (--jobs 1)")
-        out["generate (cold, --jobs 1)"] = _run(["generate", "--quiet", "--jobs", "1"], proj, root / "cache1")
-        log(f"cold generate, {os.cpu_count()} cores")
-        out["generate (cold)"] = _run(["generate", "--quiet"], proj, root / "cache")
-        warm = {"generate (warm)": ["generate", "--quiet"],
-                "generate --check (warm)": ["generate", "--check", "--quiet"],
-                "list (warm)": ["list", "--quiet"],
-                "--version": ["--version"]}
-        best = {k: float("inf") for k in warm}
+        edited.mkdir()
+
+        def timed(label, args, cache, cwd=proj):
+            task.running(label)
+            t = _run(args, cwd, cache)
+            task.advance(label)
+            return t
+
+        times["generate (cold, --jobs 1)"] = timed("generate (cold, --jobs 1)", ["generate", "--quiet", "--jobs", "1"],
+                                                   root / "cache1")
+        times["generate (cold)"] = timed(f"generate (cold, {cores()} cores)", ["generate", "--quiet"], root / "cache")
+        best = {k: float("inf") for k in [*warm, EDITED]}
+        k0 = 0.002  # the default [guidance.cwh] k
         for r in range(rounds):
-            log(f"warm commands, round {r + 1} of {rounds}")
             for k, args in warm.items():
-                best[k] = min(best[k], _run(args, proj, root / "cache"))
-        out.update(best)
-    return out
+                best[k] = min(best[k], timed(f"{k}, round {r + 1} of {rounds}", args, root / "cache"))
+            (edited / "apogen.toml").write_text(f"[guidance.cwh]\nk = {k0 * (r + 2)!r}\n", encoding="utf-8")
+            best[EDITED] = min(best[EDITED], timed(f"{EDITED}, round {r + 1} of {rounds}", ["generate", "--quiet"],
+                                                   root / "cache", edited))
+        times.update(best)
+    return {"times": times, "before": before, "after": machine()}
 
 
-def table(times: dict[str, float]) -> str:
+def _load(m: dict) -> str:
+    return "n/a" if m["load"] is None else ", ".join(f"{x:.2f}" for x in m["load"])
+
+
+def table(result: dict) -> str:
+    times, before, after = result["times"], result["before"], result["after"]
     w = max(len(k) for k in times) + 2
-    lines = [f"{'command':<{w}}{'wall s':>8}  goal"]
-    for k, v in times.items():
-        goal = f"<= {GOALS[k]:g} s: {'met' if v <= GOALS[k] else 'MISSED'}" if k in GOALS else ""
-        lines.append(f"{k:<{w}}{v:>8.2f}  {goal}")
+    lines = [f"measured on {before['cores']} cores available (of {before['cpu_count']}), {before['processor']}, "
+             f"Python {before['python']}; load average (1, 5, 15 min) {_load(before)} before, {_load(after)} after",
+             f"{'command':<{w}}{'wall s':>8}"]
+    lines += [f"{k:<{w}}{v:>8.2f}" for k, v in times.items()]
     serial, par = times.get("generate (cold, --jobs 1)"), times.get("generate (cold)")
     if serial and par:
-        lines.append(f"parallel cold generation: {serial / par:.2f}x faster than one process "
-                     f"({os.cpu_count()} cores)")
+        lines.append(f"parallel cold generation: {serial / par:.2f}x the speed of one process "
+                     f"({before['cores']} cores, at the load above)")
     return "\n".join(lines)
 
 
 def main(args) -> int:
     from apogen.progress import Progress
 
-    p = Progress(quiet=getattr(args, "quiet", False))
-    times = run(rounds=3, log=p.log)
-    print(table(times))
+    with Progress(quiet=getattr(args, "quiet", False)) as p:
+        result = run(rounds=3, progress=p)
+    print(table(result))
     return 0

@@ -241,47 +241,60 @@ def tree_precision(gen_dir: Path) -> str:
     return json.loads((Path(gen_dir) / "manifest.json").read_text(encoding="utf-8"))["precision"]
 
 
-def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_dir: Path | None = None,
-        extra_saa: bool = True, log=None, progress=None) -> list[Row]:
-    rows: list[Row] = []
-    with tempfile.TemporaryDirectory(prefix="apogen-validate-") as td:
-        tmp = Path(td)
-        for precision in precisions:
-            if gen_dir is not None and tree_precision(gen_dir) == precision:
-                base = Path(gen_dir)
-            elif precision == "double":
-                base = default_generated()
-            else:
-                base = _generate(tmp, precision, progress=progress)
-            libs = [("default", Library(base))]
-            if extra_saa:
-                for i, saa in enumerate(EXTRA_SAA):
-                    libs.append((f"saa-{i + 1}", Library(_generate(tmp, precision, saa, only=["saa"], progress=progress))))
-            for label, lib in libs:
-                if log:
-                    log(f"validating {precision} ({label})")
-                sw = Sweep(lib, np.random.default_rng(seed), cases)
-                if label == "default":
-                    sw.cwh()
-                    sw.ell()
-                sw.saa()
-                for name, errs in sw.errors.items():
-                    rows.append(Row(name, precision, label, len(errs), max(errs), TARGET[precision],
-                                    _kind(name)))
-                if label == "default":
-                    from apogen.harness.check import singular
+def _steps(precision: str, label: str) -> list[str]:
+    """The steps of one library's validation, in order."""
+    if label != "default":
+        return ["the generation", "building the C", "saa"]
+    steps = ["the generation", "building the C", "cwh", "ell", "saa", "the singular horizons"]
+    return steps + (["the LQ kernels", "the guidance steps"] if precision == "double" else [])
 
-                    if log:
-                        log(f"probing the singular horizons ({precision})")
-                    # a generator of its own: the probe's draws do not depend on the sweep's
-                    rows.extend(singular.rows(lib, np.random.default_rng(seed), cases))
-                if label == "default" and precision == "double":
-                    if log:
-                        log("validating the LQ kernels")
-                    rows.extend(lq_rows(lib))
-                    if log:
-                        log("validating the guidance steps")
-                    rows.extend(guidance_rows(lib, seed))
+
+def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_dir: Path | None = None,
+        extra_saa: bool = True, progress=None) -> list[Row]:
+    """The rows of every library: per precision the ``gen_dir`` tree if it is of that precision
+    (else the default generation in double, a generation in a temporary folder in float), then
+    the SAA model generated for each of ``EXTRA_SAA`` (``extra_saa``). ``progress``
+    (apogen.progress.Progress): one task, a step per generation, build and sweep."""
+    from apogen.progress import Progress
+
+    progress = progress or Progress(quiet=True)
+    libs = [(p, label, saa) for p in precisions
+            for label, saa in [("default", None)] + ([(f"saa-{i + 1}", x) for i, x in enumerate(EXTRA_SAA)]
+                                                     if extra_saa else [])]
+    rows: list[Row] = []
+    with tempfile.TemporaryDirectory(prefix="apogen-validate-") as td, \
+            progress.task("validating", total=sum(len(_steps(p, label)) for p, label, _ in libs)) as task:
+        tmp = Path(td)
+
+        def step(what, fn, *args):
+            task.running(f"{precision} {label}: {what}")
+            out = fn(*args)
+            task.advance(f"{precision} {label}: {what}")
+            return out
+
+        for precision, label, saa in libs:
+            if saa is not None:
+                base = step("the generation", _generate, tmp, precision, saa, ["saa"], progress)
+            elif gen_dir is not None and tree_precision(gen_dir) == precision:
+                base = step("the generation", Path, gen_dir)
+            elif precision == "double":
+                base = step("the generation", lambda: default_generated(progress=progress))
+            else:
+                base = step("the generation", _generate, tmp, precision, None, None, progress)
+            lib = step("building the C", Library, base)
+            sw = Sweep(lib, np.random.default_rng(seed), cases)
+            for fam in (("cwh", "ell", "saa") if label == "default" else ("saa",)):
+                step(fam, getattr(sw, fam))
+            for name, errs in sw.errors.items():
+                rows.append(Row(name, precision, label, len(errs), max(errs), TARGET[precision], _kind(name)))
+            if label == "default":
+                from apogen.harness.check import singular
+
+                # a generator of its own: the probe's draws do not depend on the sweep's
+                rows.extend(step("the singular horizons", singular.rows, lib, np.random.default_rng(seed), cases))
+                if precision == "double":
+                    rows.extend(step("the LQ kernels", lq_rows, lib))
+                    rows.extend(step("the guidance steps", guidance_rows, lib, seed))
     return rows
 
 
@@ -371,36 +384,45 @@ def table(rows: list[Row]) -> str:
     return "\n".join(out)
 
 
+#: cases per kernel of the everyday check, and of ``--full``
+CASES, FULL_CASES = 30, 60
+
+
 def main(args) -> int:
-    """``apogen validate``: args.precision (double, float or both), args.cases, args.seed,
-    args.gen (the double-precision folder; None: the default generation), args.json (a file)."""
+    """``apogen validate``: args.gen (the tree to validate; None: the default generation),
+    args.precision (double, float, both; None: the tree's own, both with args.full), args.cases
+    (None: CASES, FULL_CASES with args.full), args.seed, args.json (a file), args.record."""
     import json
 
+    from apogen.output import write_file
     from apogen.progress import Progress
 
-    precisions = ("double", "float") if args.precision == "both" else (args.precision,)
+    full = getattr(args, "full", False)
     progress = Progress(quiet=getattr(args, "quiet", False))
-    gen = Path(args.gen) if args.gen else None
-    rows = run(precisions, args.cases, args.seed, gen, log=progress.log, progress=progress)
+    gen = Path(args.gen) if args.gen else default_generated(progress=progress)
+    precision = args.precision or ("both" if full else tree_precision(gen))
+    precisions = ("double", "float") if precision == "both" else (precision,)
+    cases = args.cases or (FULL_CASES if full else CASES)
+    progress.log(f"validating {gen}: {' and '.join(precisions)}, {cases} cases per kernel")
+    rows = run(precisions, cases, args.seed, gen, progress=progress)
     print(table(rows))
     bad = [r for r in rows if not r.ok]
     print(f"{len(rows) - len(bad)} of {len(rows)} within target")
     if getattr(args, "record", False):
         from apogen import measured
 
-        gen = gen or default_generated()
         manifest = json.loads((gen / "manifest.json").read_text(encoding="utf-8"))
         if manifest["precision"] not in precisions:
             progress.log(f"--record: {gen} is a {manifest['precision']} tree, not validated here; nothing recorded")
         else:
-            m = measurements(rows, manifest, f"apogen validate --cases {args.cases} --seed {args.seed}")
+            m = measurements(rows, manifest, f"apogen validate --cases {cases} --seed {args.seed}")
             missing = sorted(set(measured.digests(manifest)) - set(m))
             path = measured.update(gen, "accuracy", m)
             print(f"recorded the accuracy of {len(m)} functions in {path}"
                   + (f"; not measured: {', '.join(missing)}" if missing else "")
                   + "; run `apogen generate` to carry it into the manifest")
     if getattr(args, "json", None):
-        Path(args.json).write_text(json.dumps(
+        write_file(args.json, json.dumps(
             {"rows": [{"function": r.function, "precision": r.precision, "against": r.config, "cases": r.cases,
                        "max_error": r.max_error if np.isfinite(r.max_error) else None, "target": r.target,
                        "ok": r.ok} for r in rows],
