@@ -13,13 +13,41 @@ from pathlib import Path
 
 import numpy as np
 
+from apogen.derive import envelope
 from apogen.errors import ConfigError  # noqa: F401 (re-exported: apogen.config.ConfigError)
+
+#: the principal moments of inertia a configuration may give, kg m^2 (a 1 g cubesat part to far
+#: beyond the ISS's 1e8)
+INERTIA_RANGE = (1e-6, 1e10)
+
+
+def inertia_problem(J) -> str | None:
+    """Why no rigid body has the inertia tensor ``J`` (3 x 3), or None if one has it.
+
+    A rigid body's tensor is symmetric and positive definite, and each principal moment is at
+    most the sum of the other two (J = tr(M) I - M for the body's second moment of mass M, which is
+    positive semidefinite; equality is a flat body). The sum is allowed a relative rounding of
+    1e-12."""
+    J = np.asarray(J, dtype=float)
+    if J.shape != (3, 3) or not np.all(np.isfinite(J)):
+        return "must be a 3x3 matrix of finite numbers"
+    if not np.allclose(J, J.T, rtol=0.0, atol=1e-12 * max(np.abs(J).max(), 1e-300)):
+        return "must be symmetric"
+    m = np.linalg.eigvalsh(0.5 * (J + J.T))
+    moments = ", ".join(f"{x:.6g}" for x in m)
+    if m[0] <= 0.0:
+        return f"must be positive definite (principal moments {moments} kg m^2)"
+    if m[2] > (m[0] + m[1]) * (1.0 + 1e-12):
+        return (f"no rigid body has principal moments {moments} kg m^2: the largest exceeds the sum of the "
+                f"other two (each must be at most the sum of the other two)")
+    return None
 
 
 @dataclass(frozen=True)
 class SaaConfig:
-    #: chaser inertia about its centre of mass, body frame, kg m^2 (Table 5-2)
-    inertia: tuple[tuple[float, float, float], ...] = ((300.0, 20.0, 10.0), (20.0, 100.0, 0.0), (10.0, 0.0, 200.0))
+    #: chaser inertia about its centre of mass, body frame, kg m^2: Table 5-2 (= Table 8-3) with
+    #: I_yy = 110 instead of the printed 100, which no rigid body has (docs/departures.md)
+    inertia: tuple[tuple[float, float, float], ...] = ((300.0, 20.0, 10.0), (20.0, 110.0, 0.0), (10.0, 0.0, 200.0))
     #: target's constant inertial angular velocity in its body frame, rad/s (Table 5-2)
     omega_t: tuple[float, float, float] = (0.25, -0.25, 0.25)
 
@@ -45,7 +73,8 @@ class LtiLQConfig:
     q: tuple[float, ...]
     r: tuple[float, ...]
     sf: tuple[float, ...]
-    #: horizon the instance was configured for, s (documentation; the kernel takes the time to go)
+    #: the horizon, s: the certified upper end of the time to go tau the gain takes (a tau above it
+    #: returns APO_ERR_DOMAIN)
     tf: float
     doc: str = ""
 
@@ -117,6 +146,21 @@ class GuidanceConfig:
     rank_tol: float
 
 
+#: the closed range of each [guidance.MODEL] number, (low, high, unit): wide around the values of
+#: chapters 5, 6 and 8, within the envelope's sizes (positions 1e7 m, angles pi rad) and far from
+#: where the derivation's constants or the generated arithmetic would overflow or underflow.
+#: theta_min, theta_max: every element within "theta"; shape: its eigenvalues within "shape";
+#: rank_tol: in (0, 1), open.
+_COUNTS = {"n_obstacles": (0, 64, ""), "substeps": (1, 64, "")}
+GUIDANCE_RANGES = {
+    "cwh": {**_COUNTS, "k": (1e-6, 1e3, "1/s"), "psi": (0.0, 1e10, ""), "sigma": (1e-6, envelope.POSITION_M**2, "m^2"),
+            "bound": (1e-9, 1e3, "m/s"), "handover_radius": (1e-9, envelope.POSITION_M, "m"),
+            "theta": (-1e3, 1e3, "1/s"), "shape": (1e-6, 1e6, "")},
+    "saa": {**_COUNTS, "k": (1e-6, 1e3, "1/s"), "psi": (0.0, 1e10, ""), "sigma": (1e-8, 10.0, "rad^2"),
+            "bound": (1e-9, 1e4, "N m"), "handover_radius": (1e-9, envelope.ANGLE_RAD, "rad"),
+            "theta": (-1e3, 1e3, "1/s"), "shape": (1e-6, 1e6, "")},
+}
+
 DEFAULT_GUIDANCE = {
     # Tables 5-1, 6-1, 8-1; the projection box and the hand-over radius are our choices
     "cwh": GuidanceConfig(14, 0.002, 1.5e5, 1.0e4, ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), 1.0,
@@ -165,6 +209,15 @@ def _number(key: str, value: object) -> float:
     return v
 
 
+def _in_range(key: str, value: object, lo: float, hi: float, unit: str = "") -> float:
+    """A number within [lo, hi]; outside it a ConfigError stating the range."""
+    v = _number(key, value)
+    if not lo <= v <= hi:
+        u = f" {unit}" if unit else ""
+        raise ConfigError(f"{key}: must be in [{lo:g}, {hi:g}]{u}, got {value!r}")
+    return v
+
+
 def _vector(key: str, value: object, n: int) -> tuple[float, ...]:
     if not isinstance(value, list) or len(value) != n:
         raise ConfigError(f"{key}: must be a list of {n} numbers, got {value!r}")
@@ -193,14 +246,20 @@ def from_dict(data: dict) -> Config:
         if not isinstance(rows, list) or len(rows) != 3:
             raise ConfigError(f"saa.inertia: must be a 3x3 list of lists, got {rows!r}")
         inertia = tuple(_vector(f"saa.inertia[{i}]", r, 3) for i, r in enumerate(rows))
-        J = np.array(inertia)
-        if not np.allclose(J, J.T, rtol=0.0, atol=1e-12 * np.abs(J).max()):
-            raise ConfigError("saa.inertia: must be symmetric")
-        if np.linalg.eigvalsh(J).min() <= 0.0:
-            raise ConfigError("saa.inertia: must be positive definite")
+        why = inertia_problem(inertia)
+        if why:
+            raise ConfigError(f"saa.inertia: {why}")
+        m = np.linalg.eigvalsh(np.array(inertia))
+        lo, hi = INERTIA_RANGE
+        if not (lo <= m[0] and m[2] <= hi):
+            raise ConfigError(f"saa.inertia: the principal moments must be in [{lo:g}, {hi:g}] kg m^2, got "
+                              f"{', '.join(f'{x:.6g}' for x in m)}")
         saa = SaaConfig(inertia=inertia, omega_t=saa.omega_t)
     if "omega_t" in saa_t:
-        saa = SaaConfig(inertia=saa.inertia, omega_t=_vector("saa.omega_t", saa_t["omega_t"], 3))
+        w = _vector("saa.omega_t", saa_t["omega_t"], 3)
+        for i, x in enumerate(w):
+            _in_range(f"saa.omega_t[{i}]", x, -envelope.ANGULAR_RATE, envelope.ANGULAR_RATE, "rad/s")
+        saa = SaaConfig(inertia=saa.inertia, omega_t=w)
     tp_t = _table("tpbvp", top.get("tpbvp", {}), {"singular_tol"})
     tol = None
     if "singular_tol" in tp_t:
@@ -259,11 +318,12 @@ def from_dict(data: dict) -> Config:
 def _guidance(model: str, body: object, base: GuidanceConfig) -> GuidanceConfig:
     key = f"guidance.{model}"
     t = _table(key, body, {f.name for f in dataclasses.fields(GuidanceConfig)})
+    ranges = GUIDANCE_RANGES[model]
     vals: dict = {}
     for k, v in t.items():
         kk = f"{key}.{k}"
-        if k in ("n_obstacles", "substeps"):
-            lo, hi = (0, 64) if k == "n_obstacles" else (1, 64)
+        if k in _COUNTS:
+            lo, hi, _ = ranges[k]
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise ConfigError(f"{kk}: must be an integer in [{lo}, {hi}], got {v!r}")
             vals[k] = v
@@ -272,14 +332,21 @@ def _guidance(model: str, body: object, base: GuidanceConfig) -> GuidanceConfig:
                 raise ConfigError(f"{kk}: must be a 3x3 list of lists, got {v!r}")
             vals[k] = tuple(_vector(f"{kk}[{i}]", r, 3) for i, r in enumerate(v))
             N = np.array(vals[k])
-            if not np.allclose(N, N.T, rtol=0.0, atol=1e-12 * max(np.abs(N).max(), 1e-300)) or np.linalg.eigvalsh(N).min() <= 0:
-                raise ConfigError(f"{kk}: must be symmetric positive definite")
+            lo, hi, _ = ranges["shape"]
+            ev = np.linalg.eigvalsh(0.5 * (N + N.T))
+            if not np.allclose(N, N.T, rtol=0.0, atol=1e-12 * max(np.abs(N).max(), 1e-300)) or \
+                    not lo <= ev[0] <= ev[-1] <= hi:
+                raise ConfigError(f"{kk}: must be symmetric positive definite with eigenvalues in [{lo:g}, {hi:g}]")
         elif k in ("theta_min", "theta_max"):
-            vals[k] = _vector(kk, v, 6)
-        else:
+            lo, hi, unit = ranges["theta"]
+            vals[k] = tuple(_in_range(f"{kk}[{i}]", x, lo, hi, unit) for i, x in enumerate(_vector(kk, v, 6)))
+        elif k == "rank_tol":
             vals[k] = _number(kk, v)
-            if vals[k] <= 0 and k != "psi":
-                raise ConfigError(f"{kk}: must be > 0, got {v!r}")
+            if not 0.0 < vals[k] < 1.0:
+                raise ConfigError(f"{kk}: must be in (0, 1), got {v!r}")
+        else:
+            lo, hi, unit = ranges[k]
+            vals[k] = _in_range(kk, v, lo, hi, unit)
     g = dataclasses.replace(base, **vals)
     for i in range(6):
         if not g.theta_min[i] < g.theta_max[i]:
@@ -287,8 +354,6 @@ def _guidance(model: str, body: object, base: GuidanceConfig) -> GuidanceConfig:
     for i in (0, 3, 5):
         if not g.theta_min[i] > 0:
             raise ConfigError(f"{key}.theta_min[{i}]: a diagonal of R must stay > 0 (P = R'R positive definite)")
-    if not g.rank_tol < 1:
-        raise ConfigError(f"{key}.rank_tol: must be in (0, 1)")
     return g
 
 
@@ -300,13 +365,12 @@ def _lti_lq(name: str, body: object) -> LtiLQConfig:
     for k in ("n", "q", "r", "sf", "tf"):
         if k not in t:
             raise ConfigError(f"{key}.{k}: missing")
-    n = _number(f"{key}.n", t["n"])
-    if n <= 0:
-        raise ConfigError(f"{key}.n: must be > 0, got {n!r}")
+    n = _in_range(f"{key}.n", t["n"], *envelope.MEAN_MOTION, "rad/s")
     q, r, sf = (_vector(f"{key}.{k}", t[k], m) for k, m in (("q", 6), ("r", 3), ("sf", 6)))
     if min(q) <= 0 or min(r) <= 0 or min(sf) < 0:
         raise ConfigError(f"{key}: q and r must be positive, sf non-negative")
-    tf = _number(f"{key}.tf", t["tf"])
+    # the horizon: the gain is certified (and takes tau) on [0, tf]
+    tf = _in_range(f"{key}.tf", t["tf"], envelope.HORIZON_MIN_S, envelope.LQ_TAU_MAX_S, "s (the horizon)")
     return LtiLQConfig(name, n, q, r, sf, tf, str(t.get("doc", "")))
 
 
@@ -321,11 +385,13 @@ class CampaignConfig:
     initial: "nominal" (the scenario's LVLH relative state plus N(0, diag(r0_std^2)) and
     N(0, diag(v0_std^2))) or "section_8_1" (r0 ~ N(0, 500^2 I) m redrawn until 250 <= |r0| <= 1000 m
     and 50 m clear of the 14 obstacles, v0 ~ N(0, I) m/s: the section 8.1 CWH draw of the same
-    sample); mass_std kg; inertia_std relative (J = S J0 S, S = diag(sqrt(1 + e)), e ~ N(0, s^2));
-    thruster_misalignment_std rad (each jet's direction tilted by a small rotation with per-axis
-    N(0, s^2) angles); thruster_scale_std relative (jet force x (1 + N(0, s^2)));
-    failed_jet: 0 none, 1..6 that jet failed off, "random" one drawn per sample; wheel_friction_std
-    relative (Coulomb and viscous coefficients x max(0, 1 + N(0, s^2)), one factor per wheel);
+    sample); mass_std kg, at most SPREAD_MAX of the nominal mass; inertia_std relative, at most
+    SPREAD_MAX (the body stretched by sqrt(1 + e) along each body axis, e ~ N(0, s^2): its second
+    moments of mass scale by 1 + e); thruster_misalignment_std rad (each jet's direction tilted by a
+    small rotation with per-axis N(0, s^2) angles); thruster_scale_std relative, at most SPREAD_MAX
+    (jet force x (1 + N(0, s^2))); failed_jet: 0 none, 1..6 that jet failed off, "random" one
+    drawn per sample; wheel_friction_std relative, at most SPREAD_MAX (Coulomb and viscous
+    coefficients x max(0, 1 + N(0, s^2)), one factor per wheel);
     nav_*_noise_std white per control step, nav_*_bias_std drawn once per sample (m, m/s, rad per
     axis), seen by the guidance while the plant flies the truth; dt the control period (s, None:
     the scenario's); t_end (s, None: the scenario's); wall_budget s per sample; success_radius m
@@ -354,7 +420,22 @@ class CampaignConfig:
     success_radius: float | None = None
     min_clearance: float = 0.0
 
+    @property
+    def dispersed(self) -> bool:
+        """Whether the samples differ: a spread above zero, a failed jet, a navigation error or the
+        section 8.1 initial draw (False: every sample flies the nominal scenario)."""
+        spreads = [self.mass_std, self.inertia_std, self.thruster_misalignment_std, self.thruster_scale_std,
+                   self.wheel_friction_std, *self.r0_std, *self.v0_std, *self.nav_pos_noise_std,
+                   *self.nav_pos_bias_std, *self.nav_vel_noise_std, *self.nav_vel_bias_std,
+                   *self.nav_att_noise_std, *self.nav_att_bias_std]
+        return self.initial != "nominal" or self.failed_jet != 0 or any(x > 0 for x in spreads)
 
+
+#: the largest relative spread (inertia_std, thruster_scale_std, wheel_friction_std) and the largest
+#: mass_std as a fraction of the nominal mass: their floors (a factor of 0, e = -0.9, a tenth of the
+#: nominal mass) then lie 4.5 to 5 standard deviations away
+SPREAD_MAX = 0.2
+_RELATIVE_SPREADS = {"inertia_std", "thruster_scale_std", "wheel_friction_std"}
 _CAMPAIGN_VECTORS = {"r0_std", "v0_std", "nav_pos_noise_std", "nav_pos_bias_std", "nav_vel_noise_std",
                      "nav_vel_bias_std", "nav_att_noise_std", "nav_att_bias_std"}
 _CAMPAIGN_KEYS = {f.name for f in dataclasses.fields(CampaignConfig)}
@@ -389,6 +470,9 @@ def _campaign(name: str, body: object) -> CampaignConfig:
                 raise ConfigError(f"{kk}: must be > 0, got {v!r}")
             if x < 0:
                 raise ConfigError(f"{kk}: must be >= 0, got {v!r}")
+            if k in _RELATIVE_SPREADS and x > SPREAD_MAX:
+                raise ConfigError(f"{kk}: must be in [0, {SPREAD_MAX:g}] (a relative spread; wider ones make the "
+                                  f"quantity non-physical with useful probability), got {v!r}")
             kw[k] = x
     return CampaignConfig(**kw)
 
@@ -418,6 +502,8 @@ def read_toml(path: str | Path) -> dict:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read configuration ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not a TOML text file (byte {exc.start} is not UTF-8)") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -34,8 +34,11 @@ CWH_TRANSFER_ANGLE_MIN = {"double": 1.0e-5, "float": 1.0e-2}
 #: it is kappa_F times a larger STM error (7.7e-10 at kappa_F = 3.4e5, against 4.2e-11 at
 #: kappa_F = 8.6e5 for spans up to 2 pi: e in {0.5, 0.7, 0.8}, 25 theta0, the 50-digit reference)
 ELL_TRANSFER_SPAN = 2.0 * math.pi
-#: the shortest horizon [s]: dv ~ |r| / T stays far from overflow
+#: the shortest horizon [s]: dv ~ |r| / T stays far from overflow (also the shortest LQ horizon tf)
 HORIZON_MIN_S = 1.0e-3
+#: the longest LQ horizon tf [s], the upper end of the time to go of the CWH gains: every
+#: exponential of their modal form decays with tau, so S(tau) is bounded and converged long before
+LQ_TAU_MAX_S = 1.0e30
 #: the shortest SAA transfer [s], per precision (the error grows as about 2.4e-15 s / T in double)
 SAA_HORIZON_MIN_S = {"double": 1.0e-3, "float": 0.5}
 #: SAA horizons: |t| <= SAA_GROWTH / (largest |Re lambda| of A), so that no mode grows by more

@@ -7,13 +7,11 @@ from fractions import Fraction
 import numpy as np
 import sympy as sp
 
-from apogen.derive import lq, series as ser
+from apogen.derive import envelope, lq, series as ser
 from apogen.derive.ir import Arg, Guard, Kernel, let, let_matrix, solve
 from apogen.derive.certify import certify_solves
 from apogen.derive.linalg import guarded_inverse
 
-#: the largest time to go of the LTI gains [s] (any larger value gives the same, converged S)
-TAU_MAX_S = 1.0e30
 #: grid points of the generation-time certificates of the solves (derive/certify.py)
 TAU_GRID = 60
 THETA_GRID = 101
@@ -141,8 +139,12 @@ def lti_gain_kernel(inst, tol: float) -> Kernel:
     Q = sp.diag(*[sp.Rational(v) for v in inst.q])
     R = sp.diag(*[sp.Rational(v) for v in inst.r])
     Sf = sp.diag(*[sp.Rational(v) for v in inst.sf])
-    # every exponential of the modal form decays with tau: S(tau) is bounded for any tau >= 0
-    tau = Arg("tau", (), "s", f"time to go t_f - t, 0 to {TAU_MAX_S:g}", "time", bound=(0.0, TAU_MAX_S))
+    # every exponential of the modal form decays with tau: S(tau) is bounded for any tau >= 0; the
+    # configured horizon tf is the certified upper end of the time to go
+    tf = float(inst.tf)
+    if not envelope.HORIZON_MIN_S <= tf <= envelope.LQ_TAU_MAX_S:
+        raise ValueError(f"lq.{inst.name}.tf: must be in [{envelope.HORIZON_MIN_S:g}, {envelope.LQ_TAU_MAX_S:g}] s")
+    tau = Arg("tau", (), "s", f"time to go t_f - t, 0 to the horizon t_f = {tf:.10g} s", "time", bound=(0.0, tf))
     ts = tau.symbols()[0]
     steps, S, K = riccati_steps(A, B, Q, R, Sf, ts, tol)
     k = Kernel(
@@ -157,8 +159,9 @@ def lti_gain_kernel(inst, tol: float) -> Kernel:
         generation_parameters={"n": inst.n, "q_diag": list(inst.q), "r_diag": list(inst.r), "sf_diag": list(inst.sf),
                                "tf": inst.tf, "units": {"n": "rad/s", "tf": "s"}, "solve_tol": tol},
     )
-    grid = [0.0] + [float(x) for x in np.geomspace(1e-3, TAU_MAX_S, TAU_GRID)]
-    return certify_solves(k, [{"tau": x} for x in grid], f"tau in [0, {TAU_MAX_S:g}] s (0 and a geometric grid from 1 ms)")
+    grid = [0.0] + [float(x) for x in np.geomspace(envelope.HORIZON_MIN_S, tf, TAU_GRID)]
+    return certify_solves(k, [{"tau": x} for x in grid],
+                          f"tau in [0, {tf:.10g}] s (0 and a geometric grid from {envelope.HORIZON_MIN_S:g} s)")
 
 
 def two_dof_kernels(series_cfg, tol: float, time_bound: float, span: float) -> list[Kernel]:

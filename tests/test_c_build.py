@@ -56,7 +56,7 @@ def test_required_signatures_and_manifest_fields():
             assert f["state"]["c_type"] in man["types"] and f["c_signature"].startswith(
                 f"int {f['name']}({f['state']['c_type']} *state")
     saa = by_name["apo_saa_stm"]["generation_parameters"]
-    assert saa["inertia"] == [[300.0, 20.0, 10.0], [20.0, 100.0, 0.0], [10.0, 0.0, 200.0]]
+    assert saa["inertia"] == [[300.0, 20.0, 10.0], [20.0, 110.0, 0.0], [10.0, 0.0, 200.0]]
     assert by_name["apo_cwh_tpbvp"]["generation_parameters"]["singular_tol"] == 1e-6  # Config().singular_tol
 
 

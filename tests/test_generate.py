@@ -57,7 +57,7 @@ def test_a_warm_check_of_the_committed_tree_passes_from_the_cache(fresh_tree):
     ("precision = \n", "not valid TOML"),
     ("[lq.docking]\nn = 0.001\nq = [1, 1, 1, 1, 1, 1]\nr = [1, 1, 1]\nsf = [1, 1, 1, 1, 1, 1]\n", "lq.docking.tf: missing"),
     ("[lq.docking]\nn = -0.001\nq = [1, 1, 1, 1, 1, 1]\nr = [1, 1, 1]\nsf = [1, 1, 1, 1, 1, 1]\ntf = 5\n",
-     "lq.docking.n: must be > 0"),
+     "lq.docking.n: must be in [1e-06, 0.01] rad/s"),
     ("[lq_series]\npi_order = 20\n", "lq_series.pi_order"),
     ("[lq_series]\nhc2_h = 0.5\n", "lq_series.hc2_h"),
     ("[lq_elliptic]\ne = 1.2\n", "lq_elliptic.e"),
@@ -70,7 +70,7 @@ def test_bad_configuration_is_one_clear_line_and_leaves_the_tree_untouched(tmp_p
     cfg.write_text(text)
     res = run_cli("generate", "--config", str(cfg), "--out", str(out))
     assert res.returncode == 2
-    lines = [x for x in res.stderr.splitlines() if x.strip() and "deriving" not in x]
+    lines = [x for x in res.stderr.splitlines() if x.strip() and not x.startswith("[")]  # no progress lines
     assert len(lines) == 1 and key in lines[0], res.stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 

@@ -28,8 +28,9 @@
   error at h ~ 1.1 s and 5 s; seen: ~2e-4 deg, ~1e-6 rad/s).
 
 Slower tier: the grid refinement converges (minimum time to 1e-4 relative by N = 200, minimum
-effort from above), the other reading reproduces the dissertation's 48.70 s within 0.1 % and the
-plant's reading does not (7.5 % less), and ``problems(quick=True)`` gives JSON-able records.
+effort from above), the other reading reproduces the dissertation's 48.70 s within 0.3 % (0.2 %
+with the chaser's inertia corrected, docs/departures.md A12; 0.004 % with the printed tensor, which
+the dissertation solved) and the plant's reading does not (6.7 % less), and ``problems(quick=True)`` gives JSON-able records.
 """
 import math
 
@@ -263,7 +264,7 @@ def test_min_time_converges_and_the_other_reading_gives_the_dissertations_time()
         assert d2 < d1 and d2 <= 1e-4 * rows[rd][2], rows[rd]
         assert all(x.miss <= 1e-4 for x in r)
     # the dissertation's 48.70 s (section 4.4.1)
-    assert abs(rows["other"][-1] - S.SEED_MIN_TIME) <= 1e-3 * S.SEED_MIN_TIME, rows
+    assert abs(rows["other"][-1] - S.SEED_MIN_TIME) <= 3e-3 * S.SEED_MIN_TIME, rows
     assert abs(rows["plant"][-1] - S.SEED_MIN_TIME) >= 0.05 * S.SEED_MIN_TIME, rows
 
 

@@ -41,7 +41,7 @@ def _slew_standin(T_s=40.0, M=40):
     """A rest-to-rest eigenaxis slew of 180 deg about body axis 1, from q = [1 0 0 0] to
     [0 0 0 1]: theta(t) = pi (1 - (3 s^2 - 2 s^3)), s = t / T_s, q = [sin(theta/2), 0, 0,
     cos(theta/2)], w = [theta', 0, 0]; torque the interval means of J w' + w x J w."""
-    J = np.array([[300.0, 20.0, 10.0], [20.0, 100.0, 0.0], [10.0, 0.0, 200.0]])
+    J = np.array([[300.0, 20.0, 10.0], [20.0, 110.0, 0.0], [10.0, 0.0, 200.0]])  # the plant's body
     t = np.linspace(0.0, T_s, M + 1)
 
     def th(tt):
@@ -237,5 +237,8 @@ def test_quick_flight_matrix_and_its_figures(min_time, tmp_path):
             assert r.t[-1] == 10.0 and r.ideal and not r.disturbed
             json.dumps(r.summary())
     assert fl["min_time"]["force"]["undisturbed"].to_optimal_m.max() < fl["min_time"]["trajectory"]["undisturbed"].to_optimal_m.max()
-    files = ocp_flight_figures.write(fl, None, tmp_path)
+    from apogen.output import OwnedFolder
+
+    with OwnedFolder(tmp_path) as folder:
+        files = ocp_flight_figures.write(fl, None, folder)
     assert len(files) == 6 and all((tmp_path / f).stat().st_size > 10000 for f in files)

@@ -37,7 +37,7 @@ def _nominal(lib, name: str) -> list:
     if name.endswith("_vprofile"):
         return {"cwh": [1e-3, 1000.0, R0, RF], "ell": [0.1, 0.3, 1.5, R0, RF], "saa": [10.0, A0, AF]}[fam]
     if name.startswith("lq_") and name.endswith("_gain"):
-        return [100.0]
+        return [0.5 * f.entry["envelope"]["inputs"]["tau"][1]]  # half the horizon tf
     if name.startswith("lq_two_dof"):
         return [19.5, 20.0]
     if name.startswith("lq_ell_final"):

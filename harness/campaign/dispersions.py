@@ -8,6 +8,16 @@ number of samples, their order or the worker that flies it. The draw order withi
 fixed (initial state, mass, inertia, jets, wheels, navigation biases), and every quantity is
 drawn even when its spread is 0, so that changing one spread leaves the others' draws alone.
 
+Physical draws. A spread that would make its quantity non-physical with any useful probability is
+refused before the first sample: the relative spreads (inertia, jet scale, wheel friction) at
+most ``apogen.config.SPREAD_MAX`` (checked with the configuration), the mass spread at most
+``SPREAD_MAX`` of the nominal mass (``check_spreads``, at the campaign's start). The floors (a
+mass of 0.1 of the nominal, e = -0.9, a jet or friction factor of 0) then lie 4.5 to 5 standard
+deviations away (probability below 4e-6 per value); a value still drawn past one is clipped to
+it, and the sample records how many were (``clipped``). The inertia is dispersed as a body: the
+nominal mass distribution stretched along the body axes (``dispersed_inertia``), so every draw
+is a rigid body's inertia and none is refused or redrawn.
+
 Actuator hooks (the plant files are not edited):
 
 * ``DispersedThrusterBank`` (a ``ThrusterBank``): the body force is ``L1' diag(scale) f_act`` with
@@ -25,7 +35,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from apogen.config import CampaignConfig
+from apogen.config import SPREAD_MAX, CampaignConfig, ConfigError, inertia_problem
 from apogen.harness.campaign.runner import cwh_from_rng, sample_seed
 from apogen.harness.sim.actuators import L1, ReactionWheels, ThrusterBank, WheelConfig
 
@@ -49,7 +59,7 @@ class Draw:
     dr0: tuple  # LVLH relative position, m (nominal: offset from the scenario's; section_8_1: the state)
     dv0: tuple  # LVLH relative velocity, m/s (same reading)
     mass: float  # kg
-    inertia_scale: tuple  # e (J = S J0 S, S = diag(sqrt(1 + e)))
+    inertia_scale: tuple  # e (the body stretched by sqrt(1 + e) along each axis: dispersed_inertia)
     jet_tilt: tuple  # 6 x 3 rotation vectors, rad
     jet_scale: tuple  # 6 factors (0 for the failed jet)
     failed_jet: int  # 0 none, 1..6
@@ -57,6 +67,7 @@ class Draw:
     nav_pos_bias: tuple  # m
     nav_vel_bias: tuple  # m/s
     nav_att_bias: tuple  # rad (rotation vector)
+    clipped: int = 0  # how many drawn values were clipped to their floor (mass, e, jet and friction factors)
 
     def inputs(self) -> dict:
         """The flat inputs a results row records."""
@@ -70,6 +81,7 @@ class Draw:
         out.update({f"nav_pos_bias_{a}": self.nav_pos_bias[k] for k, a in enumerate("xyz")})
         out.update({f"nav_vel_bias_{a}": self.nav_vel_bias[k] for k, a in enumerate("xyz")})
         out.update({f"nav_att_bias_{a}": self.nav_att_bias[k] for k, a in enumerate("xyz")})
+        out["clipped"] = self.clipped
         return out
 
 
@@ -83,38 +95,74 @@ def streams(seed: int, i: int) -> tuple[np.random.Generator, np.random.Generator
     return np.random.default_rng(a), np.random.default_rng(b)
 
 
+#: the floors a drawn value is clipped to: mass (fraction of the nominal), e of the inertia, the
+#: jet and wheel-friction factors
+MASS_FLOOR = 0.1
+E_FLOOR = -0.9
+FACTOR_FLOOR = 0.0
+
+
+def check_spreads(cc: CampaignConfig, nominal_mass: float) -> None:
+    """Refuse (ConfigError) a mass spread above ``SPREAD_MAX`` of the nominal mass: the mass would
+    reach its floor with useful probability. (The relative spreads are checked with the
+    configuration, ``apogen.config``.)"""
+    hi = SPREAD_MAX * float(nominal_mass)
+    if cc.mass_std > hi:
+        raise ConfigError(f"mass_std: must be in [0, {hi:g}] kg (at most {SPREAD_MAX:g} of the nominal mass, "
+                          f"{float(nominal_mass):g} kg), got {cc.mass_std:g}")
+
+
 def draw(cc: CampaignConfig, seed: int, i: int, nominal_mass: float = 100.0) -> Draw:
-    """Sample i's dispersions under ``cc``."""
+    """Sample i's dispersions under ``cc`` (whose spreads were checked before the campaign: the
+    configuration's ranges and ``check_spreads``)."""
     rng, _ = streams(seed, i)
     if cc.initial == "section_8_1":
         r0, v0 = cwh_from_rng(rng)
     else:
         r0 = rng.normal(0.0, 1.0, 3) * np.asarray(cc.r0_std)
         v0 = rng.normal(0.0, 1.0, 3) * np.asarray(cc.v0_std)
-    mass = nominal_mass + cc.mass_std * rng.normal()
-    if mass <= 0.1 * nominal_mass:  # a mass spread so wide that it goes non-physical: clip, stated
-        mass = 0.1 * nominal_mass
-    e = np.maximum(cc.inertia_std * rng.normal(0.0, 1.0, 3), -0.9)
+    clipped = 0
+
+    def floor(x, lo):
+        nonlocal clipped
+        x = np.asarray(x, float)
+        clipped += int(np.count_nonzero(x < lo))
+        return np.maximum(x, lo)
+
+    mass = floor(nominal_mass + cc.mass_std * rng.normal(), MASS_FLOOR * nominal_mass)
+    e = floor(cc.inertia_std * rng.normal(0.0, 1.0, 3), E_FLOOR)
     tilt = cc.thruster_misalignment_std * rng.normal(0.0, 1.0, (6, 3))
-    scale = 1.0 + cc.thruster_scale_std * rng.normal(0.0, 1.0, 6)
-    scale = np.maximum(scale, 0.0)
+    scale = floor(1.0 + cc.thruster_scale_std * rng.normal(0.0, 1.0, 6), FACTOR_FLOOR)
     pick = int(rng.integers(1, 7))
     failed = pick if cc.failed_jet == "random" else int(cc.failed_jet)
     if failed:
         scale[failed - 1] = 0.0
-    fr = np.maximum(1.0 + cc.wheel_friction_std * rng.normal(0.0, 1.0, 3), 0.0)
+    fr = floor(1.0 + cc.wheel_friction_std * rng.normal(0.0, 1.0, 3), FACTOR_FLOOR)
     pb = rng.normal(0.0, 1.0, 3) * np.asarray(cc.nav_pos_bias_std)
     vb = rng.normal(0.0, 1.0, 3) * np.asarray(cc.nav_vel_bias_std)
     ab = rng.normal(0.0, 1.0, 3) * np.asarray(cc.nav_att_bias_std)
     tup = lambda a: tuple(float(x) for x in np.ravel(a))  # noqa: E731
     return Draw(int(i), tup(r0), tup(v0), float(mass), tup(e), tuple(tup(t) for t in tilt), tup(scale),
-                failed, tup(fr), tup(pb), tup(vb), tup(ab))
+                failed, tup(fr), tup(pb), tup(vb), tup(ab), clipped)
 
 
 def dispersed_inertia(J0, e) -> tuple:
-    """S J0 S with S = diag(sqrt(1 + e)): symmetric positive definite for e > -1."""
+    """The inertia of the nominal body stretched by sqrt(1 + e_i) along body axis i.
+
+    A rigid body's inertia is J = tr(M) I - M with M its second moment of mass (positive
+    semidefinite); the stretch x -> S x, S = diag(sqrt(1 + e)), makes it S M S. So
+    M0 = tr(J0)/2 I - J0, M = S M0 S, J = tr(M) I - M: for e > -1 every draw is a rigid body's inertia
+    (each principal moment at most the sum of the other two), and ``e`` scales the second moments
+    (the products of inertia by sqrt((1 + e_i)(1 + e_j))). ``J0`` must be a rigid body's
+    (ValueError otherwise)."""
+    why = inertia_problem(J0)
+    if why:
+        raise ValueError(f"nominal inertia: {why}")
+    J0 = np.asarray(J0, float)
+    M0 = 0.5 * np.trace(J0) * np.eye(3) - J0
     S = np.diag(np.sqrt(1.0 + np.asarray(e, float)))
-    J = S @ np.asarray(J0, float) @ S
+    M = S @ M0 @ S
+    J = np.trace(M) * np.eye(3) - M
     return tuple(tuple(float(x) for x in row) for row in 0.5 * (J + J.T))
 
 

@@ -5,8 +5,9 @@ The model (section 4.4: the dissertation's (2-4) and (2-7), no disturbances). Th
 ``x = [eps1, eps2, eps3, eta, w1, w2, w3]``: the quaternion scalar last (2-6), of the rotation
 from the target (inertial) attitude to the body, and the body rate w (rad/s, body axes). The
 control is the body torque tau (N m, body axes), ``|tau_i| <= TAU_MAX = 1 N m``. Euler's
-equation (2-4) is ``J w_dot = -w x J w + tau`` with ``J = [[300,20,10],[20,100,0],[10,0,200]]``
-kg m^2 (Table 4-2, the chaser of Table 8-4). Table 4-2's initial state is ``q(t0) = [1,0,0,0]``
+equation (2-4) is ``J w_dot = -w x J w + tau`` with ``J = [[300,20,10],[20,110,0],[10,0,200]]``
+kg m^2 (Table 4-2, the chaser of Table 8-4, with I_yy = 110 for the printed 100, which no rigid body
+has: docs/departures.md). Table 4-2's initial state is ``q(t0) = [1,0,0,0]``
 (a rotation of 180 deg about body axis 1 from the target attitude), ``w(t0) = 0``; the objective
 is ``eps, w -> 0, eta -> 1``.
 
@@ -27,8 +28,8 @@ supports a reversed gyroscopic sign equally.
 Symmetries used as checks: the slew to eta = -1 is the slew to eta = +1 flown backwards (time
 reversal t -> T - t with w -> -w and tau(t) -> tau(T - t), then a change of the reference attitude):
 the same minimum time and effort, the torques reversed in time. The problems are non-convex and have
-local minima (minimum time under the plant's reading: 45.07, 45.97, 46.47 s and more from different
-starts); ``multistart`` keeps the best of several initial guesses on the coarsest grid and the finer
+local minima (at N = 25, from different starts: minimum time under the other reading 48.85 and
+50.70 s, minimum effort under the plant's 24.33 and 25.94 N m s); ``multistart`` keeps the best of several initial guesses on the coarsest grid and the finer
 grids are warm-started from it.
 
 The transcription (choices the dissertation leaves open; it used GPOPS, a pseudospectral method):
@@ -59,8 +60,8 @@ import numpy as np
 
 from apogen.harness.ocp.common import IPOPT_OPTIONS, Problem, Refinement, Solution, rk4
 
-#: Table 4-2 / 8-4: the chaser's inertia [kg m^2]
-J = np.array([[300.0, 20.0, 10.0], [20.0, 100.0, 0.0], [10.0, 0.0, 200.0]])
+#: Table 4-2 / 8-4: the chaser's inertia [kg m^2], I_yy = 110 for the printed 100 (the plant's body)
+J = np.array([[300.0, 20.0, 10.0], [20.0, 110.0, 0.0], [10.0, 0.0, 200.0]])
 #: the torque bound per body axis [N m]
 TAU_MAX = 1.0
 #: Table 4-2: q(t0) (scalar last) and w(t0) [rad/s]
@@ -360,7 +361,7 @@ def lq(N: int = 100, T: float = T_FIXED, reading: str = "plant", substeps: int =
     kept as printed. The torque bound |tau_i| <= tau_max is imposed (the text: "the control is
     saturated for the initial onset of the maneuver"); ``tau_max=None`` drops it (a variant). The
     running cost is integrated by the same RK4 as the state. With the printed R = 10 I the bound is
-    never reached (the largest |tau_i| is 0.38 N m) and the slew ends 15.6 deg short of the target,
+    never reached (the largest |tau_i| is 0.39 N m) and the slew ends 14.7 deg short of the target,
     although the text says the torque saturates at the onset and the target is "virtually obtained";
     R = 0.1 I (``R=0.1``, as if 10 were R^-1) saturates all three axes at the onset and ends 1.3 deg
     from the target, which fits the text's description: a variant. Initial guess: the eigenaxis
@@ -581,14 +582,14 @@ GRIDS_QUICK = {"min_time": [20], "min_effort": [20], "lq": [20]}
 
 
 def problems(quick: bool = False, progress=None) -> dict:
-    """The three slews of section 4.4 as ``common.Problem`` records: ``slew_min_time`` (seed 48.70 s),
-    ``slew_min_effort`` (seed 24.37 N m s), ``slew_lq`` (no seed).
+    """The three slews of section 4.4 as ``common.Problem`` records: ``slew_min_time`` (the dissertation: 48.70 s),
+    ``slew_min_effort`` (24.37 N m s), ``slew_lq`` (no value in the dissertation).
 
     Each is refined under both readings of (2-7) on ``GRIDS`` (``GRIDS_QUICK``, N = 20, with
     ``quick``: a few seconds in all) and quoted on its finest converged grid under the plant's
     reading, the one the plant integrates and the chapter 8 flights need (the other reading's
     optimal torque flown through the plant's model misses the target: ``extra["other_flown_in_plant"]``,
-    176 deg for the minimum-time slew, 13 deg for the minimum-effort slew). Which reading
+    178 deg for the minimum-time slew, 11 deg for the minimum-effort slew). Which reading
     the dissertation's number supports is ``extra["supported_reading"]`` (the nearer converged
     value). ``variants``: both readings, the eta = -1 endpoint of both (finest grid), the eigenaxis
     upper bound (minimum time), the unbounded torque and R = 0.1 I (quadratic cost).

@@ -1,4 +1,4 @@
-"""Environment and rigid-body dynamics of the high-fidelity plant (seed chapters 2 and 3).
+"""Environment and rigid-body dynamics of the high-fidelity plant (dissertation chapters 2 and 3).
 
 Pure functions of time and state: no integrator loop, no actuators, no guidance. One spacecraft
 is a rigid cube; ``rigid_body_rhs`` gives the derivative of its 13-element state
