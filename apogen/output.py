@@ -369,14 +369,18 @@ class OwnedFolder:
     Entering makes the folder if missing and locks it (a second command: OutputError, or it
     waits with ``wait``). A name is claimed, written or removed only if it is a plain file name
     and the file is absent or is one apogen wrote here and nobody changed since (its SHA-256 is
-    in the folder's record). If the folder was made on entering and nothing was written in it
-    when an exception leaves, it is removed again."""
+    in the folder's record). A file apogen appends to (``append_text``: a log such as a campaign's
+    samples) is apogen's while it begins with the bytes recorded: a run killed in the middle of an
+    append leaves a longer file, which the next run may continue. If the folder was made on
+    entering and nothing was written in it when an exception leaves, it is removed again."""
 
     def __init__(self, path, *, what: str = "apogen", wait: bool = False):
         self.root = check_out(Path(path))
         self.what, self.wait = what, wait
         self._made: list[Path] = []
         self._record: dict[str, str] = {}
+        #: name -> the length the recorded digest covers, for the files appended to
+        self._appended: dict[str, int] = {}
         self._lock = None
 
     # entering and leaving
@@ -395,7 +399,7 @@ class OwnedFolder:
         try:
             self._lock = _locked(self.root, wait=self.wait, what=self.what)
             self._lock.__enter__()
-            self._record = self._read_record()
+            self._record, self._appended = self._read_record()
         except BaseException:
             self._unmake()
             raise
@@ -420,11 +424,11 @@ class OwnedFolder:
         self._made = []
 
     # the record
-    def _read_record(self) -> dict[str, str]:
+    def _read_record(self) -> tuple[dict[str, str], dict[str, int]]:
         try:
             doc = json.loads((self.root / RECORD).read_text(encoding="utf-8"))
         except FileNotFoundError:
-            return {}
+            return {}, {}
         except (OSError, ValueError):
             raise OutputError(f"{self.root / RECORD} is not apogen's record of the folder (unreadable); "
                               "restore it or choose another folder") from None
@@ -432,12 +436,17 @@ class OwnedFolder:
         if not isinstance(files, dict) or not all(plain_name(k) and isinstance(v, str) for k, v in files.items()):
             raise OutputError(f"{self.root / RECORD} is not apogen's record of the folder; "
                               "restore it or choose another folder")
-        return dict(files)
+        appended = doc.get("appended", {})
+        if not isinstance(appended, dict):
+            appended = {}
+        return dict(files), {k: v for k, v in appended.items() if k in files and type(v) is int and v >= 0}
 
     def _save_record(self) -> None:
         doc = {"generator": "apogen", "note": "the files apogen wrote into this folder, with their SHA-256; "
                "apogen overwrites or removes only these, and only while unchanged",
                "files": dict(sorted(self._record.items()))}
+        if self._appended:
+            doc["appended"] = dict(sorted(self._appended.items()))
         _replace(self.root / RECORD, (json.dumps(doc, indent=1) + "\n").encode("utf-8"))
         self._made = []  # the folder now holds apogen's files: it stays
 
@@ -453,7 +462,9 @@ class OwnedFolder:
             if name not in self._record:
                 raise OutputError(f"{p} exists and was not written by apogen; move it away or choose "
                                   "another folder")
-            if sha256(p.read_bytes()) != self._record[name]:
+            data = p.read_bytes()
+            n = self._appended.get(name, len(data))
+            if len(data) < n or sha256(data[:n]) != self._record[name]:
                 raise OutputError(f"{p} was changed after apogen wrote it; move it away or restore it")
         return p
 
@@ -484,6 +495,7 @@ class OwnedFolder:
         p = self._check(name)
         _replace(p, data)
         self._record[name] = sha256(data)
+        self._appended.pop(name, None)
         self._save_record()
         return p
 
@@ -498,7 +510,9 @@ class OwnedFolder:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        self._record[name] = sha256(p.read_bytes())
+        whole = p.read_bytes()
+        self._record[name] = sha256(whole)
+        self._appended[name] = len(whole)
         self._save_record()
         return p
 
@@ -515,5 +529,6 @@ class OwnedFolder:
             p.unlink()
         except FileNotFoundError:
             pass
+        self._appended.pop(name, None)
         if self._record.pop(name, None) is not None:
             self._save_record()

@@ -81,8 +81,56 @@ _GUIDANCE_DOC = {
 }
 
 
+#: the chapter 8.2 scenarios `apogen campaign` flies, one commented [campaign.NAME] table each
+CAMPAIGN_SCENARIOS = ("apf", "aapf", "apf_obstacle", "aapf_obstacle", "final_approach")
+#: the dispersion set of docs/campaigns.md (key, value, what)
+CAMPAIGN_DISPERSIONS = (
+    ("r0_std", 1.0, "m per LVLH axis, around the scenario's initial relative position"),
+    ("v0_std", 0.01, "m/s per LVLH axis, around its initial relative velocity"),
+    ("mass_std", 5.0, "kg"),
+    ("inertia_std", 0.05, "relative, per body axis"),
+    ("thruster_misalignment_std", 0.01, "rad, the tilt of each jet"),
+    ("thruster_scale_std", 0.03, "relative, per jet"),
+    ("wheel_friction_std", 0.2, "relative, per wheel"),
+    ("nav_pos_noise_std", 0.02, "m, seen by the guidance only, drawn every control period"),
+    ("nav_pos_bias_std", 0.05, "m, drawn once per sample"),
+    ("nav_vel_noise_std", 0.001, "m/s"),
+    ("nav_att_bias_std", 0.005, "rad"),
+)
+
+
+def _campaign_tables() -> list[str]:
+    w = max(len(f"{k} = {_toml(v)}") for k, v, _ in CAMPAIGN_DISPERSIONS)
+    L = ["# dispersed Monte Carlo campaigns in the plant (`apogen campaign SCENARIO`, docs/campaigns.md) read",
+         "# the scenario's table (or that of --name NAME). Without one a campaign has no dispersion and every",
+         "# sample flies the nominal scenario. The tables below hold the dispersion set of docs/campaigns.md;",
+         "# remove the leading \"# \" of a table's lines to fly it. Each value is a standard deviation (one number:",
+         "# every axis); the campaigns with one jet failed add failed_jet = 1..6 or \"random\". Other keys: initial,",
+         "# nav_vel_bias_std, nav_att_noise_std, dt, t_end, ideal, undisturbed, wall_budget, success_radius,",
+         "# min_clearance (docs/campaigns.md)."]
+    for name in CAMPAIGN_SCENARIOS:
+        L += [f"# [campaign.{name}]"]
+        L += [f"# {f'{k} = {_toml(v)}':<{w}}  # {what}" for k, v, what in CAMPAIGN_DISPERSIONS]
+        L.append("")
+    return L
+
+
+def _range_note(model: str, key: str) -> str:
+    """The allowed range of a [guidance.MODEL] key, as the configuration checks it."""
+    r = C.GUIDANCE_RANGES[model]
+    if key == "rank_tol":
+        return "; in (0, 1)"
+    if key in ("theta_min", "theta_max"):
+        return f"; each in [{r['theta'][0]:g}, {r['theta'][1]:g}]"
+    if key == "shape":
+        return f"; eigenvalues in [{r['shape'][0]:g}, {r['shape'][1]:g}]"
+    lo, hi, _ = r[key]
+    return f"; in [{lo:g}, {hi:g}]"
+
+
 def init_text() -> str:
-    """A commented ``apogen.toml`` holding every default (loading it gives the defaults)."""
+    """A commented ``apogen.toml`` holding every default (loading it gives the defaults), and a
+    commented-out ``[campaign.NAME]`` table with the documented dispersion set for every scenario."""
     d = C.Config()
     L = [
         "# apogen configuration: every key below is the built-in default; change what your spacecraft needs.",
@@ -96,9 +144,11 @@ def init_text() -> str:
         "",
         "# small-angle relative attitude (SAA) model, fixed at generation",
         "[saa]",
-        "# chaser inertia about its centre of mass, body frame, kg m^2 (Table 5-2; symmetric positive definite)",
+        "# chaser inertia about its centre of mass, body frame, kg m^2: a rigid body's (symmetric positive definite,",
+        "# each principal moment at most the sum of the other two). Table 5-2 with I_yy = 110 for the printed 100,",
+        "# which no rigid body has (docs/departures.md)",
         f"inertia = {_toml(d.saa.inertia)}",
-        "# target's constant inertial angular velocity in its body frame, rad/s (Table 5-2)",
+        "# target's constant inertial angular velocity in its body frame, rad/s, each in [-10, 10] (Table 5-2)",
         f"omega_t = {_toml(d.saa.omega_t)}",
         "",
         "[tpbvp]",
@@ -107,7 +157,8 @@ def init_text() -> str:
         "# singular_tol = 1e-6",
         "",
         "# finite-horizon LQ gains of the CWH model, one table per instance: apo_lq_NAME_gain(tau, S, K)",
-        "# n: mean motion, rad/s; q, r, sf: diagonals of Q (6), R (3), S_f (6); tf: horizon, s",
+        "# n: mean motion, rad/s, in [1e-6, 1e-2]; q, r, sf: diagonals of Q (6), R (3), S_f (6); tf: the horizon, s,",
+        "# in [1e-3, 1e30]: the gain takes the time to go tau in [0, tf] (certified there; above: APO_ERR_DOMAIN)",
     ]
     for inst in d.lq:
         L += [f"[lq.{inst.name}]", f"n = {_toml(inst.n)}", f"q = {_toml(inst.q)}", f"r = {_toml(inst.r)}",
@@ -125,8 +176,9 @@ def init_text() -> str:
         L += [f"# APF / AAPF guidance, {'CWH translation (m, m/s)' if model == 'cwh' else 'SAA attitude (rad, rad/s)'}",
               f"[guidance.{model}]"]
         for f in dataclasses.fields(g):
-            L += [f"# {_GUIDANCE_DOC[f.name]}", f"{f.name} = {_toml(getattr(g, f.name))}"]
+            L += [f"# {_GUIDANCE_DOC[f.name]}{_range_note(model, f.name)}", f"{f.name} = {_toml(getattr(g, f.name))}"]
         L.append("")
+    L += _campaign_tables()
     return "\n".join(L).rstrip() + "\n"
 
 

@@ -99,10 +99,14 @@ def test_friction_wheels_scale_each_wheel():
     assert w_ff.config.gyro_feedforward is False
 
 
-def test_inertia_dispersion_stays_positive_definite():
-    J = D.dispersed_inertia(FA.inertia, (-0.5, 0.3, 0.1))
-    assert np.linalg.eigvalsh(np.array(J)).min() > 0
-    np.testing.assert_allclose(np.diag(J), np.diag(FA.inertia) * [0.5, 1.3, 1.1])
+def test_inertia_dispersion_stays_a_rigid_body():
+    """The second moments of mass M = tr(J)/2 I - J scale by 1 + e: every principal moment stays
+    positive and at most the sum of the other two."""
+    J = np.array(D.dispersed_inertia(FA.inertia, (-0.5, 0.3, 0.1)))
+    m = np.linalg.eigvalsh(J)
+    assert m[0] > 0 and m[2] <= m[0] + m[1]
+    M, M0 = (0.5 * np.trace(X) * np.eye(3) - X for X in (J, np.array(FA.inertia)))
+    np.testing.assert_allclose(np.diag(M), np.diag(M0) * [0.5, 1.3, 1.1])
 
 
 # -- one sample ---------------------------------------------------------------------------------------
@@ -163,15 +167,20 @@ def test_sample_over_its_wall_budget_is_recorded_not_hung(lib):
 
 # -- the results file -----------------------------------------------------------------------------------
 def test_results_file_drops_half_line_and_duplicates(tmp_path):
-    rf = PC.ResultsFile(tmp_path / "samples.csv")
-    row = {c: None for c in PC.COLUMNS}
-    row.update(status="ok", success=True, final_range_m=1.5, failed_jet=0, message='a, "quoted" one')
-    with rf.open() as f:
+    from apogen.output import OwnedFolder
+
+    with OwnedFolder(tmp_path / "c") as folder:
+        rf = PC.ResultsFile(folder.path("samples.csv"), folder)
+        row = {c: None for c in PC.COLUMNS}
+        row.update(status="ok", success=True, final_range_m=1.5, failed_jet=0, message='a, "quoted" one')
+        rf.start()
         for i in (0, 1, 1, 2):
-            PC.ResultsFile.append(f, dict(row, sample_id=i, final_range_m=1.5 + i))
+            rf.append(dict(row, sample_id=i, final_range_m=1.5 + i))
     with open(rf.path, "a") as f:
         f.write("3,ok,1,2.")  # killed mid-line
-    rows = rf.read(repair=True)
+    with OwnedFolder(tmp_path / "c") as folder:
+        assert folder.owned("samples.csv")  # apogen's bytes, then a half-written line
+        rows = PC.ResultsFile(rf.path, folder).read(repair=True)
     assert sorted(rows) == [0, 1, 2] and rows[1]["final_range_m"] == 2.5
     assert rows[0]["message"] == 'a, "quoted" one'
     assert rf.path.read_bytes().endswith(b"\n")  # the tail is cut before anything is appended
@@ -269,20 +278,20 @@ def test_dask_worker_killed_mid_campaign_loses_no_sample(tmp_path, local_cluster
     killed = []
     orig = PC.ResultsFile.append
 
-    def append(f, row):
-        orig(f, row)
+    def append(results, row):
+        orig(results, row)
         if not killed:  # after the first result: SIGKILL the other worker, busy with a sample
             addr = next(a for a, pid in pids.items() if not row["worker"].endswith(f":{pid}"))
             busy = client.processing()[addr]
             os.kill(pids[addr], signal.SIGKILL)
             killed.append(busy)
 
-    PC.ResultsFile.append = staticmethod(append)
+    PC.ResultsFile.append = append
     try:
         PC.campaign("final_approach", 6, tmp_path / "k", seed=9, cc=cc, progress=False, client=client,
                     figures_too=False)
     finally:
-        PC.ResultsFile.append = staticmethod(orig)
+        PC.ResultsFile.append = orig
     assert killed and killed[0]  # the killed worker had samples in hand
     lines = (tmp_path / "k" / "samples.csv").read_text().splitlines()[1:]
     ids = [int(x.split(",", 1)[0]) for x in lines]

@@ -3,6 +3,7 @@ two-body plant, force tracking of one impulse, and a short APF run with the gene
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -229,8 +230,8 @@ def test_obstacle_is_seen_by_the_generated_apf_and_avoided():
 
 def test_wheel_speed_limit_events_conserve_angular_momentum():
     """A chaser spun up to 1.5 rad/s about body x, the eigenaxis hold through the modelled wheels:
-    the x wheel runs into its 524 rad/s limit (a terminal event, restarted from the clipped
-    state, on the limit) and stays there, then the y and z wheels; the wheels never exceed the
+    each wheel runs into its 524 rad/s limit (a terminal event, restarted from the clipped
+    state, on the limit) and stays there; the wheels never exceed the
     limit, and with no external torque the inertial angular momentum of body plus wheels is
     conserved through the events."""
     sc = ps.coast_scenario(RT, VT, [0.0, -50.0, 0.0], np.zeros(3), 20.0)
@@ -251,26 +252,30 @@ def test_wheel_speed_limit_events_conserve_angular_momentum():
         peak = np.maximum(peak, np.abs(Om))
         assert np.abs(Om).max() <= smax * (1 + 1e-12)
         assert np.linalg.norm(H(pl.y) - H0) < 1e-6 * np.linalg.norm(H0)
-    assert np.count_nonzero(peak >= smax * (1 - 1e-9)) == 3  # x at 8.8 s, y at 11.5 s, z at 17.4 s
+    assert np.count_nonzero(peak >= smax * (1 - 1e-9)) == 3  # z at 7.0 s, x at 8.7 s, y at 11.0 s
 
 
-def test_scenario_guidance_is_generated_once_into_the_cache(tmp_path, monkeypatch):
+@pytest.mark.xdist_group("gen-apf-obstacle")
+def test_scenario_guidance_is_generated_once_into_the_cache():
     """apf_obstacle's [guidance.cwh] values (Table 8-8 and the Table 8-4 bound) are generated,
     guid_cwh family only, into the user's cache on first use and reused after; the run flies
-    that generation (its impulses respect its bound, not the committed 1 m/s)."""
+    that generation (its impulses respect its bound, not the committed 1 m/s). (The run's cache:
+    tests/test_sim_surface.py flies the same generation.)"""
     import json
     from dataclasses import replace
 
-    monkeypatch.setenv("APOGEN_CACHE", str(tmp_path))
+    from apogen.paths import cache_dir
+
     sc = ps.SCENARIOS["apf_obstacle"]
-    gd = ps.guidance_dir(sc, quiet=True)
-    man = json.loads((tmp_path / gd / "manifest.json").read_text())
+    gd = Path(ps.guidance_dir(sc, quiet=True))
+    assert gd.parent == cache_dir("gen")
+    man = json.loads((gd / "manifest.json").read_text())
     assert {f["family"] for f in man["functions"]} == {"guid_cwh"}
     gp = next(f for f in man["functions"] if f["name"] == "apo_cwh_apf_step")["generation_parameters"]
     assert gp["k"] == 0.004 and gp["psi"] == 2.5e6 and gp["sigma"] == 2.5e3 and gp["bound"] == ps.BOUND_82
-    stamp = (tmp_path / gd / "manifest.json").stat().st_mtime_ns
-    assert ps.guidance_dir(sc, quiet=True) == gd
-    assert (tmp_path / gd / "manifest.json").stat().st_mtime_ns == stamp
+    stamp = (gd / "manifest.json").stat().st_mtime_ns
+    assert ps.guidance_dir(sc, quiet=True) == str(gd)
+    assert (gd / "manifest.json").stat().st_mtime_ns == stamp
     assert ps.guidance_dir(replace(sc, guidance_params={"k": 0.002}), quiet=True) is None  # the defaults
     res = ps.run(sc, progress=False, ideal=True, t_end=5.0, cfg=PlantConfig.undisturbed())
     dv = np.linalg.norm(res.thrust_cmd[:-1], axis=1) / 100.0

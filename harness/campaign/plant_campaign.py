@@ -16,14 +16,19 @@ with the hooks the campaign needs and the plant does not have:
 * **wall budget**: the plant's derivative is wrapped so that a sample past its wall budget stops
   inside the integrator (a crawling integration included) and is recorded ``over budget``.
 
-Results: ``DIR/samples.csv``, one line per finished sample, appended, flushed and fsynced
+Results go into ``DIR``, an ``apogen.output.OwnedFolder``: every name is claimed before anything
+is flown (a file of the user's there, or one changed since apogen wrote it, stops the campaign
+with one line and nothing written; a folder made for a refused campaign is removed again), the
+folder is locked for the campaign (a second one on it stops with one line), and the files get
+the modes the umask gives. ``DIR/samples.csv``: one line per finished sample, appended and fsynced
 (``ResultsFile``); on reading, rows are deduplicated by sample id and a half-written last line is
 dropped (and cut off the file before anything is appended), so a campaign killed at any moment
 continues with ``--resume`` with no sample lost or flown twice. ``DIR/campaign.json`` records
-what the campaign is (scenario, seed, dispersions) so that a resume cannot mix two campaigns;
-``DIR/summary.json`` (written whole, atomically) holds ``completed``, ``sample_ids``, the success
-rate and the percentiles; the figures are ``DIR/histograms.png``, ``DIR/final_range_vs_dispersion.png``
-and ``DIR/closest_approach.png``.
+what the campaign is (scenario, seed, dispersions, the configuration file and its digest, the
+effective guidance values) so that a resume cannot mix two campaigns; ``DIR/summary.json``
+(written whole, atomically) holds ``completed``, ``sample_ids``, the success rate, the
+percentiles and ``dispersed`` (false, with a note, when every sample flies the nominal scenario);
+the figures are ``FIGURES``.
 
 Engines (``execute``): in this process (``workers=1``), a local process pool, or Dask
 (``dask.distributed``, optional: ``pip install apogen[cluster]``): ``scheduler="local"`` starts a
@@ -40,7 +45,7 @@ import json
 import math
 import os
 import socket
-import tempfile
+import sys
 import time
 import uuid
 from dataclasses import asdict, dataclass, replace
@@ -48,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from apogen.config import CampaignConfig
+from apogen.config import CampaignConfig, ConfigError
 from apogen.errors import ApogenError
 from apogen.harness.campaign import dispersions as D
 from apogen.harness.sim.fast_plant import PlantOverBudget
@@ -66,6 +71,12 @@ RESULT_COLUMNS = ("sample_id", "status", "success", "final_range_m", "effort_mps
                   "min_obstacle_distance_m", "settle_time_s", "handover_time_s", "t_flown_s",
                   "guidance_statuses", "wall_s", "worker", "message")
 COLUMNS = RESULT_COLUMNS + D.INPUT_COLUMNS
+#: the figures a campaign draws
+FIGURES = ("histograms.png", "final_range_vs_dispersion.png", "closest_approach.png")
+#: what summary.json and the figures say of a campaign with no dispersion
+NO_DISPERSION = ("no dispersion: every spread is zero, no jet failed, no navigation error and the nominal "
+                 "initial state, so every sample flies the nominal scenario")
+FIGURE_NOTE = "no dispersion: every sample flies the nominal scenario"
 FLOAT_COLUMNS = {"final_range_m", "effort_mps", "closest_approach_m", "min_obstacle_distance_m",
                  "settle_time_s", "handover_time_s", "t_flown_s", "wall_s"} | \
     {c for c in D.INPUT_COLUMNS if c != "failed_jet"}
@@ -118,6 +129,7 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
     from apogen.harness.sim.attitude import quat_to_dcm
     from apogen.harness.sim.environment import PlantConfig
     from apogen.harness.sim.runner import FAR, Guidance
+    from apogen.harness.sim.scenarios import periods
 
     t_wall0 = time.perf_counter()
     budget = float(cc.wall_budget if budget is None else budget)
@@ -153,7 +165,7 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
 
         p.rhs = rhs
 
-    Kn = int(math.floor(t_end / dt + 1e-9)) + 1
+    Kn = periods(dt, t_end) + 1
     g = Guidance(sc, p)
     obs = np.full((max(g.n_obs, 1), 3), FAR)
     obs_v = np.zeros_like(obs)
@@ -268,11 +280,13 @@ def _cell(v) -> str:
 
 
 class ResultsFile:
-    """``DIR/samples.csv``: a header, then one row per finished sample, each appended, flushed and
-    fsynced. ``read`` drops a half-written last line and keeps the first row of each sample id."""
+    """``DIR/samples.csv``: a header, then one row per finished sample, each appended and fsynced
+    through the campaign's ``folder`` (an ``apogen.output.OwnedFolder``; None: read only).
+    ``read`` drops a half-written last line and keeps the first row of each sample id."""
 
-    def __init__(self, path):
+    def __init__(self, path, folder=None):
         self.path = Path(path)
+        self.folder = folder
 
     def read(self, repair: bool = False) -> dict[int, dict]:
         """{sample id: row} of the complete rows. ``repair``: cut a half-written tail off the file."""
@@ -281,10 +295,7 @@ class ResultsFile:
         raw = self.path.read_bytes()
         end = raw.rfind(b"\n") + 1  # bytes after the last newline: a line cut short
         if repair and end < len(raw):
-            with open(self.path, "r+b") as f:
-                f.truncate(end)
-                f.flush()
-                os.fsync(f.fileno())
+            self.folder.write_bytes(self.path.name, raw[:end])
         text = raw[:end].decode("utf-8", errors="replace")
         rows: dict[int, dict] = {}
         reader = csv.reader(io.StringIO(text))
@@ -306,22 +317,15 @@ class ResultsFile:
             rows[i] = _parse(row)
         return rows
 
-    def open(self):
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        f = open(self.path, "a", newline="", encoding="utf-8")
-        if new:
-            f.write(",".join(COLUMNS) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        return f
+    def start(self) -> None:
+        """Write the header into a new or empty file."""
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            self.folder.write_text(self.path.name, ",".join(COLUMNS) + "\n")
 
-    @staticmethod
-    def append(f, row: dict) -> None:
+    def append(self, row: dict) -> None:
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow([_cell(row.get(c)) for c in COLUMNS])
-        f.write(buf.getvalue())
-        f.flush()
-        os.fsync(f.fileno())
+        self.folder.append_text(self.path.name, buf.getvalue())
 
 
 def _parse(row: dict) -> dict:
@@ -334,20 +338,8 @@ def _parse(row: dict) -> dict:
     return out
 
 
-def write_json_atomic(path, data) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1, default=_json_default, allow_nan=True)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def _json(data) -> str:
+    return json.dumps(data, indent=1, default=_json_default, allow_nan=True) + "\n"
 
 
 def _json_default(o):
@@ -415,61 +407,66 @@ _AGAINST = (
 )
 
 
-def figures(rows: dict[int, dict], out_dir, title: str) -> list[str]:
-    """Three labelled PNGs: histograms (final range, effort, settling time), the final range
-    against each dispersed input that varies, and the closest-approach distribution."""
+def figures(rows: dict[int, dict], folder, title: str, *, obstacle: bool = True, note: str | None = None,
+            settle_radius: float | None = None) -> list[str]:
+    """Three labelled PNGs into ``folder`` (an ``apogen.output.OwnedFolder``; ``FIGURES``):
+    histograms (final range, effort, settling time), the final range against each dispersed input
+    that varies, and the closest-approach distribution (to the obstacle too when the scenario has
+    one, ``obstacle``). ``note``: a line every figure shows under its title (e.g.
+    ``NO_DISPERSION``). Returns the paths."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    out_dir = Path(out_dir)
     ok = [rows[i] for i in sorted(rows) if rows[i]["status"] == "ok"]
     files = []
 
-    def save(fig, name):
-        fig.suptitle(title, fontsize=10)
-        fig.tight_layout()
-        path = out_dir / name
-        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{name}.", suffix=".png")
-        os.close(fd)
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
-        files.append(str(path))
+    def new(width, n):
+        fig = Figure(figsize=(width, 3.9 if note else 3.6), layout="constrained")
+        FigureCanvasAgg(fig)
+        return fig, fig.subplots(1, n, squeeze=False)[0]
 
-    def hist(ax, vals, label):
+    def save(fig, name):
+        fig.suptitle(title + (f"\n{note}" if note else ""), fontsize=10)
+        files.append(str(folder.savefig(fig, name, dpi=100)))
+
+    def hist(ax, vals, label, empty):
         a = np.array([v for v in vals if v is not None and math.isfinite(v)], float)
         ax.set_xlabel(label)
         ax.set_ylabel("samples (count)")
         if a.size:
             ax.hist(a, bins=min(30, max(5, a.size // 3)), color="tab:blue", edgecolor="black", linewidth=0.4)
+            ax.yaxis.get_major_locator().set_params(integer=True)
             ax.set_title(f"median {np.median(a):.4g}, n = {a.size}", fontsize=9)
         else:
+            ax.text(0.5, 0.5, empty, ha="center", va="center", transform=ax.transAxes, fontsize=9)
+            ax.set_xticks([]), ax.set_yticks([])
             ax.set_title("no data", fontsize=9)
 
-    fig = Figure(figsize=(12, 3.6))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 3)
-    hist(axes[0], [r["final_range_m"] for r in ok], "final range (m)")
-    hist(axes[1], [r["effort_mps"] for r in ok], "effort, delivered delta-v (m/s)")
-    hist(axes[2], [r["settle_time_s"] for r in ok], "settling time (s)")
-    save(fig, "histograms.png")
+    fig, axes = new(12, 3)
+    none_ok = "no sample ended ok"
+    hist(axes[0], [r["final_range_m"] for r in ok], "final range (m)", none_ok)
+    hist(axes[1], [r["effort_mps"] for r in ok], "effort, delivered delta-v (m/s)", none_ok)
+    within = f" within {settle_radius:g} m" if settle_radius is not None else ""
+    hist(axes[2], [r["settle_time_s"] for r in ok], "settling time (s)",
+         f"no sample settled{within}" if ok else none_ok)
+    save(fig, FIGURES[0])
 
     varying = [(lab, fn) for lab, fn in _AGAINST if len({fn(r) for r in ok}) > 1] or list(_AGAINST[:1])
-    fig = Figure(figsize=(4.2 * len(varying), 3.6))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(varying), squeeze=False)[0]
+    fig, axes = new(max(4.2 * len(varying), 6.0), len(varying))
     for ax, (lab, fn) in zip(axes, varying):
         ax.scatter([fn(r) for r in ok], [r["final_range_m"] for r in ok], s=10, color="tab:blue")
         ax.set_xlabel(lab)
         ax.set_ylabel("final range (m)")
         ax.set_title(f"final range against {lab.split(' (')[0]}", fontsize=9)
-    save(fig, "final_range_vs_dispersion.png")
+        if not ok:
+            ax.text(0.5, 0.5, none_ok, ha="center", va="center", transform=ax.transAxes, fontsize=9)
+    save(fig, FIGURES[1])
 
-    fig = Figure(figsize=(8, 3.6))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
-    hist(axes[0], [r["closest_approach_m"] for r in ok], "closest approach to the target (m)")
-    hist(axes[1], [r["min_obstacle_distance_m"] for r in ok], "closest approach to the obstacle (m)")
-    save(fig, "closest_approach.png")
+    fig, axes = new(8 if obstacle else 6, 2 if obstacle else 1)
+    hist(axes[0], [r["closest_approach_m"] for r in ok], "closest approach to the target (m)", none_ok)
+    if obstacle:
+        hist(axes[1], [r["min_obstacle_distance_m"] for r in ok], "closest approach to the obstacle (m)", none_ok)
+    save(fig, FIGURES[2])
     return files
 
 
@@ -564,73 +561,94 @@ def execute(task, ids, on_result, *, scheduler: str | None = None, workers: int 
 # -- the campaign --------------------------------------------------------------------------------------
 def campaign(scenario: str, samples: int, out, *, seed: int = 2011, cc: CampaignConfig | None = None,
              scheduler: str | None = None, workers: int = 1, resume: bool = False, plant="reference",
-             progress: bool = True, client=None, figures_too: bool = True) -> dict:
+             progress=True, client=None, figures_too: bool = True, project=None, table: str | None = None,
+             warn: bool = False) -> dict:
     """Fly samples 0 .. samples-1 of ``scenario`` (a ``SCENARIOS`` key) under ``cc``; results into
-    ``out``. ``resume``: keep the rows already in ``out/samples.csv`` and fly only the missing ids
-    (the folder must hold the same campaign). Returns the summary (also ``out/summary.json``)."""
-    from apogen.harness.sim.scenarios import SCENARIOS, with_period
+    the folder ``out`` (module doc). ``resume``: keep the rows already in ``out/samples.csv`` and
+    fly only the missing ids (the folder must hold the same campaign, written by apogen).
+    ``project``: the configuration flown (an ``apogen.project.Project``; None: the built-in
+    defaults); ``table``: the name of cc's [campaign.NAME] table, for messages (default: the
+    scenario's). ``progress``: True, False or an ``apogen.progress.Progress``. ``warn``: a campaign
+    without dispersion says so on stderr once the checks have passed. Every check is made before
+    anything is generated, flown or written. Returns the summary (also ``out/summary.json``)."""
+    from apogen.harness.sim.scenarios import (SCENARIOS, check_span, flown, precision_note, with_period,
+                                              with_project)
+    from apogen.output import OwnedFolder
+    from apogen.progress import Progress
 
     if scenario not in SCENARIOS:
         raise CampaignError(f"unknown scenario {scenario!r}; one of {', '.join(SCENARIOS)}")
     if samples < 1:
         raise CampaignError(f"--samples must be at least 1, got {samples}")
     cc = cc or CampaignConfig()
+    table = table or scenario
     sc = SCENARIOS[scenario]
+    D.check_spreads(cc, sc.mass)
     if cc.dt is not None and sc.kind in ("apf", "aapf"):
         sc = with_period(sc, cc.dt)  # the impulse bound follows the period: another cached generation
-    out = Path(out)
-    results = ResultsFile(out / "samples.csv")
+    sc = with_project(sc, project)
+    check_span(sc, cc.dt, cc.t_end, (f"campaign.{table}.dt", f"campaign.{table}.t_end"), error=ConfigError)
+    info = flown(sc)
     meta = {"scenario": scenario, "seed": int(seed), "dispersions": asdict(cc),
-            "plant": plant if isinstance(plant, str) else repr(plant)}
-    meta_path = out / "campaign.json"
-    if out.exists() and not out.is_dir():
-        raise CampaignError(f"--out {out}: an existing file, not a folder")
-    if meta_path.exists():
-        old = json.loads(meta_path.read_text())
-        same = {k: old.get(k) for k in ("scenario", "seed", "dispersions")} == \
-            json.loads(json.dumps({k: meta[k] for k in ("scenario", "seed", "dispersions")}))
-        if not resume:
-            raise CampaignError(f"--out {out} already holds a campaign; add --resume to continue it "
-                                "or choose another folder")
-        if not same:
-            raise CampaignError(f"--out {out} holds another campaign (scenario, seed or dispersions differ)")
-    elif resume and results.path.exists():
-        raise CampaignError(f"--out {out}: samples.csv without campaign.json; cannot tell what it is")
-    own_client = own_cluster = None
-    if client is None and scheduler:  # connect before anything is written: an unreachable one fails here
-        own_client, own_cluster = dask_client(scheduler, workers)
-        client = own_client
-    try:
-        return _campaign(sc, scenario, samples, out, results, meta, meta_path, seed, cc, workers, plant,
-                         progress, client, figures_too)
-    finally:
-        if own_client is not None:
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
+            "plant": plant if isinstance(plant, str) else repr(plant),
+            "configuration": {k: info[k] for k in ("path", "sha256", "source")}, "guidance": info.get("guidance"),
+            "dispersed": cc.dispersed}
+    if not cc.dispersed:
+        meta["dispersion_note"] = NO_DISPERSION
+    pr = progress if isinstance(progress, Progress) else Progress(quiet=not progress)
+    with OwnedFolder(out, what="campaign") as folder:
+        folder.claim(["campaign.json", "samples.csv", "summary.json", *(FIGURES if figures_too else ())])
+        results = ResultsFile(folder.path("samples.csv"), folder)
+        same_keys = ("scenario", "seed", "dispersions", "guidance")
+        if folder.owned("campaign.json"):
+            old = json.loads(folder.path("campaign.json").read_text(encoding="utf-8"))
+            if not resume:
+                raise CampaignError(f"--out {out} already holds a campaign; add --resume to continue it "
+                                    "or choose another folder")
+            if {k: old.get(k) for k in same_keys} != json.loads(_json({k: meta[k] for k in same_keys})):
+                raise CampaignError(f"--out {out} holds another campaign (scenario, seed, dispersions or "
+                                    "guidance values differ)")
+        elif resume and results.path.exists():
+            raise CampaignError(f"--out {out}: samples.csv without campaign.json; cannot tell what it is")
+        own_client = own_cluster = None
+        if client is None and scheduler:  # connect before anything is written: an unreachable one fails here
+            own_client, own_cluster = dask_client(scheduler, workers)
+            client = own_client
+        if warn and not cc.dispersed:
+            where = f"{info['path']} [campaign.{table}]" if info["path"] else "the built-in defaults"
+            print(f"apogen: warning: this campaign has no dispersion ({where}): every sample flies the nominal "
+                  "scenario; `apogen init` writes the documented dispersion set as commented [campaign.NAME] "
+                  "tables", file=sys.stderr)
+        if precision_note(sc.project):
+            pr.log(precision_note(sc.project))
+        try:
+            return _campaign(sc, scenario, samples, folder, results, meta, seed, cc, workers, plant, pr, client,
+                             figures_too)
+        finally:
+            if own_client is not None:
+                own_client.close()
+            if own_cluster is not None:
+                own_cluster.close()
 
 
-def _campaign(sc, scenario, samples, out, results, meta, meta_path, seed, cc, workers, plant, progress, client,
-              figures_too):
+def _campaign(sc, scenario, samples, folder, results, meta, seed, cc, workers, plant, pr, client, figures_too):
     from apogen.harness.sim.scenarios import guidance_dir
-    from apogen.progress import Progress
 
-    out.mkdir(parents=True, exist_ok=True)
-    if not meta_path.exists():
-        write_json_atomic(meta_path, meta)
-    done = results.read(repair=True)
-    todo = [i for i in range(samples) if i not in done]
-    sc = replace(sc, gen_dir=guidance_dir(sc, quiet=not progress))
-    task = SampleTask(sc, cc, int(seed), plant)
-    pr = Progress(quiet=not progress)
     with pr:
+        sc = replace(sc, gen_dir=guidance_dir(sc, progress=pr))
+        if not folder.owned("campaign.json"):
+            folder.write_text("campaign.json", _json(meta))
+        done = results.read(repair=True)
+        todo = [i for i in range(samples) if i not in done]
+        task = SampleTask(sc, cc, int(seed), plant)
         if done:
             pr.log(f"campaign {scenario}: {len(done)} samples on file, {len(todo)} to fly")
-        with results.open() as f, pr.task(f"campaign {scenario} (samples)", total=len(todo)) as bar:
+        results.start()
+        with pr.task(f"campaign {scenario} (samples)", total=len(todo)) as bar:
             def on_result(row):
                 if row["sample_id"] in done:  # a retried task that had already reported
                     return
-                results.append(f, row)
+                results.append(row)
                 done[row["sample_id"]] = _parse({c: _cell(row.get(c)) for c in COLUMNS})
                 bar.advance(f"#{row['sample_id']} {row['status']}")
 
@@ -643,25 +661,32 @@ def _campaign(sc, scenario, samples, out, results, meta, meta_path, seed, cc, wo
     if figures_too:
         title = (f"{scenario}: {summ['completed']} samples, seed {seed}, success "
                  f"{100 * (summ['success_rate'] or 0):.1f} %")
-        summ["figures"] = [Path(f).name for f in figures(rows, out, title)]
-    write_json_atomic(out / "summary.json", summ)
+        files = figures(rows, folder, title, obstacle=sc.obstacle_r is not None, settle_radius=sc.settle_radius,
+                        note=None if cc.dispersed else FIGURE_NOTE)
+        summ["figures"] = [Path(f).name for f in files]
+    folder.write_text("summary.json", _json(summ))
     return summ
 
 
 def main(args) -> int:
-    """``apogen campaign``: args.scenario, samples, scheduler, workers, seed, out, resume, config,
-    name (the [campaign.NAME] table; default the scenario's name), quiet, plant."""
+    """``apogen campaign``: args.scenario, samples, scheduler, workers, seed, out, resume, config
+    (None: apogen.toml in the working folder, else the built-in defaults), name (the
+    [campaign.NAME] table; default the scenario's name), quiet, plant."""
+    from apogen import project
     from apogen.config import campaign_config
-    from apogen.project import find
+    from apogen.harness.sim.scenarios import describe
 
-    path = find(getattr(args, "config", None))
-    cc = campaign_config(path, getattr(args, "name", None) or args.scenario)
+    proj = project.load(getattr(args, "config", None))
+    name = getattr(args, "name", None) or args.scenario
+    cc = campaign_config(proj.path, name)
     summ = campaign(args.scenario, args.samples, args.out, seed=args.seed, cc=cc, scheduler=args.scheduler,
                     workers=args.workers, resume=args.resume, plant=getattr(args, "plant", "reference"),
-                    progress=not getattr(args, "quiet", False))
+                    progress=not getattr(args, "quiet", False), project=proj, table=name, warn=True)
     fr = summ["final_range_m"]
     rate = summ["success_rate"]
     print(f"{args.scenario}: {summ['completed']} samples, success {100 * rate:.1f} %, statuses {summ['statuses']}, "
           f"final range median {fr['median']} m, p95 {fr['p95']} m; closest approach min "
-          f"{summ['closest_approach_m']['min']} m; wrote {Path(args.out) / 'summary.json'}")
+          f"{summ['closest_approach_m']['min']} m"
+          + ("" if summ["dispersed"] else " (no dispersion)") + f"; wrote {Path(args.out) / 'summary.json'}")
+    print(f"  {describe({**summ['configuration'], 'guidance': summ['guidance']})}")
     return 0

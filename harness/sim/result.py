@@ -1,17 +1,26 @@
 """The record of one closed-loop run in the plant: ``SimResult`` with the histories at the control
 instants (relative state, attitude and its error, commanded and delivered thrust, wheel speeds,
 obstacle, delta-v), the figures of merit, the JSON summary, and ``write``, which saves the
-histories as NPZ and the figures (``apogen.harness.sim.figures``) as PNG; ``maneuvers`` groups
-the impulses into maneuvers.
+histories as NPZ and the figures (``apogen.harness.sim.figures``) as PNG into an
+``apogen.output.OwnedFolder`` (``output_names``: the files, known before the run); ``maneuvers``
+groups the impulses into maneuvers.
 """
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from apogen.harness.sim.figures import write_figures
+from apogen.harness.sim.figures import DPI, figures
+
+
+def output_names(name: str, obstacle: bool) -> list[str]:
+    """The files ``SimResult.write`` makes for a run of the scenario ``name`` (``obstacle``: it
+    flies an obstacle), so that a command can claim them before it flies."""
+    return ([f"{name}.npz"] + [f"{name}_{x}.png" for x in ("states", "attitude", "trajectory")]
+            + ([f"{name}_snapshots.png"] if obstacle else []))
 
 
 @dataclass
@@ -43,6 +52,9 @@ class SimResult:
     plant: str = "reference"  # which plant flew it: "reference" (Python) or "fast" (C)
     notes: str = ""
     dissertation: dict = field(default_factory=dict)
+    #: what was flown (``apogen.harness.sim.scenarios.flown``): the configuration file and its
+    #: digest, the effective guidance values and the generated folder
+    configuration: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         return {"name": self.name, "ideal": self.ideal, "disturbed": self.disturbed, "t_end": float(self.t[-1]),
@@ -52,23 +64,29 @@ class SimResult:
                 "statuses": self.statuses, "dissertation": self.dissertation, "wall": self.wall,
                 "maneuvers": maneuvers(self) if self.kind in ("apf", "aapf") else None,
                 "impulses": len(self.impulse_steps()),
-                "sim_per_wall": (self.t[-1] / self.wall) if self.wall > 0 else float("nan")}
+                "sim_per_wall": (self.t[-1] / self.wall) if self.wall > 0 else float("nan"),
+                "configuration": self.configuration}
 
     def impulse_steps(self) -> np.ndarray:
         """Indices of the control instants at which a non-zero command was issued."""
         return np.flatnonzero(np.linalg.norm(self.thrust_cmd[:-1], axis=1) > 0.0)
 
-    def write(self, out_dir) -> list[Path]:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+    def write(self, folder) -> list[Path]:
+        """The histories (NPZ) and the figures into ``folder`` (an ``apogen.output.OwnedFolder``,
+        which has claimed ``output_names``); returns the paths."""
         arrays = dict(t=self.t, r=self.r, v=self.v, q=self.q, att_err=self.att_err,
                       thrust_cmd=self.thrust_cmd, thrust_jets=self.thrust_jets, wheel=self.wheel,
                       effort=self.effort_hist)
         if self.obs_r is not None:
             arrays.update(obs_r=self.obs_r, obs_dist=self.obs_dist)
-        files = [out / f"{self.name}.npz"]
-        np.savez_compressed(files[0], **arrays)
-        files += write_figures(self, out)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        files = [folder.write_bytes(f"{self.name}.npz", buf.getvalue())]
+        expected = set(output_names(self.name, self.obs_r is not None))
+        for name, fig in figures(self).items():
+            if name not in expected:
+                raise RuntimeError(f"figure {name} is not in output_names({self.name!r})")
+            files.append(folder.savefig(fig, name, dpi=DPI))
         return files
 
 

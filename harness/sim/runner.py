@@ -16,7 +16,7 @@ from apogen.harness.sim.attitude import attitude_error
 from apogen.harness.sim.environment import PlantConfig
 from apogen.harness.sim.plant_model import Plant
 from apogen.harness.sim.result import SimResult
-from apogen.harness.sim.scenarios import SCENARIOS, Scenario, guidance_dir
+from apogen.harness.sim.scenarios import SCENARIOS, Scenario, flown, guidance_dir, periods
 
 
 OK, HANDOVER = 0, 6
@@ -100,23 +100,27 @@ class Guidance:
         return np.zeros(3), OK
 
 
-def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False, t_end: float | None = None,
+def run(scenario: Scenario | str, progress=True, *, ideal: bool = False, t_end: float | None = None,
         cfg: PlantConfig | None = None, method: str = "DOP853", on_step=None,
         plant: str = "reference") -> SimResult:
-    """Fly one scenario. ``on_step(k, t, plant, status)`` is called after every guidance step
-    (tests). Any guidance status other than OK (or HANDOVER for the AAPF) raises RuntimeError.
-    ``plant``: "reference" (``Plant``, Python) or "fast" (``FastPlant``, the same physics in C),
-    or a callable ``(scenario, ideal=, cfg=) -> plant``."""
+    """Fly one scenario. ``progress``: True, False or an ``apogen.progress.Progress``.
+    ``on_step(k, t, plant, status)`` is called after every guidance step (tests). Any guidance
+    status other than OK (or HANDOVER for the AAPF) raises RuntimeError. ``plant``: "reference"
+    (``Plant``, Python) or "fast" (``FastPlant``, the same physics in C), or a callable
+    ``(scenario, ideal=, cfg=) -> plant``. A period longer than the run, or more than
+    ``scenarios.MAX_PERIODS`` periods, raises ValueError before anything is flown."""
     from apogen.progress import Progress
 
     if not (plant in ("reference", "fast") or callable(plant)):
         raise ValueError(f"plant must be 'reference' or 'fast', got {plant!r}")
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
-    gd = guidance_dir(sc, quiet=not progress)
-    if gd != sc.gen_dir:
-        sc = replace(sc, gen_dir=gd)
     t_end = float(sc.t_end if t_end is None else t_end)
     dt = float(sc.dt)
+    Kn = periods(dt, t_end) + 1
+    pr = progress if isinstance(progress, Progress) else Progress(quiet=not progress)
+    gd = guidance_dir(sc, progress=pr)
+    if gd != sc.gen_dir:
+        sc = replace(sc, gen_dir=gd)
     plant_name = plant if isinstance(plant, str) else getattr(plant, "__name__", type(plant).__name__)
     if plant == "reference":
         plant = Plant(sc, ideal=ideal, cfg=cfg)
@@ -127,7 +131,6 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
     else:
         plant = plant(sc, ideal=ideal, cfg=cfg)
     m = plant.m
-    Kn = int(math.floor(t_end / dt + 1e-9)) + 1
     g = Guidance(sc, plant)
     obs = np.full((max(g.n_obs, 1), 3), FAR)
     obs_v = np.zeros_like(obs)
@@ -137,7 +140,7 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
     R_, V_, Q_, AE, FC, FJ, W_, EF = (np.zeros((Kn, d)) for d in (3, 3, 4, 1, 3, 6, 3, 1))
     OR = np.zeros((Kn, 3)) if plant.has_obs else None
     settle_time = None
-    with Progress(quiet=not progress).task(f"{sc.name} (simulated s)", total=int(math.ceil(t_end))) as bar:
+    with pr.task(f"{sc.name} (simulated s)", total=int(math.ceil(t_end))) as bar:
         shown = 0
         t0w = time.perf_counter()
         for k in range(Kn):
@@ -180,4 +183,4 @@ def run(scenario: Scenario | str, progress: bool = True, *, ideal: bool = False,
         effort=float(EF[-1, 0]), settle_time=settle_time, settle_radius=sc.settle_radius,
         statuses={str(s): c for s, c in g.statuses.items()}, handover_time=g.handover_time, wall=wall,
         nfev=plant.nfev, ideal=ideal, disturbed=plant.cfg != PlantConfig.undisturbed(), plant=plant_name, notes=sc.notes,
-        dissertation=dict(sc.dissertation))
+        dissertation=dict(sc.dissertation), configuration=flown(sc))

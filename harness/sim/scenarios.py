@@ -2,22 +2,57 @@
 control period, guidance parameters, tolerances, and what the dissertation says of the run),
 the ``SCENARIOS`` of Tables 8-3 to 8-10, the impulse bound ``BOUND_82``, the variants at
 another control period (``with_period``) or from an LVLH relative state
-(``relative_scenario``), and ``guidance_dir``, the generated folder a scenario flies (a cached
-generation of the CWH guidance family when its tables need other generation-time parameters).
+(``relative_scenario``), and what a scenario's generated code is made from:
+
+* ``with_project``: the scenario flying a project's configuration (``apogen.toml``). The APF/AAPF
+  runs fly the CWH guidance of its ``[guidance.cwh]`` table (and ``[tpbvp] singular_tol``, which
+  the AAPF reads), with the scenario's own chapter 8.2 generation-time values
+  (``guidance_params``: the impulse bound f_max dt, the obstacle potential and k of Tables
+  8-8/8-9) in every key the file does not set; a key the file sets wins. The final approach flies
+  the gain of ``[lq.final_approach]``, its time to go held at that table's ``tf``;
+* ``flown``: those effective values, where each came from, and the configuration file (path
+  and SHA-256) they were read from, for the outputs;
+* ``guidance_dir``: the generated folder a scenario flies: the committed default generation when
+  the effective values are its own, else a generation of them in the user's cache
+  (``apogen.cached_generation``), made on first use with progress on stderr.
+
+The plant drives the double-precision C, whatever the configuration's ``precision``.
 """
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import math
-import sys
+import tomllib
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
+from apogen.config import DEFAULT_GUIDANCE, Config
+from apogen.errors import ConfigError, UsageError
 from apogen.harness.sim.actuators import ThrusterConfig
 from apogen.harness.sim.relative import lvlh_to_eci
 
 
 KM = 1e3
+#: the [lq.NAME] instance the final approach flies
+LQ_INSTANCE = "final_approach"
+#: the most control periods one run flies (t_end / dt): the histories take about 220 bytes a
+#: period, and the fast plant flies about 2000 simulated seconds a second
+MAX_PERIODS = 1_000_000
+
+
+@dataclass(frozen=True)
+class Configured:
+    """The configuration a scenario's generated code is made from."""
+
+    config: Config
+    #: the configuration file (absolute) and the SHA-256 of its bytes; None: the built-in defaults
+    path: str | None = None
+    sha256: str | None = None
+    #: the dotted keys the file sets in the tables the scenario's code reads ("guidance.cwh.k", ...)
+    keys: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -40,7 +75,7 @@ class Scenario:
     q_obstacle: tuple = (0.0, 0.0, 0.0, 1.0)
     mass: float = 100.0  # kg, all three spacecraft (Tables 8-3, 8-4, 8-7)
     side: float = 3.0  # m
-    inertia: tuple = ((300.0, 20.0, 10.0), (20.0, 100.0, 0.0), (10.0, 0.0, 200.0))
+    inertia: tuple = ((300.0, 20.0, 10.0), (20.0, 110.0, 0.0), (10.0, 0.0, 200.0))  # Table 8-3, I_yy 110 (docs/departures.md)
     dt: float = 1.0  # control period, s
     t_end: float = 1000.0  # s
     rf: tuple = (0.0, 0.0, 0.0)
@@ -52,9 +87,11 @@ class Scenario:
     lq_horizon: str = "receding"
     settle_radius: float = 10.0  # m
     gen_dir: str | None = None  # generated C folder (None: generated/, or a cached generation)
-    #: [guidance.cwh] overrides (k, psi, sigma, ...) the scenario's tables need; when set and
-    #: gen_dir is None, `guidance_dir` generates them once into a cache folder
+    #: [guidance.cwh] values (k, psi, sigma, bound) the scenario's tables need, in every key the
+    #: configuration's file does not set; `guidance_dir` generates them once into a cache folder
     guidance_params: dict | None = None
+    #: the project configuration flown (``with_project``); None: the built-in defaults
+    project: Configured | None = None
     rtol: float = 1e-10
     atol_scale: float = 1.0  # multiplies every atol
     notes: str = ""
@@ -137,28 +174,199 @@ def with_period(sc: Scenario, dt: float) -> Scenario:
     return replace(sc, dt=dt)
 
 
-def guidance_dir(sc: Scenario, quiet: bool = False) -> str | None:
-    """The generated folder a scenario flies: ``sc.gen_dir``; else, with ``guidance_params``,
-    the CWH guidance family (registry entry guid_cwh only) generated with those [guidance.cwh]
-    values, in the user's cache (``apogen.cached_generation``), made on first use; else None
-    (the default generation)."""
-    if sc.gen_dir or not sc.guidance_params:
-        return sc.gen_dir
-    from apogen.config import DEFAULT_GUIDANCE
+def periods(dt: float, t_end: float) -> int:
+    """The control periods a run of ``t_end`` s at period ``dt`` s flies; ValueError (the allowed
+    range stated) when it flies none, or more than ``MAX_PERIODS``."""
+    dt, t_end = float(dt), float(t_end)
+    if not (dt > 0.0 and math.isfinite(dt)) or not (t_end > 0.0 and math.isfinite(t_end)):
+        raise ValueError(f"the control period and the end time must be finite and > 0 s, got {dt:g} s and {t_end:g} s")
+    if dt > t_end * (1.0 + 1e-9):
+        raise ValueError(f"the control period {dt:g} s exceeds the end time {t_end:g} s: at least one period is "
+                         f"flown, so the period must be at most {t_end:g} s")
+    n = t_end / dt
+    if n > MAX_PERIODS:
+        raise ValueError(f"{t_end:g} s at a {dt:g} s period is {n:.3g} control periods; at most {MAX_PERIODS:,} "
+                         f"(the end time at most {MAX_PERIODS * dt:g} s at this period)")
+    return int(math.floor(n + 1e-9))
 
-    params = dict(sorted(sc.guidance_params.items()))
-    base = DEFAULT_GUIDANCE["cwh"]
-    if all(getattr(base, k) == v for k, v in params.items()):
+
+def _file_keys(data: dict) -> tuple:
+    """The dotted keys a parsed configuration sets in the tables the scenarios' code reads."""
+    keys = []
+    for table in (("guidance", "cwh"), ("lq", LQ_INSTANCE), ("tpbvp",)):
+        t = data
+        for part in table:
+            t = t.get(part, {}) if isinstance(t, dict) else {}
+        keys += [".".join((*table, k)) for k in (t if isinstance(t, dict) else {})]
+    return tuple(sorted(keys))
+
+
+def configured(project) -> Configured:
+    """The ``Configured`` of a project (``apogen.project.Project``: its validated configuration and
+    its file, if any)."""
+    if project.path is None:
+        return Configured(project.config)
+    raw = Path(project.path).read_bytes()
+    return Configured(project.config, str(Path(project.path).absolute()), hashlib.sha256(raw).hexdigest(),
+                      _file_keys(tomllib.loads(raw.decode("utf-8"))))
+
+
+def precision_note(project) -> str | None:
+    """What a run says of a float configuration (a ``Configured``): the plant flies its
+    double-precision C."""
+    p = project.config.precision
+    return None if p == "double" else (f"the plant flies the double-precision C of the configuration (its "
+                                       f"precision {p!r} is that of the generated tree)")
+
+
+def with_project(sc: Scenario, project=None) -> Scenario:
+    """The scenario flying a project's configuration (an ``apogen.project.Project``, a
+    ``Configured``, or None: the built-in defaults). A configuration the scenario cannot fly is a
+    ConfigError naming the key."""
+    if project is None:
+        project = Configured(Config())
+    pc = project if isinstance(project, Configured) else configured(project)
+    where = pc.path or "the built-in defaults"
+    if sc.kind in ("apf", "aapf") and sc.obstacle_r is not None and pc.config.guidance["cwh"].n_obstacles < 1:
+        raise ConfigError(f"guidance.cwh.n_obstacles: {sc.name} passes its obstacle to the guidance, which needs "
+                          f"at least 1 obstacle slot ({where} sets 0)")
+    sc = replace(sc, project=pc)
+    if sc.kind == "lq":
+        sc = replace(sc, tf=_lq_instance(sc).tf)
+    return sc
+
+
+def _lq_instance(sc: Scenario):
+    cfg = sc.project.config if sc.project else Config()
+    inst = next((i for i in cfg.lq if i.name == LQ_INSTANCE), None)
+    if inst is None:
+        where = sc.project.path if sc.project and sc.project.path else "the configuration"
+        raise ConfigError(f"lq.{LQ_INSTANCE}: missing; {sc.name} flies the gain apo_lq_{LQ_INSTANCE}_gain, and "
+                          f"{where} defines only " + ", ".join(f"[lq.{i.name}]" for i in cfg.lq))
+    return inst
+
+
+def _cwh(sc: Scenario):
+    """The effective [guidance.cwh] of an APF/AAPF scenario, the keys its file set and the
+    scenario's values those keys replaced."""
+    cfg = sc.project.config if sc.project else Config()
+    fixed = {k.rsplit(".", 1)[1] for k in (sc.project.keys if sc.project else ()) if k.startswith("guidance.cwh.")}
+    own = dict(sc.guidance_params or {})
+    g = replace(cfg.guidance["cwh"], **{k: v for k, v in own.items() if k not in fixed})
+    return g, fixed, {k: v for k, v in own.items() if k in fixed}
+
+
+def _generation(sc: Scenario) -> tuple[Config, str] | None:
+    """(configuration, registry entry) of the scenario's generated code, or None when the committed
+    default generation has it. Only the tables the entry reads are taken from the project, so that
+    an edit elsewhere in the file reuses the cached generation."""
+    cfg = sc.project.config if sc.project else Config()
+    if sc.kind in ("apf", "aapf"):
+        gen, entry = Config(tpbvp=cfg.tpbvp, guidance=dict(DEFAULT_GUIDANCE, cwh=_cwh(sc)[0])), "guid_cwh"
+    elif sc.kind == "lq":
+        _lq_instance(sc)
+        gen, entry = Config(lq=cfg.lq), "lq_cwh"
+    else:
+        return None
+    return None if gen == Config() else (gen, entry)
+
+
+def _plain(v):
+    """Tuples as lists (JSON's reading), in dicts too."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return [_plain(x) for x in v] if isinstance(v, (tuple, list)) else v
+
+
+def _fmt(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def flown(sc: Scenario) -> dict:
+    """What a scenario flies, for its outputs: the configuration file (``path``, ``sha256``; None:
+    the built-in defaults) and the effective generation-time values of its guidance (``table``,
+    ``parameters``), with the keys the file set (``from_configuration``), the keys the scenario's
+    own tables set (``from_scenario``) and the scenario's values the file's keys replaced
+    (``overridden``), and for the APF/AAPF the ``singular_tol`` the AAPF reads; ``generation``:
+    the generated folder (None: the committed default one)."""
+    pc = sc.project or Configured(Config())
+    out = {"path": pc.path, "sha256": pc.sha256, "source": pc.path or "built-in defaults",
+           "generation": sc.gen_dir}
+    if sc.kind in ("apf", "aapf"):
+        g, fixed, replaced = _cwh(sc)
+        out["guidance"] = {"table": "guidance.cwh", "parameters": _plain(dataclasses.asdict(g)),
+                           "from_configuration": sorted(fixed),
+                           "from_scenario": sorted(k for k in (sc.guidance_params or {}) if k not in fixed),
+                           "overridden": {k: _plain(v) for k, v in sorted(replaced.items())},
+                           "singular_tol": Config(tpbvp=pc.config.tpbvp).singular_tol}  # of the double C
+    elif sc.kind == "lq":
+        keys = sorted(k.rsplit(".", 1)[1] for k in pc.keys if k.startswith(f"lq.{LQ_INSTANCE}."))
+        out["guidance"] = {"table": f"lq.{LQ_INSTANCE}", "parameters": _plain(dataclasses.asdict(_lq_instance(sc))),
+                           "from_configuration": keys, "from_scenario": [], "overridden": {}}
+    return out
+
+
+def _values(info: dict) -> str:
+    """The guidance values of ``flown`` that are not the defaults, each with where it came from."""
+    g = info["guidance"]
+    if g["table"] == "guidance.cwh":
+        default = dataclasses.asdict(DEFAULT_GUIDANCE["cwh"])
+    else:
+        default = next(dataclasses.asdict(i) for i in Config().lq if i.name == LQ_INSTANCE)
+    parts = []
+    for k, v in g["parameters"].items():
+        if k in g["overridden"]:
+            parts.append(f"{k} = {_fmt(v)} (configuration, over the scenario's {_fmt(g['overridden'][k])})")
+        elif k in g["from_scenario"]:
+            parts.append(f"{k} = {_fmt(v)} (scenario)")
+        elif k != "doc" and _plain(default[k]) != v:
+            parts.append(f"{k} = {_fmt(v)} (configuration)")
+    if g.get("singular_tol", Config().singular_tol) != Config().singular_tol:
+        parts.append(f"[tpbvp] singular_tol = {_fmt(g['singular_tol'])} (configuration)")
+    return f"[{g['table']}] " + (", ".join(parts) if parts else "at the defaults")
+
+
+def describe(info: dict) -> str:
+    """One line for people (``info``: ``flown``): the configuration flown and its guidance values
+    that are not the defaults, each with where it came from."""
+    src = info["source"] if info["path"] is None else f"{info['path']} (sha256 {info['sha256'][:16]}...)"
+    return f"configuration: {src}" + (f"; {_values(info)}" if info.get("guidance") else "")
+
+
+def guidance_dir(sc: Scenario, quiet: bool = False, progress=None) -> str | None:
+    """The generated folder a scenario flies: ``sc.gen_dir``; else, when its effective guidance
+    values (``flown``) are not the committed generation's, the registry entry it flies (guid_cwh
+    or lq_cwh) generated with them in the user's cache (``apogen.cached_generation``), made on
+    first use, with a line on stderr saying so and the ``progress`` (an
+    ``apogen.progress.Progress``; default: one of its own unless ``quiet``) of the generation;
+    else None (the default generation)."""
+    if sc.gen_dir:
+        return sc.gen_dir
+    gen = _generation(sc)
+    if gen is None:
         return None
     import apogen
-    from apogen.config import Config
+    from apogen.progress import Progress
 
-    if not quiet:
-        print(f"{sc.name}: the CWH guidance with {params} (generated once into the user's cache)",
-              file=sys.stderr)
-    cfg = Config(guidance=dict(Config().guidance, cwh=replace(base, **params)))
-    out = apogen.cached_generation(cfg, ["guid_cwh"])
-    return str(out)
+    cfg, entry = gen
+    progress = progress or Progress(quiet=quiet)
+    with progress:
+        progress.log(f"{sc.name}: flies {entry} generated with {_values(flown(sc))}, not the committed "
+                     "generation's values: a generation in the user's cache, made on first use")
+        return str(apogen.cached_generation(cfg, [entry], progress=progress))
+
+
+def check_span(sc: Scenario, dt: float | None, t_end: float | None, names: tuple[str, str],
+               error=UsageError) -> None:
+    """Refuse, before any work, a control period or end time the scenario cannot fly (``periods``):
+    ``dt``, ``t_end`` as given (None: the scenario's); ``names``: what the message calls the two
+    settings (e.g. ("--dt", "--t-end")); raises ``error`` (one line)."""
+    dt_, te = float(sc.dt if dt is None else dt), float(sc.t_end if t_end is None else t_end)
+    try:
+        periods(dt_, te)
+    except ValueError as exc:
+        name = names[0] if dt is not None and (dt_ > te or t_end is None) else names[1]
+        raise error(f"{name}: {exc} ({sc.name})") from None
 
 
 def relative_scenario(target_r_m, target_v_ms, dr_lvlh, dv_lvlh, t_end, *, kind="coast", name=None,
