@@ -7,14 +7,17 @@ round trip and the figures written by ``main``.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
+import re
 
 import numpy as np
 import pytest
 
 from apogen.harness.campaign import runner as C
 from apogen.harness.report import guidance as G
+from figure_audit import Audit
 
 SAMPLES = 24
 SEED = 2011
@@ -32,7 +35,7 @@ def test_examples_complete(report):
     assert seen == {(m, meth, hz) for m in G.MODELS for meth, hz in G.READINGS}
     for r in rows:
         assert r["error"] is None, r
-        assert r["seed_settle_time"] > 0
+        assert r["dissertation_settle_time"] > 0
         if r["settle_time"] is not None:
             assert r["settle_time"] > 0
             assert r["effort"] >= 0
@@ -111,9 +114,14 @@ def test_tables_print(report):
     text = G.format_report(report)
     for needle in ("Table 5-1", "Table 6-2", "Control-period effect", "Monte Carlo CWH", "Monte Carlo SAA", "Notes"):
         assert needle in text
+    # the dissertation's values are named so; "seed" is only the campaign's random seed
+    assert re.findall(r"\bseed\b", re.sub(r"SeedSequence\(seed|seed \d+", "", text)) == []
+    assert "dissertation" in text.splitlines()[1]
 
 
 def test_main_writes_json_and_plots(report, tmp_path, monkeypatch, capsys):
+    """main writes the JSON and the figures (through the folder's record); each figure passes
+    the checks of figure_audit (no empty panel, nothing clipped, ...)."""
     calls = []
 
     def fake_build(samples, workers, seed, progress, **kw):
@@ -123,15 +131,20 @@ def test_main_writes_json_and_plots(report, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(G, "build", fake_build)
     args = argparse.Namespace(gen=None, json=str(tmp_path / "g.json"), plots=str(tmp_path / "plots"),
                               samples=SAMPLES, workers=2, seed=SEED, quiet=True)
-    assert G.main(args) == 0
+    with Audit() as audit:
+        assert G.main(args) == 0
     assert calls == [(SAMPLES, 2, SEED, False, None)]
+    assert not audit.problems, audit.report()
     assert "Table 5-1" in capsys.readouterr().out
     assert json.loads((tmp_path / "g.json").read_text())["samples"] == SAMPLES
     names = ["fig5_2_cwh_apf.png", "fig5_3_cwh_apf_cost.png", "fig5_4_saa_apf.png", "fig6_3_cwh_aapf.png",
              "fig6_4_cwh_aapf_cost.png", "fig6_5_cwh_aapf_theta.png", "fig6_6_saa_aapf.png",
              "fig6_7_saa_aapf_theta.png", "fig8_1_initial_conditions.png", "fig8_2_histograms.png",
              "fig_period_effect.png"]
+    assert sorted(audit.names) == sorted(names)
+    record = json.loads((tmp_path / "plots" / ".apogen-record.json").read_text())["files"]
     for n in names:
         p = tmp_path / "plots" / n
         assert p.is_file() and p.stat().st_size > 10000, n
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert record[n] == hashlib.sha256(p.read_bytes()).hexdigest(), n

@@ -51,12 +51,12 @@ def test_report_reproduces_tables_7_2_7_5_7_6(lib):
     res = lq_report.run(lib)
     assert abs(res["jstar"] - 8.43) < 0.005
     for c in res["cases"]:
-        if c.method in ("pi", "hc2", "hc3") and c.seed_diff is not None:
+        if c.method in ("pi", "hc2", "hc3") and c.dissertation_diff is not None:
             # to the printed digits (0.01 on values near 1, 3 digits on the large ones)
-            for ours, seed in zip(c.max_diff, c.seed_diff):
-                assert abs(ours - seed) <= max(0.0101, 0.005 * seed), (c.method, c.order, ours, seed)
+            for ours, theirs in zip(c.max_diff, c.dissertation_diff):
+                assert abs(ours - theirs) <= max(0.0101, 0.005 * theirs), (c.method, c.order, ours, theirs)
         if c.method in ("hc2", "hc3") and c.order >= 2:
-            assert abs(c.cost - c.seed_cost) <= 0.02 * c.seed_cost, (c.method, c.order)
+            assert abs(c.cost - c.dissertation_cost) <= 0.02 * c.dissertation_cost, (c.method, c.order)
 
 
 def test_elliptic_series_match_quadrature_with_the_true_coefficients(lib):

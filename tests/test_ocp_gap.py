@@ -162,8 +162,8 @@ def test_gap_quick_table_and_histogram(tmp_path):
         if r["method"] == "two_burn":
             assert r["miss_position_m"] <= 1e-6, r
     assert set(g["summary"]) == set(gap.METHODS)
-    p = gap.histogram(g, tmp_path / "gap.png")
-    assert (tmp_path / "gap.png").stat().st_size > 1000 and p.endswith("gap.png")
+    gap.histogram(g).savefig(tmp_path / "gap.png")
+    assert (tmp_path / "gap.png").stat().st_size > 1000
 
 
 @pytest.mark.slow

@@ -1,6 +1,6 @@
 """Monte Carlo campaign infrastructure of dissertation section 8.1 (Tables 8-1, 8-2, Figure 8-2).
 
-Sampling (our reading, SPEC section 4): the text writes ``r0 ~ N(0, 500 I)``,
+Sampling (our reading, docs/departures.md B1): the text writes ``r0 ~ N(0, 500 I)``,
 ``alpha0 ~ N(0, 0.1 I)`` and so on; we read the second argument as a *standard deviation* per
 axis (``500 I`` as a covariance, i.e. 22 m per axis, could never meet ``||r0|| >= 250 m``):
 
@@ -359,18 +359,19 @@ COST_UNITS = {"cwh": "m/s", "saa": "N m s"}
 
 def histograms(results: dict, path, *, bins: int = 30, title: str | None = None) -> str:
     """A PNG like Figure 8-2. ``results`` maps a model ("cwh", "saa", or any label) to a dict of
-    arrays with the keys ``apf_cost, aapf_cost, apf_settle, aapf_settle`` (None/NaN dropped;
-    missing keys leave a blank panel); a dict with those keys directly is one unnamed model.
+    arrays with the keys ``apf_cost, aapf_cost, apf_settle, aapf_settle`` (None/NaN dropped; a
+    panel without values says "no data", with no axes); a dict with those keys directly is one
+    unnamed model.
     Each model gets a 2x2 block: costs on the first row, settling times on the second, APF left,
     AAPF right; the panel title gives the mean and the number of samples shown."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    from apogen.harness.sim.figures import new_figure
 
     if any(k in results for k, _ in PANELS):
         results = {"": results}
     models = list(results)
-    fig = Figure(figsize=(9, 3.2 * 2 * len(models)))
-    FigureCanvasAgg(fig)  # Agg without pyplot: no global backend state is touched
+    fig = new_figure((9, 3.2 * 2 * len(models)))
     axes = fig.subplots(2 * len(models), 2, squeeze=False)
     for m, model in enumerate(models):
         data = results[model]
@@ -384,8 +385,11 @@ def histograms(results: dict, path, *, bins: int = 30, title: str | None = None)
             name = f"{model.upper()} " if model else ""
             if a.size:
                 ax.hist(a, bins=bins, color="tab:blue", edgecolor="black", linewidth=0.4)
+                ax.yaxis.set_major_locator(MaxNLocator(integer=True))
                 ax.set_title(f"{name}{label.split(' (')[0]}: mean {a.mean():.4g}, n = {a.size}", fontsize=9)
             else:
+                ax.set_axis_off()
+                ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", va="center")
                 ax.set_title(f"{name}{label.split(' (')[0]}: no data", fontsize=9)
     if title:
         fig.suptitle(title)

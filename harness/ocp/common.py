@@ -68,7 +68,7 @@ class Problem:
 
     def record(self) -> dict:
         s = self.solution
-        out = {"value": _num(s.value), "units": s.units, "seed": _num(self.seed),
+        out = {"value": _num(s.value), "units": s.units, "dissertation": _num(self.seed),
                "reading": s.reading, "variants": {k: _num(v) for k, v in self.variants.items()},
                "N": int(s.N), "solver_status": s.status, "solve_s": _num(s.solve_s),
                "miss": {k: _num(v) for k, v in self.miss.items()},

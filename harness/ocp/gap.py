@@ -115,8 +115,8 @@ def cases(n_samples: int = 100, seed: int = 2011) -> list[dict]:
 
 # -- flights -------------------------------------------------------------------------------------
 def _fly_pf(case, method, horizon, lib):
-    """One APF / AAPF closed loop (generated C), stopped at settling."""
-    from apogen.harness.build.laws import c_law
+    """One APF / AAPF closed loop (the generated C of ``lib``), stopped at settling."""
+    from apogen.harness.build.laws import CLaw
     from apogen.harness.campaign.runner import OBSTACLES_14, TABLE_8
     from apogen.harness.sim.closed_loop import Scenario, generated_stm, simulate
 
@@ -130,7 +130,7 @@ def _fly_pf(case, method, horizon, lib):
     sc = Scenario(**kw)
     phi, _ = generated_stm("cwh", DT, n=case["n"], lib=lib)
     try:
-        r = simulate(c_law, sc, phi)
+        r = simulate(lambda model, meth: CLaw(model, meth, lib), sc, phi)
     except RuntimeError as exc:
         return {"error": str(exc)}
     k = len(r.t) - 1
@@ -341,18 +341,19 @@ def _ratio(a, b):
     return float(a / b)
 
 
-def gap(quick: bool = False, n_samples: int = 100, progress=None) -> dict:
+def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | None = None) -> dict:
     """The optimality-gap table. ``quick``: the Table 4-1 case, the two examples and 2 campaign
     samples on a coarse optimum grid (N = 40), no Richardson solves, the ``lq_fine`` runs cut at
     600 s; otherwise
     N = 100 and ``n_samples`` samples.
-    ``progress``: a callable taking one message string (or None)."""
+    ``progress``: a callable taking one message string (or None). ``gen``: the generated folder
+    whose C is flown (None: the default generation)."""
     from apogen.harness.build.laws import library
     from apogen.harness.campaign.runner import OBSTACLES_14
 
     t_start = time.perf_counter()
     say = progress or (lambda msg: None)
-    lib = library()
+    lib = library(gen)
     N = 40 if quick else 100
     cs = cases(2 if quick else n_samples)
     ns = per_call_ns(lib, 2000 if quick else 20000)
@@ -568,17 +569,16 @@ def notes(res) -> list[str]:
     return out
 
 
-def histogram(gap_result: dict, path) -> str:
-    """PNG: histogram of effort / optimal effort per method (log x), matplotlib Agg."""
-    import os
+def histogram(gap_result: dict):
+    """The histogram of effort / optimal effort per method (log x), a matplotlib ``Figure``
+    (``ocp_gap_histogram.png`` of ``apogen report ocp --plots``)."""
+    from matplotlib.ticker import LogFormatter, MaxNLocator
 
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from apogen.harness.sim.figures import new_figure
 
     rows = gap_result["rows"]
     methods = [m for m in METHODS if m != "optimal" and any(r["method"] == m for r in rows)]
-    fig = Figure(figsize=(9, 2.2 * len(methods)))
-    FigureCanvasAgg(fig)
+    fig = new_figure((9, 2.2 * len(methods)))
     axes = fig.subplots(len(methods), 1, squeeze=False)[:, 0]
     allr = [r["ratio"] for r in rows if r["method"] in methods and r["ratio"] is not None and r["ratio"] > 0]
     lo, hi = (min(allr), max(allr)) if allr else (0.5, 2.0)
@@ -588,15 +588,19 @@ def histogram(gap_result: dict, path) -> str:
         v = [r["ratio"] for r in rows if r["method"] == m and r["ratio"] is not None and r["ratio"] > 0]
         uns = sum(1 for r in rows if r["method"] == m and not r["settled"])
         if v:
-            ax.hist(v, bins=bins, color="tab:blue", edgecolor="black", linewidth=0.4)
-        ax.axvline(1.0, color="tab:red", linewidth=1.0)
+            ax.hist(v, bins=bins, color="tab:blue", edgecolor="black", linewidth=0.4, label="cases")
+        else:
+            ax.text(0.5, 0.5, "no ratio to show", transform=ax.transAxes, ha="center", va="center")
+        ax.axvline(1.0, color="tab:red", linewidth=1.0, label="optimum (ratio 1)")
         ax.set_xscale("log")
         ax.set_xlim(bins[0], bins[-1])
+        ax.xaxis.set_major_formatter(LogFormatter())  # plain numbers; minor ones over a few decades only
+        ax.xaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1.5, 0.5)))
         ax.set_ylabel("cases (count)")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         med = f"median {np.median(v):.3g}" if v else "no settled run"
         ax.set_title(f"{m}: {med}, n = {len(v)}" + (f", {uns} unsettled" if uns else ""), fontsize=9)
+    axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("effort / optimal effort over the same time, |f_i| <= 1 m/s^2 (ratio, log scale)")
     fig.tight_layout()
-    path = os.fspath(path)
-    fig.savefig(path, dpi=110)
-    return path
+    return fig

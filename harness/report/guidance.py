@@ -15,17 +15,17 @@ figures); ``main`` prints, writes ``--json`` and ``--plots``. The runs and their
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from apogen.harness.campaign import runner as C
-from apogen.harness.report.guidance_figures import write_plots
+from apogen.harness.report.guidance_figures import FIGURE_NAMES, write_plots
 from apogen.harness.report.guidance_runs import (FLOOR_FRACTION, IMPULSE_TOL, KEY, LABEL, MAX_DIAG, MODELS, N_CWH,
                                                  OMEGA_T_EX, READINGS, SWEEP_DT, T_AAPF, T_MAX_EXAMPLE, THETA0,
                                                  ExampleRun, UnsettledDiag, _paired, campaign_stats, example_row,
@@ -201,17 +201,24 @@ def build(samples: int = 1000, workers: int | None = None, seed: int = 2011, pro
 
 # -- entry point -----------------------------------------------------------------------------
 def main(args) -> int:
+    from apogen.harness.report import generated
+    from apogen.output import OwnedFolder, check_file_target, write_file
+
     quiet = bool(getattr(args, "quiet", False))
     log = (lambda m: None) if quiet else (lambda m: print(m, file=sys.stderr, flush=True))
-    report = build(samples=int(getattr(args, "samples", 1000) or 0), workers=getattr(args, "workers", None),
-                   seed=int(getattr(args, "seed", 2011)), progress=not quiet, gen=getattr(args, "gen", None), log=log)
-    print(format_report(report))
-    if getattr(args, "json", None):
-        p = Path(args.json)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(to_json(report))
-        log(f"wrote {p}")
-    if getattr(args, "plots", None):
-        for p in write_plots(report, args.plots):
-            log(f"wrote {p}")
+    json_path = check_file_target(args.json, "--json") if getattr(args, "json", None) else None
+    plots = OwnedFolder(args.plots, what="report guidance") if getattr(args, "plots", None) else contextlib.nullcontext()
+    with plots as folder:
+        if folder is not None:
+            folder.claim(FIGURE_NAMES)
+        report = build(samples=int(getattr(args, "samples", 1000) or 0), workers=getattr(args, "workers", None),
+                       seed=int(getattr(args, "seed", 2011)), progress=not quiet, gen=generated(args),
+                       log=log)
+        print(format_report(report))
+        if json_path is not None:
+            write_file(json_path, to_json(report))
+            log(f"wrote {json_path}")
+        if folder is not None:
+            for p in write_plots(report, folder):
+                log(f"wrote {p}")
     return 0

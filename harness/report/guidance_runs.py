@@ -39,16 +39,16 @@ MAX_DIAG = 400
 #: the examples of chapters 5 and 6 with the dissertation's results
 EXAMPLES = {
     ("cwh", "apf"): {"table": "5-1", "x0": [-750.0, 500.0, -750.0], "xd0": [0.5, -2.0, 0.0],
-                     "seed_settle": 2620.0, "seed_effort": 16.94},
+                     "dissertation_settle": 2620.0, "dissertation_effort": 16.94},
     ("cwh", "aapf"): {"table": "6-1", "x0": [750.0, 0.0, -500.0], "xd0": [0.5, 2.0, 0.0],
-                      "seed_settle": 1715.0, "seed_effort": 8.63},
+                      "dissertation_settle": 1715.0, "dissertation_effort": 8.63},
     ("saa", "apf"): {"table": "5-2", "x0": [0.3, -0.2, -0.15], "xd0": [0.0, 0.0, 0.0],
-                     "seed_settle": 22.7, "seed_effort": None},
+                     "dissertation_settle": 22.7, "dissertation_effort": None},
     ("saa", "aapf"): {"table": "6-2", "x0": [0.3, -0.2, -0.15], "xd0": [0.0, 0.0, 0.0],
-                      "seed_settle": 20.1, "seed_effort": None},
+                      "dissertation_settle": 20.1, "dissertation_effort": None},
 }
 #: section 8.1 (text under Tables 8-1, 8-2): means over the campaign
-SEED_MC = {"cwh": {"apf": (8.60, 1315.0), "aapf": (4.12, 1209.0)},
+DISSERTATION_MC = {"cwh": {"apf": (8.60, 1315.0), "aapf": (4.12, 1209.0)},
            "saa": {"apf": (207.7, 6.85), "aapf": (65.03, 8.97)}}
 
 
@@ -165,7 +165,7 @@ def example_row(model, method, horizon, res, gcfg, J) -> dict:
            "reading": "T fixed" if method == "aapf" and horizon == "fixed" else
            ("T - t (second reading)" if horizon == "time_to_go" else "-"),
            "dt": C.DEFAULT_DT[model], "t_max": T_MAX_EXAMPLE[model],
-           "seed_settle_time": ex["seed_settle"], "seed_effort": ex["seed_effort"]}
+           "dissertation_settle_time": ex["dissertation_settle"], "dissertation_effort": ex["dissertation_effort"]}
     if isinstance(res, dict):
         row.update(error=res.get("error"), settle_time=None, effort=None)
         return row

@@ -11,7 +11,7 @@ import numpy as np
 
 from apogen.harness.campaign import runner as C
 from apogen.harness.report.guidance_runs import (EXAMPLES, FLOOR_FRACTION, KEY, LABEL, MODELS, QUNIT, READINGS,
-                                                 SEED_MC, SWEEP_DT, T_MAX_EXAMPLE, UNITS)
+                                                 DISSERTATION_MC, SWEEP_DT, T_MAX_EXAMPLE, UNITS)
 
 
 # -- notes -----------------------------------------------------------------------------------
@@ -233,11 +233,11 @@ def format_examples(report) -> str:
     rows = []
     for r in report["examples"]:
         m = r["model"]
-        rows.append([r["label"], r["reading"], _g(r.get("settle_time"), ".5g"), _g(r["seed_settle_time"], ".5g"),
-                     _g(r.get("effort"), ".4g"), _g(r["seed_effort"], ".4g"), UNITS[m],
+        rows.append([r["label"], r["reading"], _g(r.get("settle_time"), ".5g"), _g(r["dissertation_settle_time"], ".5g"),
+                     _g(r.get("effort"), ".4g"), _g(r["dissertation_effort"], ".4g"), UNITS[m],
                      _g(r.get("impulses_to_settle")), _g(r.get("impulses_total")),
                      _g(r.get("min_obstacle_distance"), ".4g"), _g(r.get("handover_time"), ".5g")])
-    head = ["case", "reading", "settle s", "seed", "effort", "seed", "unit", "imp<settle", "imp total",
+    head = ["case", "reading", "settle s", "dissertation", "effort", "dissertation", "unit", "imp<settle", "imp total",
             "min obs m", "hand-over s"]
     cfg = report["configuration"]
     title = (f"1. Examples (generated C laws; dt = {_g(cfg['dt']['cwh'])} s CWH, {_g(cfg['dt']['saa'])} s SAA; "
@@ -251,11 +251,11 @@ def format_sweep(report) -> str:
     out = []
     for m in MODELS:
         rows = []
-        seed_row = ["seed (period not stated)"]
+        theirs = ["dissertation (period not stated)"]
         for meth, hz in READINGS:
             ex = EXAMPLES[(m, meth)]
-            seed_row += [_g(ex["seed_settle"], ".5g"), _g(ex["seed_effort"], ".4g")]
-        rows.append(seed_row)
+            theirs += [_g(ex["dissertation_settle"], ".5g"), _g(ex["dissertation_effort"], ".4g")]
+        rows.append(theirs)
         for dt in SWEEP_DT[m]:
             row = [f"dt = {_g(dt)} s" + (" (default)" if dt == C.DEFAULT_DT[m] else "")]
             for meth, hz in READINGS:
@@ -291,12 +291,13 @@ def format_campaigns(report) -> str:
         rows = []
         for rd in READINGS:
             st = camp[m][KEY[rd]]
-            se = SEED_MC[m][rd[0]]
+            se = DISSERTATION_MC[m][rd[0]]
             e, s = st["effort"], st["settle_time"]
             rows.append([LABEL[rd], _g(e["mean"]), _g(se[0]), _g(e["median"]), _g(e["p5"]), _g(e["p95"]),
                          _g(s["mean"], ".5g"), _g(se[1], ".5g"), _g(s["median"], ".5g"), _g(s["p5"], ".5g"),
                          _g(s["p95"], ".5g")])
-        head = ["method", f"effort mean {u}", "seed", "median", "p5", "p95", "settle mean s", "seed", "median",
+        head = ["method", f"effort mean {u}", "dissertation", "median", "p5", "p95", "settle mean s", "dissertation",
+                "median",
                 "p5", "p95"]
         tab = "8-1" if m == "cwh" else "8-2"
         n = report["samples"]
@@ -323,7 +324,7 @@ def format_campaigns(report) -> str:
             lines.append(f"  {m.upper()}: {LABEL[rd]} mean effort {_g(camp[m][k]['effort']['mean'])} "
                          f"{'<' if v else '>='} APF {_g(camp[m]['apf']['effort']['mean'])} {u}: "
                          f"AAPF < APF {'yes' if v else ('no' if v is not None else 'n/a')} "
-                         f"(dissertation: {_g(SEED_MC[m]['aapf'][0])} < {_g(SEED_MC[m]['apf'][0])})")
+                         f"(dissertation: {_g(DISSERTATION_MC[m]['aapf'][0])} < {_g(DISSERTATION_MC[m]['apf'][0])})")
         lines.append(f"  same samples for every method: {'yes' if camp[m]['same_samples'] else 'NO'}")
         out.append("\n".join(lines))
     return "\n\n".join(out)

@@ -6,10 +6,10 @@ simulating the closed loop u = -K^(k)(t) x with the generated gains.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -22,7 +22,7 @@ X0 = np.array([2.0, 1.0])
 GRID = np.linspace(0.0, TF, 2001)
 
 #: the dissertation's values (Tables 7-2 to 7-6): max |S^(k)_ij - S*_ij| for ij = 11, 12, 21, 22
-SEED_DIFF = {
+DISSERTATION_DIFF = {
     "pi": [[2.28, 2.29, 2.29, 1.35], [46.04, 44.36, 45.66, 43.82], [2.21, 2.10, 2.05, 1.19],
            [22.99, 14.88, 20.52, 13.07], [2.11, 1.84, 1.89, 1.03], [6.35e3, 4.44e3, 6.09e3, 4.26e3],
            [2.12, 1.80, 1.73, 1.04], [90.45, 68.80, 80.38, 61.00]],
@@ -34,20 +34,20 @@ SEED_DIFF = {
             [1.44, 1.18, 1.16, 0.55], [1.44, 1.19, 1.16, 0.56], [1.41, 1.17, 1.14, 0.56]],
 }
 #: Table 7-3: J* and J^(k)
-SEED_COST = {
+DISSERTATION_COST = {
     "pi": [223.18, 92.34, 91.35, 29.78, 59.12, 1.25e32, 43.76, 57.43],
     "hc1": [223.18, 229.20, 240.02, 243.15, 250.03, 282.32, 369.90],
     "hc2": [223.18, 31.93, 41.18, 8.80, 11.73, 9.36, 8.90],
     "hc3": [223.18, 15.67, 11.13, 11.70, 11.73, 11.41],
 }
-SEED_JSTAR = 8.44
+DISSERTATION_JSTAR = 8.44
 TABLES = {"pi": "7-2", "hc1": "7-4", "hc2": "7-5", "hc3": "7-6"}
 WHY = {
-    "hc1": "Appendix C implemented as derived; the seed's Table 7-4 is not reproducible (it is not even "
-           "symmetric in S12, S21, which S^(k) of case 1 is by construction), SPEC section 3.",
+    "hc1": "Appendix C implemented as derived; the dissertation's Table 7-4 is not reproducible (it is not even "
+           "symmetric in S12, S21, which S^(k) of case 1 is by construction; docs/departures.md A3).",
     "pi": "order 5: U is nearly singular on part of the horizon, so its cost depends on the last digits of "
-          "the arithmetic (the seed's 1.25e32 and ours both mean 'unusable').",
-    "jstar": "J* from a tight backward DRE integration is 8.43 (the seed prints 8.44; SPEC section 3).",
+          "the arithmetic (the dissertation's 1.25e32 in Table 7-3 and ours both mean 'unusable').",
+    "jstar": "J* from a tight backward DRE integration is 8.43 (Table 7-3 prints 8.44; docs/departures.md A4).",
 }
 
 
@@ -98,8 +98,8 @@ class Case:
     max_diff: list[float]
     cost: float
     bad_status: int  # grid points where the kernel reported a failure
-    seed_diff: list[float] | None = None
-    seed_cost: float | None = None
+    dissertation_diff: list[float] | None = None
+    dissertation_cost: float | None = None
     series: dict = field(default_factory=dict, repr=False)
 
 
@@ -125,21 +125,23 @@ def run(lib: Library, log=None) -> dict:
                 return fn(t, TF)[2].reshape(1, 2)
 
             cost, xs, us = closed_loop_cost(gain)
-            sd = SEED_DIFF[method][k] if k < len(SEED_DIFF[method]) else None
-            sc = SEED_COST[method][k] if k < len(SEED_COST[method]) else None
+            sd = DISSERTATION_DIFF[method][k] if k < len(DISSERTATION_DIFF[method]) else None
+            sc = DISSERTATION_COST[method][k] if k < len(DISSERTATION_COST[method]) else None
             cases.append(Case(method, k, diff.tolist(), cost, int(bad), sd, sc,
                               {"S": S, "x": xs, "u": us}))
             k += 1
     _, xs_star, us_star = closed_loop_cost(lambda t: (B.T @ _interp(Sstar, t)).reshape(1, 2))
-    return {"jstar": float(jstar), "seed_jstar": SEED_JSTAR, "cases": cases, "Sstar": Sstar,
+    return {"jstar": float(jstar), "dissertation_jstar": DISSERTATION_JSTAR, "cases": cases, "Sstar": Sstar,
             "xstar": xs_star, "ustar": us_star}
 
 
-SEED_ELL = {"jstar": 6.74e3, "costs": [1.78e5, 7.72e4, 7.41e4, 7.13e4, 7.08e4]}
-WHY["ell"] = ("J* is reproduced (SPEC: a correct model gives 6.72e3). The series costs decrease with order "
-              "as in the seed but are 3 to 170 times the seed's (ratio falling with order): S^(0) = S_f,theta, and with the time-domain "
+#: Table 7-8: J* and J^(k) of the elliptic final approach
+DISSERTATION_ELL = {"jstar": 6.74e3, "costs": [1.78e5, 7.72e4, 7.41e4, 7.13e4, 7.08e4]}
+WHY["ell"] = ("J* is reproduced (a correct model with these weights gives 6.72e3; docs/departures.md A5). The series "
+              "costs decrease with order as in Table 7-8 but are 3 to 170 times the dissertation's (ratio falling "
+              "with order): S^(0) = S_f,theta, and with the time-domain "
               "terminal weight the velocity block is omega_f^2 S_f,22 (about 4e-10 per (m/rad)^2), which "
-              "leaves the chaser uncontrolled at order 0 (J^(0) is the drift cost); the seed's J^(0) = 1.78e5 "
+              "leaves the chaser uncontrolled at order 0 (J^(0) is the drift cost); the dissertation's J^(0) = 1.78e5 "
               "needs another terminal weighting, which the text does not give.")
 
 
@@ -194,19 +196,19 @@ def elliptic_table(lib: Library, cfg=None) -> dict:
         fn = lib.functions[f"lq_ell_final_hc2_k{k}"]
         J, xf = cost(lambda th, fn=fn: fn(min(max(th, th0), thf))[2])
         rows.append({"order": k, "cost": J, "final_range_m": float(np.linalg.norm(xf[:3])),
-                     "seed_cost": SEED_ELL["costs"][k] if k < len(SEED_ELL["costs"]) else None})
+                     "dissertation_cost": DISSERTATION_ELL["costs"][k] if k < len(DISSERTATION_ELL["costs"]) else None})
         k += 1
-    return {"jstar": float(jstar), "seed_jstar": SEED_ELL["jstar"], "rows": rows,
-            "histories": cost.history, "optimal": optimal,
+    return {"jstar": float(jstar), "dissertation_jstar": DISSERTATION_ELL["jstar"], "rows": rows,
+            "weights": {"q": list(c.q), "r": list(c.r)}, "histories": cost.history, "optimal": optimal,
             "horizon_s": float(np.trapezoid(1 / w(np.linspace(th0, thf, 2001)), np.linspace(th0, thf, 2001)))}
 
 
 def format_elliptic(t: dict) -> str:
     out = ["Table 7-8: elliptic final approach, HC case 2 (h = -1/10), costs; ours | dissertation",
-           f"{'J*':>6} {t['jstar']:>10.4g} | {t['seed_jstar']:.3g}   (10 deg of true anomaly = {t['horizon_s']:.0f} s)"]
+           f"{'J*':>6} {t['jstar']:>10.4g} | {t['dissertation_jstar']:.3g}   (10 deg of true anomaly = {t['horizon_s']:.0f} s)"]
     for r in t["rows"]:
-        seed = f"{r['seed_cost']:.3g}" if r["seed_cost"] is not None else "-.-"
-        out.append(f"{'J(' + str(r['order']) + ')':>6} {r['cost']:>10.4g} | {seed}   (final range {r['final_range_m']:.3g} m)")
+        theirs = f"{r['dissertation_cost']:.3g}" if r["dissertation_cost"] is not None else "-.-"
+        out.append(f"{'J(' + str(r['order']) + ')':>6} {r['cost']:>10.4g} | {theirs}   (final range {r['final_range_m']:.3g} m)")
     out.append("  note: " + WHY["ell"])
     return "\n".join(out)
 
@@ -227,23 +229,24 @@ def format_report(res: dict) -> str:
     out = []
     for method, table in TABLES.items():
         out.append(f"Table {table}: max |S^(k) - S*| over t in [0, 20] ({method}); ours | dissertation")
-        out.append(f"{'k':>3}  {'dS11':>9} {'dS12':>9} {'dS21':>9} {'dS22':>9}   |  {'seed':>36}")
+        out.append(f"{'k':>3}  {'dS11':>9} {'dS12':>9} {'dS21':>9} {'dS22':>9}   |  {'dissertation':>36}")
         for c in (c for c in res["cases"] if c.method == method):
-            seed = " ".join(f"{_fmt(v):>8}" for v in c.seed_diff) if c.seed_diff else "-"
+            theirs = " ".join(f"{_fmt(v):>8}" for v in c.dissertation_diff) if c.dissertation_diff else "-"
             flag = f"  ({c.bad_status} grid points with a failure status)" if c.bad_status else ""
-            out.append(f"{c.order:>3}  " + " ".join(f"{_fmt(v):>9}" for v in c.max_diff) + f"   |  {seed}{flag}")
+            out.append(f"{c.order:>3}  " + " ".join(f"{_fmt(v):>9}" for v in c.max_diff) + f"   |  {theirs}{flag}")
         if method in WHY:
             out.append("  note: " + WHY[method])
         out.append("")
     out.append("Table 7-3: closed-loop costs J^(k) (generated gains); ours | dissertation")
     out.append(f"{'':>6}" + "".join(f"{m:>22}" for m in TABLES))
-    out.append(f"{'J*':>6}" + "".join(f"{_fmt(res['jstar']):>11} | {_fmt(res['seed_jstar']):>8}" for _ in TABLES))
+    out.append(f"{'J*':>6}" + "".join(f"{_fmt(res['jstar']):>11} | {_fmt(res['dissertation_jstar']):>8}" for _ in TABLES))
     kmax = max(c.order for c in res["cases"])
     for k in range(kmax + 1):
         row = f"{'J(' + str(k) + ')':>6}"
         for m in TABLES:
             c = next((c for c in res["cases"] if c.method == m and c.order == k), None)
-            row += f"{_fmt(c.cost) if c else '-.-':>11} | {_fmt(c.seed_cost) if c and c.seed_cost is not None else '-.-':>8}"
+            theirs = _fmt(c.dissertation_cost) if c and c.dissertation_cost is not None else "-.-"
+            row += f"{_fmt(c.cost) if c else '-.-':>11} | {theirs:>8}"
         out.append(row)
     out.append("  note: " + WHY["jstar"])
     return "\n".join(out)
@@ -252,10 +255,11 @@ def format_report(res: dict) -> str:
 def to_json(res: dict) -> dict:
     return {
         "two_dof": {
-            "jstar": res["jstar"], "seed_jstar": res["seed_jstar"],
+            "jstar": res["jstar"], "dissertation_jstar": res["dissertation_jstar"],
             "cases": [{"method": c.method, "order": c.order, "table": TABLES[c.method],
                        "max_diff": dict(zip(("S11", "S12", "S21", "S22"), c.max_diff)), "cost": c.cost,
-                       "seed_max_diff": c.seed_diff, "seed_cost": c.seed_cost, "failed_points": c.bad_status}
+                       "dissertation_max_diff": c.dissertation_diff, "dissertation_cost": c.dissertation_cost,
+                       "failed_points": c.bad_status}
                       for c in res["cases"]],
         },
         "notes": WHY,
@@ -299,105 +303,130 @@ def _scale(ax, curves, ref) -> str:
     return f" (symlog beyond +-{L:g})"
 
 
-def plots(res: dict, out: Path) -> list[Path]:
-    """Figures 7-1 to 7-4: S^(k)(t) against S*, and the closed loop x1(t), u(t) with the generated
-    gains against the optimal one. Nothing is clipped: panels whose curves leave the reference's
-    range by far are drawn on a symmetric log scale, and a closed loop whose integration stopped
-    early ends where it stopped (marked x, with the time in the legend)."""
-    import matplotlib
+#: the figures of ``--plots``: Figures 7-1 to 7-4 (one per method) and 7-5
+FIGURES = {"pi": ("7-1", "Picard iteration"), "hc1": ("7-2", "HC case 1"), "hc2": ("7-3", "HC case 2"),
+           "hc3": ("7-4", "HC case 3")}
+FIGURE_NAMES = [f"figure_{no.replace('-', '_')}_{m}.png" for m, (no, _) in FIGURES.items()] + \
+    ["figure_7_5_elliptic_hc2.png"]
+DPI = 90
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    names = {"pi": ("7-1", "Picard iteration"), "hc1": ("7-2", "HC case 1"), "hc2": ("7-3", "HC case 2"),
-             "hc3": ("7-4", "HC case 3")}
-    for method, (fig_no, title) in names.items():
-        cases = [c for c in res["cases"] if c.method == method]
-        fig, axes = plt.subplots(3, 2, figsize=(11, 11))
-        for ax, (i, j) in zip(axes.flat[:4], ((0, 0), (0, 1), (1, 0), (1, 1))):
-            for c in cases:
-                ax.plot(GRID, c.series["S"][:, i, j], lw=0.9, label=f"k={c.order}")
-            ax.plot(GRID, res["Sstar"][:, i, j], "k", lw=2, label="S*")
-            note = _scale(ax, [c.series["S"][:, i, j] for c in cases], res["Sstar"][:, i, j])
-            ax.set_title(f"S{i + 1}{j + 1}" + note, fontsize=10)
-            ax.set(xlabel="t (s)", ylabel=f"S{i + 1}{j + 1} (dimensionless)")
+def figures(res: dict) -> dict:
+    """Figures 7-1 to 7-4: file name -> ``Figure``."""
+    return {name: figure(res, method) for method, name in zip(FIGURES, FIGURE_NAMES)}
+
+
+def figure(res: dict, method: str):
+    """The figure of one method (7-1 to 7-4): S^(k)(t) against S*, and the closed loop x1(t),
+    u(t) with the generated gains against the optimal one. Nothing is clipped: panels whose curves
+    leave the reference's range by far are drawn on a symmetric log scale, and a closed loop whose
+    integration stopped early ends where it stopped (marked x, with the time in the legend)."""
+    from apogen.harness.sim.figures import new_figure
+
+    fig_no, title = FIGURES[method]
+    cases = [c for c in res["cases"] if c.method == method]
+    fig = new_figure((11, 11))
+    axes = fig.subplots(3, 2)
+    for ax, (i, j) in zip(axes.flat[:4], ((0, 0), (0, 1), (1, 0), (1, 1))):
         for c in cases:
-            x1, u = c.series["x"][0], c.series["u"]
-            ok = np.flatnonzero(np.isfinite(x1))
-            stopped = len(ok) < len(GRID)
-            label = f"k={c.order}" + (f": integration fails after t = {GRID[ok[-1]]:.3g} s" if stopped else "")
-            line, = axes[2, 0].plot(GRID, x1, lw=0.9, label=label)
-            axes[2, 1].plot(GRID, u, lw=0.9, color=line.get_color(), label=label)
-            if stopped:
-                axes[2, 0].plot(GRID[ok[-1]], x1[ok[-1]], "x", color=line.get_color(), ms=8, mew=2)
-                axes[2, 1].plot(GRID[ok[-1]], u[ok[-1]], "x", color=line.get_color(), ms=8, mew=2)
-        axes[2, 0].plot(GRID, res["xstar"][0], "k", lw=2, label="x*")
-        axes[2, 1].plot(GRID, res["ustar"], "k", lw=2, label="u*")
-        note_x = _scale(axes[2, 0], [c.series["x"][0] for c in cases], res["xstar"][0])
-        note_u = _scale(axes[2, 1], [c.series["u"] for c in cases], res["ustar"])
-        axes[2, 0].set_title("closed loop: state x1" + note_x, fontsize=10)
-        axes[2, 1].set_title("closed loop: control u" + note_u, fontsize=10)
-        axes[2, 0].set(xlabel="t (s)", ylabel="x1 (dimensionless)")
-        axes[2, 1].set(xlabel="t (s)", ylabel="u (dimensionless)")
-        axes[0, 0].legend(fontsize=7, ncol=2)
-        axes[2, 0].legend(fontsize=7, ncol=2)
-        fig.suptitle(f"Figure {fig_no}: {title} (generated C), 2-DOF example of Table 7-1 "
-                     "(t in s; S, x and u dimensionless)")
-        fig.tight_layout()
-        path = out / f"figure_{fig_no.replace('-', '_')}_{method}.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        files.append(path)
-    return files
+            ax.plot(GRID, c.series["S"][:, i, j], lw=0.9, label=f"k={c.order}")
+        ax.plot(GRID, res["Sstar"][:, i, j], "k", lw=2, label="S*")
+        note = _scale(ax, [c.series["S"][:, i, j] for c in cases], res["Sstar"][:, i, j])
+        ax.set_title(f"S{i + 1}{j + 1}" + note, fontsize=10)
+        ax.set(xlabel="t (s)", ylabel=f"S{i + 1}{j + 1} (dimensionless)")
+    for c in cases:
+        x1, u = c.series["x"][0], c.series["u"]
+        ok = np.flatnonzero(np.isfinite(x1))
+        stopped = len(ok) < len(GRID)
+        label = f"k={c.order}" + (f": integration fails after t = {GRID[ok[-1]]:.3g} s" if stopped else "")
+        line, = axes[2, 0].plot(GRID, x1, lw=0.9, label=label)
+        axes[2, 1].plot(GRID, u, lw=0.9, color=line.get_color(), label=label)
+        if stopped:
+            axes[2, 0].plot(GRID[ok[-1]], x1[ok[-1]], "x", color=line.get_color(), ms=8, mew=2)
+            axes[2, 1].plot(GRID[ok[-1]], u[ok[-1]], "x", color=line.get_color(), ms=8, mew=2)
+    axes[2, 0].plot(GRID, res["xstar"][0], "k", lw=2, label="x*")
+    axes[2, 1].plot(GRID, res["ustar"], "k", lw=2, label="u*")
+    note_x = _scale(axes[2, 0], [c.series["x"][0] for c in cases], res["xstar"][0])
+    note_u = _scale(axes[2, 1], [c.series["u"] for c in cases], res["ustar"])
+    axes[2, 0].set_title("closed loop: state x1" + note_x, fontsize=10)
+    axes[2, 1].set_title("closed loop: control u" + note_u, fontsize=10)
+    axes[2, 0].set(xlabel="t (s)", ylabel="x1 (dimensionless)")
+    axes[2, 1].set(xlabel="t (s)", ylabel="u (dimensionless)")
+    axes[0, 0].legend(fontsize=7, ncol=2)
+    axes[2, 0].legend(fontsize=7, ncol=2)
+    fig.suptitle(f"Figure {fig_no}: {title} (generated C), 2-DOF example of Table 7-1 "
+                 "(t in s; S, x and u dimensionless)")
+    fig.tight_layout()
+    return fig
 
 
-def plot_elliptic(t: dict, out: Path) -> Path:
+def elliptic_figure(t: dict):
     """Figure 7-5: range and control magnitude of the closed loops with the generated gains and
     the optimal one; the control on a log scale, where zero values cannot be drawn (named in the
-    panel's title)."""
-    import matplotlib
+    panel's title). Table 7-7's weights make the optimum nearly an impulse at theta_0, so the
+    control spans many decades: the note under the panels gives the peaks and why."""
+    from apogen.harness.sim.figures import new_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig = new_figure((11, 5.2))
+    axes = fig.subplots(1, 2)
     zeros = []
     runs = [(f"k={k}", h, {"lw": 1}) for k, h in enumerate(t["histories"])]
     runs.append(("optimal", t["optimal"], {"color": "k", "lw": 2}))
+    peaks = {}
     for label, h, style in runs:
         th = np.rad2deg(h["theta"])
         f = np.linalg.norm(h["u"], axis=0)
+        peaks[label] = float(f.max())
         axes[0].plot(th, np.linalg.norm(h["r"], axis=0), label=label, **style)
         axes[1].plot(th, np.where(f > 0, f, np.nan), label=label, **style)
         if (f <= 0).any():
             zeros.append(f"{label} at {int((f <= 0).sum())} of {f.size} points")
     axes[0].set(xlabel="true anomaly (deg)", ylabel="|r| (m)", title="relative position")
     axes[1].set(xlabel="true anomaly (deg)", ylabel="|f| (m/s^2)", yscale="log",
-                title="control (log scale" + (f"; |f| = 0 not drawn: {', '.join(zeros)})" if zeros else ")"))
+                title="control (log scale" + (f";\n|f| = 0 not drawn: {', '.join(zeros)})" if zeros else ")"))
     axes[1].title.set_fontsize(10)
     axes[0].legend(fontsize=8)
+    opt = t["optimal"]
+    f_opt = np.linalg.norm(opt["u"], axis=0)
+    below = np.flatnonzero(f_opt < 1.0)
+    after = f", below 1 m/s^2 from {np.rad2deg(opt['theta'][below[0]] - opt['theta'][0]):.2g} deg on" if below.size else ""
+    worst = max((k for k in peaks if k != "optimal"), key=peaks.get, default=None)
+    w = t.get("weights") or {}
+    weights = f" (Q = {w['q'][0]:g} on position, R = {w['r'][0]:g})" if w else ""
+    fig.text(0.5, 0.01,
+             f"Table 7-7's weights{weights} make the optimum nearly an impulse at theta_0:\n"
+             f"|f*| = {peaks['optimal']:.2g} m/s^2 there{after}"
+             + (f"; the largest series peak is {peaks[worst]:.2g} m/s^2 ({worst})" if worst else "")
+             + ".\nNo thrust bound is applied: these are the unconstrained laws whose costs Table 7-8 gives, "
+             "not commands a thruster could fly.", ha="center", va="bottom", fontsize=9)
     fig.suptitle("Figure 7-5: elliptic final approach, HC case 2 (h = -1/10), generated gains")
-    fig.tight_layout()
-    path = out / "figure_7_5_elliptic_hc2.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    fig.tight_layout(rect=(0, 0.11, 1, 1))
+    return fig
 
 
 def main(args) -> int:
-    lib = Library(generated_dir(getattr(args, "gen", None)))
-    res = run(lib, log=lambda m: print(m, file=sys.stderr, flush=True))
-    ell = elliptic_table(lib)
-    print(format_report(res))
-    print()
-    print(format_elliptic(ell))
-    if args.json:
-        doc = to_json(res)
-        doc["elliptic_final_approach"] = {k: v for k, v in ell.items() if k not in ("histories", "optimal")}
-        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
-    if args.plots:
-        for p in plots(res, Path(args.plots)) + [plot_elliptic(ell, Path(args.plots))]:
-            print(f"wrote {p}", file=sys.stderr)
+    from apogen.harness.report import generated
+    from apogen.output import OwnedFolder, check_file_target, write_file
+
+    quiet = bool(getattr(args, "quiet", False))
+    log = (lambda m: None) if quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    json_path = check_file_target(args.json, "--json") if args.json else None
+    plots = OwnedFolder(args.plots, what="report lq") if args.plots else contextlib.nullcontext()
+    with plots as folder:
+        if folder is not None:
+            folder.claim(FIGURE_NAMES)
+        lib = Library(generated_dir(generated(args)))
+        res = run(lib, log=log)
+        ell = elliptic_table(lib)
+        print(format_report(res))
+        print()
+        print(format_elliptic(ell))
+        if json_path is not None:
+            doc = to_json(res)
+            doc["elliptic_final_approach"] = {k: v for k, v in ell.items() if k not in ("histories", "optimal")}
+            write_file(json_path, json.dumps(doc, indent=2) + "\n")
+        if folder is not None:
+            figs = {**figures(res), FIGURE_NAMES[-1]: elliptic_figure(ell)}
+            for name, fig in figs.items():
+                log(f"wrote {folder.savefig(fig, name, dpi=DPI)}")
     return 0

@@ -22,11 +22,11 @@ gap cases (for tests: seconds, not minutes). ``--json FILE`` writes the record (
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
 import time
-from pathlib import Path
 
 from apogen.harness.report.guidance import jsonable
 from apogen.harness.report.guidance_tables import _g, _table
@@ -35,9 +35,11 @@ PROBLEMS = ("rendezvous_min_time", "rendezvous_min_effort", "rendezvous_lq", "re
             "slew_min_time", "slew_min_effort", "slew_lq")
 
 
-def build(quick: bool = False, progress: bool = True, samples: int = 100, flights: bool = True) -> dict:
+def build(quick: bool = False, progress: bool = True, samples: int = 100, flights: bool = True,
+          gen: str | None = None) -> dict:
     """Solve, fly and compare; returns the report (JSON-able but for the "_" members, which keep
-    the solutions and histories for the figures)."""
+    the solutions and histories for the figures). ``gen``: the generated folder whose C the gap
+    table flies (None: the default generation)."""
     from apogen.progress import Progress
     from apogen.harness.ocp import cwh, gap, rendezvous, slew, tracking
 
@@ -64,7 +66,7 @@ def build(quick: bool = False, progress: bool = True, samples: int = 100, flight
                                                                           progress=pr.log)
                 report["obstacle_flight"] = _summaries(report["_obstacle_flight"])
         with pr.task("optimality gap"):
-            g = gap.gap(quick=quick, n_samples=samples, progress=pr.log)
+            g = gap.gap(quick=quick, n_samples=samples, progress=pr.log, gen=gen)
         report["gap"] = g["rows"]
         report["gap_summary"] = g["summary"]
         report["gap_notes"] = g.get("notes", [])
@@ -88,7 +90,7 @@ def format_problems(report) -> str:
     for name in PROBLEMS:
         p = report["problems"][name]
         miss = ", ".join(f"{k} {_g(v, '.2g')}" for k, v in list(p["miss"].items())[:2])
-        rows.append([name, _g(p["value"], ".5g"), p["units"], _g(p["seed"]), p["reading"], str(p["N"]),
+        rows.append([name, _g(p["value"], ".5g"), p["units"], _g(p["dissertation"]), p["reading"], str(p["N"]),
                      _g(p["solve_s"], ".3g"), p["solver_status"], miss])
     out = [_table(["problem", "ours", "units", "dissertation", "reading", "N", "IPOPT s", "status",
                    "re-propagated miss"], rows, "Chapter 4: optimal-control baselines (CasADi Opti + IPOPT)",
@@ -97,7 +99,7 @@ def format_problems(report) -> str:
     for name in PROBLEMS:
         p = report["problems"][name]
         for reading, v in p["variants"].items():
-            rows.append([name, reading, _g(v, ".5g"), p["units"], _g(p["seed"])])
+            rows.append([name, reading, _g(v, ".5g"), p["units"], _g(p["dissertation"])])
     out.append(_table(["problem", "reading", "value", "units", "dissertation"], rows,
                       "Readings the text leaves open (each solved)", left=(0, 1, 3)))
     rows = []
@@ -129,10 +131,10 @@ def format_cwh(report) -> str:
     x0 = ", ".join(f"{v:.4g}" for v in c["x0_lvlh"])
     rows = [["minimum time (s)", _g(pr["rendezvous_min_time"]["variants"].get("inertial"), ".5g"),
              _g(pr["rendezvous_min_time"]["variants"].get("lvlh"), ".5g"), _g(c["min_time"]["value"], ".5g"),
-             _g(tv.get("min_time_s"), ".5g"), _g(pr["rendezvous_min_time"]["seed"])],
+             _g(tv.get("min_time_s"), ".5g"), _g(pr["rendezvous_min_time"]["dissertation"])],
             ["minimum effort, 500 s (m/s)", _g(pr["rendezvous_min_effort"]["variants"].get("inertial"), ".5g"),
              _g(pr["rendezvous_min_effort"]["variants"].get("lvlh"), ".5g"), _g(c["min_effort_500s"]["value"], ".5g"),
-             _g(tv.get("min_effort_500s_m_s"), ".5g"), _g(pr["rendezvous_min_effort"]["seed"])]]
+             _g(tv.get("min_effort_500s_m_s"), ".5g"), _g(pr["rendezvous_min_effort"]["dissertation"])]]
     return _table(["Table 4-1 rendezvous", "two-body, inertial bound", "two-body, LVLH bound", "CWH (LVLH bound)",
                    "CWH from the text's [500 -500 500] m", "dissertation"], rows,
                   f"The Table 4-1 rendezvous on the CWH model (x0 in LVLH from the table: [{x0}] m, m/s; "
@@ -204,53 +206,55 @@ def format_report(report) -> str:
 
 
 # -- entry point -----------------------------------------------------------------------------
-def _check_json_path(path) -> Path:
-    from apogen.errors import UsageError
-
-    p = Path(path)
-    if p.is_dir():
-        raise UsageError(f"--json {path}: is a folder, not a file")
-    parent = p.parent if str(p.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise UsageError(f"--json {path}: {parent} is not a folder")
-    return p
+GAP_HISTOGRAM = "ocp_gap_histogram.png"
 
 
-def _write_json(p: Path, doc: dict) -> None:
-    """Whole or not at all: a temporary file beside it, renamed over it."""
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(jsonable(doc), indent=2) + "\n")
-    os.replace(tmp, p)
+def figure_names(quick: bool, folder=None) -> list[str]:
+    """The files ``write_plots`` makes, known before the work; with ``folder``, also the variant
+    flights' figures already in it (whose names the flights decide)."""
+    from apogen.harness.report import ocp_figures, ocp_flight_figures
+
+    names = ocp_figures.names(refinement=not quick) + ocp_flight_figures.names(quick) + [GAP_HISTOGRAM]
+    if folder is not None and not quick:
+        names += sorted(p.name for p in folder.root.glob(ocp_flight_figures.VARIANT_PATTERN))
+    return names
 
 
-def write_plots(report, out_dir) -> list[str]:
+def write_plots(report, folder) -> list[str]:
+    """The figures into ``folder`` (an ``apogen.output.OwnedFolder``); their paths."""
     from apogen.harness.report import ocp_figures, ocp_flight_figures
     from apogen.harness.ocp import gap
 
-    files = ocp_figures.write(report["_problems"], report["problems"], out_dir)
+    files = ocp_figures.write(report["_problems"], report["problems"], folder)
     if report.get("_flights"):
-        files += ocp_flight_figures.write(report["_flights"], report.get("_obstacle_flight"), out_dir)
-    files.append(gap.histogram(report["_gap"], Path(out_dir) / "ocp_gap_histogram.png"))
+        files += ocp_flight_figures.write(report["_flights"], report.get("_obstacle_flight"), folder)
+    files.append(folder.savefig(gap.histogram(report["_gap"]), GAP_HISTOGRAM, dpi=110))
     return [str(f) for f in files]
 
 
 def main(args) -> int:
-    quiet = bool(getattr(args, "quiet", False))
-    json_path = _check_json_path(args.json) if getattr(args, "json", None) else None
-    if getattr(args, "plots", None):
-        from apogen.output import check_out
+    from apogen.harness.report import generated, ocp_figures
+    from apogen.output import OwnedFolder, check_file_target, write_file
 
-        check_out(Path(args.plots))
-    report = build(quick=bool(getattr(args, "quick", False)), progress=not quiet,
-                   samples=int(getattr(args, "gap_samples", 100) or 100))
-    print(format_report(report), end="")
-    if json_path is not None:
-        _write_json(json_path, report)
-        if not quiet:
-            print(f"wrote {json_path}", file=sys.stderr)
-    if getattr(args, "plots", None):
-        for f in write_plots(report, args.plots):
+    quiet = bool(getattr(args, "quiet", False))
+    quick = bool(getattr(args, "quick", False))
+    json_path = check_file_target(args.json, "--json") if getattr(args, "json", None) else None
+    plots = OwnedFolder(args.plots, what="report ocp") if getattr(args, "plots", None) else contextlib.nullcontext()
+    with plots as folder:
+        if folder is not None:
+            folder.claim(figure_names(quick, folder))
+        report = build(quick=quick, progress=not quiet, samples=int(getattr(args, "gap_samples", 100) or 100),
+                       gen=generated(args))
+        print(format_report(report), end="")
+        if json_path is not None:
+            write_file(json_path, json.dumps(jsonable(report), indent=2) + "\n")
             if not quiet:
+                print(f"wrote {json_path}", file=sys.stderr)
+        if folder is not None:
+            files = write_plots(report, folder)
+            for f in files if not quiet else ():
                 print(f"wrote {f}", file=sys.stderr)
+            if not quiet and ocp_figures.REFINEMENT not in {os.path.basename(f) for f in files}:
+                print("no grid-refinement figure: every problem was solved on one grid"
+                      + (" (--quick)" if quick else ""), file=sys.stderr)
     return 0

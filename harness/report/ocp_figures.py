@@ -5,14 +5,14 @@ and control histories, the obstacle problem at four instants) and the optimal sl
 The rendezvous states are inertial (the transcription's); the relative position and velocity
 drawn are the LVLH ones of the plant (``apogen.harness.sim.relative.relative_lvlh``), m and m/s,
 where the dissertation draws km and km/s. The controls are the transcription's, held over each
-interval (drawn as steps).
+interval (drawn as steps). Each function returns a matplotlib ``Figure``; ``write`` saves them
+into an ``apogen.output.OwnedFolder``.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
+from apogen.harness.sim.figures import new_figure
 from apogen.harness.sim.relative import relative_lvlh
 
 #: the figure each problem is drawn like, and its title
@@ -26,22 +26,18 @@ FIGURES = {
     "slew_lq": ("4-9", "Finite-horizon quadratic-cost slew"),
 }
 AXES = "xyz"
+SNAPSHOTS = "fig4_5_rendezvous_obstacle_snapshots.png"
+REFINEMENT = "ocp_grid_refinement.png"
+DPI = 110
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+def figure_name(problem: str) -> str:
+    return f"fig{FIGURES[problem][0].replace('-', '_')}_{problem}.png"
 
 
-def _save(plt, fig, path) -> str:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
+def names(refinement: bool = True) -> list[str]:
+    """The files ``write`` makes (``refinement``: problems solved on more than one grid)."""
+    return [figure_name(p) for p in FIGURES] + [SNAPSHOTS] + ([REFINEMENT] if refinement else [])
 
 
 def relative_states(sol, body: int = 0):
@@ -58,12 +54,11 @@ def _steps(ax, t, u, **kw):
     ax.step(t, np.append(u, u[-1]), where="post", **kw)
 
 
-def rendezvous_figure(name, sol, path) -> str:
-    plt = _plt()
+def rendezvous_figure(name, sol):
     fig_no, title = FIGURES[name]
     r, v = relative_states(sol)
     t = np.asarray(sol.t)
-    fig = plt.figure(figsize=(13, 8))
+    fig = new_figure((13, 8))
     ax = fig.add_subplot(2, 2, 1, projection="3d")
     ax.plot(r[:, 0], r[:, 1], r[:, 2], ".-", ms=3)
     ax.plot([0], [0], [0], "k*", ms=10, label="target")
@@ -93,18 +88,18 @@ def rendezvous_figure(name, sol, path) -> str:
     a.legend(fontsize=8)
     a.grid(alpha=0.3)
     fig.suptitle(f"{title} (like Figure {fig_no}): {sol.value:.4g} {sol.units}, reading {sol.reading}")
-    return _save(plt, fig, path)
+    fig.tight_layout()
+    return fig
 
 
-def obstacle_snapshots(sol, path, times=(130.0, 250.0, 380.0, 500.0), keep_out=100.0) -> str:
+def obstacle_snapshots(sol, times=(130.0, 250.0, 380.0, 500.0), keep_out=100.0):
     """Like Figure 4-5: chaser and obstacle relative to the target at four instants, in 3-D (the
     keep-out is a sphere: a plane projection would seem to cross it), the paths so far and the
     keep-out sphere around the obstacle at that instant."""
-    plt = _plt()
     r, _ = relative_states(sol)
     ro, _ = relative_states(sol, body=2)
     t = np.asarray(sol.t)
-    fig = plt.figure(figsize=(4.6 * len(times), 4.8))
+    fig = new_figure((4.6 * len(times), 5.2))
     u, w = np.meshgrid(np.linspace(0, 2 * np.pi, 25), np.linspace(0, np.pi, 13))
     pts = np.vstack([r, ro])
     lo, hi = pts.min(axis=0) - keep_out, pts.max(axis=0) + keep_out
@@ -128,15 +123,17 @@ def obstacle_snapshots(sol, path, times=(130.0, 250.0, 380.0, 500.0), keep_out=1
             ax.legend(fontsize=7)
     fig.suptitle(f"Constrained minimum-effort rendezvous at four instants (like Figure 4-5), LVLH; "
                  f"sphere: the {keep_out:g} m keep-out")
-    return _save(plt, fig, path)
+    # the 3-D panels' titles and z labels are not in tight_layout's reckoning: room is left for them
+    fig.tight_layout(rect=(0, 0, 0.98, 0.9))
+    return fig
 
 
-def slew_figure(name, sol, path) -> str:
-    plt = _plt()
+def slew_figure(name, sol):
     fig_no, title = FIGURES[name]
     t = np.asarray(sol.t)
     x = np.asarray(sol.x)
-    fig, axs = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig = new_figure((15, 4.2))
+    axs = fig.subplots(1, 3)
     for k, lab in enumerate(("ε₁", "ε₂", "ε₃", "η")):
         axs[0].plot(t, x[:, k], label=lab)
     axs[0].set_ylabel("quaternion (-)")
@@ -154,17 +151,26 @@ def slew_figure(name, sol, path) -> str:
         a.legend(fontsize=8)
         a.grid(alpha=0.3)
     fig.suptitle(f"{title} (like Figure {fig_no}): {sol.value:.4g} {sol.units}, N = {sol.N}")
-    return _save(plt, fig, path)
+    fig.tight_layout()
+    return fig
 
 
-def refinement_figure(records: dict, path) -> str:
-    """The value of every problem against the grid, relative to its finest grid."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for name, rec in records.items():
-        rows = [r for r in rec.get("refinement", []) if r.get("value") is not None]
-        if len(rows) < 2:
-            continue
+def _refined(records: dict) -> dict:
+    """problem -> its refinement rows with a value, for the problems solved on two grids or more."""
+    rows = {name: [r for r in rec.get("refinement", []) if r.get("value") is not None]
+            for name, rec in records.items()}
+    return {name: r for name, r in rows.items() if len(r) >= 2}
+
+
+def refinement_figure(records: dict):
+    """The value of every problem against the grid, relative to its finest grid; None when no
+    problem was solved on two grids (``--quick``)."""
+    refined = _refined(records)
+    if not refined:
+        return None
+    fig = new_figure((7.5, 4.8))
+    ax = fig.add_subplot()
+    for name, rows in refined.items():
         ref = rows[-1]["value"]
         Ns = [r["N"] for r in rows[:-1]]
         err = [max(abs(r["value"] - ref) / max(abs(ref), 1e-300), 1e-16) for r in rows[:-1]]
@@ -174,22 +180,26 @@ def refinement_figure(records: dict, path) -> str:
     ax.set_title("Grid refinement of the chapter 4 problems")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    return _save(plt, fig, path)
+    fig.tight_layout()
+    return fig
 
 
-def write(problems: dict, records: dict, out_dir) -> list[str]:
-    """The chapter 4 PNGs of ``problems`` (name -> ``Problem``) into out_dir."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
+def figures(problems: dict, records: dict) -> dict:
+    """The chapter 4 figures of ``problems`` (name -> ``Problem``): file name -> ``Figure``."""
+    out = {}
     for name, p in problems.items():
-        fig_no = FIGURES[name][0].replace("-", "_")
-        path = out / f"fig{fig_no}_{name}.png"
         if name.startswith("rendezvous"):
-            files.append(rendezvous_figure(name, p.solution, path))
+            out[figure_name(name)] = rendezvous_figure(name, p.solution)
             if name == "rendezvous_obstacle":
-                files.append(obstacle_snapshots(p.solution, out / "fig4_5_rendezvous_obstacle_snapshots.png"))
+                out[SNAPSHOTS] = obstacle_snapshots(p.solution)
         else:
-            files.append(slew_figure(name, p.solution, path))
-    files.append(refinement_figure(records, out / "ocp_grid_refinement.png"))
-    return files
+            out[figure_name(name)] = slew_figure(name, p.solution)
+    ref = refinement_figure(records)
+    if ref is not None:
+        out[REFINEMENT] = ref
+    return out
+
+
+def write(problems: dict, records: dict, folder) -> list:
+    """The chapter 4 PNGs into ``folder`` (an ``apogen.output.OwnedFolder``); their paths."""
+    return [folder.savefig(fig, name, dpi=DPI) for name, fig in figures(problems, records).items()]

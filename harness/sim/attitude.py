@@ -32,7 +32,7 @@ def _dcm(e1, e2, e3, et):
 
 
 def quat_from_axis_angle(axis, angle: float) -> np.ndarray:
-    """q = [sin(theta/2) e, cos(theta/2)] (seed 2.3.3): C_BI(q) = C(e, theta)."""
+    """q = [sin(theta/2) e, cos(theta/2)] (dissertation section 2.3.3): C_BI(q) = C(e, theta)."""
     e = np.asarray(axis, dtype=float)
     e = e / np.linalg.norm(e)
     return np.concatenate([math.sin(angle / 2) * e, [math.cos(angle / 2)]])

@@ -13,6 +13,8 @@ from functools import lru_cache
 import brahe as bh
 import numpy as np
 
+from apogen.config import inertia_problem
+
 
 # -- constants ------------------------------------------------------------------------------------
 MU_EARTH = bh.GM_EARTH  # m^3/s^2, EGM2008 (brahe)
@@ -178,18 +180,22 @@ class Body:
     """One spacecraft: a rigid cube (Tables 8-3, 8-4, 8-7: m = 100 kg, l = 3 m, J as below).
 
     Chapter 3 of the dissertation says the cube side is 1 m; the chapter-8 tables the scenarios use say
-    3 m, which is the default here. Each face has area side^2.
+    3 m, which is the default here. Each face has area side^2. The inertia is Table 8-3's with
+    I_yy = 110 kg m^2 for the printed 100, which no rigid body has (docs/departures.md); an inertia
+    that is not a rigid body's (not symmetric positive definite, or a principal moment above the
+    sum of the other two) is refused.
     """
 
     mass: float = 100.0  # kg
     side: float = 3.0  # m
-    inertia: tuple = ((300.0, 20.0, 10.0), (20.0, 100.0, 0.0), (10.0, 0.0, 200.0))  # kg m^2
+    inertia: tuple = ((300.0, 20.0, 10.0), (20.0, 110.0, 0.0), (10.0, 0.0, 200.0))  # kg m^2
     _d: dict = field(default=None, init=False, repr=False, compare=False, hash=False)
 
     def __post_init__(self):
+        why = inertia_problem(self.inertia)
+        if why:
+            raise ValueError(f"inertia: {why}")
         J = np.asarray(self.inertia, dtype=float)
-        if J.shape != (3, 3) or not np.allclose(J, J.T) or np.linalg.eigvalsh(J).min() <= 0:
-            raise ValueError("inertia: need a symmetric positive definite 3x3")
         if not (self.mass > 0 and self.side > 0):
             raise ValueError("mass and side must be positive")
         Ji = np.linalg.inv(J)

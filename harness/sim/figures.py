@@ -1,25 +1,34 @@
 """Figures of one closed-loop run in the plant (a ``SimResult``), as PNG: the relative range,
 position, velocity and commanded control; the attitude error and wheel speeds; the relative
 trajectory in LVLH; and with an obstacle, snapshots of the trajectories with its 100 m keep-out
-sphere (Figures 8-15 / 8-17). matplotlib is imported (Agg backend) only when they are drawn.
+sphere (Figures 8-15 / 8-17). ``figures`` returns them as matplotlib ``Figure`` objects, drawn on
+the Agg canvas without pyplot (no global state; matplotlib is imported only when they are
+drawn); ``SimResult.write`` saves them, ``DPI`` dots per inch.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
+#: the resolution of the PNG files
+DPI = 110
 
-def write_figures(res, out: Path) -> list[Path]:
-    """The PNG figures of a run (a ``SimResult``) in the folder out; returns their paths."""
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def new_figure(figsize):
+    """A matplotlib ``Figure`` on an Agg canvas (no pyplot: no global backend state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def figures(res) -> dict:
+    """The figures of a run (a ``SimResult``): file name -> ``Figure``."""
     t, m = res.t, 100.0
-    files = []
-    fig, ax = plt.subplots(2, 2, figsize=(11, 7.5))
+    out = {}
+    fig = new_figure((11, 7.5))
+    ax = fig.subplots(2, 2)
     a = ax[0, 0]
     rng = np.linalg.norm(res.r, axis=1)
     a.semilogy(t, np.maximum(rng, 1e-6), label="|r_rel|")
@@ -44,25 +53,23 @@ def write_figures(res, out: Path) -> list[Path]:
     a.set_title("D  commanded control (LVLH, per unit mass)")
     fig.suptitle(f"{res.name}: final range {res.final_range:.3g} m, effort {res.effort:.3g} m/s")
     fig.tight_layout()
-    files.append(out / f"{res.name}_states.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    out[f"{res.name}_states.png"] = fig
 
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    fig = new_figure((11, 4.4))
+    ax = fig.subplots(1, 2)
     ax[0].semilogy(t, np.maximum(res.att_err, 1e-12))
     ax[0].set_xlabel("t (s)"), ax[0].set_ylabel("attitude error (deg)"), ax[0].grid(True, which="both", alpha=0.3)
-    ax[0].set_title("attitude error (eigenangle from the hold attitude)"
-                    + ("; drawn at 1e-12 deg where below" if res.att_err.min() < 1e-12 else ""))
+    ax[0].set_title("A  attitude error (eigenangle from the hold attitude)"
+                    + ("\ndrawn at 1e-12 deg where below" if res.att_err.min() < 1e-12 else ""), fontsize=10)
     for i in range(3):
         ax[1].plot(t, res.wheel[:, i], label=f"wheel {i + 1}")
     ax[1].set_xlabel("t (s)"), ax[1].set_ylabel("wheel speed (rad/s)"), ax[1].legend(), ax[1].grid(alpha=0.3)
-    ax[1].set_title("wheel speeds")
+    ax[1].set_title("B  wheel speeds", fontsize=10)
+    fig.suptitle(f"{res.name}: attitude")
     fig.tight_layout()
-    files.append(out / f"{res.name}_attitude.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    out[f"{res.name}_attitude.png"] = fig
 
-    fig = plt.figure(figsize=(7, 6))
+    fig = new_figure((7, 6))
     a = fig.add_subplot(projection="3d")
     a.plot(res.r[:, 0], res.r[:, 1], res.r[:, 2], label="chaser")
     a.scatter([0], [0], [0], marker="*", s=80, c="k", label="target")
@@ -73,18 +80,18 @@ def write_figures(res, out: Path) -> list[Path]:
     a.set_xlabel("r_x (m)"), a.set_ylabel("r_y (m)"), a.set_zlabel("r_z (m)")
     a.legend()
     a.set_title(f"{res.name}: relative trajectory (LVLH)")
-    files.append(out / f"{res.name}_trajectory.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    fig.tight_layout()
+    out[f"{res.name}_trajectory.png"] = fig
     if res.obs_r is not None:
-        files.append(_snapshots(res, out, plt))
-    return files
+        out[f"{res.name}_snapshots.png"] = _snapshots(res)
+    return out
 
-def _snapshots(res, out: Path, plt) -> Path:
+
+def _snapshots(res):
     """Figures 8-15 / 8-17: the trajectories up to four instants, the obstacle's 100 m
     keep-out sphere at its position then."""
     t = res.t
-    fig = plt.figure(figsize=(12, 10))
+    fig = new_figure((12, 10))
     u, w = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
     sphere = 100.0 * np.array([np.cos(u) * np.sin(w), np.sin(u) * np.sin(w), np.cos(w)])
     lo = np.minimum(res.r.min(axis=0), res.obs_r.min(axis=0)) - 100.0
@@ -104,7 +111,5 @@ def _snapshots(res, out: Path, plt) -> Path:
             a.legend(fontsize=8)
     fig.suptitle(f"{res.name}: trajectories (LVLH) with the obstacle's 100 m keep-out sphere")
     fig.tight_layout()
-    path = out / f"{res.name}_snapshots.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return fig
+

@@ -57,14 +57,14 @@ def moon_position(cfg: PlantConfig, t: float) -> np.ndarray:
 
 
 def third_body_accel(r, r_body, mu_body) -> np.ndarray:
-    """mu_b ((R_b - r)/|R_b - r|^3 - R_b/|R_b|^3) (seed 2.1.4), via brahe."""
+    """mu_b ((R_b - r)/|R_b - r|^3 - R_b/|R_b|^3) (dissertation section 2.1.4), via brahe."""
     return bh.accel_point_mass_gravity(
         np.ascontiguousarray(r, dtype=float), np.ascontiguousarray(r_body, dtype=float),
         float(mu_body))
 
 
 def gravity_gradient_torque(r_body, mu, J) -> np.ndarray:
-    """tau_gg = 3 mu / |r|^5 r_b x (J r_b) (seed 2.2.1 with c = -r_b/|r_b|), body frame."""
+    """tau_gg = 3 mu / |r|^5 r_b x (J r_b) (dissertation section 2.2.1 with c = -r_b/|r_b|), body frame."""
     r = np.asarray(r_body, dtype=float)
     J = np.asarray(J, dtype=float)
     rn = float(np.linalg.norm(r))
