@@ -680,13 +680,15 @@ def manifest_entry(k: Kernel, f: CFunction, precision: str) -> dict:
 
 def envelope_entry(k: Kernel) -> dict:
     """The certified envelope: a closed range per input element (null: any finite value), the
-    further conditions on the inputs, and the guards that exclude the singular sets inside."""
+    further conditions on the inputs, and the checks that exclude the singular sets inside (a solve
+    certified at generation has no check, so it excludes nothing)."""
     lead, rest = _input_guards(k, list(k.steps))
     bounds = {a.name: (list(a.bound) if a.bound is not None else None) for a in k.inputs}
     return {
         "inputs": bounds,
         "conditions": [g.doc for g in lead],
-        "excluded": [f"{s.doc} ({PREFIX.upper()}{s.status})" for s in rest if isinstance(s, (Guard, Solve))],
+        "excluded": [f"{s.doc} ({PREFIX.upper()}{s.status})" for s in rest
+                     if isinstance(s, Guard) or (isinstance(s, Solve) and s.checked)],
         "outputs_finite": "by the envelope" if not k.checks_result else f"tested ({PREFIX.upper()}ERR_RESULT)",
     }
 
@@ -700,6 +702,8 @@ def _env() -> jinja2.Environment:
         lstrip_blocks=True,
     )
     env.filters["add_prefix"] = lambda s: PREFIX.upper() + s
+    # a number as short as it can be written and still read back exactly
+    env.filters["num"] = lambda x: f"{x:g}" if float(f"{x:g}") == x else repr(float(x))
     return env
 
 

@@ -119,7 +119,7 @@ def fake_tree(tmp_path):
     (d / "apo_fake.c").write_text(FAKE_C)
     xy = [_arg("x", "in"), _arg("y", "out", (2,))]
     st = {"c_type": "apo_fake_state", "reads": True, "writes": ["acc"]}
-    man = {"precision": "double", "statuses": STATUSES,
+    man = {"generator": "apogen (a hand-made tree)", "precision": "double", "statuses": STATUSES,
            "types": {"apo_fake_state": {"members": [
                {"name": "acc", "c_type": "double", "shape": []}, {"name": "k", "c_type": "double[2]", "shape": [2]}]}},
            "functions": [_fn("apo_fake_good", xy), _fn("apo_fake_nan", xy), _fn("apo_fake_unlisted", xy),
