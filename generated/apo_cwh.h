@@ -16,6 +16,11 @@ extern "C" {
  *   out phi[36] [[m, m/s] blocks]: state transition matrix, state [q; d/dt q], row-major
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     n in [1e-06, 0.01] rad/s
+ *     t in [-1e+10, 1e+10] s
+ *     |n t| <= 10000 rad
+ *
  *   Equations: A-6; Phi(t) = expm(A t)
  */
 int apo_cwh_stm(double n, double t, double phi[36]);
@@ -32,6 +37,15 @@ int apo_cwh_stm(double n, double t, double phi[36]);
  *   out dv_f[3] [m/s]: velocity change on arrival that zeroes the rate
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     n in [1e-06, 0.01] rad/s
+ *     T in [0.001, 18849555.92153876] s
+ *     r0[3] (each element) in [-1e+07, 1e+07] m
+ *     v0[3] (each element) in [-10000, 10000] m/s
+ *     rf[3] (each element) in [-1e+07, 1e+07] m
+ *     1e-05 <= n T <= 18.84955592 rad (up to three orbits)
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
+ *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
 int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], const double rf[3], double dv_i[3], double dv_f[3]);
@@ -47,6 +61,15 @@ int apo_cwh_tpbvp(double n, double T, const double r0[3], const double v0[3], co
  *   out cost[1] [m/s]: two-burn cost ||dv_i||_1 + ||dv_f||_1
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     n in [1e-06, 0.01] rad/s
+ *     T in [0.001, 18849555.92153876] s
+ *     r0[3] (each element) in [-1e+07, 1e+07] m
+ *     v0[3] (each element) in [-10000, 10000] m/s
+ *     rf[3] (each element) in [-1e+07, 1e+07] m
+ *     1e-05 <= n T <= 18.84955592 rad (up to three orbits)
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
+ *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
 int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0[3], const double rf[3], double cost[1]);
@@ -60,6 +83,14 @@ int apo_cwh_twoburn_cost(double n, double T, const double r0[3], const double v0
  *   in  rf[3] [m]: final position, |.| <= 1e+07 per element
  *   out v_d[3] [m/s]: desired rate
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     n in [1e-06, 0.01] rad/s
+ *     T in [0.001, 18849555.92153876] s
+ *     r[3] (each element) in [-1e+07, 1e+07] m
+ *     rf[3] (each element) in [-1e+07, 1e+07] m
+ *     1e-05 <= n T <= 18.84955592 rad (up to three orbits)
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
  *
  *   Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
  */

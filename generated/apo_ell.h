@@ -17,6 +17,11 @@ extern "C" {
  *   out phi[36] [[m, m/rad] blocks]: state transition matrix, state [q; d/dtheta q], row-major
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     e in [0, 0.8]
+ *     theta0 in [-1000, 1000] rad
+ *     theta in [-1000, 1000] rad
+ *
  *   Equations: A-5 changed to true anomaly (A-7 to A-10; docs/departures.md A1: Coriolis terms +-2); r~ = (1 + e cos theta) r; Phi = T^-1(theta) Psi(theta) Psi(theta0)^-1 T(theta0)
  */
 int apo_ell_stm(double e, double theta0, double theta, double phi[36]);
@@ -34,6 +39,16 @@ int apo_ell_stm(double e, double theta0, double theta, double phi[36]);
  *   out dv_f[3] [m/rad]: velocity change on arrival that zeroes the rate
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     e in [0, 0.8]
+ *     theta0 in [-1000, 1000] rad
+ *     thetaf in [-1000, 1000] rad
+ *     r0[3] (each element) in [-1e+07, 1e+07] m
+ *     v0[3] (each element) in [-1e+10, 1e+10] m/rad
+ *     rf[3] (each element) in [-1e+07, 1e+07] m
+ *     0 < theta_f - theta0 <= 2 pi rad (one revolution)
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
+ *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
 int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], const double v0[3], const double rf[3], double dv_i[3], double dv_f[3]);
@@ -50,6 +65,16 @@ int apo_ell_tpbvp(double e, double theta0, double thetaf, const double r0[3], co
  *   out cost[1] [m/rad]: two-burn cost ||dv_i||_1 + ||dv_f||_1
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     e in [0, 0.8]
+ *     theta0 in [-1000, 1000] rad
+ *     thetaf in [-1000, 1000] rad
+ *     r0[3] (each element) in [-1e+07, 1e+07] m
+ *     v0[3] (each element) in [-1e+10, 1e+10] m/rad
+ *     rf[3] (each element) in [-1e+07, 1e+07] m
+ *     0 < theta_f - theta0 <= 2 pi rad (one revolution)
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
+ *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
 int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0[3], const double v0[3], const double rf[3], double cost[1]);
@@ -64,6 +89,15 @@ int apo_ell_twoburn_cost(double e, double theta0, double thetaf, const double r0
  *   in  rf[3] [m]: final position, |.| <= 1e+07 per element
  *   out v_d[3] [m/rad]: desired rate
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     e in [0, 0.8]
+ *     theta in [-1000, 1000] rad
+ *     thetaf in [-1000, 1000] rad
+ *     r[3] (each element) in [-1e+07, 1e+07] m
+ *     rf[3] (each element) in [-1e+07, 1e+07] m
+ *     0 < theta_f - theta0 <= 2 pi rad (one revolution)
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
  *
  *   Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
  */

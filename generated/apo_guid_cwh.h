@@ -46,6 +46,9 @@ int apo_cwh_apf_init(apo_cwh_apf_state *state);
  *   out dv[3] [m/s]: velocity change to apply now
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_RESULT
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     checked inside it: P positive definite (leading minors) (APO_ERR_DOMAIN)
+ *
  *   Equations: 5-1; 5-2; 5-3; docs/departures.md B5, B6 (bound on ||dv||_2)
  *   Note: obstacle heights, widths and shape, k and the bound are fixed at generation
  */
@@ -60,6 +63,13 @@ int apo_cwh_apf_step(apo_cwh_apf_state *state, const double r[3], const double v
  *   in  theta0[6] [s^-1]: initial estimates, inside [theta_min, theta_max]
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     n in [1e-06, 0.01] rad/s
+ *     T in [0.001, 1e+07] s
+ *     theta0[6] (each element) in [-0.05, 0.1] s^-1
+ *     theta_min <= theta0 <= theta_max
+ *     checked inside it: Phi12(T) singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
+ *
  *   Equations: 6-1; B-6; Phi22(-T) Phi12(-T)^-1 = -Phi12(T)^-1 Phi11(T)
  *   Note: Phi(T) is the CWH closed form
  */
@@ -71,6 +81,10 @@ int apo_cwh_aapf_init(apo_cwh_aapf_state *state, double n, double T, const doubl
  *   in/out state: AAPF guidance state (cwh): model parameter, velocity-profile gains and adaptive estimates; unchanged on failure
  *   in  T [s]: transfer time of the velocity profile, 0.001 to 1e+07 (and ||A T||_1 <= 64)
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     T in [0.001, 1e+07] s
+ *     checked inside it: Phi12(T) singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
  *
  *   Equations: 6-1; B-6
  *   Note: the update law (6-3) treats Kd and Kf as constants: call this between steps to shrink the horizon (a time-to-go reading of 6-1), not to follow it continuously
@@ -90,6 +104,10 @@ int apo_cwh_aapf_horizon(apo_cwh_aapf_state *state, double T);
  *   in  obs_v[42] [m/s]: obstacle rates, one row per obstacle
  *   out dv[3] [m/s]: velocity change to apply now
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER, APO_ERR_RESULT
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     dt > 0
+ *     checked inside it: outside the hand-over region: ||eps|| > radius and (Y+Z) of full rank (APO_HANDOVER)
  *
  *   Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r)
  *   Note: theta is carried to the next instant by 4 RK4 steps over the predicted coast, each followed by the projection

@@ -30,6 +30,9 @@ typedef struct {
  *   in  omega_t[3] [rad/s]: target's angular velocity, |.| <= 10 per element
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     omega_t[3] (each element) in [-10, 10] rad/s
+ *
  *   Equations: 5-3
  */
 int apo_saa_apf_init(apo_saa_apf_state *state, const double omega_t[3]);
@@ -48,6 +51,10 @@ int apo_saa_apf_init(apo_saa_apf_state *state, const double omega_t[3]);
  *   out tau[3] [N m]: torque to command over the period, compensation included
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_ERR_DOMAIN, APO_ERR_RESULT
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     dt > 0
+ *     checked inside it: P positive definite (leading minors) (APO_ERR_DOMAIN)
+ *
  *   Equations: 5-1; 5-2; 5-3; docs/departures.md B5, B6 (bound on the torque over one period, per axis)
  *   Note: obstacle heights, widths and shape, k and the bound are fixed at generation
  */
@@ -62,6 +69,14 @@ int apo_saa_apf_step(apo_saa_apf_state *state, double dt, const double alpha[3],
  *   in  theta0[6] [s^-1]: initial estimates, inside [theta_min, theta_max]
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     omega_t[3] (each element) in [-10, 10] rad/s
+ *     T in [0.001, 1e+07] s
+ *     theta0[6] (each element) in [-2, 2] s^-1
+ *     theta_min <= theta0 <= theta_max
+ *     checked inside it: ||A T||_1 <= 64 (APO_ERR_DOMAIN)
+ *     checked inside it: Phi12(T) singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
+ *
  *   Equations: 6-1; B-6; Phi22(-T) Phi12(-T)^-1 = -Phi12(T)^-1 Phi11(T)
  *   Note: Phi(T) by scaling and squaring: omega_t is a runtime value, so the STM has no generation-time modal form here
  */
@@ -73,6 +88,11 @@ int apo_saa_aapf_init(apo_saa_aapf_state *state, const double omega_t[3], double
  *   in/out state: AAPF guidance state (saa): model parameter, velocity-profile gains and adaptive estimates; unchanged on failure
  *   in  T [s]: transfer time of the velocity profile, 0.001 to 1e+07 (and ||A T||_1 <= 64)
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     T in [0.001, 1e+07] s
+ *     checked inside it: ||A T||_1 <= 64 (APO_ERR_DOMAIN)
+ *     checked inside it: Phi12(T) singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
  *
  *   Equations: 6-1; B-6
  *   Note: the update law (6-3) treats Kd and Kf as constants: call this between steps to shrink the horizon (a time-to-go reading of 6-1), not to follow it continuously
@@ -91,6 +111,10 @@ int apo_saa_aapf_horizon(apo_saa_aapf_state *state, double T);
  *   out dw[3] [rad/s]: rate change realised by tau over the period
  *   out tau[3] [N m]: torque to command over the period, compensation included
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER, APO_ERR_RESULT
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     dt > 0
+ *     checked inside it: outside the hand-over region: ||eps|| > radius and (Y+Z) of full rank (APO_HANDOVER)
  *
  *   Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r)
  *   Note: theta is carried to the next instant by 4 RK4 steps over the predicted coast, each followed by the projection

@@ -16,6 +16,9 @@ extern "C" {
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     theta in [0, 0.17453292519943295] rad
+ *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
  *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.00e+00 over the horizon [0, 0.1745329252] rad (uniform grid) (101 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -29,6 +32,9 @@ int apo_lq_ell_final_hc2_k0(double theta, double S[36], double K[18]);
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     theta in [0, 0.17453292519943295] rad
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
@@ -44,6 +50,9 @@ int apo_lq_ell_final_hc2_k1(double theta, double S[36], double K[18]);
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     theta in [0, 0.17453292519943295] rad
+ *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
  *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 1.01e-04 over the horizon [0, 0.1745329252] rad (uniform grid) (101 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -58,6 +67,9 @@ int apo_lq_ell_final_hc2_k2(double theta, double S[36], double K[18]);
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     theta in [0, 0.17453292519943295] rad
+ *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)
  *   Note: the pivot ratio of 'S^T = (U D)^-T (V D)^T by elimination (fixed cost), D equilibrating U's columns' is at least 2.72e-04 over the horizon [0, 0.1745329252] rad (uniform grid) (101 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -71,6 +83,9 @@ int apo_lq_ell_final_hc2_k3(double theta, double S[36], double K[18]);
  *   out S[36] [cost / state^2]: Riccati matrix approximation S^(4)(t)
  *   out K[18] [(m/s^2) / state]: gain: f = -K [r; dr/dtheta], f in m/s^2
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     theta in [0, 0.17453292519943295] rad
  *
  *   Equations: 7-10; 7-11; Appendix D; Table 7-7
  *   Note: the columns of U are equilibrated before the elimination, so that the rows of S that make K (about 1e-10 of max|S|) keep their relative precision: with the default [lq_elliptic] parameters in double, K is within 5e-14 of max|K| over the whole horizon (4e-12 per entry above the round-off of max|K|), against the series in 50 digits (docs/derivations.md 6.3)

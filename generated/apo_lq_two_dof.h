@@ -17,6 +17,11 @@ extern "C" {
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  */
 int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2]);
@@ -29,6 +34,11 @@ int apo_lq_two_dof_pi_k0(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 6.69e+09 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -44,6 +54,11 @@ int apo_lq_two_dof_pi_k1(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.14e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
@@ -57,6 +72,11 @@ int apo_lq_two_dof_pi_k2(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.30e+09 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -72,6 +92,11 @@ int apo_lq_two_dof_pi_k3(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.20e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
@@ -85,6 +110,11 @@ int apo_lq_two_dof_pi_k4(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(5)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.53e+10 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -100,6 +130,11 @@ int apo_lq_two_dof_pi_k5(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.25e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
@@ -113,6 +148,11 @@ int apo_lq_two_dof_pi_k6(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(7)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-1; 7-2; 7-4 to 7-6 (Picard iteration)
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.54e+10 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -128,6 +168,11 @@ int apo_lq_two_dof_pi_k7(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-8; 7-9; Appendix C
  */
 int apo_lq_two_dof_hc1_k0(double t, double tf, double S[4], double K[2]);
@@ -140,6 +185,11 @@ int apo_lq_two_dof_hc1_k0(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -154,6 +204,11 @@ int apo_lq_two_dof_hc1_k1(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-8; 7-9; Appendix C
  */
 int apo_lq_two_dof_hc1_k2(double t, double tf, double S[4], double K[2]);
@@ -166,6 +221,11 @@ int apo_lq_two_dof_hc1_k2(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -180,6 +240,11 @@ int apo_lq_two_dof_hc1_k3(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-8; 7-9; Appendix C
  */
 int apo_lq_two_dof_hc1_k4(double t, double tf, double S[4], double K[2]);
@@ -192,6 +257,11 @@ int apo_lq_two_dof_hc1_k4(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(5)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-8; 7-9; Appendix C
  */
@@ -206,6 +276,11 @@ int apo_lq_two_dof_hc1_k5(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-8; 7-9; Appendix C
  */
 int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2]);
@@ -219,6 +294,11 @@ int apo_lq_two_dof_hc1_k6(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-10; 7-11; Appendix D
  */
 int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2]);
@@ -231,6 +311,11 @@ int apo_lq_two_dof_hc2_k0(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-10; 7-11; Appendix D
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.46e+11 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -246,6 +331,11 @@ int apo_lq_two_dof_hc2_k1(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-10; 7-11; Appendix D
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.65e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
@@ -259,6 +349,11 @@ int apo_lq_two_dof_hc2_k2(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-10; 7-11; Appendix D
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.31e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -274,6 +369,11 @@ int apo_lq_two_dof_hc2_k3(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-10; 7-11; Appendix D
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.77e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
@@ -287,6 +387,11 @@ int apo_lq_two_dof_hc2_k4(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(5)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-10; 7-11; Appendix D
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.93e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -302,6 +407,11 @@ int apo_lq_two_dof_hc2_k5(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-10; 7-11; Appendix D
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 1.76e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
@@ -316,6 +426,11 @@ int apo_lq_two_dof_hc2_k6(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-10; 7-12; Appendix E
  */
 int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2]);
@@ -328,6 +443,11 @@ int apo_lq_two_dof_hc3_k0(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(1)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-10; 7-12; Appendix E
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 6.67e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -343,6 +463,11 @@ int apo_lq_two_dof_hc3_k1(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-10; 7-12; Appendix E
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 4.98e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
@@ -356,6 +481,11 @@ int apo_lq_two_dof_hc3_k2(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(3)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-10; 7-12; Appendix E
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.87e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
@@ -371,6 +501,11 @@ int apo_lq_two_dof_hc3_k3(double t, double tf, double S[4], double K[2]);
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
  *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
+ *
  *   Equations: 7-10; 7-12; Appendix E
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 3.19e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it
  */
@@ -384,6 +519,11 @@ int apo_lq_two_dof_hc3_k4(double t, double tf, double S[4], double K[2]);
  *   out S[4] [cost / state^2]: Riccati matrix approximation S^(5)(t)
  *   out K[2] [input / state]: gain R^-1 B^T S
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-1e+06, 1e+06] s
+ *     tf in [-1e+06, 1e+06] s
+ *     0 <= tf - t <= 20 s (the horizon of the series)
  *
  *   Equations: 7-10; 7-12; Appendix E
  *   Note: 'U singular or ill-conditioned' holds with a margin of at least 2.74e+12 over t_f - t in [0, 20] s and t_f over one period (408 points, evaluated at generation; at least 10 times the tolerance): no failure branch for it

@@ -11,9 +11,12 @@ extern "C" {
 /*
  * apo_saa_stm: State transition matrix of the small-angle relative attitude, tumbling target model.
  *
- *   in  t [s]: propagation time (any sign), |t| <= 158.878
+ *   in  t [s]: propagation time (any sign), |t| <= 174.906
  *   out phi[36] [[rad, rad/s] blocks]: state transition matrix, state [q; d/dt q], row-major
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     t in [-174.90595155636493, 174.90595155636493] s
  *
  *   Equations: A-11 linearised (A-12); Phi(t) = expm(A t) by spectral decomposition
  */
@@ -22,13 +25,20 @@ int apo_saa_stm(double t, double phi[36]);
 /*
  * apo_saa_tpbvp: Two-point boundary value solution (rendezvous) of the small-angle relative attitude, tumbling target model.
  *
- *   in  T [s]: transfer time, 0.001 to 39.7194
+ *   in  T [s]: transfer time, 0.001 to 43.7265
  *   in  alpha0[3] [rad]: initial position, |.| <= 3.14159 per element
  *   in  rate0[3] [rad/s]: initial rate, |.| <= 10 per element
  *   in  alphaf[3] [rad]: final position, |.| <= 3.14159 per element
  *   out dv_i[3] [rad/s]: velocity change at the start
  *   out dv_f[3] [rad/s]: velocity change on arrival that zeroes the rate
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     T in [0.001, 43.72648788909123] s
+ *     alpha0[3] (each element) in [-3.141592653589793, 3.141592653589793] rad
+ *     rate0[3] (each element) in [-10, 10] rad/s
+ *     alphaf[3] (each element) in [-3.141592653589793, 3.141592653589793] rad
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
  *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
@@ -37,12 +47,19 @@ int apo_saa_tpbvp(double T, const double alpha0[3], const double rate0[3], const
 /*
  * apo_saa_twoburn_cost: Two-burn cost of the small-angle relative attitude, tumbling target boundary value solution.
  *
- *   in  T [s]: transfer time, 0.001 to 39.7194
+ *   in  T [s]: transfer time, 0.001 to 43.7265
  *   in  alpha0[3] [rad]: initial position, |.| <= 3.14159 per element
  *   in  rate0[3] [rad/s]: initial rate, |.| <= 10 per element
  *   in  alphaf[3] [rad]: final position, |.| <= 3.14159 per element
  *   out cost[1] [rad/s]: two-burn cost ||dv_i||_1 + ||dv_f||_1
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     T in [0.001, 43.72648788909123] s
+ *     alpha0[3] (each element) in [-3.141592653589793, 3.141592653589793] rad
+ *     rate0[3] (each element) in [-10, 10] rad/s
+ *     alphaf[3] (each element) in [-3.141592653589793, 3.141592653589793] rad
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
  *
  *   Equations: B-1; B-2; B-6 at t = T (dv_f = -q_d(T))
  */
@@ -51,11 +68,17 @@ int apo_saa_twoburn_cost(double T, const double alpha0[3], const double rate0[3]
 /*
  * apo_saa_vprofile: Feedback velocity profile of the small-angle relative attitude, tumbling target model.
  *
- *   in  T [s]: time to go to the final position, 0.001 to 39.7194
+ *   in  T [s]: time to go to the final position, 0.001 to 43.7265
  *   in  alpha[3] [rad]: current position, |.| <= 3.14159 per element
  *   in  alphaf[3] [rad]: final position, |.| <= 3.14159 per element
  *   out rate_d[3] [rad/s]: desired rate
  *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_SINGULAR
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     T in [0.001, 43.72648788909123] s
+ *     alpha[3] (each element) in [-3.141592653589793, 3.141592653589793] rad
+ *     alphaf[3] (each element) in [-3.141592653589793, 3.141592653589793] rad
+ *     checked inside it: Phi12 singular or ill-conditioned: kappa_F >= 1e+06 (APO_ERR_SINGULAR)
  *
  *   Equations: 6-1; B-6; Phi12^-1(T)[q_f - q_t - Phi11(T) q] = Phi22(-T) Phi12^-1(-T) q + Phi12^-1(T)(q_f - q_t) (B-4)
  */
