@@ -264,8 +264,8 @@ def test_min_time_converges_and_the_other_reading_gives_the_dissertations_time()
         assert d2 < d1 and d2 <= 1e-4 * rows[rd][2], rows[rd]
         assert all(x.miss <= 1e-4 for x in r)
     # the dissertation's 48.70 s (section 4.4.1)
-    assert abs(rows["other"][-1] - S.SEED_MIN_TIME) <= 3e-3 * S.SEED_MIN_TIME, rows
-    assert abs(rows["plant"][-1] - S.SEED_MIN_TIME) >= 0.05 * S.SEED_MIN_TIME, rows
+    assert abs(rows["other"][-1] - S.DISSERTATION_MIN_TIME) <= 3e-3 * S.DISSERTATION_MIN_TIME, rows
+    assert abs(rows["plant"][-1] - S.DISSERTATION_MIN_TIME) >= 0.05 * S.DISSERTATION_MIN_TIME, rows
 
 
 @pytest.mark.slow
@@ -285,8 +285,8 @@ def test_problems_quick_records():
     assert set(P) == {"slew_min_time", "slew_min_effort", "slew_lq"}
     for name, p in P.items():
         rec = json.loads(json.dumps(p.record()))
-        for k in ("value", "units", "seed", "variants", "N", "solver_status", "solve_s", "miss"):
+        for k in ("value", "units", "dissertation", "variants", "N", "solver_status", "solve_s", "miss"):
             assert k in rec, (name, k)
         assert rec["solver_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         assert {"attitude_deg", "rate_rad_s"} <= set(rec["miss"])
-    assert P["slew_min_time"].seed == 48.70 and P["slew_min_effort"].seed == 24.37 and P["slew_lq"].seed is None
+    assert P["slew_min_time"].dissertation == 48.70 and P["slew_min_effort"].dissertation == 24.37 and P["slew_lq"].dissertation is None

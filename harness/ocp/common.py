@@ -59,7 +59,7 @@ class Problem:
 
     name: str
     solution: Solution  # the quoted one (converged grid, supported reading)
-    seed: float | None  # the dissertation's value, or None
+    dissertation: float | None  # the value the dissertation gives, or None
     variants: dict  # reading -> value (the quoted reading included)
     refinement: list  # [Refinement], coarse to fine
     miss: dict  # re-propagated terminal miss of the quoted solution, e.g. {"position_m": .., "velocity_m_s": ..}
@@ -68,7 +68,7 @@ class Problem:
 
     def record(self) -> dict:
         s = self.solution
-        out = {"value": _num(s.value), "units": s.units, "dissertation": _num(self.seed),
+        out = {"value": _num(s.value), "units": s.units, "dissertation": _num(self.dissertation),
                "reading": s.reading, "variants": {k: _num(v) for k, v in self.variants.items()},
                "N": int(s.N), "solver_status": s.status, "solve_s": _num(s.solve_s),
                "miss": {k: _num(v) for k, v in self.miss.items()},

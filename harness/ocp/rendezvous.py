@@ -79,7 +79,7 @@ LQ_R = 0.1 * np.eye(3)
 #: the stated LVLH offset of section 4.3 [m]
 STATED_LVLH_R = np.array([500.0, -500.0, 500.0])
 
-SEEDS = {"rendezvous_min_time": 49.86, "rendezvous_min_effort": 6.61, "rendezvous_lq": None,
+DISSERTATION = {"rendezvous_min_time": 49.86, "rendezvous_min_effort": 6.61, "rendezvous_lq": None,
          "rendezvous_obstacle": None}
 
 _OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -660,7 +660,7 @@ def problems(quick: bool = False, progress=None) -> dict:
     lv = min_time(N=g[-1], reading="lvlh")
     say(f"min time lvlh N={g[-1]}: {lv.value:.4f} s {lv.status}")
     out["rendezvous_min_time"] = Problem(
-        "rendezvous_min_time", q, SEEDS["rendezvous_min_time"],
+        "rendezvous_min_time", q, DISSERTATION["rendezvous_min_time"],
         {"inertial": q.value, "lvlh": lv.value}, rows, repropagate(q),
         notes=("Thrust bound per inertial axis (quoted; 49.86 s supports it) vs per target-LVLH axis. Bang-bang on "
                "the inertial x axis (largest inertial offset, 619.9 m; the y, z controls are not unique). "
@@ -678,7 +678,7 @@ def problems(quick: bool = False, progress=None) -> dict:
     coarse = min_effort(N=10, grid=None)
     say(f"min effort inertial uniform N=10: {coarse.value:.4f} m/s {coarse.status}")
     out["rendezvous_min_effort"] = Problem(
-        "rendezvous_min_effort", q, SEEDS["rendezvous_min_effort"],
+        "rendezvous_min_effort", q, DISSERTATION["rendezvous_min_effort"],
         {"inertial": q.value, "lvlh": lv.value, "inertial, uniform N=10 (under-resolved)": coarse.value},
         rows, repropagate(q),
         notes=("Fixed 500 s, min int ||u||_1 on the bound's axes; grid graded to 0.5 s at both ends; bang-off-bang "

@@ -71,8 +71,8 @@ X0 = np.concatenate([Q0, W0])
 #: the fixed final time of the minimum-effort and quadratic-cost slews [s]
 T_FIXED = 100.0
 #: the dissertation's values (section 4.4.1, 4.4.2)
-SEED_MIN_TIME = 48.70  # s
-SEED_MIN_EFFORT = 24.37  # N m s
+DISSERTATION_MIN_TIME = 48.70  # s
+DISSERTATION_MIN_EFFORT = 24.37  # N m s
 #: the sign of eps x w in eps_dot = (eta w +- eps x w)/2 per reading
 READINGS = {"plant": 1.0, "other": -1.0}
 #: the quadratic-cost weights of section 4.4.3
@@ -637,25 +637,25 @@ def problems(quick: bool = False, progress=None) -> dict:
 
     ends = (("plant, eta -> -1", dict(reading="plant", endpoint=-1.0)),
             ("other, eta -> -1", dict(reading="other", endpoint=-1.0)))
-    q, qo, rows, var, extra = study("min_time", SEED_MIN_TIME, ends)
+    q, qo, rows, var, extra = study("min_time", DISSERTATION_MIN_TIME, ends)
     Te = eigenaxis()[0]
     var["eigenaxis bang-bang about axis 1 (feasible: upper bound)"] = Te
     out["slew_min_time"] = Problem(
-        "slew_min_time", q, SEED_MIN_TIME, var, rows, _miss(q),
+        "slew_min_time", q, DISSERTATION_MIN_TIME, var, rows, _miss(q),
         notes=(f"Free final time; multiple shooting, {q.extra['substeps']} RK4 steps per interval, torque constant "
                f"per interval, unit norm kept by the dynamics, terminal eps = 0, w = 0, eta >= 1/2. Plant reading "
-               f"{q.value:.3f} s, other reading {qo.value:.3f} s; the dissertation's {SEED_MIN_TIME} s supports "
+               f"{q.value:.3f} s, other reading {qo.value:.3f} s; the dissertation's {DISSERTATION_MIN_TIME} s supports "
                f"the {extra['supported_reading']} reading. Torques: {_arcs(q)}. The eigenaxis rotation about "
                f"axis 1 takes {Te:.2f} s."),
         extra=extra)
 
-    q, qo, rows, var, extra = study("min_effort", SEED_MIN_EFFORT, ends)
+    q, qo, rows, var, extra = study("min_effort", DISSERTATION_MIN_EFFORT, ends)
     ea = eigenaxis_effort()
     var["eigenaxis bang-off-bang about axis 1 (feasible: upper bound)"] = ea
     out["slew_min_effort"] = Problem(
-        "slew_min_effort", q, SEED_MIN_EFFORT, var, rows, _miss(q),
+        "slew_min_effort", q, DISSERTATION_MIN_EFFORT, var, rows, _miss(q),
         notes=(f"Fixed tf = {T_FIXED:g} s; L1 cost by split variables. Plant reading {q.value:.4f}, other "
-               f"{qo.value:.4f} N m s against the dissertation's {SEED_MIN_EFFORT}. Torques: {_arcs(q)}."),
+               f"{qo.value:.4f} N m s against the dissertation's {DISSERTATION_MIN_EFFORT}. Torques: {_arcs(q)}."),
         extra=extra)
 
     q, qo, rows, var, extra = study("lq", None, (
