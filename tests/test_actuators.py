@@ -197,6 +197,7 @@ def _spin_down_closed_form(W0, t, I=0.625, cc=7.06e-4, cv=1.16e-5):
     return math.copysign((abs(W0) + a) * math.exp(-cv * t / I) - a, W0), ts
 
 
+@pytest.mark.slow  # about 8 s: the slower tier
 def test_wheel_spin_down():
     rw = ReactionWheels()
     w = rw.config.friction_width

@@ -185,6 +185,7 @@ def test_empty_campaign():
     assert C.run_campaign(slow_square, [], progress=False) == []
 
 
+@pytest.mark.slow  # about 10 s of worker processes: the slower tier
 def test_mc_task_end_to_end_in_processes():
     task = C.McTask("cwh", "apf", ToyApf, SEED, dt=2.0, t_max=400.0)
     serial = C.run_campaign(task, range(6), progress=False)

@@ -99,6 +99,7 @@ def _calls_per_step(kernel, funcs):
     return total
 
 
+@pytest.mark.slow  # about 8 s: the slower tier
 def test_elliptic_stm_needs_two_sincos_and_one_atan2():
     """cos, sin of theta0/2 and of the half span, one atan2, one sqrt; no floor, no Piecewise."""
     import apogen

@@ -255,6 +255,7 @@ def test_wheel_speed_limit_events_conserve_angular_momentum():
     assert np.count_nonzero(peak >= smax * (1 - 1e-9)) == 3  # z at 7.0 s, x at 8.7 s, y at 11.0 s
 
 
+@pytest.mark.slow  # a cold guid_cwh generation; tests/test_sim_surface.py flies the same one in the default tier
 @pytest.mark.xdist_group("gen-apf-obstacle")
 def test_scenario_guidance_is_generated_once_into_the_cache():
     """apf_obstacle's [guidance.cwh] values (Table 8-8 and the Table 8-4 bound) are generated,
