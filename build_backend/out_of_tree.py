@@ -20,6 +20,7 @@ from setuptools.build_meta import (  # noqa: F401 (the editable hooks, unchanged
     prepare_metadata_for_build_editable,
 )
 
+
 @contextlib.contextmanager
 def _in_a_copy():
     here = os.getcwd()
