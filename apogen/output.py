@@ -87,10 +87,8 @@ def check_out(out: Path) -> Path:
     if probe_dir.exists() and not probe_dir.is_dir():
         what = "is an existing file" if probe_dir == out else f"is inside {probe_dir}, which is a file"
         raise OutputError(f"output folder {out} {what}")
-    probe = probe_dir / f".apogen-probe-{os.getpid()}"
     try:
-        probe.mkdir()
-        probe.rmdir()
+        _probe(probe_dir)
     except OSError as exc:
         where = "" if probe_dir == out else f" ({probe_dir} cannot be written)"
         raise OutputError(f"output folder {out} is not writable{where}: {exc.strerror or exc}") from None
@@ -452,6 +450,10 @@ class OwnedFolder:
 
     # the rule
     def _check(self, name: str) -> Path:
+        return self._verified(name)[0]
+
+    def _verified(self, name: str) -> tuple[Path, bytes | None]:
+        """The path of ``name`` and the bytes it holds (None: absent), once the rule allows it."""
         if not plain_name(name) or name == RECORD:
             raise OutputError(f"cannot write {name!r}: not a file name inside {self.root}")
         p = self.root / name
@@ -466,7 +468,8 @@ class OwnedFolder:
             n = self._appended.get(name, len(data))
             if len(data) < n or sha256(data[:n]) != self._record[name]:
                 raise OutputError(f"{p} was changed after apogen wrote it; move it away or restore it")
-        return p
+            return p, data
+        return p, None
 
     def claim(self, names) -> None:
         """Check, before any work, that every name may be written; and that the folder can be."""
@@ -503,14 +506,14 @@ class OwnedFolder:
         return self.write_bytes(name, text.encode("utf-8"))
 
     def append_text(self, name: str, text: str) -> Path:
-        p = self._check(name)
+        p, old = self._verified(name)
         data = text.encode("utf-8")
         fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o666)
         with os.fdopen(fd, "ab") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        whole = p.read_bytes()
+        whole = (old or b"") + data  # the folder is locked: no other apogen run appended meanwhile
         self._record[name] = sha256(whole)
         self._appended[name] = len(whole)
         self._save_record()
