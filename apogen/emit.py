@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import jinja2
 import sympy as sp
 
-from apogen import __version__, output
+from apogen import __version__, output, plan_c
 from apogen.config import Config
 from apogen.paths import templates_dir
 from apogen.printer import OP_KINDS, ApoCPrinter, count_ops
-from apogen.derive.ir import STATUS, Arg, Guard, Kernel, Let, Solve
+from apogen.derive.ir import STATUS, Arg, Guard, Kernel, Let, Plan, Solve
 from apogen.derive.linalg import elimination_steps
 
 PREFIX = "apo_"
@@ -109,6 +109,13 @@ def _live_steps(kernel: Kernel) -> list:
                     needed |= sp.sympify(e).free_symbols
                 out.append(step)
             continue
+        if isinstance(step, Plan):
+            if needed & set(step.x):
+                for _, es in step.operands():
+                    for e in es:
+                        needed |= sp.sympify(e).free_symbols
+                out.append(step)
+            continue
         keep = []
         for s, e in reversed(list(zip(step.symbols, step.exprs))):
             if s in needed:
@@ -173,6 +180,9 @@ def share_lets(steps: list) -> tuple[list, dict]:
             continue
         if isinstance(step, Solve):
             out.append(dataclasses.replace(step, a=step.a.xreplace(alias), b=step.b.xreplace(alias)) if alias else step)
+            continue
+        if isinstance(step, Plan):
+            out.append(step.replace_operands(lambda e: e.xreplace(alias)) if alias else step)
             continue
         keep = []
         for s, e in zip(step.symbols, step.exprs):
@@ -383,6 +393,8 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
             exprs.extend(step.exprs)
         elif isinstance(step, Solve):
             exprs.extend(sp.sympify(e) for e in list(step.a) + list(step.b))
+        elif isinstance(step, Plan):
+            exprs.extend(sp.sympify(e) for _, es in step.operands() for e in es)
     out_at = len(exprs)
     exprs.extend(e for _, e in pairs)
     repl, reduced = sp.cse(exprs, symbols=temps, order="canonical")
@@ -457,6 +469,31 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
                 line(f"{fname}({tag}_a, {tag}_b); /* certified over the envelope: see the notes */")
             for i, sym in enumerate(step.x):
                 line(f"const {real} {sym.name} = {tag}_b[{i}];")
+            continue
+        if isinstance(step, Plan):
+            fname = plan_c.name(step.nodes, step.iterations)
+            tol = {"tol_residual": step.tol_residual, "tol_gap": step.tol_gap, "gap_floor": step.gap_floor,
+                   "mu_floor": step.mu_floor, "gap_rounding": step.gap_rounding,
+                   "regularization": step.regularization}
+            helpers[fname] = plan_c.solver(step.phi, step.gamma, step.nodes, step.iterations, real, tol)
+            line(f"/* {step.doc} */")
+            ins, pos, call = [], k, []
+            for opname, es in step.operands():
+                if len(es) == 1:
+                    ins.append((f"pl_{opname}", reduced[pos]))
+                else:
+                    line(f"{real} pl_{opname}[{len(es)}];")
+                    ins.extend((f"pl_{opname}[{i}]", reduced[pos + i]) for i in range(len(es)))
+                call.append(f"pl_{opname}")
+                pos += len(es)
+            need([e for _, e in ins])
+            for lhs, e in ins:
+                assign(f"{real} {lhs}" if "[" not in lhs else lhs, e, False)
+            line(f"{real} pl_out[{len(step.x)}];")
+            ops.update(plan_c.op_counts(step.nodes, step.iterations, step.phi, step.gamma))
+            fail_branch(f"{fname}({', '.join(call)}, pl_out) == 0", step.status)
+            for i, sym in enumerate(step.x):
+                line(f"const {real} {sym.name} = pl_out[{i}];")
             continue
         if isinstance(step, Guard):
             ops.update(count_ops(step.condition))

@@ -47,7 +47,7 @@ import zlib
 
 import numpy as np
 
-from apogen.derive.ir import STATUS, Kernel
+from apogen.derive.ir import STATUS, Kernel, Plan
 
 DPS = 40
 SAFETY = 16.0
@@ -440,7 +440,9 @@ def vectors(kernel: Kernel, precision: str, init: Kernel | None = None, statuses
         return _Golden(k, precision, programs[k.name])
 
     g = golden(kernel)
-    want = POINTS_LARGE if _n_lets(kernel) > LARGE_LETS else POINTS
+    # a plan's high-precision evaluation runs its interior-point iterations in mpmath (seconds)
+    want = 1 if any(isinstance(s, Plan) for s in kernel.steps) else (
+        POINTS_LARGE if _n_lets(kernel) > LARGE_LETS else POINTS)
     rng = _rng(kernel, precision)
     ranges, conds = element_ranges(kernel), _Conditions(kernel)
     allowed = set(statuses) if statuses is not None else {n for n, _ in STATUS}
@@ -474,6 +476,17 @@ def vectors(kernel: Kernel, precision: str, init: Kernel | None = None, statuses
         elif v["status"] in allowed and all(w["status"] != v["status"] for w in out):
             out.append(v)
     if base is None:
+        # no success among the draws (a plan over the wide envelope is rarely feasible): a witness
+        # that gives every input can be the success and the base of the mutations
+        for name, w in getattr(kernel, "witnesses", {}).items():
+            if kernel.state is None and all(a.name in w for a in kernel.inputs):
+                pt = _round_inputs(kernel, {a.name: list(np.ravel(w[a.name])) for a in kernel.inputs}, precision)
+                v = g.evaluate(pt, None, f"witness {name}")
+                if v is not None and v["status"] == "OK":
+                    out.append(v)
+                    base = (pt, None)
+                    break
+    if base is None:
         return out
     have = {v["status"] for v in out}
     tries = list(_mutations(kernel, base[0], precision, base[1]))
@@ -486,7 +499,10 @@ def vectors(kernel: Kernel, precision: str, init: Kernel | None = None, statuses
         kind, pt = t[0], t[1]
         st = g.state_in(t[2]) if len(t) > 2 else base[1]
         v = g.evaluate(pt, st, kind)
-        if v is not None and v["status"] != "OK" and v["status"] in allowed and v["status"] not in have:
+        if v is None or v["status"] not in allowed or v["status"] in have:
+            continue
+        # a witness may also be the success the random draws did not find (a feasible plan)
+        if v["status"] != "OK" or kind.startswith("witness"):
             out.append(v)
             have.add(v["status"])
     return out

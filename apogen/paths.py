@@ -35,7 +35,7 @@ def derivation_sources() -> list[Path]:
 
     core = Path(apogen.__file__).parent
     files = sorted(p for p in Path(apogen.derive.__file__).parent.iterdir() if p.suffix == ".py")
-    return files + [core / n for n in ("config.py", "emit.py", "printer.py", "pipeline.py", "errors.py")]
+    return files + [core / n for n in ("config.py", "emit.py", "plan_c.py", "printer.py", "pipeline.py", "errors.py")]
 
 
 def source_root() -> Path | None:

@@ -13,7 +13,8 @@ from __future__ import annotations
 import mpmath
 import sympy as sp
 
-from apogen.derive.ir import STATUS_CODES, Guard, Kernel, Let, Solve
+from apogen.derive import plan_solver
+from apogen.derive.ir import STATUS_CODES, Guard, Kernel, Let, Plan, Solve
 
 
 class _Evaluator:
@@ -59,7 +60,27 @@ class _Evaluator:
                 cols = [mpmath.lu_solve(a, b.column(j)) for j in range(m)]
                 for k, s in enumerate(step.x):
                     env[s] = cols[k % m][k // m]
+            elif isinstance(step, Plan):
+                ok, vals = run_plan(self, step, env)
+                if not ok:
+                    return STATUS_CODES[step.status], {}
+                env.update(zip(step.x, vals))
         return 0, {name: [self.value(e, env) for e in m] for name, m in self.kernel.results.items()}
+
+
+def run_plan(ev, step: Plan, env) -> tuple[bool, list]:
+    """The Plan step's solver in the current mpmath precision: (certified, results)."""
+    vals = {name: [ev.value(e, env) for e in es] for name, es in step.operands()}
+    nr, nc = step.gamma.shape
+    phi = [vals["phi"][r * nr:(r + 1) * nr] for r in range(nr)]
+    gam = [vals["gamma"][r * nc:(r + 1) * nc] for r in range(nr)]
+    ok, first, dv, gap, second = plan_solver.solve(
+        phi, gam, vals["x0"], vals["xf"], vals["h"][0], vals["intervals"][0], vals["upper"], vals["lower"],
+        vals["scale"], nodes=step.nodes, iterations=step.iterations, tol_residual=step.tol_residual,
+        tol_gap=step.tol_gap, gap_floor=step.gap_floor, mu_floor=step.mu_floor, gap_rounding=step.gap_rounding,
+        regularization=step.regularization,
+        ar=plan_solver.Arith(sqrt=mpmath.sqrt, num=mpmath.mpf))
+    return ok, list(first) + [dv, gap] + list(second)
 
 
 def evaluate(kernel: Kernel, inputs: dict, dps: int = 50) -> tuple[int, dict]:
@@ -197,6 +218,11 @@ def _run_program(ev: _Evaluator, inputs: dict, state: dict | None, max_finite: f
             m = step.b.cols
             for idx, s in enumerate(step.x):
                 env[s] = x[idx // m][idx % m]
+        elif isinstance(step, Plan):
+            ok, vals = run_plan(ev, step, env)
+            if not ok:
+                return fail(step.status)
+            env.update(zip(step.x, vals))
     outs = {name: [ev.value(e, env) for e in mat] for name, mat in k.results.items()}
     news = {name: [ev.value(e, env) for e in mat] for name, mat in k.state_results.items()}
     if k.checks_result:

@@ -6,6 +6,7 @@ emitter lowers it (common-subexpression elimination, printing, op counting).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -21,6 +22,8 @@ STATUS = (
     ("ERR_RESULT", "the result is not finite (overflow for the given arguments)"),
     ("ERR_PERIOD", "the control period is not positive"),
     ("HANDOVER", "outside the law's region (AAPF: (Y+Z) near rank loss close to the goal); hand over"),
+    ("NO_PLAN", "no certified plan: the goal cannot be reached at the arrival time within the thrust bounds, or the "
+     "fixed iterations did not certify the plan; outputs zeroed (coast)"),
 )
 STATUS_CODES = {name: i for i, (name, _) in enumerate(STATUS)}
 
@@ -101,7 +104,74 @@ class Solve:
     unrolled: bool = False
 
 
-Step = Let | Guard | Solve
+@dataclass(frozen=True)
+class Plan:
+    """A bounded-thrust minimum-fuel plan of a linear model, at a fixed cost.
+
+    The control is held on each of ``intervals`` equal intervals of length ``h`` (at most
+    ``nodes``; the rest of the fixed-size arrays is masked), the first starting now; the plan
+    reaches ``xf`` after ``intervals * h`` from ``x0``. Interval ``k`` counted back from arrival
+    moves the arrival state by ``phi^k gamma`` per unit of held-input velocity change. With
+    ``lower <= u_i <= upper`` per input axis, the plan minimises ``sum h |u_i|``, a linear
+    programme; it is solved by a primal-dual interior-point method (Mehrotra's predictor-
+    corrector) with ``iterations`` iterations, no test of convergence between them. After them
+    the plan is certified: the terminal residual is within ``tol_residual`` and a dual bound
+    (weak duality, from the final multipliers) puts the plan's velocity change within the
+    returned gap of the optimum, itself within ``tol_gap``; otherwise the step fails with
+    ``status``. ``scale`` weights the rows (the position rows by 1 / horizon) so that the 6 x 6
+    normal equations are conditioned alike in every unit system.
+
+    ``x`` receives the first interval's held input per axis, the plan's velocity change and the
+    certified gap (both in the units of ``h`` times the input), and the second interval's input."""
+
+    phi: sp.Matrix  # n x n: the state transition over one interval
+    gamma: sp.Matrix  # n x m: the held-input response over one interval, per unit of h u
+    x0: sp.Matrix  # n: the state now
+    xf: sp.Matrix  # n: the state at arrival
+    h: sp.Expr  # the interval length
+    intervals: sp.Expr  # the active intervals, an integer value in [2, nodes]
+    upper: sp.Matrix  # m: the input's upper bounds (>= 0)
+    lower: sp.Matrix  # m: the input's lower bounds (<= 0)
+    scale: sp.Matrix  # n: row weights (> 0)
+    nodes: int
+    iterations: int
+    tol_residual: float
+    tol_gap: float
+    #: the absolute floor of the gap test, in units of h times the largest bound
+    gap_floor: float
+    #: the barrier parameter's floor, relative to its start
+    mu_floor: float
+    #: the reported gap's allowance for the rounding of the programme's data, relative to the plan's
+    #: velocity change (the columns and the drift are up to ``nodes`` products by ``phi``)
+    gap_rounding: float
+    #: the normal equations' diagonal is raised by this fraction of itself before the factorisation
+    regularization: float
+    #: 2 m + 2 results: the first input, the plan's velocity change, the gap, the second input
+    x: tuple[sp.Symbol, ...]
+    doc: str
+    status: str = "NO_PLAN"
+
+    #: the operands in the order of the solver's arguments
+    OPERANDS = ("phi", "gamma", "x0", "xf", "h", "intervals", "upper", "lower", "scale")
+
+    def operands(self) -> list[tuple[str, list]]:
+        """(name, entries row-major) of every operand, in the solver's argument order."""
+        out = []
+        for name in self.OPERANDS:
+            v = getattr(self, name)
+            out.append((name, list(v) if isinstance(v, sp.MatrixBase) else [v]))
+        return out
+
+    def replace_operands(self, f) -> "Plan":
+        """This step with ``f`` applied to every operand entry."""
+        new = {}
+        for name in self.OPERANDS:
+            v = getattr(self, name)
+            new[name] = v.applyfunc(f) if isinstance(v, sp.MatrixBase) else f(sp.sympify(v))
+        return dataclasses.replace(self, **new)
+
+
+Step = Let | Guard | Solve | Plan
 
 
 @dataclass(frozen=True)
@@ -204,7 +274,8 @@ class Kernel:
     result_check: bool | None = None
     #: inputs (name -> values, state members included) that make the kernel return a status no
     #: input bound or NaN produces (e.g. a singular horizon: ERR_SINGULAR); the tests and the
-    #: self-test call the C with them
+    #: self-test call the C with them. A witness that gives every input may also be a success
+    #: where random draws over the envelope rarely succeed (a feasible plan)
     witnesses: dict[str, dict[str, object]] = field(default_factory=dict)
     #: the accuracy certified over the envelope: metric, target, reference (derive/registry.py)
     accuracy: dict = field(default_factory=dict)
@@ -232,7 +303,7 @@ class Kernel:
             if len(self.results[out.name]) != out.size:
                 raise ValueError(f"{self.name}: result {out.name} has the wrong size")
         for step in self.steps:
-            if isinstance(step, (Guard, Solve)) and step.status not in STATUS_CODES:
+            if isinstance(step, (Guard, Solve, Plan)) and step.status not in STATUS_CODES:
                 raise ValueError(f"{self.name}: unknown status {step.status}")
 
 

@@ -1,0 +1,136 @@
+"""The re-planner (derive/planner.py, the Plan step): its algorithm and its generated C against
+scipy's HiGHS on the same zero-order-hold programme, built from scipy expm (nothing of the
+derivation is shared with the reference)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sl
+from scipy.optimize import linprog
+
+from apogen.config import ConfigError, from_dict
+from apogen.derive import plan_solver, planner
+
+
+def _cwh(n):
+    A = np.zeros((6, 6))
+    A[0:3, 3:6] = np.eye(3)
+    A[3, 0], A[3, 4], A[4, 3], A[5, 2] = 3 * n * n, 2 * n, -2 * n, -n * n
+    return A
+
+
+def _grid(t_go, dt, nodes, hold):
+    """The remaining time on min(nodes, round(t_go / dt)) intervals; arrived (t_go < dt / 2): the hold."""
+    if t_go < 0.5 * dt:
+        return hold, dt
+    J = min(nodes, int(np.floor(t_go / dt + 0.5)))
+    return J, t_go / J
+
+
+def _reference(n, x, goal, t_go, dt, fmax, fmin, nodes, hold):
+    """HiGHS on the programme: interval k from now held over h, arrival after J h at rest."""
+    J, h = _grid(t_go, dt, nodes, hold)
+    M = np.zeros((9, 9))
+    M[:6, :6] = _cwh(n) * h
+    M[3:6, 6:9] = np.eye(3) * h
+    E = sl.expm(M)
+    Ph, Gh = E[:6, :6], E[:6, 6:]
+    G = np.hstack([np.linalg.matrix_power(Ph, J - 1 - k) @ Gh for k in range(J)])
+    d = np.concatenate([goal, np.zeros(3)]) - np.linalg.matrix_power(Ph, J) @ x
+    bounds = [(0, fmax[i % 3]) for i in range(3 * J)] + [(0, -fmin[i % 3]) for i in range(3 * J)]
+    r = linprog(np.full(6 * J, h), A_eq=np.hstack([G, -G]), b_eq=d, bounds=bounds, method="highs")
+    return r, Ph, Gh / h, h, J
+
+
+def _case(rng, i):
+    n = rng.uniform(8e-4, 1.5e-3)
+    x = np.concatenate([rng.normal(0, 300, 3), rng.normal(0, 0.3, 3)])
+    goal = rng.normal(0, 20, 3) if i % 2 else np.zeros(3)
+    fmax, fmin = rng.uniform(0.2, 1.0, 3), -rng.uniform(0.2, 1.0, 3)
+    if i % 3 == 0:
+        fmin[i % 3] = 0.0  # one jet failed: that axis pushes one way only
+    return n, x, goal, fmax, fmin
+
+
+def test_algorithm_reaches_the_linear_programme_optimum():
+    """The solver's iterations in floats (12 intervals, 20 iterations) against HiGHS: certified
+    where the programme is feasible, refused where it is not, and its gap honest."""
+    rng = np.random.default_rng(7)
+    seen = {True: 0, False: 0}
+    for i in range(12):
+        n, x, goal, fmax, fmin = _case(rng, i)
+        t_go = [60.0, 200.0, 5.0][i % 3]
+        r, phi, gam, h, J = _reference(n, x, goal, t_go, 1.0, fmax, fmin, 12, 4)
+        T = J * h
+        ok, first, dv, gap, second = plan_solver.solve(
+            phi.tolist(), gam.tolist(), list(x), list(goal) + [0.0] * 3, h, J, list(fmax), list(fmin),
+            [1 / T] * 3 + [1.0] * 3, nodes=12, iterations=20, regularization=planner.REGULARIZATION["double"],
+            **planner.TOLERANCES["double"], gap_floor=8 * 1.5e-10 * 2 * 3 * 12)
+        seen[r.status == 0] += 1
+        if r.status != 0:
+            assert not ok
+            continue
+        assert ok
+        assert abs(dv - r.fun) <= 1e-7 * r.fun + 1e-9
+        assert gap >= 0.0
+        assert dv - r.fun <= gap + 1e-9
+        assert all(lo - 1e-12 <= f <= hi + 1e-12 for f, lo, hi in zip(first, fmin, fmax))
+    assert seen[True] >= 4 and seen[False] >= 1
+
+
+@pytest.mark.parametrize("body, message", [
+    ({"enabled": 1}, "planner.enabled: must be true or false"),
+    ({"nodes": 8}, "planner.nodes: must be an integer in [12, 256]"),
+    ({"nodes": 20, "hold_intervals": 30}, "planner.hold_intervals: must be at most planner.nodes (20)"),
+    ({"dt_max": 0.0}, "planner.dt_max: must be in [0.001, 600] s"),
+    ({"horizon": 10.0}, "planner.horizon: unknown key"),
+])
+def test_planner_table_is_checked(body, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
+        from_dict({"planner": body})
+
+
+def test_planner_is_generated_only_when_enabled():
+    from apogen.derive import registry
+
+    assert registry.REGISTRY["plan_cwh"](from_dict({})) == []
+    assert registry.REGISTRY["plan_cwh"](from_dict({"planner": {"enabled": False, "nodes": 32}})) == []
+
+
+@pytest.mark.slow
+def test_planner_table_acts():
+    from apogen.derive import registry
+
+    cfg = from_dict({"planner": {"enabled": True, "nodes": 32, "iterations": 24}})
+    (k,) = registry.REGISTRY["plan_cwh"](cfg)
+    assert k.generation_parameters["nodes"] == 32 and k.generation_parameters["iterations"] == 24
+    assert k.steps[-1].nodes == 32 and k.steps[-1].iterations == 24
+
+
+@pytest.mark.slow
+def test_generated_planner_against_highs():
+    """The generated double C on 200 random planning problems: never certified where HiGHS finds the
+    programme infeasible, certified on nearly all feasible ones, its velocity change within the
+    certificate's tolerance of the optimum, its gap honest."""
+    import apogen
+    from apogen.harness.build.laws import library
+
+    gen = apogen.cached_generation(from_dict({"planner": {"enabled": True}}), ["plan_cwh"])
+    fn = library(str(gen)).functions["cwh_plan"]
+    rng = np.random.default_rng(2026)
+    feasible = certified = 0
+    for i in range(200):
+        n, x, goal, fmax, fmin = _case(rng, i)
+        t_go = float(rng.choice([rng.uniform(0, 10), rng.uniform(10, 64), rng.uniform(64, 2000)]))
+        r, *_ = _reference(n, x, goal, t_go, 1.0, fmax, fmin, 64, 10)
+        st, f, dv, _ = fn(n, x, goal, t_go, 1.0, fmax, fmin)
+        assert st in (0, 7) and (st != 0 or r.status == 0), (i, st, r.status)  # never certifies the infeasible
+        feasible += r.status == 0
+        if st == 0:
+            certified += 1
+            assert abs(dv[0] - r.fun) <= 1e-7 * r.fun + 1e-6
+            assert dv[0] - r.fun <= dv[1] + 1e-9
+            assert all(lo - 1e-12 <= v <= hi + 1e-12 for v, lo, hi in zip(f, fmin, fmax))
+        else:
+            assert list(f) == [0.0, 0.0, 0.0] and list(dv) == [0.0, 0.0]
+    assert feasible >= 40 and certified >= 0.97 * feasible
