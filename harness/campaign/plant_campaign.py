@@ -15,6 +15,13 @@ with the hooks the campaign needs and the plant does not have:
   scale, one jet failed off), the jets' limits stay the hardware's (Table 8-4 at the nominal mass).
 * **wall budget**: the plant's derivative is wrapped so that a sample past its wall budget stops
   inside the integrator (a crawling integration included) and is recorded ``over budget``.
+* **distances along the whole flight**: the closest approach to the target and the least
+  distance to the obstacle are the minima over the integration, inside the integrator's steps as
+  well as at the control instants (``Plant.watch_distances``: solve_ivp's dense output in the
+  reference plant, a quintic Hermite of each step in the fast one). Each keep-out sphere
+  (``keepouts``: the obstacle's, 100 m by default, and the target's when one is set) gives the
+  sample's ``keepout_margin_m``, the least of distance minus radius; a negative margin is a sample
+  that came inside a keep-out.
 
 Results go into ``DIR``, an ``apogen.output.OwnedFolder``: every name is claimed before anything
 is flown (a file of the user's there, or one changed since apogen wrote it, stops the campaign
@@ -68,7 +75,7 @@ class OverBudget(Exception):
 
 
 RESULT_COLUMNS = ("sample_id", "status", "success", "final_range_m", "effort_mps", "closest_approach_m",
-                  "min_obstacle_distance_m", "settle_time_s", "handover_time_s", "t_flown_s",
+                  "min_obstacle_distance_m", "keepout_margin_m", "settle_time_s", "handover_time_s", "t_flown_s",
                   "guidance_statuses", "wall_s", "worker", "message")
 COLUMNS = RESULT_COLUMNS + D.INPUT_COLUMNS
 #: the figures a campaign draws
@@ -78,8 +85,27 @@ NO_DISPERSION = ("no dispersion: every spread is zero, no jet failed, no navigat
                  "initial state, so every sample flies the nominal scenario")
 FIGURE_NOTE = "no dispersion: every sample flies the nominal scenario"
 FLOAT_COLUMNS = {"final_range_m", "effort_mps", "closest_approach_m", "min_obstacle_distance_m",
-                 "settle_time_s", "handover_time_s", "t_flown_s", "wall_s"} | \
+                 "keepout_margin_m", "settle_time_s", "handover_time_s", "t_flown_s", "wall_s"} | \
     {c for c in D.INPUT_COLUMNS if c != "failed_jet"}
+
+
+#: the obstacle's keep-out radius unless the campaign sets ``obstacle_keepout``, m (section 8.2.7's
+#: path constraint)
+OBSTACLE_KEEPOUT_M = 100.0
+
+
+def keepouts(sc, cc: CampaignConfig) -> dict[str, float]:
+    """The keep-out radii (m) a campaign of ``sc`` measures: "obstacle" where the scenario has one
+    (``cc.obstacle_keepout``, default ``OBSTACLE_KEEPOUT_M``), "target" when ``cc.target_keepout``
+    is set; a radius of 0 is no keep-out."""
+    out = {}
+    if sc.obstacle_r is not None:
+        r = OBSTACLE_KEEPOUT_M if cc.obstacle_keepout is None else float(cc.obstacle_keepout)
+        if r > 0.0:
+            out["obstacle"] = r
+    if cc.target_keepout > 0.0:
+        out["target"] = float(cc.target_keepout)
+    return out
 
 
 # -- plants ----------------------------------------------------------------------------------------
@@ -124,7 +150,8 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
         budget: float | None = None, method: str = "DOP853") -> dict:
     """Fly one dispersed sample (``sc`` nominal, with its ``gen_dir`` resolved). Returns the
     figures of merit: status "ok", "over budget" or "error", final range, effort, closest approach
-    (min |r| at the control instants), min obstacle distance, settling time, guidance statuses."""
+    (least |r|) and least obstacle distance over the whole flight (as far as it was flown), the
+    keep-out margin (``keepouts``; NaN without a keep-out), settling time, guidance statuses."""
     from apogen.harness.check.reference import lvlh
     from apogen.harness.sim.attitude import quat_to_dcm
     from apogen.harness.sim.environment import PlantConfig
@@ -164,6 +191,8 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
             return rhs0(t, y)
 
         p.rhs = rhs
+    radii = keepouts(sc, cc)
+    p.watch_distances([(p.i_c, None)] + ([(p.i_c, p.i_o)] if p.has_obs else []))
 
     Kn = periods(dt, t_end) + 1
     g = Guidance(sc, p)
@@ -174,9 +203,8 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
     pn, vn, an = (np.asarray(x) for x in (cc.nav_pos_noise_std, cc.nav_vel_noise_std, cc.nav_att_noise_std))
     att_nav = bool(np.any(ab) or np.any(an))
     out = {"status": "ok", "message": "", "final_range_m": math.nan, "effort_mps": math.nan,
-           "closest_approach_m": math.inf, "min_obstacle_distance_m": math.nan, "settle_time_s": None,
-           "handover_time_s": None, "t_flown_s": 0.0}
-    min_obs = math.inf
+           "closest_approach_m": math.nan, "min_obstacle_distance_m": math.nan, "keepout_margin_m": math.nan,
+           "settle_time_s": None, "handover_time_s": None, "t_flown_s": 0.0}
     r = np.full(3, math.nan)
     tk = 0.0
     try:
@@ -188,11 +216,8 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
                 p.advance(tk, method=method)
             r, v = p.rel()
             rng_ = float(np.linalg.norm(r - rf))
-            out["closest_approach_m"] = min(out["closest_approach_m"], float(np.linalg.norm(r)))
             if p.has_obs:
-                ro, vo = p.obstacle_rel()
-                obs[0], obs_v[0] = ro, vo
-                min_obs = min(min_obs, float(np.linalg.norm(r - ro)))
+                obs[0], obs_v[0] = p.obstacle_rel()
             if out["settle_time_s"] is None and rng_ <= sc.settle_radius:
                 out["settle_time_s"] = float(tk)
             out["t_flown_s"] = float(tk)
@@ -219,9 +244,14 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
     if out["status"] == "ok":
         out["final_range_m"] = float(np.linalg.norm(r - rf))
     out["effort_mps"] = float(p.y[p.i_e]) if hasattr(p, "i_e") else math.nan
-    if not math.isfinite(out["closest_approach_m"]):
-        out["closest_approach_m"] = math.nan
-    out["min_obstacle_distance_m"] = min_obs if math.isfinite(min_obs) else math.nan
+    dist = [float(x) if math.isfinite(x) else math.nan for x in p.min_distance]
+    out["closest_approach_m"] = dist[0]
+    if p.has_obs:
+        out["min_obstacle_distance_m"] = dist[1]
+    margins = [out[col] - radii[name] for name, col in (("target", "closest_approach_m"),
+                                                        ("obstacle", "min_obstacle_distance_m")) if name in radii]
+    if margins:
+        out["keepout_margin_m"] = min(margins)
     out["handover_time_s"] = g.handover_time
     out["guidance_statuses"] = json.dumps({str(s): c for s, c in sorted(g.statuses.items())})
     out["wall_s"] = time.perf_counter() - t_wall0
@@ -366,7 +396,9 @@ def summary(rows: dict[int, dict], meta: dict) -> dict:
     """The campaign summary: completed, sample_ids, success rate, statuses and the statistics
     (``apogen.harness.campaign.runner.summarize``: mean, median, std, p5..p95, min, max) of the
     final range, effort, closest approach, obstacle distance, settling time and wall time, the
-    final range over the samples that ended ok."""
+    final range over the samples that ended ok; ``keepout_violations``, the samples (any status:
+    the flight as far as it went) whose keep-out margin is negative, and ``min_keepout_margin_m``,
+    the least margin (None without a keep-out)."""
     ids = sorted(rows)
     rs = [rows[i] for i in ids]
     n = len(rs)
@@ -375,6 +407,7 @@ def summary(rows: dict[int, dict], meta: dict) -> dict:
     by_status: dict[str, int] = {}
     for r in rs:
         by_status[r["status"]] = by_status.get(r["status"], 0) + 1
+    margins = [m for r in rs if (m := r["keepout_margin_m"]) is not None and math.isfinite(m)]
     return {
         **meta, "completed": n, "sample_ids": ids, "successes": n_succ,
         "success_rate": (n_succ / n) if n else None, "statuses": by_status,
@@ -382,6 +415,8 @@ def summary(rows: dict[int, dict], meta: dict) -> dict:
         "effort_mps": _stats([r["effort_mps"] for r in ok]),
         "closest_approach_m": _stats([r["closest_approach_m"] for r in ok]),
         "min_obstacle_distance_m": _stats([r["min_obstacle_distance_m"] for r in ok]),
+        "keepout_violations": sum(1 for m in margins if m < 0.0),
+        "min_keepout_margin_m": min(margins) if margins else None,
         "settle_time_s": _stats([r["settle_time_s"] for r in ok]),
         "wall_s": _stats([r["wall_s"] for r in rs]),
         "failed_jet_success_rate": _by_jet(rs),
@@ -408,12 +443,12 @@ _AGAINST = (
 
 
 def figures(rows: dict[int, dict], folder, title: str, *, obstacle: bool = True, note: str | None = None,
-            settle_radius: float | None = None) -> list[str]:
+            settle_radius: float | None = None, keepouts: dict | None = None) -> list[str]:
     """Three labelled PNGs into ``folder`` (an ``apogen.output.OwnedFolder``; ``FIGURES``):
     histograms (final range, effort, settling time), the final range against each dispersed input
     that varies, and the closest-approach distribution (to the obstacle too when the scenario has
-    one, ``obstacle``). ``note``: a line every figure shows under its title (e.g.
-    ``NO_DISPERSION``). Returns the paths."""
+    one, ``obstacle``), with the keep-out radius of ``keepouts`` (``keepouts()``) marked. ``note``:
+    a line every figure shows under its title (e.g. ``NO_DISPERSION``). Returns the paths."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -462,10 +497,18 @@ def figures(rows: dict[int, dict], folder, title: str, *, obstacle: bool = True,
             ax.text(0.5, 0.5, none_ok, ha="center", va="center", transform=ax.transAxes, fontsize=9)
     save(fig, FIGURES[1])
 
+    def keepout(ax, radius):
+        if radius is not None:
+            ax.axvline(radius, color="tab:red", linestyle="--", label=f"keep-out {radius:g} m")
+            ax.legend(fontsize=8)
+
+    keepouts = keepouts or {}
     fig, axes = new(8 if obstacle else 6, 2 if obstacle else 1)
     hist(axes[0], [r["closest_approach_m"] for r in ok], "closest approach to the target (m)", none_ok)
+    keepout(axes[0], keepouts.get("target"))
     if obstacle:
         hist(axes[1], [r["min_obstacle_distance_m"] for r in ok], "closest approach to the obstacle (m)", none_ok)
+        keepout(axes[1], keepouts.get("obstacle"))
     save(fig, FIGURES[2])
     return files
 
@@ -584,6 +627,8 @@ def campaign(scenario: str, samples: int, out, *, seed: int = 2011, cc: Campaign
     table = table or scenario
     sc = SCENARIOS[scenario]
     D.check_spreads(cc, sc.mass)
+    if cc.obstacle_keepout is not None and sc.obstacle_r is None:
+        raise ConfigError(f"campaign.{table}.obstacle_keepout: {scenario} has no obstacle")
     if cc.dt is not None and sc.kind in ("apf", "aapf"):
         sc = with_period(sc, cc.dt)  # the impulse bound follows the period: another cached generation
     sc = with_project(sc, project)
@@ -592,7 +637,7 @@ def campaign(scenario: str, samples: int, out, *, seed: int = 2011, cc: Campaign
     meta = {"scenario": scenario, "seed": int(seed), "dispersions": asdict(cc),
             "plant": plant if isinstance(plant, str) else repr(plant),
             "configuration": {k: info[k] for k in ("path", "sha256", "source")}, "guidance": info.get("guidance"),
-            "dispersed": cc.dispersed}
+            "dispersed": cc.dispersed, "keepout_radii_m": keepouts(sc, cc)}
     if not cc.dispersed:
         meta["dispersion_note"] = NO_DISPERSION
     pr = progress if isinstance(progress, Progress) else Progress(quiet=not progress)
@@ -662,7 +707,7 @@ def _campaign(sc, scenario, samples, folder, results, meta, seed, cc, workers, p
         title = (f"{scenario}: {summ['completed']} samples, seed {seed}, success "
                  f"{100 * (summ['success_rate'] or 0):.1f} %")
         files = figures(rows, folder, title, obstacle=sc.obstacle_r is not None, settle_radius=sc.settle_radius,
-                        note=None if cc.dispersed else FIGURE_NOTE)
+                        note=None if cc.dispersed else FIGURE_NOTE, keepouts=meta["keepout_radii_m"])
         summ["figures"] = [Path(f).name for f in files]
     folder.write_text("summary.json", _json(summ))
     return summ
@@ -687,6 +732,8 @@ def main(args) -> int:
     print(f"{args.scenario}: {summ['completed']} samples, success {100 * rate:.1f} %, statuses {summ['statuses']}, "
           f"final range median {fr['median']} m, p95 {fr['p95']} m; closest approach min "
           f"{summ['closest_approach_m']['min']} m"
+          + (f"; {summ['keepout_violations']} inside a keep-out (least margin {summ['min_keepout_margin_m']:.4g} m)"
+             if summ["min_keepout_margin_m"] is not None else "")
           + ("" if summ["dispersed"] else " (no dispersion)") + f"; wrote {Path(args.out) / 'summary.json'}")
     print(f"  {describe({**summ['configuration'], 'guidance': summ['guidance']})}")
     return 0

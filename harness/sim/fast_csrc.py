@@ -13,8 +13,9 @@ The source is assembled here from three parts:
   (faceted drag with Vallado's exponential atmosphere on WGS84 geodetic altitude, solar pressure
   with the cylindrical shadow, Sun and Moon third-body terms in the difference form from
   ephemerides interpolated between brahe evaluations, gravity gradient), the rigid-body
-  derivative, the eigenaxis hold, the wheels, and the thrusters' lag as the exact exponential
-  between switches.
+  derivative, the eigenaxis hold, the wheels, the thrusters' lag as the exact exponential
+  between switches, and the least distance between two bodies inside every integrator step
+  (``watch_step``, for ``Plant.watch_distances``).
 
 The build is cached in the user's cache by a digest of the source, the compiler flags and the
 Python version (``build``); SymPy runs only when the cache misses (about a second).
@@ -30,7 +31,7 @@ from apogen.harness.build.library import cached_extension
 from apogen.paths import cache_dir
 
 #: bumped whenever the template below changes meaning (part of the cache key with the template)
-VERSION = "fastplant-1"
+VERSION = "fastplant-2"
 
 CDEF = r"""
 typedef struct {
@@ -49,6 +50,8 @@ typedef struct {
     int fw_ff;
     double t_seg, lam, Fc[3], Fd[3];
     long nfev;
+    int n_watch, watch_a[2], watch_b[2];
+    double watch_min[2], watch_t[2];
 } fp_params;
 
 void fp_env(const fp_params *p, double t, const double *y13, double *out);
@@ -383,6 +386,75 @@ static void clamp_wheels(const fp_params *p, double *y)
     }
 }
 
+/* ---- distances inside the steps ------------------------------------------------------------
+   For each watched pair (body a minus body b at offsets of the reduced state, b < 0: the target)
+   the least distance over an accepted step [t, t + h]: d(s), s = (t' - t) / h, is the quintic
+   Hermite through the positions, velocities and accelerations at the step's two ends (error
+   h^6 / 46080 max |d^(6)|), sampled at WATCH_SUB points; where d . d' turns from negative to
+   non-negative between two samples (a minimum inside) the root of d . d' is found by bisection. */
+#define WATCH_SUB __WATCH_SUB__
+
+static double sep(const double *y, int a, int b, int k)
+{
+    return y[a + k] - (b >= 0 ? y[b + k] : 0.0);
+}
+
+/* |d(s)| and d . d/ds at s of the quintic with coefficients c[axis][power] */
+static void herm_eval(const double c[3][6], double s, double *g, double *q)
+{
+    double dd = 0.0, dq = 0.0;
+    for (int k = 0; k < 3; ++k) {
+        const double *e = c[k];
+        const double d = ((((e[5] * s + e[4]) * s + e[3]) * s + e[2]) * s + e[1]) * s + e[0];
+        const double v = (((5.0 * e[5] * s + 4.0 * e[4]) * s + 3.0 * e[3]) * s + 2.0 * e[2]) * s + e[1];
+        dd += d * d;
+        dq += d * v;
+    }
+    *g = sqrt(dd);
+    *q = dq;
+}
+
+static void watch_step(fp_params *p, double t, double h, const double *y0, const double *f0,
+                       const double *y1, const double *f1)
+{
+    for (int w = 0; w < p->n_watch; ++w) {
+        const int a = p->watch_a[w], b = p->watch_b[w];
+        double c[3][6], best = p->watch_min[w], tbest = p->watch_t[w], g1 = 0.0, q0 = 0.0, q1;
+        for (int k = 0; k < 3; ++k) {
+            const double P0 = sep(y0, a, b, k), V0 = h * sep(y0, a, b, k + 3), A0 = h * h * sep(f0, a, b, k + 3);
+            const double P1 = sep(y1, a, b, k), V1 = h * sep(y1, a, b, k + 3), A1 = h * h * sep(f1, a, b, k + 3);
+            c[k][0] = P0;
+            c[k][1] = V0;
+            c[k][2] = 0.5 * A0;
+            c[k][3] = -10.0 * P0 - 6.0 * V0 - 1.5 * A0 + 10.0 * P1 - 4.0 * V1 + 0.5 * A1;
+            c[k][4] = 15.0 * P0 + 8.0 * V0 + 1.5 * A0 - 15.0 * P1 + 7.0 * V1 - A1;
+            c[k][5] = -6.0 * P0 - 3.0 * V0 - 0.5 * A0 + 6.0 * P1 - 3.0 * V1 + 0.5 * A1;
+            q0 += P0 * V0;
+            g1 += P1 * P1;
+        }
+        for (int j = 1; j <= WATCH_SUB; ++j) {
+            const double s0 = (double)(j - 1) / WATCH_SUB, s1 = (double)j / WATCH_SUB;
+            double g;
+            herm_eval(c, s1, &g, &q1);
+            if (j == WATCH_SUB) g = sqrt(g1);          /* the step's end, exactly */
+            if (g < best) { best = g; tbest = t + s1 * h; }
+            if (q0 < 0.0 && q1 >= 0.0) {
+                double lo = s0, hi = s1, gm, qm;
+                for (int it = 0; it < 40; ++it) {
+                    const double mid = 0.5 * (lo + hi);
+                    herm_eval(c, mid, &gm, &qm);
+                    if (qm < 0.0) lo = mid; else hi = mid;
+                }
+                herm_eval(c, 0.5 * (lo + hi), &gm, &qm);
+                if (gm < best) { best = gm; tbest = t + 0.5 * (lo + hi) * h; }
+            }
+            q0 = q1;
+        }
+        p->watch_min[w] = best;
+        p->watch_t[w] = tbest;
+    }
+}
+
 /* 0: done; 1: step too small; 2: over the wall-clock deadline; 3: too many steps; 4: bad n */
 int fp_integrate(fp_params *p, double t0, double t1, double *y, int n, const double *atol,
                  double rtol, double deadline, long max_steps, double *h_io, long *nsteps)
@@ -444,6 +516,7 @@ int fp_integrate(fp_params *p, double t0, double t1, double *y, int n, const dou
             double en = 0.0;
             if (s5 != 0.0 || s3 != 0.0) en = fabs(hh) * s5 / sqrt((s5 + 0.01 * s3) * n);
             if (en < 1.0) {
+                if (p->n_watch) watch_step(p, t, hh, y, f0, yn, K[DOP_NS]);
                 double fac = en == 0.0 ? MAX_FACTOR : fmin(MAX_FACTOR, SAFETY * pow(en, err_exp));
                 if (rejected && fac > 1.0) fac = 1.0;
                 const int last = (tn >= t1);
@@ -507,8 +580,10 @@ def zonal_c() -> str:
 @lru_cache(maxsize=1)
 def source() -> str:
     """The complete C source (SymPy runs here)."""
+    from apogen.harness.sim.plant_model import WATCH_SUB
+
     return (_TEMPLATE.replace("__CDEF__", CDEF).replace("__ZONAL__", zonal_c())
-            .replace("__DOP__", dop853_c()))
+            .replace("__DOP__", dop853_c()).replace("__WATCH_SUB__", str(WATCH_SUB)))
 
 
 _FLAGS = ["-O2", "-fno-math-errno", "-std=gnu99"]
@@ -519,8 +594,10 @@ def build():
     """The compiled module (ffi, lib), from the user's cache when the source is unchanged."""
     import cffi
 
-    key = hashlib.sha256((VERSION + _TEMPLATE + CDEF + " ".join(_FLAGS) + cffi.__version__ + sys.version
-                          + _generator_fingerprint()).encode()).hexdigest()[:16]
+    from apogen.harness.sim.plant_model import WATCH_SUB
+
+    key = hashlib.sha256((VERSION + _TEMPLATE + CDEF + f"{WATCH_SUB}" + " ".join(_FLAGS) + cffi.__version__
+                          + sys.version + _generator_fingerprint()).encode()).hexdigest()[:16]
     name = f"_apogen_fastplant_{key}"
 
     def make(ffi, _tmp):

@@ -283,6 +283,23 @@ class FastPlant(Plant):
                     tau_gg=o[15:18], tau_aero=o[18:21], tau_srp=o[21:24], rho=float(o[24]),
                     altitude=float(o[25]), illumination=float(o[26]))
 
+    # -- distances between the commands -----------------------------------------------------------
+    def watch_distances(self, pairs):
+        """As ``Plant.watch_distances``, in the C integrator, at no extra derivative evaluation:
+        after every accepted step the quintic Hermite of the separation through the positions,
+        velocities and accelerations at the step's two ends (error h^6 / 46080 max |d^(6)|; measured
+        within 1e-12 m (coasting) to 3e-10 m (through the jets' lag transients) of a fine
+        integration), sampled at ``WATCH_SUB`` points, with the root of d . d' where a minimum lies
+        inside. At most two pairs."""
+        super().watch_distances(pairs)
+        if len(self._watch) > 2:
+            raise ValueError(f"the fast plant watches at most two pairs of bodies, got {len(self._watch)}")
+        p = self._p
+        p.n_watch = len(self._watch)
+        for k, (i, j) in enumerate(self._watch):
+            p.watch_a[k], p.watch_b[k] = i, -1 if j is None else j
+            p.watch_min[k], p.watch_t[k] = self.min_distance[k], self.min_distance_t[k]
+
     # -- integration -------------------------------------------------------------------------------
     def advance(self, t1, method="DOP853"):
         """Integrate to t1 in C, split at every thruster switch and every EPHEMERIS_CHUNK_S."""
@@ -334,6 +351,8 @@ class FastPlant(Plant):
         finally:
             self.wall_used += time.perf_counter() - w0
             self.nfev = int(p.nfev)
+            for k in range(len(self._watch)):
+                self.min_distance[k], self.min_distance_t[k] = p.watch_min[k], p.watch_t[k]
 
     def _over(self, t1, w0):
         used = self.wall_used + time.perf_counter() - w0

@@ -9,7 +9,8 @@ Hooks for flying a planned trajectory (``apogen.harness.ocp.tracking``), both of
 that every existing run is unchanged: ``Plant.attitude_law``, a callable ``(t, q, w) -> tau_c``
 (body, N m) that replaces the fixed-reference hold inside the derivative (a time-varying
 reference, a torque feed-forward); ``attitude_torque(q, w, q_ref)`` with another reference; and
-``command_force_eci``, a thrust command given in ECI.
+``command_force_eci``, a thrust command given in ECI. For campaigns, ``Plant.watch_distances``
+tracks the least distance between two bodies inside the integrator's steps (off by default).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from apogen.harness.check.reference import lvlh
 from apogen.harness.sim.actuators import ReactionWheels, ThrusterBank, ThrusterConfig
@@ -27,6 +29,8 @@ from apogen.harness.sim.scenarios import KM, Scenario
 
 
 K_EIG, C_EIG = 9.54, 5.5  # eigenaxis gains, section 8.2
+#: points per integrator step at which ``Plant.watch_distances`` samples a distance
+WATCH_SUB = 8
 
 
 class Plant:
@@ -69,6 +73,7 @@ class Plant:
         self._bodies = [(self.i_c, True)] + ([(self.i_o, False)] if self.has_obs else [])
         #: None: the eigenaxis hold of q_chaser(t0); else (t, q, w) -> commanded body torque (N m)
         self.attitude_law = None
+        self._watch = ()
 
     def _atol(self):
         a = [1e-4] * 3 + [1e-7] * 3 + [1e-11] * 4 + [1e-12] * 3
@@ -91,6 +96,51 @@ class Plant:
 
     def obstacle_rel(self, y=None):
         return self.rel(self.i_o, y) if self.has_obs else (None, None)
+
+    # -- distances between the commands --------------------------------------------------------
+    def watch_distances(self, pairs):
+        """Track the least distance (m) of each pair of bodies over the integration from now on,
+        inside every integrator step as well as at its ends. ``pairs``: (i, j), the state offsets
+        of two bodies' ECI differences from the target (``i_c``, ``i_o``), j None for the target
+        itself. The LVLH frame is a rotation of ECI about the target, so |dr_i - dr_j| is the
+        distance of the LVLH relative positions. ``min_distance`` (m) and ``min_distance_t`` (s)
+        hold the least distance of each pair so far and when it was reached. The reference plant
+        reads solve_ivp's dense output (DOP853: the 7th-order interpolant of each step, three more
+        derivative evaluations per step; the steps and states are unchanged) at ``WATCH_SUB``
+        points per step; where d . d' turns from negative to non-negative between two of them (a
+        minimum inside) it finds the root of d . d' (brentq)."""
+        self._watch = tuple((int(i), None if j is None else int(j)) for i, j in pairs)
+        self.min_distance = np.array([np.linalg.norm(_sep(self.y, i, j)[0]) for i, j in self._watch])
+        self.min_distance_t = np.full(len(self._watch), self.t)
+
+    def _watch_segment(self, sol):
+        """Update ``min_distance`` over one solve_ivp solution with dense output."""
+        ts = sol.t
+        if ts.size < 2:
+            return
+        T = np.append((ts[:-1, None] + np.diff(ts)[:, None] * (np.arange(WATCH_SUB) / WATCH_SUB)).ravel(), ts[-1])
+        Y = sol.sol(T)
+        for k, (i, j) in enumerate(self._watch):
+            d, v = _sep(Y, i, j)
+            g, q, speed = np.sqrt((d * d).sum(0)), (d * v).sum(0), np.sqrt((v * v).sum(0))
+            m = int(np.argmin(g))
+            best, tbest = self.min_distance[k], self.min_distance_t[k]
+            if g[m] < best:
+                best, tbest = g[m], T[m]
+
+            def dq(t):
+                dd, vv = _sep(sol.sol(t), i, j)
+                return float(dd @ vv)
+
+            for b in np.nonzero((q[:-1] < 0.0) & (q[1:] >= 0.0))[0]:
+                # |d| falls by at most (T[b+1] - T[b]) max |d'| inside: skip a bracket that cannot beat best
+                if min(g[b], g[b + 1]) - 2.0 * (T[b + 1] - T[b]) * max(speed[b], speed[b + 1]) >= best:
+                    continue
+                tr = brentq(dq, T[b], T[b + 1], xtol=1e-12)
+                gr = float(np.linalg.norm(_sep(sol.sol(tr), i, j)[0]))
+                if gr < best:
+                    best, tbest = gr, tr
+            self.min_distance[k], self.min_distance_t[k] = best, tbest
 
     # -- dynamics ----------------------------------------------------------------------------
     def attitude_torque(self, q, w, q_ref=None):
@@ -186,9 +236,11 @@ class Plant:
             ts = min(self.bank.next_switch_time(self.t), t1)
             events = self.wheels.speed_events(self.i_w, self.y[self.i_w:self.i_w + 3]) if not self.ideal else None
             sol = solve_ivp(self.rhs, (self.t, ts), self.y, method=method, rtol=self.sc.rtol,
-                            atol=self.atol, events=events or None)
+                            atol=self.atol, events=events or None, dense_output=bool(self._watch))
             if sol.status < 0:
                 raise RuntimeError(f"integration failed at t = {self.t:g} s: {sol.message}")
+            if self._watch:
+                self._watch_segment(sol)
             self.y = sol.y[:, -1].copy()
             self.t = float(sol.t[-1])
             if sol.status == 1:  # a wheel reached its speed limit
@@ -197,3 +249,12 @@ class Plant:
                 self.t = ts
             q = self.y[self.i_c + 6:self.i_c + 10]
             self.y[self.i_c + 6:self.i_c + 10] = q / np.linalg.norm(q)
+
+
+def _sep(Y, i, j):
+    """(position, velocity) of the body at offset i of the state (or states, one per column) Y
+    relative to the body at j (None: the target; the offsets hold ECI differences from it)."""
+    d, v = Y[i:i + 3], Y[i + 3:i + 6]
+    if j is None:
+        return d, v
+    return d - Y[j:j + 3], v - Y[j + 3:j + 6]
