@@ -142,8 +142,10 @@ def _model_member(mdl: _Model) -> Arg:
     return _vec("omega_t", "rad/s", "target's angular velocity (its body frame)", "state")
 
 
-def _gen_params(mdl: _Model, method: str) -> dict:
+def _gen_params(mdl: _Model, method: str, margin: bool = False) -> dict:
     gp = dataclasses.asdict(mdl.cfg)
+    if not margin:
+        gp.pop("fire_margin")
     if method == "apf":
         for k in ("theta_min", "theta_max", "substeps", "handover_radius", "rank_tol"):
             gp.pop(k)
@@ -154,9 +156,9 @@ def _gen_params(mdl: _Model, method: str) -> dict:
     return gp
 
 
-def _firing(P: sp.Matrix, s: apf.ApfSymbols, explicit: sp.Expr, doc: str, eq: str) -> tuple[list, sp.Matrix, sp.Symbol]:
-    """Steps for grad phi, phi_dot (chaser, goal and obstacles moving, plus ``explicit``) and the
-    firing flag phi_dot >= 0, phi = 1/2 eps' P eps + phi_r (5-1, 5-2).
+def _rate(P: sp.Matrix, s: apf.ApfSymbols, explicit: sp.Expr, doc: str) -> tuple[list, sp.Matrix, sp.Symbol]:
+    """Steps for grad phi and phi_dot (chaser, goal and obstacles moving, plus ``explicit``),
+    phi = 1/2 eps' P eps + phi_r (5-1, 5-2).
 
     phi_r is written in the obstacle offsets d_i = x - x_i, named once: by the chain rule
     grad_x phi_r = sum_i dphi_r/dd_i and grad_(x_i) phi = -dphi_r/dd_i, so that
@@ -189,12 +191,33 @@ def _firing(P: sp.Matrix, s: apf.ApfSymbols, explicit: sp.Expr, doc: str, eq: st
     grad = grad_a + acc_g
     rate = (grad_a.T * s.xd)[0] + (apf.gradient(phi_a, s.xf).T * s.xfd)[0] + explicit + acc_r
     gsyms = [sp.Symbol(f"grad_{i}_0", real=True) for i in range(3)]
-    phidot, fire = sp.Symbol("phidot", real=True), sp.Symbol("fire", real=True)
+    phidot = sp.Symbol("phidot", real=True)
     # one step, so that the common subexpressions of the gradient and the rate are shared
-    steps += [let(list(zip(gsyms, grad)) + [(phidot, rate)],
-                  f"{doc}; phi_dot along the motion of chaser, goal and obstacles"),
-              let([(fire, sp.Piecewise((1, phidot >= 0), (0, True)))], f"fire when phi_dot >= 0 ({eq})")]
-    return steps, sp.Matrix(gsyms), fire
+    steps.append(let(list(zip(gsyms, grad)) + [(phidot, rate)],
+                     f"{doc}; phi_dot along the motion of chaser, goal and obstacles"))
+    return steps, sp.Matrix(gsyms), phidot
+
+
+def _fire(cond, doc: str):
+    """The firing flag (1 or 0) of the test ``cond``."""
+    fire = sp.Symbol("fire", real=True)
+    return let([(fire, sp.Piecewise((1, cond), (0, True)))], doc), fire
+
+
+def _margin_fire(mdl: _Model, phidot: sp.Symbol, grad: sp.Matrix, D: sp.Matrix, explicit_d: sp.Expr,
+                 eq: str) -> tuple[list, sp.Symbol]:
+    """The firing test with a margin (docs/departures.md B4a): phi_dot* = phi_dot + grad . D +
+    ``explicit_d`` is the rate the commanded velocity x_d + D would give (phi_dot is affine in x_d,
+    with coefficient grad phi; ``explicit_d`` is the change of the explicit term), and the step fires
+    when phi_dot >= beta min(phi_dot*, 0), beta = fire_margin: whenever the dissertation's test
+    fires, and also when the potential decreases at less than beta times the commanded rate."""
+    beta = sp.Float(mdl.cfg.fire_margin)
+    star = sp.Symbol("phidot_cmd", real=True)
+    st = let([(star, phidot + sum(g * d for g, d in zip(grad, D)) + explicit_d)],
+             "phi_dot* = phi_dot at the commanded velocity x_d + D")
+    sf, fire = _fire(phidot >= beta * sp.Min(star, 0),
+                     f"fire when phi_dot >= {mdl.cfg.fire_margin:g} min(phi_dot*, 0) ({eq} with a margin)")
+    return [st, sf], fire
 
 
 # -- APF ------------------------------------------------------------------------------------
@@ -221,25 +244,35 @@ def apf_kernels(model: str, cfg, inertia=None) -> list[Kernel]:
                        "P positive definite (leading minors)"))
     s = _apf_symbols(mdl, X, XD, XF, XFD, obs_args)
     # (5-1), (5-2)
-    fsteps, grad, fire = _firing(Ps, s, sp.Integer(0), "grad phi (by differentiation of 5-1, 5-2)", "5-3")
+    fsteps, grad, phidot = _rate(Ps, s, sp.Integer(0), "grad phi (by differentiation of 5-1, 5-2)")
     steps += fsteps
     sd, D = let_matrix("d", -s.k * grad - (XD - XFD), "desired change -k grad phi - (x_d - x_f_d) (5-3)")
-    steps.append(sd)
     w = state.matrix("omega_t") if model == "saa" else None
-    imp_steps, outs, deff = _impulse(mdl, D, fire, dt.symbols()[0], w)
-    steps += imp_steps
     inputs = ([dt] if model == "saa" else []) + [x, xd, xf, xfd] + obs_args + [P]
     outputs = _outputs(mdl)
+    where = "SAA attitude" if model == "saa" else "CWH translation"
     eqs = ("5-1", "5-2", "5-3", "docs/departures.md B5, B6 (bound on " + ("||dv||_2" if model == "cwh" else
                                                               "the torque over one period, per axis") + ")")
-    step = Kernel(
-        name=f"{model}_apf_step", family=f"guid_{model}",
-        summary=f"APF guidance step ({'CWH translation' if model == 'cwh' else 'SAA attitude'}): "
-                "impulse when the potential grows, bounded by the actuator.",
-        inputs=inputs, outputs=outputs, steps=steps, results={a.name: outs[a.name] for a in outputs},
-        equations=eqs, generation_parameters=_gen_params(mdl, "apf"), state=state, state_reads=True,
-        state_results={"effort": sp.Matrix([eff + deff])},
-        notes=("obstacle heights, widths and shape, k and the bound are fixed at generation",))
+
+    def step_kernel(margin: bool) -> Kernel:
+        if margin:
+            fire_steps, fire = _margin_fire(mdl, phidot, grad, D, sp.Integer(0), "5-3")
+            body = steps + [sd] + fire_steps
+        else:
+            fire_step, fire = _fire(phidot >= 0, "fire when phi_dot >= 0 (5-3)")
+            body = steps + [fire_step, sd]
+        imp_steps, outs, deff = _impulse(mdl, D, fire, dt.symbols()[0], w)
+        return Kernel(
+            name=f"{model}_apf{'_margin' if margin else ''}_step", family=f"guid_{model}",
+            summary=(f"APF guidance step ({where}) with a firing margin: impulse when the potential decreases "
+                     "at less than fire_margin times the commanded rate, bounded by the actuator." if margin else
+                     f"APF guidance step ({where}): impulse when the potential grows, bounded by the actuator."),
+            inputs=inputs, outputs=outputs, steps=body + imp_steps, results={a.name: outs[a.name] for a in outputs},
+            equations=eqs + (("docs/departures.md B4a (firing margin)",) if margin else ()),
+            generation_parameters=_gen_params(mdl, "apf", margin), state=state, state_reads=True,
+            state_results={"effort": sp.Matrix([eff + deff])},
+            notes=("obstacle heights, widths and shape, k" + (", fire_margin" if margin else "")
+                   + " and the bound are fixed at generation",))
     init_inputs = [] if model == "cwh" else [_omega_arg("target's angular velocity")]
     res = {"effort": sp.Matrix([0])}
     if model == "saa":
@@ -247,7 +280,7 @@ def apf_kernels(model: str, cfg, inertia=None) -> list[Kernel]:
     init = Kernel(name=f"{model}_apf_init", family=f"guid_{model}", summary="Initialise the APF state.",
                   inputs=init_inputs, outputs=[], steps=[], results={}, equations=("5-3",),
                   generation_parameters={}, state=state, state_reads=False, state_results=res)
-    return [init, step]
+    return [init, step_kernel(False)] + ([step_kernel(True)] if cfg.fire_margin is not None else [])
 
 
 # -- AAPF -----------------------------------------------------------------------------------
@@ -431,15 +464,51 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
     s = _apf_symbols(mdl, X, XD, XF, XFD, obs_args, psi_scale=c.k)
     W0 = wm0[1]
     # d phi_a / dt = 1/2 eps' (Y+Z) theta_dot: the explicit time dependence through theta
-    fsteps, grad, fire = _firing(Pa, s, (eps.T * W0 * td0)[0] / 2, "grad (phi_a + k phi_r)", "6-5")
+    fsteps, grad, phidot = _rate(Pa, s, (eps.T * W0 * td0)[0] / 2, "grad (phi_a + k phi_r)")
     steps += fsteps
     sd, D = let_matrix("d", -grad - (XD - XFD), "desired change -R'R eps - k grad phi_r - (x_d - x_f_d) (6-5)")
-    steps.append(sd)
-    imp_steps, outs, deff = _impulse(mdl, D, fire, dts, pm if model == "saa" else None)
-    steps += imp_steps
-    dvec = outs["dv"] if model == "cwh" else outs["dw"]
+    eff = state.matrix("effort")[0]
+    outputs = _outputs(mdl)
+    inputs = [dt, x, xd, xf, xfd] + obs_args
+    where = "CWH translation" if model == "cwh" else "SAA attitude"
 
-    # the estimates over the period: RK4 on (q, q_d, theta) along the predicted coast
+    def step_kernel(margin: bool) -> Kernel:
+        if margin:
+            # theta_dot (6-3) is affine in x_d: the bracket grows by (Kd + R'R) D, and (Y+Z)(Y+Z)^# = I,
+            # so the explicit term 1/2 eps' (Y+Z) theta_dot changes by -1/2 eps' (Kd + R'R) D
+            fire_steps, fire = _margin_fire(mdl, phidot, grad, D, -(eps.T * (Kd_m + Pa) * D)[0] / 2, "6-5")
+            body = steps + [sd] + fire_steps
+        else:
+            fire_step, fire = _fire(phidot >= 0, "fire when phi_dot >= 0 (6-5)")
+            body = steps + [fire_step, sd]
+        imp_steps, outs, deff = _impulse(mdl, D, fire, dts, pm if model == "saa" else None)
+        rk_steps, theta_next = _coast_estimates(mdl, c, pm, X, XD, XF, XFD, outs["dv" if model == "cwh" else "dw"],
+                                                th, Kd_m, Kf_m, dts, lo, hi)
+        return Kernel(
+            name=f"{model}_aapf{'_margin' if margin else ''}_step", family=f"guid_{model}",
+            summary=(f"AAPF guidance step ({where}) with a firing margin: adaptive attractive weight tracking the "
+                     "TPBVP velocity profile, impulse when the potential decreases at less than fire_margin times "
+                     "the commanded rate." if margin else
+                     f"AAPF guidance step ({where}): adaptive attractive weight tracking the TPBVP velocity profile."),
+            inputs=inputs, outputs=outputs, steps=body + imp_steps + rk_steps,
+            results={a.name: outs[a.name] for a in outputs},
+            equations=("6-1", "6-2", "6-3", "6-4 (box projection after each RK4 step)", "6-5",
+                       "docs/departures.md B4 (firing test on phi_a + k phi_r)")
+            + (("docs/departures.md B4a (firing margin)",) if margin else ()),
+            generation_parameters=_gen_params(mdl, "aapf", margin), state=state, state_reads=True,
+            state_results={"theta": theta_next, "effort": sp.Matrix([eff + deff])},
+            notes=(f"theta is carried to the next instant by {c.substeps} RK4 steps over the predicted coast, "
+                   "each followed by the projection",
+                   "APO_HANDOVER near the goal: continue with the APF " + ("margin " if margin else "")
+                   + "step and P = R'R / k (frozen estimates)"))
+
+    return [init, horizon, step_kernel(False)] + ([step_kernel(True)] if c.fire_margin is not None else [])
+
+
+def _coast_estimates(mdl: _Model, c, pm, X, XD, XF, XFD, dvec, th, Kd_m, Kf_m, dts, lo, hi) -> tuple[list, sp.Matrix]:
+    """The estimates over the period: RK4 on (q, q_d, theta) along the predicted coast from the
+    velocity after the impulse, each RK4 step followed by the projection (6-4)."""
+    steps: list = []
     A21, A22 = mdl.blocks(pm)
     sA, A21 = let_matrix("a21", A21, "coast q_dd = A21 q + A22 q_d")
     sB, A22 = let_matrix("a22", A22)
@@ -474,19 +543,4 @@ def aapf_kernels(model: str, cfg, tol: float, inertia=None) -> list[Kernel]:
                               "theta, then the projection (6-4) on [theta_min, theta_max]")
         scl, z_t = let_matrix(f"z{j}p", sp.Matrix([_clip(z_t[i], lo[i], hi[i]) for i in range(6)]))
         steps += [sq, sv, stt, scl]
-    eff = state.matrix("effort")[0]
-    outputs = _outputs(mdl)
-    inputs = [dt, x, xd, xf, xfd] + obs_args
-    step = Kernel(
-        name=f"{model}_aapf_step", family=f"guid_{model}",
-        summary=f"AAPF guidance step ({'CWH translation' if model == 'cwh' else 'SAA attitude'}): adaptive "
-                "attractive weight tracking the TPBVP velocity profile.",
-        inputs=inputs, outputs=outputs, steps=steps, results={a.name: outs[a.name] for a in outputs},
-        equations=("6-1", "6-2", "6-3", "6-4 (box projection after each RK4 step)", "6-5",
-                   "docs/departures.md B4 (firing test on phi_a + k phi_r)"),
-        generation_parameters=gp, state=state, state_reads=True,
-        state_results={"theta": z_t, "effort": sp.Matrix([eff + deff])},
-        notes=(f"theta is carried to the next instant by {c.substeps} RK4 steps over the predicted coast, "
-               "each followed by the projection",
-               "APO_HANDOVER near the goal: continue with the APF step and P = R'R / k (frozen estimates)"))
-    return [init, horizon, step]
+    return steps, z_t

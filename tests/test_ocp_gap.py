@@ -177,11 +177,12 @@ def test_table_4_1_cwh_quick():
 
 
 @pytest.mark.slow
-def test_canonical_lq_gain_is_the_riccati_gain_of_the_canonical_problem():
-    """The 4.3.3 weights read in canonical units: the generated gain made with the converted SI
-    weights equals the gain of the problem posed in canonical units (state r/DU, v TU/DU, control
-    u TU^2/DU, time t/TU), its Riccati equation integrated backward by DOP853 there, and mapped
-    back to SI: K_SI = (DU/TU^2) K_can diag(I/DU, I TU/DU)."""
+def test_the_default_lq_gain_is_the_riccati_gain_of_the_canonical_problem(lib):
+    """The 4.3.3 weights (the rendezvous_si instance's printed numbers) read in canonical units: the
+    default generated apo_lq_rendezvous_gain, made with the converted SI weights, equals the gain of
+    the problem posed in canonical units (state r/DU, v TU/DU, control u TU^2/DU, time t/TU), its
+    Riccati equation integrated backward by DOP853 there, and mapped back to SI:
+    K_SI = (DU/TU^2) K_can diag(I/DU, I TU/DU)."""
     from scipy.integrate import solve_ivp
 
     from apogen.config import DEFAULT_LTI_LQ
@@ -189,7 +190,7 @@ def test_canonical_lq_gain_is_the_riccati_gain_of_the_canonical_problem():
     from apogen.harness.ocp import gap
     from apogen.harness.ocp.rendezvous import lq_units
 
-    base = next(x for x in DEFAULT_LTI_LQ if x.name == "rendezvous")
+    base = next(x for x in DEFAULT_LTI_LQ if x.name == "rendezvous_si")
     L, tu = lq_units("canonical")
     A = cwh_matrix(base.n * tu)
     B = np.vstack([np.zeros((3, 3)), np.eye(3)])
@@ -203,5 +204,5 @@ def test_canonical_lq_gain_is_the_riccati_gain_of_the_canonical_problem():
     S0 = solve_ivp(dre, (base.tf / tu, 0.0), Sf.ravel(), method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
     K_can = Ri @ B.T @ S0.reshape(6, 6)
     K_ref = (L / tu ** 2) * K_can @ np.diag([1 / L] * 3 + [tu / L] * 3)
-    K = gap.canonical_lq_gain(base.tf)
+    K = gap.lq_gain(lib, base.tf)
     assert np.abs(K - K_ref).max() <= 1e-8 * np.abs(K_ref).max(), (K, K_ref)

@@ -15,7 +15,8 @@ import numpy as np
 from apogen.harness.build.library import Library, generated_dir
 
 MODELS = ("cwh", "saa")
-METHODS = ("apf", "aapf")
+#: the dissertation's laws and their firing-margin variants (a variant's init is its law's)
+METHODS = ("apf", "aapf", "apf_margin", "aapf_margin")
 
 
 @lru_cache(maxsize=None)
@@ -26,14 +27,16 @@ def library(gen_dir: str | None = None) -> Library:
 
 
 class CLaw:
-    """``apo_{model}_{method}_init`` / ``_step`` with their state struct."""
+    """``apo_{model}_{method}_step`` with the init (``apo_{model}_{base}_init``, base the method
+    without ``_margin``) and state struct of its law."""
 
     def __init__(self, model: str, method: str, lib: Library | None = None):
         if model not in MODELS or method not in METHODS:
             raise ValueError(f"unknown law {model}/{method}")
         self.model, self.method = model, method
+        self.base = method.removesuffix("_margin")
         self.lib = lib or library()
-        self._init = self.lib.functions[f"{model}_{method}_init"]
+        self._init = self.lib.functions[f"{model}_{self.base}_init"]
         self._step = self.lib.functions[f"{model}_{method}_step"]
         self._cstate = self._init.new_state()
         self.n_obstacles = next((a["shape"][0] for a in self._step.entry["arguments"] if a["name"] == "obs"), 0)
@@ -49,12 +52,12 @@ class CLaw:
     # -- the interface ----------------------------------------------------------------------
     def init(self, *, n=None, omega_t=None, T=None, theta0=None) -> int:
         args = []
-        if self.model == "cwh" and self.method == "aapf":
+        if self.model == "cwh" and self.base == "aapf":
             args = [n, T, theta0]
         elif self.model == "saa":
-            args = [omega_t] + ([T, theta0] if self.method == "aapf" else [])
+            args = [omega_t] + ([T, theta0] if self.base == "aapf" else [])
         if any(a is None for a in args):
-            raise TypeError(f"{self.model}_{self.method}_init needs " + ", ".join(
+            raise TypeError(f"{self.model}_{self.base}_init needs " + ", ".join(
                 a["name"] for a in self._init.entry["arguments"] if a["direction"] == "in"))
         return self._init(self._cstate, *args)[0]
 
@@ -78,7 +81,7 @@ class CLaw:
                 bufs["obs_v"].fill(0.0)
             else:
                 np.copyto(bufs["obs_v"], np.asarray(obs_v, float).reshape(-1))
-        if self.method == "apf":
+        if self.base == "apf":
             np.copyto(bufs["P"], np.eye(3).reshape(-1) if P is None else np.asarray(P, float).reshape(-1))
         if self._with_dt:
             status = self._call(self._cstate, float(dt), *self._ptrs)

@@ -11,6 +11,8 @@ import numpy as np
 from apogen.config import Config
 
 LAWS = (("cwh", "apf"), ("cwh", "aapf"), ("saa", "apf"), ("saa", "aapf"))
+#: the firing-margin variants (CWH)
+VARIANTS = (("cwh", "apf_margin"), ("cwh", "aapf_margin"))
 #: a step whose estimates reach the projection box: the clip inside the RK4 steps amplifies
 #: rounding differences between two implementations (seen up to 3e-11)
 TARGET, TARGET_ON_BOX = 1e-12, 1e-9
@@ -22,8 +24,9 @@ def _unit(rng):
 
 
 def random_case(model: str, method: str, rng, obstacles_near: bool = True, cfg: Config | None = None):
-    """(init keyword arguments, step inputs) of one random case."""
+    """(init keyword arguments, step inputs) of one random case (a margin variant: its law's)."""
     g = (cfg or Config()).guidance[model]
+    method = method.removesuffix("_margin")
     init: dict = {}
     if model == "cwh":
         x = _unit(rng) * rng.uniform(50, 1000)
@@ -67,13 +70,16 @@ def rel(a, b) -> float:
 def compare(lib, model: str, method: str, rng, cases: int = 40, steps: int = 5) -> dict:
     """Worst errors of outputs and new state, C against NumPy, over ``cases`` x ``steps`` steps
     along a moving state. Before each step both laws start from the same estimates (the C's),
-    so that each step is compared on its own; statuses must agree exactly."""
+    so that each step is compared on its own; statuses must agree exactly. ``fired_by_margin``
+    counts the steps of a margin variant that fired where the dissertation's test (phi_dot >= 0)
+    would not have."""
     from apogen.harness.build.laws import CLaw, make_law
 
     cfg = Config()
     g = cfg.guidance[model]
+    aapf = method.removesuffix("_margin") == "aapf"
     out = {"outputs": 0.0, "state": 0.0, "state_on_box": 0.0, "steps": 0, "fired": 0, "on_box": 0,
-           "status_mismatch": 0, "init": 0.0, "inits": 0, "horizon": 0.0, "horizons": 0}
+           "status_mismatch": 0, "init": 0.0, "inits": 0, "horizon": 0.0, "horizons": 0, "fired_by_margin": 0}
     done = 0
     while done < cases:
         init, c = random_case(model, method, rng, obstacles_near=bool(done % 2), cfg=cfg)
@@ -89,10 +95,11 @@ def compare(lib, model: str, method: str, rng, cases: int = 40, steps: int = 5) 
         out["inits"] += 1
         out["init"] = max(out["init"], *(rel(cl.state[name], nl.state[name]) for name in cl.state))
         for _ in range(steps):
-            if method == "aapf":
+            if aapf:
                 init["theta0"] = cl.state["theta"]
                 cl.init(**init)
                 nl.init(**init)
+            pd = nl.phi_dot(c["x"], c["xd"], c["xf"], c["xfd"], c["obs"], c["obs_v"], c["P"]) if nl.margin else 0.0
             (st_c, dv_c, tau_c), (st_n, dv_n, tau_n) = step(cl, c), step(nl, c)
             if st_c != st_n:
                 out["status_mismatch"] += 1
@@ -101,9 +108,10 @@ def compare(lib, model: str, method: str, rng, cases: int = 40, steps: int = 5) 
                 break
             out["steps"] += 1
             out["fired"] += bool(np.any(dv_c != 0))
+            out["fired_by_margin"] += bool(np.any(dv_c != 0)) and pd < 0
             errs = [rel(dv_c, dv_n)] + ([rel(tau_c, tau_n)] if model == "saa" else [])
             out["outputs"] = max(out["outputs"], *errs)
-            th = cl.state["theta"] if method == "aapf" else None
+            th = cl.state["theta"] if aapf else None
             on_box = th is not None and bool(np.any((np.abs(th - g.theta_min) <= 1e-15) | (np.abs(th - g.theta_max) <= 1e-15)))
             out["on_box"] += on_box
             for name in cl.state:
@@ -112,7 +120,7 @@ def compare(lib, model: str, method: str, rng, cases: int = 40, steps: int = 5) 
                 out[key] = max(out[key], e)
             c["xd"] = c["xd"] + dv_c
             c["x"] = c["x"] + c["xd"] * 0.01
-        if method == "aapf":
+        if aapf:
             # a new horizon from the current estimates: the C's _horizon against the truth
             # model's init at the new T from the same estimates (the gains)
             init["theta0"], init["T"] = cl.state["theta"], 0.75 * init["T"]

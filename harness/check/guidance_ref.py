@@ -26,6 +26,10 @@ Choices where the contract leaves room (the reading closest to docs/departures.m
   unclipped impulse makes ``xd + dv - xfd`` equal to ``-k grad`` (section 6.2).
 * A singular W W' inside the RK4 stages (the 2-3 hand-over check is only at the step's start)
   yields non-finite values and hence ERR_RESULT.
+* The margin variants (methods ``apf_margin``, ``aapf_margin``; docs/departures.md B4a) fire when
+  ``phidot >= fire_margin * min(phidot_cmd, 0)``, with ``phidot_cmd`` the same rate evaluated anew
+  at the commanded velocity ``xd + D`` (for the AAPF theta_dot is solved again there); everything
+  else is the method's law. Their init is the method's.
 """
 from __future__ import annotations
 
@@ -94,8 +98,13 @@ def _leading_minors_positive(S) -> bool:
     return S[0, 0] > 0 and np.linalg.det(S[:2, :2]) > 0 and np.linalg.det(S) > 0
 
 
+#: the laws' methods: the dissertation's and their firing-margin variants
+METHODS = ("apf", "aapf", "apf_margin", "aapf_margin")
+
+
 class NumpyLaw:
-    """One guidance law: ``model`` in {"cwh", "saa"}, ``method`` in {"apf", "aapf"}.
+    """One guidance law: ``model`` in {"cwh", "saa"}, ``method`` in ``METHODS`` (a margin
+    variant reads ``gcfg.fire_margin``).
 
     ``gcfg`` is an ``apogen.config.GuidanceConfig``; ``inertia`` the 3x3 J for saa (default
     ``Config().saa.inertia``); ``singular_tol`` the Phi12 criterion (default
@@ -104,11 +113,16 @@ class NumpyLaw:
     """
 
     def __init__(self, model: str, method: str, gcfg, inertia=None, singular_tol: float | None = None):
-        if model not in ("cwh", "saa") or method not in ("apf", "aapf"):
+        if model not in ("cwh", "saa") or method not in METHODS:
             raise ValueError(f"unknown law {model}/{method}")
         from apogen.config import Config
 
-        self.model, self.method, self.g = model, method, gcfg
+        base = method.removesuffix("_margin")
+        if base != method and gcfg.fire_margin is None:
+            raise ValueError(f"{model} has no firing margin (fire_margin is None)")
+        self.model, self.method, self.base, self.g = model, method, base, gcfg
+        #: the firing margin of a variant, None for the dissertation's law
+        self.margin = None if base == method else float(gcfg.fire_margin)
         self.N = int(gcfg.n_obstacles)
         self.k, self.psi, self.sigma = float(gcfg.k), float(gcfg.psi), float(gcfg.sigma)
         self.Ns = np.array(gcfg.shape, float)
@@ -185,6 +199,15 @@ class NumpyLaw:
         return float(0.5 * eps @ W_of(theta, eps) @ td0 + (Pa @ eps + self.k * grad_r) @ xd - (Pa @ eps) @ xfd
                      - self.k * sum(g[i] @ obs_v[i] for i in range(self.N)))
 
+    def phi_dot(self, x, xd, xf, xfd, obs=None, obs_v=None, P=None) -> float:
+        """phidot of the law's firing potential at the current state (what its test compares)."""
+        x, xd, xf, xfd = (np.asarray(a, float) for a in (x, xd, xf, xfd))
+        if self.N == 0:
+            obs = obs_v = np.zeros((0, 3))
+        if self.base == "apf":
+            return self.apf_phi_dot(x, xd, xf, xfd, obs, obs_v, P)
+        return self.aapf_phi_dot(self.state["theta"], x, xd, xf, xfd, obs, obs_v)
+
     def coast_theta_rhs(self, xf, xfd):
         """f(s, z) of z = (x, xd, theta): coasting dynamics plus (6-3) with the goal moving."""
         A21, A22 = self.coast_blocks()
@@ -230,13 +253,19 @@ class NumpyLaw:
             tau, dw = comp.copy(), np.zeros(3)
         return dw, tau, float(np.abs(tau).sum() * dt)
 
+    def _fires(self, phidot: float, phidot_cmd) -> bool:
+        """The firing test: phidot >= 0, or with the margin phidot >= margin min(phidot_cmd(), 0)."""
+        if self.margin is None:
+            return phidot >= 0
+        return phidot >= self.margin * min(phidot_cmd(), 0.0)
+
     def _fail(self, status):
         return status, np.zeros(3), (np.zeros(3) if self.model == "saa" else None)
 
     # -- API ------------------------------------------------------------------------------
     def init(self, *, n=None, omega_t=None, T=None, theta0=None) -> int:
         need = {("cwh", "apf"): set(), ("saa", "apf"): {"omega_t"}, ("cwh", "aapf"): {"n", "T", "theta0"},
-                ("saa", "aapf"): {"omega_t", "T", "theta0"}}[(self.model, self.method)]
+                ("saa", "aapf"): {"omega_t", "T", "theta0"}}[(self.model, self.base)]
         given = {k for k, v in dict(n=n, omega_t=omega_t, T=T, theta0=theta0).items() if v is not None}
         if given != need:
             raise TypeError(f"{self.model} {self.method} init takes {sorted(need)}, got {sorted(given)}")
@@ -246,7 +275,7 @@ class NumpyLaw:
             theta0 = _vec(theta0, (6,), "theta0")
         if not _finite(n, omega_t, T, theta0):
             return ERR_NONFINITE
-        if self.method == "apf":
+        if self.base == "apf":
             self.state = {"effort": 0.0} if self.model == "cwh" else {"omega_t": omega_t.copy(), "effort": 0.0}
             return OK
         if T <= 0 or (self.model == "cwh" and n <= 0):
@@ -281,17 +310,17 @@ class NumpyLaw:
             obs, obs_v = _vec(obs, (self.N, 3), "obs"), _vec(obs_v, (self.N, 3), "obs_v")
         else:
             obs = obs_v = np.zeros((0, 3))
-        if self.method == "apf":
+        if self.base == "apf":
             P = _vec(P, (3, 3), "P")
         elif P is not None:
             raise TypeError("P is for the APF only")
-        uses_dt = not (self.model == "cwh" and self.method == "apf")
+        uses_dt = not (self.model == "cwh" and self.base == "apf")
         dt = float(dt) if uses_dt else 0.0
         if not _finite(x, xd, xf, xfd, obs, obs_v, P, dt):
             return self._fail(ERR_NONFINITE)
         if uses_dt and dt <= 0:
             return self._fail(ERR_PERIOD)
-        return self._step_apf(dt, x, xd, xf, xfd, obs, obs_v, P) if self.method == "apf" else \
+        return self._step_apf(dt, x, xd, xf, xfd, obs, obs_v, P) if self.base == "apf" else \
             self._step_aapf(dt, x, xd, xf, xfd, obs, obs_v)
 
     def _step_apf(self, dt, x, xd, xf, xfd, obs, obs_v, P):
@@ -306,7 +335,8 @@ class NumpyLaw:
             grad = Ps @ eps + grad_r
             phidot = self.apf_phi_dot(x, xd, xf, xfd, obs, obs_v, P)
             D = -self.k * grad - (xd - xfd)
-            dv, tau, de = self._impulse(phidot >= 0, D, dt)
+            fire = self._fires(phidot, lambda: self.apf_phi_dot(x, xd + D, xf, xfd, obs, obs_v, P))
+            dv, tau, de = self._impulse(fire, D, dt)
             effort = self.state["effort"] + de
         if not _finite(dv, tau, effort):
             return self._fail(ERR_RESULT)
@@ -328,7 +358,8 @@ class NumpyLaw:
                 phidot = self.aapf_phi_dot(theta, x, xd, xf, xfd, obs, obs_v)
                 _, grad_r, _ = self.repulsive(x, obs)
                 D = -P_of(theta) @ eps - self.k * grad_r - (xd - xfd)
-                dv, tau, de = self._impulse(phidot >= 0, D, dt)
+                fire = self._fires(phidot, lambda: self.aapf_phi_dot(theta, x, xd + D, xf, xfd, obs, obs_v))
+                dv, tau, de = self._impulse(fire, D, dt)
                 theta_new = self.propagate_theta(dt, x, xd + dv, xf, xfd, theta)
             except np.linalg.LinAlgError:
                 return self._fail(ERR_RESULT)

@@ -299,20 +299,25 @@ def run(precisions=("double", "float"), cases: int = 60, seed: int = 2011, gen_d
 
 
 def guidance_rows(lib: Library, seed: int, cases: int = 40) -> list[Row]:
-    """APF/AAPF steps (double) against the NumPy truth model, per step (target 1e-12; 1e-9 for
-    the estimates of steps that reach the projection box)."""
+    """APF/AAPF steps (double) and their firing-margin variants (when the tree has them) against
+    the NumPy truth model, per step (target 1e-12; 1e-9 for the estimates of steps that reach the
+    projection box). A variant's init is its law's, validated in that law's row."""
     from apogen.harness.check import guidance as G
 
     rows = []
-    for model, method in G.LAWS:
+    variants = [(m, v) for m, v in G.VARIANTS if f"{m}_{v}_step" in lib.functions]
+    for model, method in G.LAWS + tuple(variants):
         r = G.compare(lib, model, method, np.random.default_rng(seed), cases=cases)
         bad = r["status_mismatch"] > 0
         ref = REFERENCE["numpy"]
+        base = method.removesuffix("_margin")
         rows.append(Row(f"{model}_{method}_step", "double", "numpy", r["steps"],
                         np.inf if bad else max(r["outputs"], r["state"]), G.TARGET, ref))
-        if method == "aapf" and r["on_box"]:
+        if base == "aapf" and r["on_box"]:
             rows.append(Row(f"{model}_{method}_step", "double", "numpy, box", r["on_box"], r["state_on_box"],
                             G.TARGET_ON_BOX, ref + ", steps whose estimates reach the projection box"))
+        if base != method:
+            continue
         rows.append(Row(f"{model}_{method}_init", "double", "numpy", r["inits"], np.inf if bad else r["init"],
                         G.TARGET, ref + ": the state it writes"))
         if method == "aapf":

@@ -1,6 +1,7 @@
 """The optimality gap of the fast methods on the linear CWH model: how far the two-burn TPBVP, the
-APF, the AAPF (both readings of its T) and the LQ law are from the bounded-thrust optimum, in
-effort and in time, and what each costs to plan.
+APF, the AAPF (both readings of its T), their firing-margin variants and the LQ law (both readings
+of its weights) are from the bounded-thrust optimum, in effort and in time, and what each costs to
+plan.
 
 Cases: the Table 4-1 rendezvous (its LVLH state computed from the inertial states, n of the
 target's osculating orbit), the Table 5-1 and Table 6-1 examples (n = 0.0012 rad/s), and
@@ -20,19 +21,22 @@ generated ``apo_cwh_stm`` for the coast; the laws are the generated C through cf
   of section 8.1 (``apogen.harness.sim.closed_loop.simulate``): dt = 1 s, impulses bounded
   ``||dv||_2 <= 1 m/s``, gains of the generation, settling radius 10 m, t_max 6000 s (8000 s for
   the Table 5-1 / 6-1 examples, as ``apogen report guidance``).
-* ``lq``: u = -K x with the generated ``apo_lq_rendezvous_gain`` (section 4.3.3 weights, designed
-  for n = 0.0010830778 rad/s and flown on the case's n), **receding horizon**: the time to go is
-  held at t_f = 500 s, so K = K(500 s) is constant (it equals the infinite-horizon gain to many
-  digits; a shrinking time to go would leave only the velocity gain once t > 500 s). The thrust
-  is saturated **per axis** at 1 m/s^2 and held over the control period (zero-order hold, exact
-  Gamma); effort ``sum ||u||_1 dt`` (m/s). At the campaign's dt = 1 s the sampled loop is unstable
-  (``lq_spectral_radius`` in the result); ``lq_fine`` flies the same law at dt = 0.02 s, where the
-  unsaturated sampled loop is stable.
-* ``lq_canonical``: the same generated kernel, generated (once, into the user's cache) with the
-  section 4.3.3 weights read in canonical units (DU = R_E, TU = sqrt(DU^3/GM), the reading the
-  magnitudes of Figure 4-4 support, ``apogen.harness.ocp.rendezvous.lq``) and converted to SI
-  (``canonical_weights``), flown as ``lq`` at the campaign's dt = 1 s: a law with closed-loop time
-  constants of 27 to 76 s instead of 0.03 to 0.1 s.
+* ``apf_margin``, ``aapf_margin_fixed``, ``aapf_margin_ttg``: the same loops with the laws'
+  firing-margin variants (``apo_cwh_apf_margin_step``, ``apo_cwh_aapf_margin_step``, the
+  generation's ``fire_margin``; the AAPF hands over to the APF margin step), P = I as the APF row.
+* ``lq``: u = -K x with the generated ``apo_lq_rendezvous_gain``: the section 4.3.3 weights read
+  in canonical units (DU = R_E, TU = sqrt(DU^3/GM), the reading the magnitudes of Figure 4-4
+  support, ``apogen.harness.ocp.rendezvous.lq``) and converted to SI (``canonical_weights``),
+  designed for n = 0.0010830778 rad/s and flown on the case's n; **receding horizon**: the time to
+  go is held at t_f = 500 s, so K = K(500 s) is constant (it equals the infinite-horizon gain to
+  many digits; a shrinking time to go would leave only the velocity gain once t > 500 s). The
+  thrust is saturated **per axis** at 1 m/s^2 and held over the control period (zero-order hold,
+  exact Gamma); effort ``sum ||u||_1 dt`` (m/s). Closed-loop time constants of 27 to 76 s
+  (``lq_spectral_radius`` at dt = 1 s in the result).
+* ``lq_si``: the same law with ``apo_lq_rendezvous_si_gain``, the weights read in SI (m, m/s):
+  time constants of 0.03 to 0.1 s, so at the campaign's dt = 1 s the sampled loop is unstable
+  (``lq_si_spectral_radius``); ``lq_si_fine`` flies it at dt = 0.02 s, where the unsaturated
+  sampled loop is stable.
 
 The optimum (``apogen.harness.ocp.cwh``, CasADi Opti + IPOPT, exact zero-order-hold transcription on
 N equal intervals): for every method row, the minimum ``int ||u||_1 dt`` over the **same time** as
@@ -62,7 +66,7 @@ radius (10 m) and within the 50 m the campaign's sampling keeps the start away.
 Plan cost (``plan_cost_s``): generated C time per call times the calls a plan makes (the step
 functions once per control instant up to settling; the two-burn one TPBVP call; the receding LQ
 one gain call). Per-call times: for the kernels the committed benchmark gives (docs/kernels.md,
-gcc -O2 on this machine's 2 cores: cwh_tpbvp 27.6 ns, lq_rendezvous_gain 135 ns) those figures;
+gcc -O2 on this machine's 2 cores: cwh_tpbvp 27.6 ns, the LQ gains 135 ns) those figures;
 for the guidance steps, not benchmarked, the cffi call is timed here (20000 calls) less the cffi
 overhead, estimated as the timed cffi call of ``apo_cwh_stm`` less its benchmarked 21.3 ns
 (``per_call_ns`` in the result, with its source). ``optimal_solve_s`` is IPOPT's wall time of the
@@ -77,9 +81,16 @@ import numpy as np
 
 from apogen.harness.ocp import cwh
 
-METHODS = ("two_burn", "apf", "aapf_fixed", "aapf_ttg", "lq", "lq_fine", "lq_canonical", "optimal")
+METHODS = ("two_burn", "apf", "apf_margin", "aapf_fixed", "aapf_ttg", "aapf_margin_fixed", "aapf_margin_ttg", "lq",
+           "lq_si", "lq_si_fine", "optimal")
 #: the impulsive plans (compared with the bounded-thrust optimum: impulses are less constrained)
-IMPULSIVE = ("two_burn", "apf", "aapf_fixed", "aapf_ttg")
+IMPULSIVE = ("two_burn", "apf", "apf_margin", "aapf_fixed", "aapf_ttg", "aapf_margin_fixed", "aapf_margin_ttg")
+#: the APF/AAPF rows: (law, horizon reading) of ``_fly_pf``
+PF_ROWS = {"apf": ("apf", "fixed"), "apf_margin": ("apf_margin", "fixed"), "aapf_fixed": ("aapf", "fixed"),
+           "aapf_ttg": ("aapf", "time_to_go"), "aapf_margin_fixed": ("aapf_margin", "fixed"),
+           "aapf_margin_ttg": ("aapf_margin", "time_to_go")}
+#: the LQ rows: (generated instance lq_NAME_gain, control period s)
+LQ_ROWS = {"lq": ("rendezvous", 1.0), "lq_si": ("rendezvous_si", 1.0), "lq_si_fine": ("rendezvous_si", 0.02)}
 N_CWH = 0.0012
 T_AAPF = 1000.0
 FLOOR_FRACTION = 0.1
@@ -91,8 +102,10 @@ HIT = 10.0
 CLEAR = 50.0
 T_MAX = 6000.0
 T_MAX_EXAMPLE = 8000.0
-#: committed benchmark figures (docs/kernels.md, gcc -O2, ns per call)
-BENCH_NS = {"cwh_stm": 21.3, "cwh_tpbvp": 27.6, "cwh_twoburn_cost": 35.9, "lq_rendezvous_gain": 135.0}
+#: committed benchmark figures (docs/kernels.md, gcc -O2, ns per call); the two LQ instances are the
+#: same straight-line code with other constants
+BENCH_NS = {"cwh_stm": 21.3, "cwh_tpbvp": 27.6, "cwh_twoburn_cost": 35.9, "lq_rendezvous_gain": 135.0,
+            "lq_rendezvous_si_gain": 135.0}
 
 
 # -- cases ---------------------------------------------------------------------------------------
@@ -114,13 +127,16 @@ def cases(n_samples: int = 100, seed: int = 2011) -> list[dict]:
 
 
 # -- flights -------------------------------------------------------------------------------------
-def _fly_pf(case, method, horizon, lib):
-    """One APF / AAPF closed loop (the generated C of ``lib``), stopped at settling."""
+def _fly_pf(case, law, horizon, lib):
+    """One APF / AAPF closed loop (the generated C of ``lib``; ``law`` a method of
+    ``apogen.harness.build.laws.METHODS``), stopped at settling."""
     from apogen.harness.build.laws import CLaw
     from apogen.harness.campaign.runner import OBSTACLES_14, TABLE_8
     from apogen.harness.sim.closed_loop import Scenario, generated_stm, simulate
 
     x0 = case["x0"]
+    method = law.removesuffix("_margin")
+    variant = law[len(method):]
     kw = dict(model="cwh", method=method, x0=x0[:3], xd0=x0[3:], dt=DT, t_max=case["t_max"], stop_at_settle=True,
               hit_radius=HIT, P=np.eye(3), horizon=horizon, n=case["n"], obstacles=OBSTACLES_14)
     if method == "aapf":
@@ -130,7 +146,7 @@ def _fly_pf(case, method, horizon, lib):
     sc = Scenario(**kw)
     phi, _ = generated_stm("cwh", DT, n=case["n"], lib=lib)
     try:
-        r = simulate(lambda model, meth: CLaw(model, meth, lib), sc, phi)
+        r = simulate(lambda model, meth: CLaw(model, meth + variant, lib), sc, phi)
     except RuntimeError as exc:
         return {"error": str(exc)}
     k = len(r.t) - 1
@@ -158,22 +174,25 @@ def _fly_two_burn(case, lib, T_h):
             "residual_speed_m_s": float(np.linalg.norm(s[3:]))}
 
 
-def lq_gain(lib, tau: float = cwh.TF_433) -> np.ndarray:
-    st, S, K = lib.functions["lq_rendezvous_gain"](float(tau))
+def lq_gain(lib, tau: float = cwh.TF_433, instance: str = "rendezvous") -> np.ndarray:
+    """K(tau) of the generated ``apo_lq_INSTANCE_gain``."""
+    st, S, K = lib.functions[f"lq_{instance}_gain"](float(tau))
     if st != 0:
-        raise RuntimeError(f"apo_lq_rendezvous_gain status {st}")
+        raise RuntimeError(f"apo_lq_{instance}_gain status {st}")
     return np.asarray(K, float).reshape(3, 6)
 
 
 def canonical_weights(lq_config=None) -> tuple:
-    """(q, r, sf) diagonals in SI (state m, m/s; control m/s^2; time s) of the 4.3.3 weights read
+    """(q, r, sf) diagonals in SI (state m, m/s; control m/s^2; time s) of the 4.3.3 weights
+    (``lq_config``, default the ``rendezvous_si`` instance, whose numbers are the printed ones) read
     in canonical units: with L = DU, tau = TU, the cost 1/2 e_f'Sf e_f + 1/2 int (e'Qe + w'Rw) dt/tau
     of e = [r/L; v tau/L], w = u tau^2/L. Scaled by a common factor so that R is 1: the gain
-    K = R^-1 B'S does not change when Q, R and Sf are scaled together."""
+    K = R^-1 B'S does not change when Q, R and Sf are scaled together. The default ``rendezvous``
+    instance holds these numbers."""
     from apogen.config import DEFAULT_LTI_LQ
     from apogen.harness.ocp.rendezvous import lq_units
 
-    c = lq_config or next(x for x in DEFAULT_LTI_LQ if x.name == "rendezvous")
+    c = lq_config or next(x for x in DEFAULT_LTI_LQ if x.name == "rendezvous_si")
     L, tau = lq_units("canonical")
     sx = np.array([1 / L] * 3 + [tau / L] * 3) ** 2
     q = np.asarray(c.q) * sx / tau
@@ -181,20 +200,6 @@ def canonical_weights(lq_config=None) -> tuple:
     sf = np.asarray(c.sf) * sx
     k = 1.0 / float(r.max())
     return tuple(map(float, q * k)), tuple(map(float, r * k)), tuple(map(float, sf * k))
-
-
-def canonical_lq_gain(tau: float = cwh.TF_433) -> np.ndarray:
-    """K(tau) of the generated ``apo_lq_rendezvous_gain`` generated with ``canonical_weights``
-    (registry entry lq_cwh only, in the user's cache; made on first use, a few seconds)."""
-    import apogen
-    from apogen.config import DEFAULT_LTI_LQ, Config, LtiLQConfig
-    from apogen.harness.build.library import Library
-
-    base = next(x for x in DEFAULT_LTI_LQ if x.name == "rendezvous")
-    q, r, sf = canonical_weights(base)
-    cfg = Config(lq=(LtiLQConfig("rendezvous", base.n, q, r, sf, base.tf,
-                                 "section 4.3.3 weights read in canonical units, in SI"),))
-    return lq_gain(Library(str(apogen.cached_generation(cfg, ["lq_cwh"]))), tau)
 
 
 def fly_lq(x0s, n, dt: float, t_max, K, f_max: float = F_MAX) -> list[dict]:
@@ -272,14 +277,15 @@ def per_call_ns(lib, reps: int = 20000) -> dict:
     t_stm = _time_raw(stm, (N_CWH, 1.0, p), reps)
     overhead = max(t_stm - BENCH_NS["cwh_stm"], 0.0)
     out = {"cffi_overhead_ns": overhead,
-           "source": "benchmark figures of docs/kernels.md for cwh_tpbvp, lq_rendezvous_gain; the guidance steps "
+           "source": "benchmark figures of docs/kernels.md for cwh_tpbvp and the LQ gains; the guidance steps "
                      "timed through cffi here less the cffi overhead (timed apo_cwh_stm less its 21.3 ns)"}
     out["cwh_tpbvp"] = BENCH_NS["cwh_tpbvp"]
-    out["lq_rendezvous_gain"] = BENCH_NS["lq_rendezvous_gain"]
+    for inst, _ in LQ_ROWS.values():
+        out[f"lq_{inst}_gain"] = BENCH_NS[f"lq_{inst}_gain"]
     x, xd = np.array([400.0, -300.0, 200.0]), np.array([0.1, 0.2, -0.1])
-    for method in ("apf", "aapf"):
+    for method in dict.fromkeys(law for law, _ in PF_ROWS.values()):
         law = CLaw("cwh", method, lib)
-        if method == "aapf":
+        if law.base == "aapf":
             from apogen.harness.campaign.runner import TABLE_8
 
             law.init(n=N_CWH, T=T_AAPF, theta0=TABLE_8["cwh"]["theta0"])
@@ -343,7 +349,7 @@ def _ratio(a, b):
 
 def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | None = None) -> dict:
     """The optimality-gap table. ``quick``: the Table 4-1 case, the two examples and 2 campaign
-    samples on a coarse optimum grid (N = 40), no Richardson solves, the ``lq_fine`` runs cut at
+    samples on a coarse optimum grid (N = 40), no Richardson solves, the ``lq_si_fine`` runs cut at
     600 s; otherwise
     N = 100 and ``n_samples`` samples.
     ``progress``: a callable taking one message string (or None). ``gen``: the generated folder
@@ -357,21 +363,19 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | Non
     N = 40 if quick else 100
     cs = cases(2 if quick else n_samples)
     ns = per_call_ns(lib, 2000 if quick else 20000)
-    K = lq_gain(lib)
-    K_can = canonical_lq_gain()
+    gains = {inst: lq_gain(lib, instance=inst) for inst, _ in LQ_ROWS.values()}
+    # the unsaturated sampled loops' spectral radii, per instance and control period
     rho = {}
-    for dt in (DT, DT_LQ_FINE):
+    for inst, dt in LQ_ROWS.values():
         P, G = cwh.zoh(N_CWH, dt)
-        rho[dt] = float(np.abs(np.linalg.eigvals(P - G @ K)).max())
-    P, G = cwh.zoh(N_CWH, DT)
-    rho_can = float(np.abs(np.linalg.eigvals(P - G @ K_can)).max())
+        rho.setdefault(inst, {})[f"dt={dt:g}s"] = float(np.abs(np.linalg.eigvals(P - G @ gains[inst])).max())
     say(f"gap: {len(cs)} cases, optimum on N = {N} intervals")
 
     # the LQ flights, vectorised over the cases (quick: the fine-period run stops at 600 s)
     lq_res = {}
-    for name, dt, gain in (("lq", DT, K), ("lq_fine", DT_LQ_FINE, K), ("lq_canonical", DT, K_can)):
-        tm = [min(c["t_max"], 600.0) if (quick and name == "lq_fine") else c["t_max"] for c in cs]
-        res = fly_lq([c["x0"] for c in cs], [c["n"] for c in cs], dt, tm, gain)
+    for name, (inst, dt) in LQ_ROWS.items():
+        tm = [min(c["t_max"], 600.0) if (quick and dt < DT) else c["t_max"] for c in cs]
+        res = fly_lq([c["x0"] for c in cs], [c["n"] for c in cs], dt, tm, gains[inst])
         for c, r in zip(cs, res):
             lq_res[(c["case"], name)] = r
     say(f"gap: LQ flights done ({time.perf_counter() - t_start:.1f} s)")
@@ -382,11 +386,8 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | Non
         opt = _Optimum(case, N, OBSTACLES_14, richardson=not quick)
         ipopt_total += opt.mt.solve_s + opt.mt.extra.get("start_solve_s", 0.0)
         flights = {"two_burn": _fly_two_burn(case, lib, T_AAPF),
-                   "apf": _fly_pf(case, "apf", "fixed", lib),
-                   "aapf_fixed": _fly_pf(case, "aapf", "fixed", lib),
-                   "aapf_ttg": _fly_pf(case, "aapf", "time_to_go", lib),
-                   "lq": lq_res[(case["case"], "lq")], "lq_fine": lq_res[(case["case"], "lq_fine")],
-                   "lq_canonical": lq_res[(case["case"], "lq_canonical")]}
+                   **{m: _fly_pf(case, law, horizon, lib) for m, (law, horizon) in PF_ROWS.items()},
+                   **{m: lq_res[(case["case"], m)] for m in LQ_ROWS}}
         if opt.T_star is not None:
             flights["two_burn"]["effort_at_min_time"] = _two_burn_cost(lib, case, opt.T_star)
         for method, f in flights.items():
@@ -427,8 +428,8 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | Non
 
     summary = summarize(rows)
     out = {"rows": rows, "summary": summary, "per_call_ns": ns, "N": N, "f_max_m_s2": F_MAX,
-           "lq_spectral_radius": {f"dt={k:g}s": v for k, v in rho.items()},
-           "lq_canonical_spectral_radius": rho_can, "n_cases": len(cs),
+           "lq_spectral_radius": rho["rendezvous"], "lq_si_spectral_radius": rho["rendezvous_si"],
+           "n_cases": len(cs),
            "ipopt_total_s": ipopt_total, "wall_s": time.perf_counter() - t_start}
     if not quick:
         out["refinement"] = refinement(cs[:3], lib)
@@ -446,13 +447,12 @@ def _two_burn_cost(lib, case, T):
 def _calls(method, f):
     if method == "two_burn":
         return {"cwh_tpbvp": 1}
-    if method in ("lq", "lq_fine", "lq_canonical"):
-        return {"lq_rendezvous_gain": 1}
+    if method in LQ_ROWS:
+        return {f"lq_{LQ_ROWS[method][0]}_gain": 1}
     k = int(f.get("steps") or 0)
-    if method == "apf":
-        return {"cwh_apf_step": k}
-    c = {"cwh_aapf_step": k}
-    if method == "aapf_ttg":
+    law, horizon = PF_ROWS[method]
+    c = {f"cwh_{law}_step": k}
+    if horizon == "time_to_go":
         c["cwh_aapf_horizon"] = k
     return c
 
@@ -551,15 +551,16 @@ def notes(res) -> list[str]:
     if tb:
         out.append(f"two_burn: {big} of {len(tb)} plans need an impulse above the 1 m/s the actuator gives in one "
                    "control period.")
-    rl = res.get("lq_spectral_radius", {})
+    rl = res.get("lq_si_spectral_radius", {})
     if rl:
-        out.append("lq: the 4.3.3 gain sampled at the campaign's 1 s has spectral radius "
-                   f"{rl.get('dt=1s', float('nan')):.3g} (unstable); at 0.02 s {rl.get('dt=0.02s', float('nan')):.3g}; "
-                   "saturated at 1 m/s^2 per axis its closed loop is a relay that oscillates for many swings: the "
-                   "weights read in SI (state m, m/s) make a law no rendezvous would fly.")
-    if "lq_canonical_spectral_radius" in res:
-        out.append("lq_canonical: the same weights read in canonical units (the reading Figure 4-4 supports) "
-                   f"give a law whose sampled loop at 1 s has spectral radius {res['lq_canonical_spectral_radius']:.4g}.")
+        out.append("lq_si: the 4.3.3 weights read in SI (state m, m/s), sampled at the campaign's 1 s, give spectral "
+                   f"radius {rl.get('dt=1s', float('nan')):.3g} (unstable); at 0.02 s "
+                   f"{rl.get('dt=0.02s', float('nan')):.3g}; saturated at 1 m/s^2 per axis its closed loop is a relay "
+                   "that oscillates for many swings: a law no rendezvous would fly.")
+    if "lq_spectral_radius" in res:
+        out.append("lq: the same weights read in canonical units (the reading Figure 4-4 supports, the default "
+                   "generated instance) give a law whose sampled loop at 1 s has spectral radius "
+                   f"{res['lq_spectral_radius'].get('dt=1s', float('nan')):.4g}.")
     opt = s.get("optimal")
     if opt:
         n10 = sum(v["optimal_within_10m"] for k, v in s.items())
