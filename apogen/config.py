@@ -79,10 +79,19 @@ class LtiLQConfig:
     doc: str = ""
 
 
-#: chapter 4.3.3 (Table 4-1 target: 600 km circular) and Table 8-10 (target state's mean motion)
+#: chapter 4.3.3 (Table 4-1 target: 600 km circular) and Table 8-10 (target state's mean motion).
+#: ``rendezvous`` holds the section 4.3.3 weights Q = S_f = diag(1e4 I, 1e2 I), R = 0.1 I read in
+#: canonical units (DU = R_E = 6378136.3 m, TU = sqrt(DU^3/GM) = 806.811 s; the reading Figure 4-4's
+#: magnitudes support), converted to SI (state m, m/s; control m/s^2; time s) and scaled so that R = I
+#: (apogen.harness.ocp.gap.canonical_weights computes them): closed-loop time constants of 27 to 76 s,
+#: a law that flies at a 1 s period. ``rendezvous_si`` holds the same numbers read in SI: time
+#: constants of 0.03 to 0.1 s, unstable when sampled at 1 s (docs/ocp.md).
 DEFAULT_LTI_LQ = (
-    LtiLQConfig("rendezvous", 0.0010830778, (1e4,) * 3 + (1e2,) * 3, (0.1,) * 3, (1e4,) * 3 + (1e2,) * 3, 500.0,
-                "rendezvous weights of section 4.3.3"),
+    LtiLQConfig("rendezvous", 0.0010830778, (2.360004199863794e-07,) * 3 + (0.0015362305165123472,) * 3, (1.0,) * 3,
+                (0.00019040773279801597,) * 3 + (1.2394476659029807,) * 3, 500.0,
+                "section 4.3.3 weights in canonical units, converted to SI"),
+    LtiLQConfig("rendezvous_si", 0.0010830778, (1e4,) * 3 + (1e2,) * 3, (0.1,) * 3, (1e4,) * 3 + (1e2,) * 3, 500.0,
+                "section 4.3.3 weights read in SI"),
     LtiLQConfig("final_approach", 0.0010842623, (0.1,) * 6, (100.0,) * 3, (0.1,) * 6, 50.0,
                 "final approach weights of Table 8-10"),
 )
@@ -144,6 +153,11 @@ class GuidanceConfig:
     #: det <= rank_tol (trace/3)^3, returns APO_HANDOVER
     handover_radius: float
     rank_tol: float
+    #: the firing margin of the variant steps (apo_MODEL_apf_margin_step, apo_MODEL_aapf_margin_step),
+    #: dimensionless in [0, 1]: they fire when phi_dot >= fire_margin min(phi_dot*, 0), phi_dot* the
+    #: rate the commanded velocity would give (0: the dissertation's phi_dot >= 0). None: no variants
+    #: (a key the table does not accept)
+    fire_margin: float | None = None
 
 
 #: the closed range of each [guidance.MODEL] number, (low, high, unit): wide around the values of
@@ -155,7 +169,7 @@ _COUNTS = {"n_obstacles": (0, 64, ""), "substeps": (1, 64, "")}
 GUIDANCE_RANGES = {
     "cwh": {**_COUNTS, "k": (1e-6, 1e3, "1/s"), "psi": (0.0, 1e10, ""), "sigma": (1e-6, envelope.POSITION_M**2, "m^2"),
             "bound": (1e-9, 1e3, "m/s"), "handover_radius": (1e-9, envelope.POSITION_M, "m"),
-            "theta": (-1e3, 1e3, "1/s"), "shape": (1e-6, 1e6, "")},
+            "theta": (-1e3, 1e3, "1/s"), "shape": (1e-6, 1e6, ""), "fire_margin": (0.0, 1.0, "")},
     "saa": {**_COUNTS, "k": (1e-6, 1e3, "1/s"), "psi": (0.0, 1e10, ""), "sigma": (1e-8, 10.0, "rad^2"),
             "bound": (1e-9, 1e4, "N m"), "handover_radius": (1e-9, envelope.ANGLE_RAD, "rad"),
             "theta": (-1e3, 1e3, "1/s"), "shape": (1e-6, 1e6, "")},
@@ -164,11 +178,34 @@ GUIDANCE_RANGES = {
 DEFAULT_GUIDANCE = {
     # Tables 5-1, 6-1, 8-1; the projection box and the hand-over radius are our choices
     "cwh": GuidanceConfig(14, 0.002, 1.5e5, 1.0e4, ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), 1.0,
-                          (1e-4, -0.05, -0.05, 1e-4, -0.05, 1e-4), (0.1, 0.05, 0.05, 0.1, 0.05, 0.1), 4, 1.0, 1e-12),
+                          (1e-4, -0.05, -0.05, 1e-4, -0.05, 1e-4), (0.1, 0.05, 0.05, 0.1, 0.05, 0.1), 4, 1.0, 1e-12,
+                          0.5),
     # Tables 5-2, 6-2, 8-2 (no obstacles); box and hand-over radius are our choices
     "saa": GuidanceConfig(0, 2.0, 1.0, 1.0, ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), 20.0,
                           (1e-3, -2.0, -2.0, 1e-3, -2.0, 1e-3), (2.0, 2.0, 2.0, 2.0, 2.0, 2.0), 4, 1e-4, 1e-12),
 }
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """``[planner]``: the generated re-planner's fixed cost and envelope (apo_cwh_plan). It is
+    generated when the table sets ``enabled = true``."""
+
+    enabled: bool = False
+    #: the most intervals a plan has (the fixed size of every loop and array)
+    nodes: int = 64
+    #: the horizon after arrival, in control periods: the plan holds the goal over it
+    hold_intervals: int = 10
+    #: the interior-point iterations every call makes (no test of convergence between them)
+    iterations: int = 20
+    #: the longest time to go a plan accepts, s
+    horizon_max: float = 6000.0
+    #: the longest control period, s
+    dt_max: float = 60.0
+
+
+PLANNER_RANGES = {"enabled": None, "nodes": (12, 256), "hold_intervals": (2, 64), "iterations": (5, 60),
+                  "horizon_max": (10.0, 1.0e5), "dt_max": (1.0e-3, 600.0)}
 
 
 @dataclass(frozen=True)
@@ -180,6 +217,7 @@ class Config:
     series: SeriesConfig = field(default_factory=SeriesConfig)
     lq_elliptic: EllipticLQConfig = field(default_factory=EllipticLQConfig)
     guidance: dict = field(default_factory=lambda: dict(DEFAULT_GUIDANCE))
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
 
     @property
     def singular_tol(self) -> float:
@@ -236,7 +274,7 @@ def _table(key: str, value: object, allowed: set[str]) -> dict:
 def from_dict(data: dict) -> Config:
     """Validate a parsed TOML document."""
     top = _table("config", data, {"precision", "saa", "tpbvp", "lq", "lq_series", "lq_elliptic",
-                                        "guidance", "campaign"})
+                                        "guidance", "campaign", "planner"})
     campaigns_from_dict(top)  # [campaign.NAME]: validated here, read with `campaign_config`
     precision = _check_precision("precision", top.get("precision", "double"))
     saa_t = _table("saa", top.get("saa", {}), {"inertia", "omega_t"})
@@ -311,13 +349,44 @@ def from_dict(data: dict) -> Config:
         gt = _table("guidance", top["guidance"], set(DEFAULT_GUIDANCE))
         for model, body in gt.items():
             guidance[model] = _guidance(model, body, DEFAULT_GUIDANCE[model])
+    planner = _planner(top.get("planner", {}))
     return Config(precision=precision, saa=saa, tpbvp=TpbvpConfig(singular_tol=tol), lq=lq, series=series,
-                  lq_elliptic=ell, guidance=guidance)
+                  lq_elliptic=ell, guidance=guidance, planner=planner)
+
+
+def _planner(body: object) -> PlannerConfig:
+    t = _table("planner", body, set(PLANNER_RANGES))
+    vals: dict = {}
+    for k, v in t.items():
+        if k == "enabled":
+            if not isinstance(v, bool):
+                raise ConfigError(f"planner.enabled: must be true or false, got {v!r}")
+            vals[k] = v
+            continue
+        lo, hi = PLANNER_RANGES[k]
+        if isinstance(lo, int):
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise ConfigError(f"planner.{k}: must be an integer in [{lo}, {hi}], got {v!r}")
+            vals[k] = v
+        else:
+            vals[k] = _in_range(f"planner.{k}", v, lo, hi, "s")
+    pc = dataclasses.replace(PlannerConfig(), **vals)
+    if pc.hold_intervals > pc.nodes:
+        raise ConfigError(f"planner.hold_intervals: must be at most planner.nodes ({pc.nodes}), "
+                          f"got {pc.hold_intervals}")
+    return pc
+
+
+def guidance_keys(model: str) -> set[str]:
+    """The keys a [guidance.MODEL] table accepts: every field, ``fire_margin`` only for a model
+    whose laws have the margin variants (its default is not None)."""
+    keys = {f.name for f in dataclasses.fields(GuidanceConfig)}
+    return keys if DEFAULT_GUIDANCE[model].fire_margin is not None else keys - {"fire_margin"}
 
 
 def _guidance(model: str, body: object, base: GuidanceConfig) -> GuidanceConfig:
     key = f"guidance.{model}"
-    t = _table(key, body, {f.name for f in dataclasses.fields(GuidanceConfig)})
+    t = _table(key, body, guidance_keys(model))
     ranges = GUIDANCE_RANGES[model]
     vals: dict = {}
     for k, v in t.items():
@@ -395,7 +464,10 @@ class CampaignConfig:
     nav_*_noise_std white per control step, nav_*_bias_std drawn once per sample (m, m/s, rad per
     axis), seen by the guidance while the plant flies the truth; dt the control period (s, None:
     the scenario's); t_end (s, None: the scenario's); wall_budget s per sample; success_radius m
-    (None: the scenario's settling radius); min_clearance m (obstacle runs)."""
+    (None: the scenario's settling radius); min_clearance m (obstacle runs); obstacle_keepout m
+    (None: 100 m, section 8.2.7's path constraint, in a scenario with an obstacle; 0: none) and
+    target_keepout m (0: none), the keep-out spheres whose least distance the campaign measures
+    along the whole flight."""
 
     initial: str = "nominal"
     r0_std: tuple = (0.0, 0.0, 0.0)
@@ -419,6 +491,8 @@ class CampaignConfig:
     wall_budget: float = 600.0
     success_radius: float | None = None
     min_clearance: float = 0.0
+    obstacle_keepout: float | None = None
+    target_keepout: float = 0.0
 
     @property
     def dispersed(self) -> bool:

@@ -78,11 +78,14 @@ _GUIDANCE_DOC = {
     "substeps": "RK4 steps per control period for the estimates",
     "handover_radius": "AAPF hand-over when ||q - q_f|| <= this (m for cwh, rad for saa)",
     "rank_tol": "AAPF hand-over when det((Y+Z)(Y+Z)') <= rank_tol (trace/3)^3",
+    "fire_margin": "apo_cwh_{apf,aapf}_margin_step fire when phi_dot >= fire_margin min(phi_dot*, 0), "
+                   "phi_dot* the rate at the commanded velocity",
 }
 
 
 #: the chapter 8.2 scenarios `apogen campaign` flies, one commented [campaign.NAME] table each
-CAMPAIGN_SCENARIOS = ("apf", "aapf", "apf_obstacle", "aapf_obstacle", "final_approach")
+CAMPAIGN_SCENARIOS = ("apf", "aapf", "apf_obstacle", "aapf_obstacle", "apf_margin", "aapf_margin", "apf_obstacle_margin",
+                      "aapf_obstacle_margin", "planner", "final_approach")
 #: the dispersion set of docs/campaigns.md (key, value, what)
 CAMPAIGN_DISPERSIONS = (
     ("r0_std", 1.0, "m per LVLH axis, around the scenario's initial relative position"),
@@ -107,7 +110,7 @@ def _campaign_tables() -> list[str]:
          "# remove the leading \"# \" of a table's lines to fly it. Each value is a standard deviation (one number:",
          "# every axis); the campaigns with one jet failed add failed_jet = 1..6 or \"random\". Other keys: initial,",
          "# nav_vel_bias_std, nav_att_noise_std, dt, t_end, ideal, undisturbed, wall_budget, success_radius,",
-         "# min_clearance (docs/campaigns.md)."]
+         "# min_clearance, obstacle_keepout, target_keepout (docs/campaigns.md)."]
     for name in CAMPAIGN_SCENARIOS:
         L += [f"# [campaign.{name}]"]
         L += [f"# {f'{k} = {_toml(v)}':<{w}}  # {what}" for k, v, what in CAMPAIGN_DISPERSIONS]
@@ -176,7 +179,8 @@ def init_text() -> str:
         L += [f"# APF / AAPF guidance, {'CWH translation (m, m/s)' if model == 'cwh' else 'SAA attitude (rad, rad/s)'}",
               f"[guidance.{model}]"]
         for f in dataclasses.fields(g):
-            L += [f"# {_GUIDANCE_DOC[f.name]}{_range_note(model, f.name)}", f"{f.name} = {_toml(getattr(g, f.name))}"]
+            if f.name in C.guidance_keys(model):
+                L += [f"# {_GUIDANCE_DOC[f.name]}{_range_note(model, f.name)}", f"{f.name} = {_toml(getattr(g, f.name))}"]
         L.append("")
     L += _campaign_tables()
     return "\n".join(L).rstrip() + "\n"

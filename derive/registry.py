@@ -9,7 +9,7 @@ import dataclasses
 import functools
 from typing import Callable
 
-from apogen.derive import envelope, guidance, kernels, lq_kernels, models
+from apogen.derive import envelope, guidance, kernels, lq_kernels, models, planner
 from apogen.derive.ir import Kernel
 
 
@@ -41,6 +41,7 @@ _BUILDERS: dict[str, Callable] = {
     + guidance.aapf_kernels("cwh", cfg.guidance["cwh"], cfg.singular_tol),
     "guid_saa": lambda cfg: guidance.apf_kernels("saa", cfg.guidance["saa"], cfg.saa.inertia)
     + guidance.aapf_kernels("saa", cfg.guidance["saa"], cfg.singular_tol, cfg.saa.inertia),
+    "plan_cwh": lambda cfg: [planner.plan_kernel(cfg.planner, cfg.precision)] if cfg.planner.enabled else [],
 }
 
 #: the configuration each entry's builder reads besides the precision (which every entry reads):
@@ -58,6 +59,7 @@ READS: dict[str, tuple[str, ...]] = {
     "lq_ell_final": ("lq_elliptic",),
     "guid_cwh": ("guidance.cwh", "tpbvp"),
     "guid_saa": ("guidance.saa", "saa.inertia", "tpbvp"),
+    "plan_cwh": ("planner",),
 }
 
 
@@ -81,6 +83,9 @@ ACCURACY = {
                  "1e-9 for estimates that reach the projection box"),
     "guid_saa": ({"double": 1e-12, "float": 1e-5}, "the NumPy truth model of the law (harness/check/guidance_ref.py); "
                  "1e-9 for estimates that reach the projection box"),
+    # the plan's velocity change against the linear programme's optimum (the certified gap bounds it)
+    "plan_cwh": ({"double": 1e-7, "float": 1e-2}, "scipy linprog (HiGHS) of the same zero-order-hold programme, "
+                 "its matrices from scipy expm (harness/check/planner_ref.py)"),
 }
 
 

@@ -55,6 +55,28 @@ int apo_cwh_apf_init(apo_cwh_apf_state *state);
 int apo_cwh_apf_step(apo_cwh_apf_state *state, const double r[3], const double v[3], const double rf[3], const double vf[3], const double obs[42], const double obs_v[42], const double P[9], double dv[3]);
 
 /*
+ * apo_cwh_apf_margin_step: APF guidance step (CWH translation) with a firing margin: impulse when the potential decreases at less than fire_margin times the commanded rate, bounded by the actuator.
+ *
+ *   in/out state: APF guidance state (cwh): what persists between steps; unchanged on failure
+ *   in  r[3] [m]: current position
+ *   in  v[3] [m/s]: current rate
+ *   in  rf[3] [m]: goal
+ *   in  vf[3] [m/s]: goal rate
+ *   in  obs[42] [m]: obstacle positions, one row per obstacle
+ *   in  obs_v[42] [m/s]: obstacle rates, one row per obstacle
+ *   in  P[9] [s^-2]: attractive weight (its symmetric part is used; positive definite)
+ *   out dv[3] [m/s]: velocity change to apply now
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN, APO_ERR_RESULT
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     checked inside it: P positive definite (leading minors) (APO_ERR_DOMAIN)
+ *
+ *   Equations: 5-1; 5-2; 5-3; docs/departures.md B5, B6 (bound on ||dv||_2); docs/departures.md B4a (firing margin)
+ *   Note: obstacle heights, widths and shape, k, fire_margin and the bound are fixed at generation
+ */
+int apo_cwh_apf_margin_step(apo_cwh_apf_state *state, const double r[3], const double v[3], const double rf[3], const double vf[3], const double obs[42], const double obs_v[42], const double P[9], double dv[3]);
+
+/*
  * apo_cwh_aapf_init: Initialise the AAPF state: velocity-profile gains for the transfer time T, estimates theta0.
  *
  *   out    state: AAPF guidance state (cwh): model parameter, velocity-profile gains and adaptive estimates
@@ -114,6 +136,30 @@ int apo_cwh_aapf_horizon(apo_cwh_aapf_state *state, double T);
  *   Note: APO_HANDOVER near the goal: continue with the APF step and P = R'R / k (frozen estimates)
  */
 int apo_cwh_aapf_step(apo_cwh_aapf_state *state, double dt, const double r[3], const double v[3], const double rf[3], const double vf[3], const double obs[42], const double obs_v[42], double dv[3]);
+
+/*
+ * apo_cwh_aapf_margin_step: AAPF guidance step (CWH translation) with a firing margin: adaptive attractive weight tracking the TPBVP velocity profile, impulse when the potential decreases at less than fire_margin times the commanded rate.
+ *
+ *   in/out state: AAPF guidance state (cwh): model parameter, velocity-profile gains and adaptive estimates; unchanged on failure
+ *   in  dt [s]: control period (> 0)
+ *   in  r[3] [m]: current position
+ *   in  v[3] [m/s]: current rate
+ *   in  rf[3] [m]: goal
+ *   in  vf[3] [m/s]: goal rate (constant over the period)
+ *   in  obs[42] [m]: obstacle positions, one row per obstacle
+ *   in  obs_v[42] [m/s]: obstacle rates, one row per obstacle
+ *   out dv[3] [m/s]: velocity change to apply now
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_PERIOD, APO_HANDOVER, APO_ERR_RESULT
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     dt > 0
+ *     checked inside it: outside the hand-over region: ||eps|| > radius and (Y+Z) of full rank (APO_HANDOVER)
+ *
+ *   Equations: 6-1; 6-2; 6-3; 6-4 (box projection after each RK4 step); 6-5; docs/departures.md B4 (firing test on phi_a + k phi_r); docs/departures.md B4a (firing margin)
+ *   Note: theta is carried to the next instant by 4 RK4 steps over the predicted coast, each followed by the projection
+ *   Note: APO_HANDOVER near the goal: continue with the APF margin step and P = R'R / k (frozen estimates)
+ */
+int apo_cwh_aapf_margin_step(apo_cwh_aapf_state *state, double dt, const double r[3], const double v[3], const double rf[3], const double vf[3], const double obs[42], const double obs_v[42], double dv[3]);
 
 #ifdef __cplusplus
 }

@@ -49,11 +49,332 @@ static void apo_gauss_elim_4_4(double a[16], double b[16])
     }
 }
 
-/* apo_lq_rendezvous_gain: Finite-horizon LQ Riccati matrix and gain, CWH, rendezvous weights of section 4.3.3.
+/* apo_lq_rendezvous_gain: Finite-horizon LQ Riccati matrix and gain, CWH, section 4.3.3 weights in canonical units, converted to SI.
+ * Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
+ * Operations: add 326, mul 332, div 6, sqrt 0, trig 4, other 6
+ */
+int apo_lq_rendezvous_gain(double tau, double S[36], double K[18])
+{
+    int status = APO_OK;
+    /* the inputs are inside the envelope */
+    if (!((tau >= 0.0) && (tau <= 500.0))) {
+        if (!(isfinite(tau))) {
+            status = APO_ERR_NONFINITE;
+        } else {
+            status = APO_ERR_DOMAIN;
+        }
+    } else {
+        /* e^{sigma tau} cos(omega tau), e^{sigma tau} sin(omega tau) of the stable modes; the unstable ones (-sigma) share them */
+        const double tmp0 = exp((-0.037011121943884805)*tau);
+        const double tmp1 = 0.0024708917914951405*tau;
+        const double tmp2 = exp((-0.013093222857033434)*tau);
+        const double tmp3 = 0.0003047410249403741*tau;
+        const double mode0c = tmp0*cos(tmp1);
+        const double mode0s = tmp0*sin(tmp1);
+        const double mode1c = tmp2*cos(tmp3);
+        const double mode1s = tmp2*sin(tmp3);
+        const double mode2c = exp((-0.03688367360199577)*tau);
+        const double mode3c = exp((-0.013171143575714372)*tau);
+        /* F(tau) = e^{-Lambda_u tau} G e^{Lambda_s tau} */
+        const double tmp4 = ((-1.1091435228860362)*mode0c) - (1.4996335687171058*mode0s);
+        const double tmp5 = ((-1.424457400690165)*mode0c) + (1.1381715552940572*mode0s);
+        const double tmp6 = (0.25967633429620657*mode0c) + (0.9263432876227439*mode0s);
+        const double tmp7 = ((-0.8487296076459526)*mode0c) + (0.26231399014298484*mode0s);
+        const double tmp8 = (1.4996335687171058*mode0c) - (1.1091435228860362*mode0s);
+        const double tmp9 = ((-1.1381715552940572)*mode0c) - (1.424457400690165*mode0s);
+        const double tmp10 = ((-0.9263432876227439)*mode0c) + (0.25967633429620657*mode0s);
+        const double tmp11 = ((-0.26231399014298484)*mode0c) - (0.8487296076459526*mode0s);
+        const double tmp12 = (2.660536104965864*mode1c) - (0.25565352008564773*mode1s);
+        const double tmp13 = (0.05804612906573057*mode1c) + (2.564513227756437*mode1s);
+        const double tmp14 = ((-1.6199091317017902)*mode1c) + (0.7815939512270438*mode1s);
+        const double tmp15 = (0.6328790989013187*mode1c) + (1.4705581895100557*mode1s);
+        const double tmp16 = (0.25565352008564773*mode1c) + (2.660536104965864*mode1s);
+        const double tmp17 = ((-2.564513227756437)*mode1c) + (0.05804612906573057*mode1s);
+        const double tmp18 = ((-0.7815939512270438)*mode1c) - (1.6199091317017902*mode1s);
+        const double tmp19 = ((-1.4705581895100557)*mode1c) + (0.6328790989013187*mode1s);
+        const double tmp20 = 0.0034912593306878352*mode2c*mode3c;
+        const double fm_0_0 = (mode0c*tmp4) - (mode0s*tmp5);
+        const double fm_0_1 = (mode0c*tmp5) + (mode0s*tmp4);
+        const double fm_0_2 = (mode1c*tmp6) - (mode1s*tmp7);
+        const double fm_0_3 = (mode1c*tmp7) + (mode1s*tmp6);
+        const double fm_1_0 = (mode0c*tmp8) - (mode0s*tmp9);
+        const double fm_1_1 = (mode0c*tmp9) + (mode0s*tmp8);
+        const double fm_1_2 = (mode1c*tmp10) - (mode1s*tmp11);
+        const double fm_1_3 = (mode1c*tmp11) + (mode1s*tmp10);
+        const double fm_2_0 = (mode0c*tmp12) - (mode0s*tmp13);
+        const double fm_2_1 = (mode0c*tmp13) + (mode0s*tmp12);
+        const double fm_2_2 = (mode1c*tmp14) - (mode1s*tmp15);
+        const double fm_2_3 = (mode1c*tmp15) + (mode1s*tmp14);
+        const double fm_3_0 = (mode0c*tmp16) - (mode0s*tmp17);
+        const double fm_3_1 = (mode0c*tmp17) + (mode0s*tmp16);
+        const double fm_3_2 = (mode1c*tmp18) - (mode1s*tmp19);
+        const double fm_3_3 = (mode1c*tmp19) + (mode1s*tmp18);
+        const double fm_4_4 = tmp20;
+        const double fm_4_5 = (-0.09566273365316291)*(mode3c*mode3c);
+        const double fm_5_4 = 0.0001636228531622165*(mode2c*mode2c);
+        const double fm_5_5 = -tmp20;
+        /* S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]: the matrix */
+        const double sol0_u0_0_0 = ((-0.5036169763786921)*fm_0_0) - (0.4976885293456528*fm_1_0) + (0.06896664487097713*fm_2_0) + (0.7057114405038545*fm_3_0) - 0.22013395007731917;
+        const double sol0_u0_0_1 = (0.5093164735441094*fm_0_0) - (0.4933414151548961*fm_1_0) + (0.6990655076532651*fm_2_0) - (0.1124300924551322*fm_3_0) - 0.6767279211735869;
+        const double sol0_u0_0_2 = ((-0.017409694823880866)*fm_0_0) - (0.01966439390267636*fm_1_0) + (0.000687936423306293*fm_2_0) + (0.009261054129319738*fm_3_0) + 0.006489210072885008;
+        const double sol0_u0_0_3 = (0.02006936736348124*fm_0_0) - (0.017000653382513168*fm_1_0) + (0.009187282544978331*fm_2_0) - (0.0012590383170492001*fm_3_0) + 0.02555476604872022;
+        const double sol0_u0_1_0 = ((-0.5036169763786921)*fm_0_1) - (0.4976885293456528*fm_1_1) + (0.06896664487097713*fm_2_1) + (0.7057114405038545*fm_3_1) + 0.671091467106427;
+        const double sol0_u0_1_1 = (0.5093164735441094*fm_0_1) - (0.4933414151548961*fm_1_1) + (0.6990655076532651*fm_2_1) - (0.1124300924551322*fm_3_1) - 0.20571780483570007;
+        const double sol0_u0_1_2 = ((-0.017409694823880866)*fm_0_1) - (0.01966439390267636*fm_1_1) + (0.000687936423306293*fm_2_1) + (0.009261054129319738*fm_3_1) - 0.025381775294851975;
+        const double sol0_u0_1_3 = (0.02006936736348124*fm_0_1) - (0.017000653382513168*fm_1_1) + (0.009187282544978331*fm_2_1) - (0.0012590383170492001*fm_3_1) + 0.005941725295299004;
+        const double sol0_u0_2_0 = ((-0.5036169763786921)*fm_0_2) - (0.4976885293456528*fm_1_2) + (0.06896664487097713*fm_2_2) + (0.7057114405038545*fm_3_2) + 0.42773516980045845;
+        const double sol0_u0_2_1 = (0.5093164735441094*fm_0_2) - (0.4933414151548961*fm_1_2) + (0.6990655076532651*fm_2_2) - (0.1124300924551322*fm_3_2) + 0.5886542600324064;
+        const double sol0_u0_2_2 = ((-0.017409694823880866)*fm_0_2) - (0.01966439390267636*fm_1_2) + (0.000687936423306293*fm_2_2) + (0.009261054129319738*fm_3_2) - 0.005772326873713927;
+        const double sol0_u0_2_3 = (0.02006936736348124*fm_0_2) - (0.017000653382513168*fm_1_2) + (0.009187282544978331*fm_2_2) - (0.0012590383170492001*fm_3_2) - 0.00758811500627496;
+        const double sol0_u0_3_0 = ((-0.5036169763786921)*fm_0_3) - (0.4976885293456528*fm_1_3) + (0.06896664487097713*fm_2_3) + (0.7057114405038545*fm_3_3) + 0.5640690214227649;
+        const double sol0_u0_3_1 = (0.5093164735441094*fm_0_3) - (0.4933414151548961*fm_1_3) + (0.6990655076532651*fm_2_3) - (0.1124300924551322*fm_3_3) - 0.3913697084098921;
+        const double sol0_u0_3_2 = ((-0.017409694823880866)*fm_0_3) - (0.01966439390267636*fm_1_3) + (0.000687936423306293*fm_2_3) + (0.009261054129319738*fm_3_3) - 0.007255132950188992;
+        const double sol0_u0_3_3 = (0.02006936736348124*fm_0_3) - (0.017000653382513168*fm_1_3) + (0.009187282544978331*fm_2_3) - (0.0012590383170492001*fm_3_3) + 0.005303677914240703;
+        /* the right-hand side */
+        const double sol0_c0_0_0 = (3.343004460034514e-06*fm_0_0) + (2.880691283774279e-06*fm_1_0) - (1.5413119463049097e-06*fm_2_0) - (1.265159671773579e-05*fm_3_0) - 1.6539575282829239e-06;
+        const double sol0_c0_0_1 = ((-3.02414945761923e-06)*fm_0_0) + (3.347672827432019e-06*fm_1_0) - (1.2546429981048818e-05*fm_2_0) + (2.318524728537629e-06*fm_3_0) - 4.2088049271442345e-06;
+        const double sol0_c0_0_2 = (0.0006374648061111762*fm_0_0) + (0.000732241240371939*fm_1_0) + (1.3958707283526122e-05*fm_2_0) - (0.00012171044061955114*fm_3_0) + 0.00023203823532333423;
+        const double sol0_c0_0_3 = ((-0.0007470844697822914)*fm_0_0) + (0.0006222201573598745*fm_1_0) - (0.00012216499577490024*fm_2_0) - (6.375756892633087e-06*fm_3_0) + 0.0009464352839971484;
+        const double sol0_c0_1_0 = (3.343004460034514e-06*fm_0_1) + (2.880691283774279e-06*fm_1_1) - (1.5413119463049097e-06*fm_2_1) - (1.265159671773579e-05*fm_3_1) + 4.079378030104964e-06;
+        const double sol0_c0_1_1 = ((-3.02414945761923e-06)*fm_0_1) + (3.347672827432019e-06*fm_1_1) - (1.2546429981048818e-05*fm_2_1) + (2.318524728537629e-06*fm_3_1) - 1.5927371771048443e-06;
+        const double sol0_c0_1_2 = (0.0006374648061111762*fm_0_1) + (0.000732241240371939*fm_1_1) + (1.3958707283526122e-05*fm_2_1) - (0.00012171044061955114*fm_3_1) - 0.0009402097282923467;
+        const double sol0_c0_1_3 = ((-0.0007470844697822914)*fm_0_1) + (0.0006222201573598745*fm_1_1) - (0.00012216499577490024*fm_2_1) - (6.375756892633087e-06*fm_3_1) + 0.00021174773249090016;
+        const double sol0_c0_2_0 = (3.343004460034514e-06*fm_0_2) + (2.880691283774279e-06*fm_1_2) - (1.5413119463049097e-06*fm_2_2) - (1.265159671773579e-05*fm_3_2) + 7.4446732344609945e-06;
+        const double sol0_c0_2_1 = ((-3.02414945761923e-06)*fm_0_2) + (3.347672827432019e-06*fm_1_2) - (1.2546429981048818e-05*fm_2_2) + (2.318524728537629e-06*fm_3_2) + 1.076862488272279e-05;
+        const double sol0_c0_2_2 = (0.0006374648061111762*fm_0_2) + (0.000732241240371939*fm_1_2) + (1.3958707283526122e-05*fm_2_2) - (0.00012171044061955114*fm_3_2) - 9.272106275318227e-05;
+        const double sol0_c0_2_3 = ((-0.0007470844697822914)*fm_0_2) + (0.0006222201573598745*fm_1_2) - (0.00012216499577490024*fm_2_2) - (6.375756892633087e-06*fm_3_2) - 8.523287441589245e-05;
+        const double sol0_c0_3_0 = (3.343004460034514e-06*fm_0_3) + (2.880691283774279e-06*fm_1_3) - (1.5413119463049097e-06*fm_2_3) - (1.265159671773579e-05*fm_3_3) + 1.0318966866593661e-05;
+        const double sol0_c0_3_1 = ((-3.02414945761923e-06)*fm_0_3) + (3.347672827432019e-06*fm_1_3) - (1.2546429981048818e-05*fm_2_3) + (2.318524728537629e-06*fm_3_3) - 6.803655199595793e-06;
+        const double sol0_c0_3_2 = (0.0006374648061111762*fm_0_3) + (0.000732241240371939*fm_1_3) + (1.3958707283526122e-05*fm_2_3) - (0.00012171044061955114*fm_3_3) - 7.976035992833542e-05;
+        const double sol0_c0_3_3 = ((-0.0007470844697822914)*fm_0_3) + (0.0006222201573598745*fm_1_3) - (0.00012216499577490024*fm_2_3) - (6.375756892633087e-06*fm_3_3) + 8.747039370625385e-05;
+        /* pivot 0: its reciprocal */
+        const double sol0_r0 = (1.0/(sol0_u0_0_0));
+        /* eliminate column 0 below the pivot */
+        const double tmp21 = sol0_r0*sol0_u0_1_0;
+        const double tmp22 = sol0_r0*sol0_u0_2_0;
+        const double tmp23 = sol0_r0*sol0_u0_3_0;
+        const double sol0_u1_1_1 = ((-sol0_u0_0_1)*tmp21) + sol0_u0_1_1;
+        const double sol0_u1_1_2 = ((-sol0_u0_0_2)*tmp21) + sol0_u0_1_2;
+        const double sol0_u1_1_3 = ((-sol0_u0_0_3)*tmp21) + sol0_u0_1_3;
+        const double sol0_c1_1_0 = ((-sol0_c0_0_0)*tmp21) + sol0_c0_1_0;
+        const double sol0_c1_1_1 = ((-sol0_c0_0_1)*tmp21) + sol0_c0_1_1;
+        const double sol0_c1_1_2 = ((-sol0_c0_0_2)*tmp21) + sol0_c0_1_2;
+        const double sol0_c1_1_3 = ((-sol0_c0_0_3)*tmp21) + sol0_c0_1_3;
+        const double sol0_u1_2_1 = ((-sol0_u0_0_1)*tmp22) + sol0_u0_2_1;
+        const double sol0_u1_2_2 = ((-sol0_u0_0_2)*tmp22) + sol0_u0_2_2;
+        const double sol0_u1_2_3 = ((-sol0_u0_0_3)*tmp22) + sol0_u0_2_3;
+        const double sol0_c1_2_0 = ((-sol0_c0_0_0)*tmp22) + sol0_c0_2_0;
+        const double sol0_c1_2_1 = ((-sol0_c0_0_1)*tmp22) + sol0_c0_2_1;
+        const double sol0_c1_2_2 = ((-sol0_c0_0_2)*tmp22) + sol0_c0_2_2;
+        const double sol0_c1_2_3 = ((-sol0_c0_0_3)*tmp22) + sol0_c0_2_3;
+        const double sol0_u1_3_1 = ((-sol0_u0_0_1)*tmp23) + sol0_u0_3_1;
+        const double sol0_u1_3_2 = ((-sol0_u0_0_2)*tmp23) + sol0_u0_3_2;
+        const double sol0_u1_3_3 = ((-sol0_u0_0_3)*tmp23) + sol0_u0_3_3;
+        const double sol0_c1_3_0 = ((-sol0_c0_0_0)*tmp23) + sol0_c0_3_0;
+        const double sol0_c1_3_1 = ((-sol0_c0_0_1)*tmp23) + sol0_c0_3_1;
+        const double sol0_c1_3_2 = ((-sol0_c0_0_2)*tmp23) + sol0_c0_3_2;
+        const double sol0_c1_3_3 = ((-sol0_c0_0_3)*tmp23) + sol0_c0_3_3;
+        /* pivot 1: its reciprocal */
+        const double sol0_r1 = (1.0/(sol0_u1_1_1));
+        /* eliminate column 1 below the pivot */
+        const double tmp24 = sol0_r1*sol0_u1_2_1;
+        const double tmp25 = sol0_r1*sol0_u1_3_1;
+        const double sol0_u2_2_2 = ((-sol0_u1_1_2)*tmp24) + sol0_u1_2_2;
+        const double sol0_u2_2_3 = ((-sol0_u1_1_3)*tmp24) + sol0_u1_2_3;
+        const double sol0_c2_2_0 = ((-sol0_c1_1_0)*tmp24) + sol0_c1_2_0;
+        const double sol0_c2_2_1 = ((-sol0_c1_1_1)*tmp24) + sol0_c1_2_1;
+        const double sol0_c2_2_2 = ((-sol0_c1_1_2)*tmp24) + sol0_c1_2_2;
+        const double sol0_c2_2_3 = ((-sol0_c1_1_3)*tmp24) + sol0_c1_2_3;
+        const double sol0_u2_3_2 = ((-sol0_u1_1_2)*tmp25) + sol0_u1_3_2;
+        const double sol0_u2_3_3 = ((-sol0_u1_1_3)*tmp25) + sol0_u1_3_3;
+        const double sol0_c2_3_0 = ((-sol0_c1_1_0)*tmp25) + sol0_c1_3_0;
+        const double sol0_c2_3_1 = ((-sol0_c1_1_1)*tmp25) + sol0_c1_3_1;
+        const double sol0_c2_3_2 = ((-sol0_c1_1_2)*tmp25) + sol0_c1_3_2;
+        const double sol0_c2_3_3 = ((-sol0_c1_1_3)*tmp25) + sol0_c1_3_3;
+        /* pivot 2: its reciprocal */
+        const double sol0_r2 = (1.0/(sol0_u2_2_2));
+        /* eliminate column 2 below the pivot */
+        const double tmp26 = sol0_r2*sol0_u2_3_2;
+        const double sol0_u3_3_3 = ((-sol0_u2_2_3)*tmp26) + sol0_u2_3_3;
+        const double sol0_c3_3_0 = ((-sol0_c2_2_0)*tmp26) + sol0_c2_3_0;
+        const double sol0_c3_3_1 = ((-sol0_c2_2_1)*tmp26) + sol0_c2_3_1;
+        const double sol0_c3_3_2 = ((-sol0_c2_2_2)*tmp26) + sol0_c2_3_2;
+        const double sol0_c3_3_3 = ((-sol0_c2_2_3)*tmp26) + sol0_c2_3_3;
+        /* pivot 3: its reciprocal */
+        const double sol0_r3 = (1.0/(sol0_u3_3_3));
+        /* back substitution, row 3 */
+        const double sol0_3_0 = sol0_c3_3_0*sol0_r3;
+        const double sol0_3_1 = sol0_c3_3_1*sol0_r3;
+        const double sol0_3_2 = sol0_c3_3_2*sol0_r3;
+        const double sol0_3_3 = sol0_c3_3_3*sol0_r3;
+        /* back substitution, row 2 */
+        const double sol0_2_0 = sol0_r2*(((-sol0_3_0)*sol0_u2_2_3) + sol0_c2_2_0);
+        const double sol0_2_1 = sol0_r2*(((-sol0_3_1)*sol0_u2_2_3) + sol0_c2_2_1);
+        const double sol0_2_2 = sol0_r2*(((-sol0_3_2)*sol0_u2_2_3) + sol0_c2_2_2);
+        const double sol0_2_3 = sol0_r2*(((-sol0_3_3)*sol0_u2_2_3) + sol0_c2_2_3);
+        /* back substitution, row 1 */
+        const double sol0_1_0 = sol0_r1*(((-sol0_2_0)*sol0_u1_1_2) - (sol0_3_0*sol0_u1_1_3) + sol0_c1_1_0);
+        const double sol0_1_1 = sol0_r1*(((-sol0_2_1)*sol0_u1_1_2) - (sol0_3_1*sol0_u1_1_3) + sol0_c1_1_1);
+        const double sol0_1_2 = sol0_r1*(((-sol0_2_2)*sol0_u1_1_2) - (sol0_3_2*sol0_u1_1_3) + sol0_c1_1_2);
+        const double sol0_1_3 = sol0_r1*(((-sol0_2_3)*sol0_u1_1_2) - (sol0_3_3*sol0_u1_1_3) + sol0_c1_1_3);
+        /* back substitution, row 0 */
+        const double sol0_0_0 = sol0_r0*(((-sol0_1_0)*sol0_u0_0_1) - (sol0_2_0*sol0_u0_0_2) - (sol0_3_0*sol0_u0_0_3) + sol0_c0_0_0);
+        const double sol0_0_1 = sol0_r0*(((-sol0_1_1)*sol0_u0_0_1) - (sol0_2_1*sol0_u0_0_2) - (sol0_3_1*sol0_u0_0_3) + sol0_c0_0_1);
+        const double sol0_0_2 = sol0_r0*(((-sol0_1_2)*sol0_u0_0_1) - (sol0_2_2*sol0_u0_0_2) - (sol0_3_2*sol0_u0_0_3) + sol0_c0_0_2);
+        const double sol0_0_3 = sol0_r0*(((-sol0_1_3)*sol0_u0_0_1) - (sol0_2_3*sol0_u0_0_2) - (sol0_3_3*sol0_u0_0_3) + sol0_c0_0_3);
+        /* S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]: the matrix */
+        const double sol1_u0_0_0 = (0.02401111726957644*fm_4_4) - (0.3616358921089136*fm_5_4) - 3.1620464645466e-05;
+        const double sol1_u0_0_1 = (0.00031625387297090613*fm_4_4) - (0.013338460207311728*fm_5_4) + 1.1662788971268148e-06;
+        const double sol1_u0_1_0 = (0.02401111726957644*fm_4_5) - (0.3616358921089136*fm_5_5) + 0.0013336384008459442;
+        const double sol1_u0_1_1 = (0.00031625387297090613*fm_4_5) - (0.013338460207311728*fm_5_5) - 1.7565542855628046e-05;
+        /* the right-hand side */
+        const double sol1_c0_0_0 = ((-4.306044537068578e-07)*fm_4_4) + (2.329589827379831e-06*fm_5_4) - 2.0369303595815716e-10;
+        const double sol1_c0_0_1 = ((-4.193591588972695e-06)*fm_4_4) + (0.0004923956323427432*fm_5_4) + 4.305374279438626e-08;
+        const double sol1_c0_1_0 = ((-4.306044537068578e-07)*fm_4_5) + (2.329589827379831e-06*fm_5_5) + 2.391686436709013e-08;
+        const double sol1_c0_1_1 = ((-4.193591588972695e-06)*fm_4_5) + (0.0004923956323427432*fm_5_5) - 2.3292272149305128e-07;
+        /* pivot 0: its reciprocal */
+        const double sol1_r0 = (1.0/(sol1_u0_0_0));
+        /* eliminate column 0 below the pivot */
+        const double tmp27 = sol1_r0*sol1_u0_1_0;
+        const double sol1_u1_1_1 = ((-sol1_u0_0_1)*tmp27) + sol1_u0_1_1;
+        const double sol1_c1_1_0 = ((-sol1_c0_0_0)*tmp27) + sol1_c0_1_0;
+        const double sol1_c1_1_1 = ((-sol1_c0_0_1)*tmp27) + sol1_c0_1_1;
+        /* pivot 1: its reciprocal */
+        const double sol1_r1 = (1.0/(sol1_u1_1_1));
+        /* back substitution, row 1 */
+        const double sol1_1_0 = sol1_c1_1_0*sol1_r1;
+        const double sol1_1_1 = sol1_c1_1_1*sol1_r1;
+        /* back substitution, row 0 */
+        const double sol1_0_0 = sol1_r0*(((-sol1_1_0)*sol1_u0_0_1) + sol1_c0_0_0);
+        const double sol1_0_1 = sol1_r0*(((-sol1_1_1)*sol1_u0_0_1) + sol1_c0_0_1);
+        /* S, symmetrised */
+        const double s_0_1 = 0.5*(sol0_0_1 + sol0_1_0);
+        const double s_0_3 = 0.5*(sol0_0_2 + sol0_2_0);
+        const double s_0_4 = 0.5*(sol0_0_3 + sol0_3_0);
+        const double s_1_3 = 0.5*(sol0_1_2 + sol0_2_1);
+        const double s_1_4 = 0.5*(sol0_1_3 + sol0_3_1);
+        const double s_2_5 = 0.5*(sol1_0_1 + sol1_1_0);
+        const double s_3_4 = 0.5*(sol0_2_3 + sol0_3_2);
+        /* outputs */
+        S[0] = sol0_0_0;
+        S[1] = s_0_1;
+        S[2] = 0.0;
+        S[3] = s_0_3;
+        S[4] = s_0_4;
+        S[5] = 0.0;
+        S[6] = s_0_1;
+        S[7] = sol0_1_1;
+        S[8] = 0.0;
+        S[9] = s_1_3;
+        S[10] = s_1_4;
+        S[11] = 0.0;
+        S[12] = 0.0;
+        S[13] = 0.0;
+        S[14] = sol1_0_0;
+        S[15] = 0.0;
+        S[16] = 0.0;
+        S[17] = s_2_5;
+        S[18] = s_0_3;
+        S[19] = s_1_3;
+        S[20] = 0.0;
+        S[21] = sol0_2_2;
+        S[22] = s_3_4;
+        S[23] = 0.0;
+        S[24] = s_0_4;
+        S[25] = s_1_4;
+        S[26] = 0.0;
+        S[27] = s_3_4;
+        S[28] = sol0_3_3;
+        S[29] = 0.0;
+        S[30] = 0.0;
+        S[31] = 0.0;
+        S[32] = s_2_5;
+        S[33] = 0.0;
+        S[34] = 0.0;
+        S[35] = sol1_1_1;
+        K[0] = s_0_3;
+        K[1] = s_1_3;
+        K[2] = 0.0;
+        K[3] = sol0_2_2;
+        K[4] = s_3_4;
+        K[5] = 0.0;
+        K[6] = s_0_4;
+        K[7] = s_1_4;
+        K[8] = 0.0;
+        K[9] = s_3_4;
+        K[10] = sol0_3_3;
+        K[11] = 0.0;
+        K[12] = 0.0;
+        K[13] = 0.0;
+        K[14] = s_2_5;
+        K[15] = 0.0;
+        K[16] = 0.0;
+        K[17] = sol1_1_1;
+    }
+    if (status != APO_OK) {
+        S[0] = 0.0;
+        S[1] = 0.0;
+        S[2] = 0.0;
+        S[3] = 0.0;
+        S[4] = 0.0;
+        S[5] = 0.0;
+        S[6] = 0.0;
+        S[7] = 0.0;
+        S[8] = 0.0;
+        S[9] = 0.0;
+        S[10] = 0.0;
+        S[11] = 0.0;
+        S[12] = 0.0;
+        S[13] = 0.0;
+        S[14] = 0.0;
+        S[15] = 0.0;
+        S[16] = 0.0;
+        S[17] = 0.0;
+        S[18] = 0.0;
+        S[19] = 0.0;
+        S[20] = 0.0;
+        S[21] = 0.0;
+        S[22] = 0.0;
+        S[23] = 0.0;
+        S[24] = 0.0;
+        S[25] = 0.0;
+        S[26] = 0.0;
+        S[27] = 0.0;
+        S[28] = 0.0;
+        S[29] = 0.0;
+        S[30] = 0.0;
+        S[31] = 0.0;
+        S[32] = 0.0;
+        S[33] = 0.0;
+        S[34] = 0.0;
+        S[35] = 0.0;
+        K[0] = 0.0;
+        K[1] = 0.0;
+        K[2] = 0.0;
+        K[3] = 0.0;
+        K[4] = 0.0;
+        K[5] = 0.0;
+        K[6] = 0.0;
+        K[7] = 0.0;
+        K[8] = 0.0;
+        K[9] = 0.0;
+        K[10] = 0.0;
+        K[11] = 0.0;
+        K[12] = 0.0;
+        K[13] = 0.0;
+        K[14] = 0.0;
+        K[15] = 0.0;
+        K[16] = 0.0;
+        K[17] = 0.0;
+    }
+    return status;
+}
+
+/* apo_lq_rendezvous_si_gain: Finite-horizon LQ Riccati matrix and gain, CWH, section 4.3.3 weights read in SI.
  * Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
  * Operations: add 326, mul 341, div 6, sqrt 0, trig 4, other 6
  */
-int apo_lq_rendezvous_gain(double tau, double S[36], double K[18])
+int apo_lq_rendezvous_si_gain(double tau, double S[36], double K[18])
 {
     int status = APO_OK;
     /* the inputs are inside the envelope */

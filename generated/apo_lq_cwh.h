@@ -9,7 +9,23 @@ extern "C" {
 #endif
 
 /*
- * apo_lq_rendezvous_gain: Finite-horizon LQ Riccati matrix and gain, CWH, rendezvous weights of section 4.3.3.
+ * apo_lq_rendezvous_gain: Finite-horizon LQ Riccati matrix and gain, CWH, section 4.3.3 weights in canonical units, converted to SI.
+ *
+ *   in  tau [s]: time to go t_f - t, 0 to the horizon t_f = 500 s
+ *   out S[36] [cost / state^2]: Riccati matrix S(t_f - tau), symmetric
+ *   out K[18] [(m/s^2) / state]: gain K = R^-1 B^T S; u = -K x, x = [r; v]
+ *   returns APO_OK, APO_ERR_NONFINITE, APO_ERR_DOMAIN
+ *
+ *   Envelope (outside it a failure status, all outputs zero):
+ *     tau in [0, 500] s
+ *
+ *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
+ *   Note: 'S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]' is eliminated in the natural pivot order, unrolled: its pivot ratio is at least 1.32e-03 and its multipliers at most 3.4 in magnitude; 'S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]' is eliminated in the natural pivot order, unrolled: its pivot ratio is at least 3.63e-01 and its multipliers at most 43 in magnitude over tau in [0, 500] s (0 and a geometric grid from 0.001 s) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for them
+ */
+int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
+
+/*
+ * apo_lq_rendezvous_si_gain: Finite-horizon LQ Riccati matrix and gain, CWH, section 4.3.3 weights read in SI.
  *
  *   in  tau [s]: time to go t_f - t, 0 to the horizon t_f = 500 s
  *   out S[36] [cost / state^2]: Riccati matrix S(t_f - tau), symmetric
@@ -22,7 +38,7 @@ extern "C" {
  *   Equations: 4-15; 7-1; 7-2; 7-3 (modal form of the Hamiltonian STM, decaying exponentials only)
  *   Note: 'S^T = U'^-T V'^T by elimination (fixed cost): block 1 of 2, unknowns [0, 1, 3, 4] x columns [0, 1, 3, 4]' is eliminated in the natural pivot order, unrolled: its pivot ratio is at least 6.73e-03 and its multipliers at most 8.5 in magnitude; 'S^T = U'^-T V'^T by elimination (fixed cost): block 2 of 2, unknowns [2, 5] x columns [2, 5]' is eliminated in the natural pivot order, unrolled: its pivot ratio is at least 1.82e-02 and its multipliers at most 1.5 in magnitude over tau in [0, 500] s (0 and a geometric grid from 0.001 s) (61 points, evaluated at generation; at least 10 times the tolerance): no failure branch for them
  */
-int apo_lq_rendezvous_gain(double tau, double S[36], double K[18]);
+int apo_lq_rendezvous_si_gain(double tau, double S[36], double K[18]);
 
 /*
  * apo_lq_final_approach_gain: Finite-horizon LQ Riccati matrix and gain, CWH, final approach weights of Table 8-10.

@@ -7,7 +7,7 @@ extern "C" {
 #endif
 
 /*
- * apo_selftest: calls every generated function on its golden vectors (343 in all) and
+ * apo_selftest: calls every generated function on its golden vectors (360 in all) and
  * compares status, outputs and state with values computed at generation time from the kernels'
  * own formulas in 40-digit arithmetic (not by this C). Build it with the same compiler, flags
  * and libm as the flight code and run it on the target.

@@ -10,5 +10,6 @@
 #define APO_ERR_RESULT 4 /* the result is not finite (overflow for the given arguments) */
 #define APO_ERR_PERIOD 5 /* the control period is not positive */
 #define APO_HANDOVER 6 /* outside the law's region (AAPF: (Y+Z) near rank loss close to the goal); hand over */
+#define APO_NO_PLAN 7 /* no certified plan: the goal cannot be reached at the arrival time within the thrust bounds, or the fixed iterations did not certify the plan; outputs zeroed (coast) */
 
 #endif /* APO_STATUS_H */

@@ -5,6 +5,7 @@ import shutil
 
 import pytest
 
+from apogen.derive.registry import REGISTRY
 from conftest import GENERATED, run_cli
 
 
@@ -40,7 +41,8 @@ def test_a_warm_check_of_the_committed_tree_passes_from_the_cache(fresh_tree):
     # fresh_tree filled this run's derivation cache; the check renders from it
     res = run_cli("generate", "--check", "--out", str(GENERATED))
     assert res.returncode == 0, res.stderr
-    assert "derivation cache: 8 of 8 registry entries" in res.stderr
+    n = len(REGISTRY)
+    assert f"derivation cache: {n} of {n} registry entries" in res.stderr
     assert "deriving" not in res.stderr
 
 

@@ -6,7 +6,8 @@ import dataclasses
 import pytest
 
 from apogen import pipeline
-from apogen.config import DEFAULT_GUIDANCE, Config, EllipticLQConfig, LtiLQConfig, SeriesConfig, TpbvpConfig
+from apogen.config import (DEFAULT_GUIDANCE, Config, EllipticLQConfig, LtiLQConfig, PlannerConfig, SeriesConfig,
+                           TpbvpConfig)
 from apogen.derive.registry import READS, REGISTRY
 
 
@@ -28,6 +29,7 @@ CHANGES = {
     "lq_elliptic": lambda c: dataclasses.replace(c, lq_elliptic=EllipticLQConfig(e=0.1, h=-0.2)),
     **{f"guidance.{m}": (lambda c, m=m: _guidance(c, m, k=3 * c.guidance[m].k, bound=2 * c.guidance[m].bound))
        for m in DEFAULT_GUIDANCE},
+    "planner": lambda c: dataclasses.replace(c, planner=PlannerConfig(enabled=True, nodes=32)),
 }
 
 

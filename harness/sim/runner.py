@@ -33,17 +33,21 @@ def mean_motion(r, v, mu) -> float:
 class Guidance:
     """The guidance a scenario flies, initialised on the plant's state. APF/AAPF: the generated
     CWH law (the AAPF with n from the target's osculating orbit, handed over on ``APO_HANDOVER`` to
-    the APF with P = R'R / k, the AAPF law with frozen estimates); lq: ``lq_final_approach_gain``,
-    u = -K(tau) x; coast: none. ``command`` is one control instant; ``statuses`` counts the
-    statuses returned, ``handover_time`` is when the AAPF handed over (or None)."""
+    the APF with P = R'R / k, the AAPF law with frozen estimates; a ``margin`` scenario flies the
+    firing-margin variants, ``apo_cwh_apf_margin_step`` and ``apo_cwh_aapf_margin_step``, handing
+    over to the APF's); lq: ``lq_final_approach_gain``, u = -K(tau) x; planner: ``apo_cwh_plan``
+    (``apogen.harness.sim.planner_guidance``); coast: none. ``command`` is one control instant;
+    ``statuses`` counts the statuses returned, ``handover_time`` is when the AAPF handed over (or
+    None)."""
 
     def __init__(self, sc: Scenario, plant):
         from apogen.harness.build.laws import library, make_law
 
         self.sc = sc
-        self.law, self.n_obs, self.k_gen, self.gain = None, 0, None, None
+        self.law, self.n_obs, self.k_gen, self.gain, self.planner = None, 0, None, None, None
+        self.variant = "_margin" if sc.margin else ""
         if sc.kind in ("apf", "aapf"):
-            self.law = make_law("cwh", sc.kind, gen_dir=sc.gen_dir)
+            self.law = make_law("cwh", sc.kind + self.variant, gen_dir=sc.gen_dir)
             self.n_obs = self.law.n_obstacles
             if sc.kind == "aapf":
                 n = mean_motion(plant.y[0:3], plant.y[3:6], plant.cfg.mu)
@@ -56,6 +60,14 @@ class Guidance:
         elif sc.kind == "lq":
             lib = library(sc.gen_dir) if sc.gen_dir else library()
             self.gain = lib.functions["lq_final_approach_gain"]
+        elif sc.kind == "planner":
+            from apogen.harness.sim.actuators import ThrusterConfig
+            from apogen.harness.sim.planner_guidance import PlannerLaw, planner_bounds
+
+            lib = library(sc.gen_dir) if sc.gen_dir else library()
+            n = mean_motion(plant.y[0:3], plant.y[3:6], plant.cfg.mu)
+            self.planner = PlannerLaw(lib.functions["cwh_plan"], n, sc.arrival, sc.rf,
+                                      *planner_bounds(ThrusterConfig().f_max), margin=sc.thrust_margin)
         elif sc.kind != "coast":
             raise ValueError(f"unknown scenario kind {sc.kind!r}")
         self.P = np.asarray(sc.P, float)
@@ -66,7 +78,7 @@ class Guidance:
     @property
     def active(self) -> bool:
         """Whether the guidance commands anything (coast: no)."""
-        return self.law is not None or self.gain is not None
+        return self.law is not None or self.gain is not None or self.planner is not None
 
     def command(self, tk, dt, r, v, obs, obs_v, m):
         """(force in N, LVLH, to hold over the period; the status) from the relative state r, v the
@@ -82,7 +94,7 @@ class Guidance:
                 self.statuses[status] = self.statuses.get(status, 0) + 1
                 Rm = theta_to_R(self.law.state["theta"])
                 self.P = Rm.T @ Rm / self.k_gen
-                self.law = make_law("cwh", "apf", gen_dir=sc.gen_dir)
+                self.law = make_law("cwh", "apf" + self.variant, gen_dir=sc.gen_dir)
                 self.law.init()
                 self.handover_time = float(tk)
                 status, dv, _ = self.law.step(dt, r, v, self.rf, self.vf, obs, obs_v, self.P)
@@ -90,6 +102,10 @@ class Guidance:
             if status != OK:
                 raise RuntimeError(f"{sc.name}: guidance returned status {status} at t = {tk:g} s")
             return m * dv / dt, status
+        if self.planner is not None:
+            f, status = self.planner.command(tk, dt, r, v)
+            self.statuses[status] = self.statuses.get(status, 0) + 1
+            return m * f, status
         if self.gain is not None:
             tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk, 0.0)
             status, S, K = self.gain(tau)

@@ -1,6 +1,7 @@
 """The chapter 8.2 scenarios flown in the plant: the ``Scenario`` record (orbits, attitudes, bodies,
 control period, guidance parameters, tolerances, and what the dissertation says of the run),
-the ``SCENARIOS`` of Tables 8-3 to 8-10, the impulse bound ``BOUND_82``, the variants at
+the ``SCENARIOS`` of Tables 8-3 to 8-10 and the firing-margin variants of the APF/AAPF runs
+(``*_margin``, docs/departures.md B4a), the impulse bound ``BOUND_82``, the variants at
 another control period (``with_period``) or from an LVLH relative state
 (``relative_scenario``), and what a scenario's generated code is made from:
 
@@ -60,7 +61,9 @@ class Scenario:
     """One chapter 8.2 run. Orbits in ECI, km and km/s as the tables print them.
 
     kind: "apf", "aapf" (generated CWH laws, force tracking), "lq" (final approach with the
-    generated LTI LQ gain) or "coast" (no guidance; validation)."""
+    generated LTI LQ gain) or "coast" (no guidance; validation). ``margin``: an APF/AAPF run flies
+    the law's firing-margin variant (``apo_cwh_apf_margin_step``, ``apo_cwh_aapf_margin_step``;
+    the AAPF hands over to the APF's), with the generation's ``fire_margin``."""
 
     name: str
     kind: str
@@ -82,6 +85,10 @@ class Scenario:
     P: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # APF, s^-2
     T: float = 200.0  # AAPF transfer time, s
     theta0: tuple = (0.002, 0.0, 0.0, 0.002, 0.0, 0.002)  # AAPF, Table 8-6
+    margin: bool = False  # the firing-margin variant of the APF/AAPF law
+    #: planner: the fixed arrival time (s) and the plan's thrust bound as a fraction of the jets'
+    arrival: float = 900.0
+    thrust_margin: float = 0.9
     tf: float = 50.0  # LQ horizon, s
     #: "receding": K(tf) every period (time to go held at tf); "shrinking": K(max(tf - t, 0))
     lq_horizon: str = "receding"
@@ -122,6 +129,13 @@ _OBS_NOTES = (
     "of the CWH laws, so the run uses a generation with [guidance.cwh] of Table 8-8/8-9, made once "
     "into a cache folder (the guid_cwh family only, ~20 s, + build ~10 s). "
 )
+_MARGIN_NOTES = (
+    "Firing-margin variant of the law (docs/departures.md B4a): it fires when phi_dot >= fire_margin "
+    "min(phi_dot*, 0), phi_dot* the rate the commanded velocity would give (the generation's fire_margin, 0.5 by "
+    "default). "
+)
+#: the APF margin variant's attractive weight, s^-2 (with k = 0.002: a 200 s time constant)
+_P_MARGIN = ((2.5, 0.0, 0.0), (0.0, 2.5, 0.0), (0.0, 0.0, 2.5))
 SCENARIOS = {
     "apf": Scenario(
         name="apf", kind="apf", **_T83, **_T84, guidance_params={"bound": BOUND_82},
@@ -147,6 +161,40 @@ SCENARIOS = {
         dissertation={"final_range": "approaches faster than the APF (Fig. 8-18A)",
                       "min_obstacle_distance": "clear of the obstacle (Fig. 8-17; 100 m is 8.2.7's path constraint)",
                       "impulses": "obstacle sensed sooner than with the APF (Fig. 8-17)"}),
+    "apf_margin": Scenario(
+        name="apf_margin", kind="apf", margin=True, **_T83, **_T84, P=_P_MARGIN, guidance_params={"bound": BOUND_82},
+        notes=_COMMON_NOTES + _BOUND_NOTES + _MARGIN_NOTES + "Table 8-5's start and k = 0.002 with P = 2.5 I: the "
+              "commanded velocity -k P eps decays with a 200 s time constant, so 866 m comes within 10 m in "
+              "892 s; with P = I (500 s) even firing every period leaves 117 m at 1000 s.",
+        dissertation={"final_range": "not in the dissertation (a variant of the Table 8-5 run)"}),
+    "aapf_margin": Scenario(
+        name="aapf_margin", kind="aapf", margin=True, **_T83, **_T84, guidance_params={"bound": BOUND_82},
+        notes=_COMMON_NOTES + _BOUND_NOTES + _MARGIN_NOTES + "Table 8-6 otherwise: rf = 0, theta0 = 0.002 "
+              "[1 0 0 1 0 1], T = 200 s, n from the target's osculating orbit; hand-over to the APF margin "
+              "step with P = R'R/k.",
+        dissertation={"final_range": "not in the dissertation (a variant of the Table 8-6 run)"}),
+    "apf_obstacle_margin": Scenario(
+        name="apf_obstacle_margin", kind="apf", margin=True, **_T83, **_T84, **_T87,
+        guidance_params={"k": 0.004, "psi": 2.5e6, "sigma": 2.5e3, "bound": BOUND_82},
+        notes=_COMMON_NOTES + _BOUND_NOTES + _OBS_NOTES + _MARGIN_NOTES + "Table 8-8 otherwise: rf = 0, P = I, "
+              "k = 0.004.",
+        dissertation={"final_range": "not in the dissertation (a variant of the Table 8-8 run)",
+                      "min_obstacle_distance": "100 m is 8.2.7's path constraint"}),
+    "aapf_obstacle_margin": Scenario(
+        name="aapf_obstacle_margin", kind="aapf", margin=True, **_T83, **_T84, **_T87,
+        guidance_params={"k": 0.001, "psi": 2.5e6, "sigma": 2.5e3, "bound": BOUND_82},
+        notes=_COMMON_NOTES + _BOUND_NOTES + _OBS_NOTES + _MARGIN_NOTES + "Table 8-9 otherwise: rf = 0, theta0 = "
+              "0.002 [1 0 0 1 0 1], T = 200 s, k = 0.001 (on the repulsive gradient only).",
+        dissertation={"final_range": "not in the dissertation (a variant of the Table 8-9 run)",
+                      "min_obstacle_distance": "100 m is 8.2.7's path constraint"}),
+    "planner": Scenario(
+        name="planner", kind="planner", **_T83, **_T84,
+        notes=_COMMON_NOTES + "The generated re-planner apo_cwh_plan (docs/planner.md) every period: a bounded-thrust "
+              "minimum-fuel plan to the target at rest at t = 900 s (a shrinking horizon), then the hold; n from the "
+              "target's osculating orbit; the plan's bounds 0.9 of the jets' box inside every rotation about the "
+              "orbit normal (the attitude is held inertially), the full box when no plan is certified with them; "
+              "APO_NO_PLAN: coast. Made with [planner] enabled = true, into a cache folder.",
+        dissertation={"final_range": "not in the dissertation (the 866 m rendezvous of Table 8-5, re-planned)"}),
     "final_approach": Scenario(
         name="final_approach", kind="lq",
         target_r=(-1005.448303, 5813.480084, 3725.077734), target_v=(0.697715, -3.976259, 6.387082),
@@ -266,6 +314,9 @@ def _generation(sc: Scenario) -> tuple[Config, str] | None:
     elif sc.kind == "lq":
         _lq_instance(sc)
         gen, entry = Config(lq=cfg.lq), "lq_cwh"
+    elif sc.kind == "planner":
+        # the default tree does not contain the planner: always a cached generation
+        return Config(planner=replace(cfg.planner, enabled=True)), "plan_cwh"
     else:
         return None
     return None if gen == Config() else (gen, entry)
@@ -299,6 +350,10 @@ def flown(sc: Scenario) -> dict:
                            "from_scenario": sorted(k for k in (sc.guidance_params or {}) if k not in fixed),
                            "overridden": {k: _plain(v) for k, v in sorted(replaced.items())},
                            "singular_tol": Config(tpbvp=pc.config.tpbvp).singular_tol}  # of the double C
+    elif sc.kind == "planner":
+        keys = sorted(k.rsplit(".", 1)[1] for k in pc.keys if k.startswith("planner."))
+        out["guidance"] = {"table": "planner", "parameters": _plain(dataclasses.asdict(pc.config.planner)),
+                           "from_configuration": keys, "from_scenario": [], "overridden": {}}
     elif sc.kind == "lq":
         keys = sorted(k.rsplit(".", 1)[1] for k in pc.keys if k.startswith(f"lq.{LQ_INSTANCE}."))
         out["guidance"] = {"table": f"lq.{LQ_INSTANCE}", "parameters": _plain(dataclasses.asdict(_lq_instance(sc))),
@@ -311,6 +366,8 @@ def _values(info: dict) -> str:
     g = info["guidance"]
     if g["table"] == "guidance.cwh":
         default = dataclasses.asdict(DEFAULT_GUIDANCE["cwh"])
+    elif g["table"] == "planner":
+        default = dataclasses.asdict(Config().planner)
     else:
         default = next(dataclasses.asdict(i) for i in Config().lq if i.name == LQ_INSTANCE)
     parts = []
