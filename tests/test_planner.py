@@ -5,41 +5,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.linalg as sl
-from scipy.optimize import linprog
 
 from apogen.config import ConfigError, from_dict
 from apogen.derive import plan_solver, planner
-
-
-def _cwh(n):
-    A = np.zeros((6, 6))
-    A[0:3, 3:6] = np.eye(3)
-    A[3, 0], A[3, 4], A[4, 3], A[5, 2] = 3 * n * n, 2 * n, -2 * n, -n * n
-    return A
-
-
-def _grid(t_go, dt, nodes, hold):
-    """The remaining time on min(nodes, round(t_go / dt)) intervals; arrived (t_go < dt / 2): the hold."""
-    if t_go < 0.5 * dt:
-        return hold, dt
-    J = min(nodes, int(np.floor(t_go / dt + 0.5)))
-    return J, t_go / J
+from apogen.harness.check import planner_ref as pr
 
 
 def _reference(n, x, goal, t_go, dt, fmax, fmin, nodes, hold):
-    """HiGHS on the programme: interval k from now held over h, arrival after J h at rest."""
-    J, h = _grid(t_go, dt, nodes, hold)
-    M = np.zeros((9, 9))
-    M[:6, :6] = _cwh(n) * h
-    M[3:6, 6:9] = np.eye(3) * h
-    E = sl.expm(M)
-    Ph, Gh = E[:6, :6], E[:6, 6:]
-    G = np.hstack([np.linalg.matrix_power(Ph, J - 1 - k) @ Gh for k in range(J)])
-    d = np.concatenate([goal, np.zeros(3)]) - np.linalg.matrix_power(Ph, J) @ x
-    bounds = [(0, fmax[i % 3]) for i in range(3 * J)] + [(0, -fmin[i % 3]) for i in range(3 * J)]
-    r = linprog(np.full(6 * J, h), A_eq=np.hstack([G, -G]), b_eq=d, bounds=bounds, method="highs")
-    return r, Ph, Gh / h, h, J
+    """HiGHS on the programme (``planner_ref``: its matrices from scipy expm), with the interval's
+    Phi(h) and Gamma(h) / h the algorithm is given."""
+    ref = pr.reference(n, x, goal, t_go, dt, fmax, fmin, nodes=nodes, hold_intervals=hold)
+    phi, gam = pr.interval_matrices(n, ref["h"])
+    return ref, phi, gam / ref["h"], ref["h"], ref["J_act"]
 
 
 def _case(rng, i):
@@ -66,14 +43,14 @@ def test_algorithm_reaches_the_linear_programme_optimum():
             phi.tolist(), gam.tolist(), list(x), list(goal) + [0.0] * 3, h, J, list(fmax), list(fmin),
             [1 / T] * 3 + [1.0] * 3, nodes=12, iterations=20, regularization=planner.REGULARIZATION["double"],
             **planner.TOLERANCES["double"], gap_floor=8 * 1.5e-10 * 2 * 3 * 12)
-        seen[r.status == 0] += 1
-        if r.status != 0:
+        seen[r["feasible"]] += 1
+        if not r["feasible"]:
             assert not ok
             continue
         assert ok
-        assert abs(dv - r.fun) <= 1e-7 * r.fun + 1e-9
+        assert abs(dv - r["dv"]) <= 1e-7 * r["dv"] + 1e-9
         assert gap >= 0.0
-        assert dv - r.fun <= gap + 1e-9
+        assert dv - r["dv"] <= gap + 1e-9
         assert all(lo - 1e-12 <= f <= hi + 1e-12 for f, lo, hi in zip(first, fmin, fmax))
     assert seen[True] >= 4 and seen[False] >= 1
 
@@ -124,12 +101,12 @@ def test_generated_planner_against_highs():
         t_go = float(rng.choice([rng.uniform(0, 10), rng.uniform(10, 64), rng.uniform(64, 2000)]))
         r, *_ = _reference(n, x, goal, t_go, 1.0, fmax, fmin, 64, 10)
         st, f, dv, _ = fn(n, x, goal, t_go, 1.0, fmax, fmin)
-        assert st in (0, 7) and (st != 0 or r.status == 0), (i, st, r.status)  # never certifies the infeasible
-        feasible += r.status == 0
+        assert st in (0, 7) and (st != 0 or r["feasible"]), (i, st, r["status"])  # never certifies the infeasible
+        feasible += r["feasible"]
         if st == 0:
             certified += 1
-            assert abs(dv[0] - r.fun) <= 1e-7 * r.fun + 1e-6
-            assert dv[0] - r.fun <= dv[1] + 1e-9
+            assert abs(dv[0] - r["dv"]) <= 1e-7 * r["dv"] + 1e-6
+            assert dv[0] - r["dv"] <= dv[1] + 1e-9
             assert all(lo - 1e-12 <= v <= hi + 1e-12 for v, lo, hi in zip(f, fmin, fmax))
         else:
             assert list(f) == [0.0, 0.0, 0.0] and list(dv) == [0.0, 0.0]

@@ -59,7 +59,7 @@ def grid(t_go: float, dt: float, nodes: int = NODES, hold_intervals: int = HOLD_
     return j, float(t_go) / j
 
 
-def _expm_aug(n: float, s: float) -> tuple[np.ndarray, np.ndarray]:
+def interval_matrices(n: float, s: float) -> tuple[np.ndarray, np.ndarray]:
     """(Phi(s), Gamma(s)) of the CWH model: expm of [[A, B], [0, 0]] s."""
     M = np.zeros((9, 9))
     M[:6, :6] = cwh_matrix(n)
@@ -72,14 +72,14 @@ def transcription(n, x, goal, t_go, dt, nodes=NODES, hold_intervals=HOLD_INTERVA
     """The equality ``G u = d`` of the plan: G (6, 3 J_act) maps the held accelerations
     u = [u_0; ...; u_{J-1}] (m/s^2) to the state at arrival, d = [goal; 0] - Phi(J h) x."""
     J, h = grid(t_go, dt, nodes, hold_intervals)
-    Phi, Gam = _expm_aug(n, h)
+    Phi, Gam = interval_matrices(n, h)
     G = np.zeros((6, 3 * J))
     col = Gam
     for k in range(J - 1, -1, -1):      # Phi((J - 1 - k) h) Gamma(h) = Phi(h)^(J - 1 - k) Gamma(h)
         G[:, 3 * k:3 * k + 3] = col
         col = Phi @ col
     target = np.concatenate([np.asarray(goal, float), np.zeros(3)])
-    free = _expm_aug(n, J * h)[0] @ np.asarray(x, float)
+    free = interval_matrices(n, J * h)[0] @ np.asarray(x, float)
     return {"G": G, "d": target - free, "J": J, "h": h, "target": target, "free": free}
 
 
@@ -267,7 +267,7 @@ def _along_plan(n, x, goal, t_go, dt, f_max, f_min, k, nodes, hold_intervals):
     if not ref["feasible"]:
         return x, t_go
     k = min(k, ref["J_act"] - 1)
-    Phi, Gam = _expm_aug(n, ref["h"])
+    Phi, Gam = interval_matrices(n, ref["h"])
     for u in ref["u"][:k]:
         x = Phi @ x + Gam @ u
     return x, t_go - k * ref["h"]
