@@ -142,9 +142,38 @@ def test_lq_law_flight_is_the_sampled_closed_loop():
         x = Phi @ x + Gam @ u
     assert r["settled"] and r["time"] == float(k)
     assert abs(r["effort"] - eff) <= 1e-9 * eff
+    # at rest (1 m, 1 cm/s) from the instant after the last one off rest, to the end of the run
+    x, eff, last_off, eff_rest = X0.copy(), 0.0, -1, 0.0
+    for k in range(3001):
+        off = np.linalg.norm(x[:3]) > 1.0 or np.linalg.norm(x[3:]) > 0.01
+        u = np.clip(-K @ x, -1.0, 1.0)
+        if k < 3000:
+            eff += np.abs(u).sum()
+        if off:
+            last_off, eff_rest = k, eff
+        x = Phi @ x + Gam @ u
+    assert 0 < last_off < 3000 and r["at_rest"] and r["time_at_rest"] == float(last_off + 1)
+    assert abs(r["effort_at_rest"] - eff_rest) <= 1e-9 * eff_rest
+    short = gap.fly_lq([X0], N_MC, 1.0, float(last_off), K)[0]  # ends off rest: never at rest for good
+    assert short["settled"] and not short["at_rest"] and short["time_at_rest"] is None
+
+
+def test_rest_index():
+    from apogen.harness.ocp import gap
+
+    x = np.array([[5.0, 0, 0], [0.5, 0, 0], [2.0, 0, 0], [0.1, 0, 0], [0.0, 0, 0]])
+    v = np.zeros((5, 3))
+    assert gap.rest_index(x, v) == 3
+    v[4, 1] = 0.02
+    assert gap.rest_index(x, v) is None
+    v[4, 1] = 0.0
+    after = v.copy()
+    after[3, 2] = -0.011  # an impulse at instant 3 leaves it moving
+    assert gap.rest_index(x, v, after) == 4
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # the planner row's generation (its golden vectors in mpmath) when the run's cache lacks it
 def test_gap_quick_table_and_histogram(tmp_path):
     from apogen.harness.ocp import gap
 
@@ -161,6 +190,11 @@ def test_gap_quick_table_and_histogram(tmp_path):
             assert r["effort"] >= r["optimal_effort"] - (r.get("residual_speed_m_s") or 0.0) * 3 - 1e-6, r
         if r["method"] == "two_burn":
             assert r["miss_position_m"] <= 1e-6, r
+        if r["method"] == "planner":
+            # the same control class as the 1 s grid's LP optimum at rest over its arrival time: never below it
+            assert r["at_rest"] and r["optimal_effort_grid_1s"] - 1e-6 <= r["effort"] <= 1.05 * r["optimal_effort_grid_1s"]
+        if r["at_rest"] and r["method"] in ("apf", "aapf_ttg", "lq"):
+            assert r["time_at_rest"] >= r["time"] and r["effort_at_rest"] >= r["effort"] - 1e-12, r
     assert set(g["summary"]) == set(gap.METHODS)
     gap.histogram(g).savefig(tmp_path / "gap.png")
     assert (tmp_path / "gap.png").stat().st_size > 1000

@@ -80,9 +80,11 @@ import time
 import numpy as np
 
 from apogen.harness.ocp import cwh
+# at rest: within 1 m of the origin and 1 cm/s, and staying there to the end of the run
+from apogen.harness.ocp.planner_loop import SETTLE_POS_M as REST_POS_M, SETTLE_SPEED_M_S as REST_SPEED_M_S
 
 METHODS = ("two_burn", "apf", "apf_margin", "aapf_fixed", "aapf_ttg", "aapf_margin_fixed", "aapf_margin_ttg", "lq",
-           "lq_si", "lq_si_fine", "optimal")
+           "lq_si", "lq_si_fine", "planner", "optimal")
 #: the impulsive plans (compared with the bounded-thrust optimum: impulses are less constrained)
 IMPULSIVE = ("two_burn", "apf", "apf_margin", "aapf_fixed", "aapf_ttg", "aapf_margin_fixed", "aapf_margin_ttg")
 #: the APF/AAPF rows: (law, horizon reading) of ``_fly_pf``
@@ -129,7 +131,8 @@ def cases(n_samples: int = 100, seed: int = 2011) -> list[dict]:
 # -- flights -------------------------------------------------------------------------------------
 def _fly_pf(case, law, horizon, lib):
     """One APF / AAPF closed loop (the generated C of ``lib``; ``law`` a method of
-    ``apogen.harness.build.laws.METHODS``), stopped at settling."""
+    ``apogen.harness.build.laws.METHODS``) to the case's t_max: its effort, time and obstacle
+    distance to settling (10 m), and when it comes to rest for good."""
     from apogen.harness.build.laws import CLaw
     from apogen.harness.campaign.runner import OBSTACLES_14, TABLE_8
     from apogen.harness.sim.closed_loop import Scenario, generated_stm, simulate
@@ -137,8 +140,7 @@ def _fly_pf(case, law, horizon, lib):
     x0 = case["x0"]
     method = law.removesuffix("_margin")
     variant = law[len(method):]
-    kw = dict(model="cwh", method=method, x0=x0[:3], xd0=x0[3:], dt=DT, t_max=case["t_max"], stop_at_settle=True,
-              hit_radius=HIT, P=np.eye(3), horizon=horizon, n=case["n"], obstacles=OBSTACLES_14)
+    kw = dict(model="cwh", method=method, x0=x0[:3], xd0=x0[3:], dt=DT, t_max=case["t_max"], hit_radius=HIT, P=np.eye(3), horizon=horizon, n=case["n"], obstacles=OBSTACLES_14)
     if method == "aapf":
         kw.update(T=T_AAPF, theta0=TABLE_8["cwh"]["theta0"])
         if horizon == "time_to_go":
@@ -149,11 +151,34 @@ def _fly_pf(case, law, horizon, lib):
         r = simulate(lambda model, meth: CLaw(model, meth + variant, lib), sc, phi)
     except RuntimeError as exc:
         return {"error": str(exc)}
-    k = len(r.t) - 1
-    return {"effort": r.cost_at_settle if r.settle_time is not None else r.final_effort,
-            "time": r.settle_time, "settled": r.settle_time is not None, "steps": k,
-            "residual_speed_m_s": float(np.linalg.norm(r.xd[-1])) if r.settle_time is not None else None,
-            "min_obstacle_m": r.min_obstacle_distance, "hit": r.hit, "handover_time": r.handover_time}
+    settled = r.settle_time is not None
+    k = int(round(r.settle_time / DT)) if settled else len(r.t) - 1
+    dmin = float(np.sqrt(((r.x[:k + 1, None, :] - OBSTACLES_14[None]) ** 2).sum(axis=2)).min())
+    kr = rest_index(r.x, r.xd, r.xd + r.dv)
+    return {"effort": r.cost_at_settle if settled else r.final_effort,
+            "time": r.settle_time, "settled": settled, "steps": k,
+            "residual_speed_m_s": float(np.linalg.norm(r.xd[k])) if settled else None,
+            "min_obstacle_m": dmin, "hit": dmin < HIT, "handover_time": r.handover_time,
+            **_at_rest(None if kr is None else float(r.t[kr]), None if kr is None else float(r.effort[kr]))}
+
+
+def rest_index(x, *speeds) -> int | None:
+    """The first instant from which every later one of the run is at rest: ``x`` (K, 3) positions
+    (m), ``speeds`` (K, 3) velocities (m/s) each of which must be within the bound (before and
+    after an impulse); None when the last one is not at rest."""
+    ok = np.linalg.norm(x, axis=1) <= REST_POS_M
+    for v in speeds:
+        ok &= np.linalg.norm(v, axis=1) <= REST_SPEED_M_S
+    if not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return 0 if bad.size == 0 else int(bad[-1]) + 1
+
+
+def _at_rest(time_s, effort):
+    """The at-rest figures of a flight: the time from which it stays at rest (s) and the effort
+    spent before it (m/s); None for both when it never comes to rest."""
+    return {"at_rest": time_s is not None, "time_at_rest": time_s, "effort_at_rest": effort}
 
 
 def _fly_two_burn(case, lib, T_h):
@@ -168,10 +193,12 @@ def _fly_two_burn(case, lib, T_h):
     for _ in range(int(round(T_h / DT))):
         s = phi @ s
     s[3:] += dvf
-    return {"effort": float(np.abs(dvi).sum() + np.abs(dvf).sum()), "time": float(T_h), "settled": True, "steps": 1,
+    effort = float(np.abs(dvi).sum() + np.abs(dvf).sum())
+    rest = _at_rest(float(T_h), effort) if rest_index(s[None, :3], s[None, 3:]) is not None else _at_rest(None, None)
+    return {"effort": effort, "time": float(T_h), "settled": True, "steps": 1,
             "miss_position_m": float(np.linalg.norm(s[:3])), "miss_velocity_m_s": float(np.linalg.norm(s[3:])),
             "max_impulse_m_s": float(max(np.linalg.norm(dvi), np.linalg.norm(dvf))),
-            "residual_speed_m_s": float(np.linalg.norm(s[3:]))}
+            "residual_speed_m_s": float(np.linalg.norm(s[3:])), **rest}
 
 
 def lq_gain(lib, tau: float = cwh.TF_433, instance: str = "rendezvous") -> np.ndarray:
@@ -204,9 +231,10 @@ def canonical_weights(lq_config=None) -> tuple:
 
 def fly_lq(x0s, n, dt: float, t_max, K, f_max: float = F_MAX) -> list[dict]:
     """u = clip(-K x, -f_max, f_max) per axis, held over dt (exact Phi, Gamma of each start's n),
-    for many starts at once (rows of x0s; ``n`` and ``t_max`` scalars or one per start); each
-    stops at its first instant with ||r|| <= 10 m. Effort to settling ``sum ||u||_1 dt`` [m/s]
-    (the whole run's when it never settles)."""
+    for many starts at once (rows of x0s; ``n`` and ``t_max`` scalars or one per start), each to
+    its t_max. Settling is its first instant with ||r|| <= 10 m; effort to settling
+    ``sum ||u||_1 dt`` [m/s] (the whole run's when it never settles); and the at-rest figures
+    (``time_at_rest``, ``effort_at_rest``: from when it stays at rest to the end of its run)."""
     X0 = np.array(x0s, float).reshape(-1, 6)
     m = len(X0)
     t_max = np.broadcast_to(np.asarray(t_max, float), (m,))
@@ -226,31 +254,93 @@ def _fly_lq_one_n(X, n, dt, t_max, K, f_max):
     eff = np.zeros(m)
     settle = np.full(m, np.nan)
     speed = np.full(m, np.nan)
+    eff_settle = np.zeros(m)
     steps = np.zeros(m, int)
+    # the instant from which each run stays at rest (the one after its last instant off rest)
+    rest_k = np.zeros(m, int)
+    eff_rest = np.zeros(m)
     active = np.arange(m)
     kmax = int(math.floor(t_max.max() / dt + 1e-9))
     r2 = SETTLE ** 2
     Xa = X.copy()
     for k in range(kmax + 1):
-        hit = (Xa[:, :3] ** 2).sum(axis=1) <= r2
-        over = ~hit & (k * dt >= t_max[active] - 1e-9)
-        if hit.any() or over.any():
+        p2 = (Xa[:, :3] ** 2).sum(axis=1)
+        hit = (p2 <= r2) & np.isnan(settle[active])
+        if hit.any():
             j = active[hit]
             settle[j] = k * dt
             speed[j] = np.linalg.norm(Xa[hit, 3:], axis=1)
-            steps[active[hit | over]] = k
-            keep = ~(hit | over)
-            active, Xa = active[keep], Xa[keep]
+            eff_settle[j] = eff[j]
+            steps[j] = k
+        over = k * dt >= t_max[active] - 1e-9
+        U = np.clip(-(Xa @ KT), -f_max, f_max)
+        moving = (p2 > REST_POS_M ** 2) | ((Xa[:, 3:] ** 2).sum(axis=1) > REST_SPEED_M_S ** 2)
+        if over.any():
+            j = active[over]
+            steps[j[np.isnan(settle[j])]] = k
+            rest_k[j[moving[over]]] = -1  # off rest at its last instant: never at rest for good
+            keep = ~over
+            active, Xa, U, moving = active[keep], Xa[keep], U[keep], moving[keep]
             if active.size == 0:
                 break
-        U = np.clip(-(Xa @ KT), -f_max, f_max)
         eff[active] += np.abs(U).sum(axis=1) * dt
+        rest_k[active[moving]] = k + 1
+        eff_rest[active[moving]] = eff[active[moving]]
         Xa = Xa @ PhiT + U @ GamT
     out = []
     for i in range(m):
         ok = bool(np.isfinite(settle[i]))
-        out.append({"effort": float(eff[i]), "time": float(settle[i]) if ok else None, "settled": ok,
-                    "steps": int(steps[i]), "residual_speed_m_s": float(speed[i]) if ok else None})
+        rest = _at_rest(rest_k[i] * dt, float(eff_rest[i])) if rest_k[i] >= 0 else _at_rest(None, None)
+        out.append({"effort": float(eff_settle[i] if ok else eff[i]), "time": float(settle[i]) if ok else None,
+                    "settled": ok, "steps": int(steps[i]), "residual_speed_m_s": float(speed[i]) if ok else None,
+                    **rest})
+    return out
+
+
+def planner_function(gen: str | None = None):
+    """``apo_cwh_plan`` of the generated folder ``gen`` when it has it, else of the cached
+    generation with ``[planner] enabled = true`` (the default tree does not contain it)."""
+    import apogen
+    from apogen.config import from_dict
+    from apogen.harness.build.laws import library
+
+    lib = library(gen)
+    if "cwh_plan" not in lib.functions:
+        lib = library(str(apogen.cached_generation(from_dict({"planner": {"enabled": True}}), ["plan_cwh"])))
+    return lib.functions["cwh_plan"]
+
+
+def fly_planner(cs, gen: str | None, ns: dict) -> dict:
+    """The planner row's flights, case name -> flight: ``apogen.harness.ocp.planner_loop`` with the
+    guidance the plant flies (``LawPlanFn``: the planner scenario's thrust margin, then the full
+    bound, then the previous plan's next interval), |f_i| <= 1 m/s^2 per axis, dt = 1 s, arrival at
+    ``planner_loop.TIME_FACTOR`` times the case's minimum time on the 1 s grid, held 100 s after; settled = at
+    rest at the arrival and through the hold. ``optimal_effort_grid_1s``: the LP optimum at rest on
+    the 1 s grid over the same time. Adds the planner's ns per call to ``ns``."""
+    from apogen.harness.ocp import planner_loop as pl
+    from apogen.harness.sim.scenarios import SCENARIOS
+
+    fn = planner_function(gen)
+    count = [0]
+
+    def counted(*args):
+        count[0] += 1
+        return fn(*args)
+
+    x, g, b = np.array([400.0, -300.0, 200.0, 0.1, 0.2, -0.1]), np.zeros(3), np.full(3, F_MAX)
+    ns["cwh_plan"] = _time_raw(fn, (N_CWH, x, g, 600.0, DT, b, -b), 50)
+    ns["source"] += "; cwh_plan timed through its cffi wrapper (a 600 s plan), overhead included"
+    out = {}
+    for c in cs:
+        count[0] = 0
+        plan = pl.LawPlanFn(counted, SCENARIOS["planner"].thrust_margin)
+        r = pl.fly_cases(plan, [c], dt=DT, f_act=F_MAX)["rows"][0]
+        out[c["case"]] = {"effort": r["effort_m_s"], "time": r["T_s"], "settled": r["settled"],
+                          "steps": int(round(r["T_s"] / DT)), "calls": count[0],
+                          "residual_speed_m_s": r["miss_speed_m_s"], "miss_position_m": r["miss_position_m"],
+                          "miss_velocity_m_s": r["miss_speed_m_s"], "optimal_effort_grid_1s": r["optimum_m_s"],
+                          "full_bound_plans": plan.law.full_bound, "refused_plans": plan.law.no_plan,
+                          **(_at_rest(r["T_s"], r["effort_m_s"]) if r["settled"] else _at_rest(None, None))}
     return out
 
 
@@ -379,6 +469,8 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | Non
         for c, r in zip(cs, res):
             lq_res[(c["case"], name)] = r
     say(f"gap: LQ flights done ({time.perf_counter() - t_start:.1f} s)")
+    planner_res = fly_planner(cs, gen, ns)
+    say(f"gap: planner flights done ({time.perf_counter() - t_start:.1f} s)")
 
     rows = []
     ipopt_total = 0.0
@@ -387,11 +479,12 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | Non
         ipopt_total += opt.mt.solve_s + opt.mt.extra.get("start_solve_s", 0.0)
         flights = {"two_burn": _fly_two_burn(case, lib, T_AAPF),
                    **{m: _fly_pf(case, law, horizon, lib) for m, (law, horizon) in PF_ROWS.items()},
-                   **{m: lq_res[(case["case"], m)] for m in LQ_ROWS}}
+                   **{m: lq_res[(case["case"], m)] for m in LQ_ROWS}, "planner": planner_res[case["case"]]}
         if opt.T_star is not None:
             flights["two_burn"]["effort_at_min_time"] = _two_burn_cost(lib, case, opt.T_star)
         for method, f in flights.items():
             o = opt.effort(f.get("time")) if f.get("settled") else None
+            o_rest = opt.effort(f.get("time_at_rest")) if f.get("at_rest") else None
             calls = _calls(method, f)
             row = {"case": case["case"], "method": method, "effort": f.get("effort"), "time": f.get("time"),
                    "optimal_effort": o[0] if o else None, "optimal_time": opt.T_star,
@@ -399,15 +492,20 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | Non
                    "optimal_horizon_s": o[1] if o else None, "optimal_status": o[3] if o else None,
                    "optimal_min_obstacle_m": o[4] if o else None, "settled": bool(f.get("settled")),
                    "optimal_effort_richardson": o[5] if o else None, "calls": calls}
+            row.update({"at_rest": bool(f.get("at_rest")), "time_at_rest": f.get("time_at_rest"),
+                        "effort_at_rest": f.get("effort_at_rest"),
+                        "optimal_effort_at_rest": o_rest[0] if o_rest else None})
+            row["ratio_at_rest"] = _ratio(row["effort_at_rest"], row["optimal_effort_at_rest"])
+            row["time_ratio_at_rest"] = _ratio(row["time_at_rest"], row["optimal_time"])
             for k in ("residual_speed_m_s", "min_obstacle_m", "hit", "max_impulse_m_s", "effort_at_min_time",
-                      "miss_position_m", "miss_velocity_m_s", "handover_time", "error"):
+                      "miss_position_m", "miss_velocity_m_s", "handover_time", "error", "optimal_effort_grid_1s",
+                      "refused_plans", "full_bound_plans"):
                 if k in f:
                     row[k] = f[k]
             row["ratio"] = _ratio(row["effort"], row["optimal_effort"])
             row["time_ratio"] = _ratio(row["time"], row["optimal_time"])
             row["ratio_richardson"] = _ratio(row["effort"], row["optimal_effort_richardson"])
-            if o:
-                ipopt_total += o[2]
+            ipopt_total += (o[2] if o else 0.0) + (o_rest[2] if o_rest and o_rest is not o else 0.0)
             rows.append(row)
         # the optimum itself
         o = opt.effort(opt.T_star)
@@ -419,7 +517,10 @@ def gap(quick: bool = False, n_samples: int = 100, progress=None, gen: str | Non
                      "optimal_min_obstacle_m": o[4] if o else None, "settled": opt.T_star is not None,
                      "effort_at_aapf_T": oT[0] if oT else None, "ratio": 1.0 if o else None,
                      "optimal_effort_richardson": o[5] if o else None, "ratio_richardson": None,
-                     "time_ratio": 1.0 if o else None, "calls": None,
+                     "time_ratio": 1.0 if o else None, "calls": None, "at_rest": o is not None,
+                     "time_at_rest": opt.T_star, "effort_at_rest": o[0] if o else None,
+                     "optimal_effort_at_rest": o[0] if o else None, "ratio_at_rest": 1.0 if o else None,
+                     "time_ratio_at_rest": 1.0 if o else None,
                      "min_time_effort_m_s": opt.mt.extra.get("effort_m_s")})
         if o:
             ipopt_total += o[2] + (oT[2] if oT else 0.0)
@@ -449,6 +550,8 @@ def _calls(method, f):
         return {"cwh_tpbvp": 1}
     if method in LQ_ROWS:
         return {f"lq_{LQ_ROWS[method][0]}_gain": 1}
+    if method == "planner":
+        return {"cwh_plan": int(f.get("calls") or 0)}
     k = int(f.get("steps") or 0)
     law, horizon = PF_ROWS[method]
     c = {f"cwh_{law}_step": k}
@@ -508,6 +611,12 @@ def summarize(rows) -> dict:
                   "n_beats_optimum_richardson": int(sum(1 for x in r if x.get("ratio_richardson") is not None
                                                         and x["ratio_richardson"] < 1.0 - 1e-9)),
                   "unsettled": int(sum(1 for x in r if not x["settled"])),
+                  **dict(zip(("median_effort_ratio_at_rest", "worst_effort_ratio_at_rest"),
+                             _stats([x.get("ratio_at_rest") for x in r]))),
+                  "median_time_ratio_at_rest": _stats([x.get("time_ratio_at_rest") for x in r])[0],
+                  "n_at_rest": int(sum(1 for x in r if x.get("at_rest"))),
+                  "n_beats_optimum_at_rest": int(sum(1 for x in r if x.get("ratio_at_rest") is not None
+                                                     and x["ratio_at_rest"] < 1.0 - 1e-9)),
                   "hits": int(sum(1 for x in r if x.get("hit"))),
                   "optimal_within_10m": int(sum(1 for d in obs if d < HIT)),
                   "optimal_within_50m": int(sum(1 for d in obs if d < CLEAR)),

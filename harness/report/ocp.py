@@ -185,7 +185,10 @@ GAP_COLUMNS = (("n", "cases", "d"), ("median_effort_ratio", "median effort/opt",
                ("worst_effort_ratio", "worst", ".3g"), ("median_effort_ratio_richardson", "median (N->inf)", ".3g"),
                ("median_time_ratio", "median time/T*", ".3g"), ("worst_time_ratio", "worst", ".3g"),
                ("n_beats_optimum", "beats opt.", "d"), ("n_beats_optimum_richardson", "(N->inf)", "d"),
-               ("unsettled", "unsettled", "d"), ("median_plan_cost_s", "plan s", ".3g"),
+               ("unsettled", "unsettled", "d"), ("n_at_rest", "at rest", "d"),
+               ("median_effort_ratio_at_rest", "at rest: median effort/opt", ".3g"),
+               ("worst_effort_ratio_at_rest", "worst", ".3g"), ("median_time_ratio_at_rest", "time/T*", ".3g"),
+               ("n_beats_optimum_at_rest", "beats opt.", "d"), ("median_plan_cost_s", "plan s", ".3g"),
                ("median_optimal_solve_s", "IPOPT s", ".3g"))
 
 
