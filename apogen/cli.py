@@ -248,6 +248,10 @@ def cmd_bench(args) -> int:
         from apogen.harness.bench import plant as bench_plant
 
         return bench_plant.main(args)
+    if args.suite == "planner":
+        from apogen.harness.bench import planner as bench_planner
+
+        return bench_planner.main(args)
     args.gen = _gen_dir(args)
     if args.suite == "guidance":
         from apogen.harness.bench import guidance
@@ -303,10 +307,10 @@ def _config_options(p, precision=True):
         p.add_argument("--precision", choices=("double", "float"), help="overrides the configuration's precision")
 
 
-def _gen_option(p):
+def _gen_option(p, planner: str = ""):
     p.add_argument("--gen", metavar="DIR",
                    help="generated folder to use (default: the project's output folder if it holds a "
-                        "generation, else the default generation)")
+                        f"generation, else the default generation){planner}")
     p.add_argument("--config", metavar="FILE", help="project configuration, to find its output folder "
                    "(default: apogen.toml in the working folder)")
 
@@ -388,12 +392,17 @@ def parser() -> argparse.ArgumentParser:
 
     b = cmd("bench", "time the generated C against the alternatives",
             "Benchmarks, timed side by side in one program as interleaved short batches (minimum over rounds).")
-    b.add_argument("--suite", choices=("kernels", "lq", "guidance", "plant", "generator"), default="kernels",
+    b.add_argument("--suite", choices=("kernels", "lq", "guidance", "plant", "planner", "generator"), default="kernels",
                    help="kernels: STM/TPBVP against CasADi and sympy.ccode; lq: Riccati kernels against DRE "
                    "integration; guidance: APF/AAPF steps (ns/step, op counts) and campaign throughput; "
-                   "plant: simulated seconds per wall-clock second per scenario and a profile; generator: cold "
+                   "plant: simulated seconds per wall-clock second per scenario and a profile; planner: "
+                   "apo_cwh_plan, bare and through the plant's law, against OSQP's and QOCOGEN's generated L1 MPC "
+                   "on the optimality-gap cases at a fixed 100 s arrival, flown and timed (needs the mpc extra; the "
+                   "solvers are generated once into the user's cache); generator: cold "
                    "and warm times of generate, generate --check and list")
-    _gen_option(b)
+    _gen_option(b, planner="; planner: a double generation with [planner] enabled = true, its [planner] table also "
+                "generated in float in the user's cache (default: the generation `apogen simulate planner` flies, "
+                "in the user's cache)")
     b.add_argument("--calls", type=_count, help="kernels, lq, guidance: at most this many calls per function and "
                    "variant over all rounds (default: no cap, --seconds decides)")
     b.add_argument("--seconds", type=_positive, metavar="S", help="kernels, lq, guidance: wall time of the interleaved "
@@ -402,9 +411,11 @@ def parser() -> argparse.ArgumentParser:
                    "timed batch, in microseconds (default: 30)")
     b.add_argument("--icount", choices=("auto", "perf", "valgrind", "none"), default="auto",
                    help="kernels, lq, guidance: instruction counter (default: auto, perf_event_open, else callgrind)")
-    b.add_argument("--json", metavar="FILE", help="kernels, lq, guidance: also write the rows as JSON to this file")
+    b.add_argument("--json", metavar="FILE", help="kernels, lq, guidance, planner: also write the rows as JSON to "
+                   "this file")
     b.add_argument("--only", metavar="NAMES", help="kernels, lq, guidance: comma-separated function names (without apo_)")
-    b.add_argument("--samples", type=_count, default=200, help="guidance: samples per throughput measurement")
+    b.add_argument("--samples", type=_count, help="guidance: samples per throughput measurement (default 200); "
+                   "planner: gap cases flown, spread over the 103 (default 12; 12 of the flights are timed)")
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(func=cmd_bench)
 
