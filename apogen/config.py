@@ -459,8 +459,10 @@ class CampaignConfig:
     moments of mass scale by 1 + e); thruster_misalignment_std rad (each jet's direction tilted by a
     small rotation with per-axis N(0, s^2) angles); thruster_scale_std relative, at most SPREAD_MAX
     (jet force x (1 + N(0, s^2))); failed_jet: 0 none, 1..6 that jet failed off, "random" one
-    drawn per sample; wheel_friction_std relative, at most SPREAD_MAX (Coulomb and viscous
-    coefficients x max(0, 1 + N(0, s^2)), one factor per wheel);
+    drawn per sample; failed_jet_known: the guidance is told which jet failed (the fault
+    detection's report) and answers it (``apogen.harness.sim.fault``); wheel_friction_std
+    relative, at most SPREAD_MAX (Coulomb and viscous coefficients x max(0, 1 + N(0, s^2)), one
+    factor per wheel);
     nav_*_noise_std white per control step, nav_*_bias_std drawn once per sample (m, m/s, rad per
     axis), seen by the guidance while the plant flies the truth; dt the control period (s, None:
     the scenario's); t_end (s, None: the scenario's); wall_budget s per sample; success_radius m
@@ -477,6 +479,7 @@ class CampaignConfig:
     thruster_misalignment_std: float = 0.0
     thruster_scale_std: float = 0.0
     failed_jet: int | str = 0
+    failed_jet_known: bool = False
     wheel_friction_std: float = 0.0
     nav_pos_noise_std: tuple = (0.0, 0.0, 0.0)
     nav_pos_bias_std: tuple = (0.0, 0.0, 0.0)
@@ -529,7 +532,7 @@ def _campaign(name: str, body: object) -> CampaignConfig:
             if v != "random" and (isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 6):
                 raise ConfigError(f"{kk}: must be 0 (none), a jet 1..6 or \"random\", got {v!r}")
             kw[k] = v
-        elif k in ("ideal", "undisturbed"):
+        elif k in ("ideal", "undisturbed", "failed_jet_known"):
             if not isinstance(v, bool):
                 raise ConfigError(f"{kk}: must be true or false, got {v!r}")
             kw[k] = v
@@ -548,6 +551,9 @@ def _campaign(name: str, body: object) -> CampaignConfig:
                 raise ConfigError(f"{kk}: must be in [0, {SPREAD_MAX:g}] (a relative spread; wider ones make the "
                                   f"quantity non-physical with useful probability), got {v!r}")
             kw[k] = x
+    if kw.get("failed_jet_known") and not kw.get("failed_jet"):
+        raise ConfigError(f"{key}.failed_jet_known: no jet fails (failed_jet is 0); set failed_jet = 1..6 or "
+                          "\"random\"")
     return CampaignConfig(**kw)
 
 

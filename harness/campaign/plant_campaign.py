@@ -13,6 +13,11 @@ with the hooks the campaign needs and the plant does not have:
   nominal inertia in the eigenaxis hold, the nominal jet geometry in the allocation; the plant
   flies the dispersed mass and inertia and the dispersed jets (``DispersedThrusterBank``: tilt,
   scale, one jet failed off), the jets' limits stay the hardware's (Table 8-4 at the nominal mass).
+  With ``failed_jet_known`` the final approach's guidance is told which jet failed: at t0, and
+  every ``fault.RECHECK_S`` after, it predicts its demand and, when that needs the dead jet,
+  commands an attitude that points the dead jet where it needs no thrust
+  (``hold_fault_attitude``); the plant's eigenaxis law slews to it and holds it, and the guidance
+  does not thrust during the slew.
 * **wall budget**: the plant's derivative is wrapped so that a sample past its wall budget stops
   inside the integrator (a crawling integration included) and is recorded ``over budget``.
 * **distances along the whole flight**: the closest approach to the target and the least
@@ -153,6 +158,7 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
     (least |r|) and least obstacle distance over the whole flight (as far as it was flown), the
     keep-out margin (``keepouts``; NaN without a keep-out), settling time, guidance statuses."""
     from apogen.harness.check.reference import lvlh
+    from apogen.harness.sim import fault
     from apogen.harness.sim.attitude import quat_to_dcm
     from apogen.harness.sim.environment import PlantConfig
     from apogen.harness.sim.runner import FAR, Guidance
@@ -207,6 +213,8 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
            "settle_time_s": None, "handover_time_s": None, "t_flown_s": 0.0}
     r = np.full(3, math.nan)
     tk = 0.0
+    fault_known = bool(cc.failed_jet_known and d.failed_jet)
+    slewing, next_check = False, 0.0
     try:
         for k in range(Kn):
             tk = k * dt
@@ -226,7 +234,13 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
             # navigation: what the guidance sees (noise drawn every step, used or not)
             e_r, e_v, e_a = (noise_rng.normal(0.0, 1.0, 3) for _ in range(3))
             r_n, v_n = r + pb + pn * e_r, v + vb + vn * e_v
+            if fault_known and not slewing and tk >= next_check - 1e-9:
+                slewing = hold_fault_attitude(p, g, d.failed_jet, tk, r_n, v_n, dt, t_end)
+                next_check = tk + fault.RECHECK_S
             F, _ = g.command(tk, dt, r_n, v_n, obs, obs_v, m_nom)
+            if slewing:  # no thrust until the commanded attitude is reached
+                slewing = not fault.slewed(p.y[p.i_c + 6:p.i_c + 10], p.y[p.i_c + 10:p.i_c + 13], p._q_ref)
+                F = np.zeros(3) if slewing else F
             if g.active or k == 0:
                 if att_nav and hasattr(p, "bank"):
                     C_l, _ = lvlh(p.y[0:3], p.y[3:6])
@@ -256,6 +270,39 @@ def fly(sc, cc: CampaignConfig, d: D.Draw, noise_rng: np.random.Generator, *, pl
     out["guidance_statuses"] = json.dumps({str(s): c for s, c in sorted(g.statuses.items())})
     out["wall_s"] = time.perf_counter() - t_wall0
     return out
+
+
+def hold_fault_attitude(p, g, jet: int, tk: float, r, v, dt: float, t_end: float) -> bool:
+    """The final approach's guidance ``g`` (an lq ``Guidance``), told that jet ``jet`` failed,
+    checks the attitude the plant ``p`` holds at tk (s): from the navigated state r, v (LVLH, m,
+    m/s) it predicts its demand over [tk, t_end) at the period dt (s) and, when that demand needs
+    the dead jet (``apogen.harness.sim.fault.fault_attitude``), commands the plant's eigenaxis law
+    to a new attitude. Returns whether it did (the slew then starts)."""
+    from apogen.harness.check.reference import lvlh
+    from apogen.harness.sim import fault
+    from apogen.harness.sim.attitude import quat_to_dcm
+
+    sc = g.sc
+
+    def gain(t):
+        tau = sc.tf if sc.lq_horizon == "receding" else max(sc.tf - tk - t, 0.0)
+        status, _, K = g.gain(tau)
+        if status != 0:
+            raise RuntimeError(f"{sc.name}: lq gain returned status {status} at tau = {tau:g} s")
+        return K
+
+    if sc.lq_horizon == "receding":  # one gain for the whole prediction
+        gain = gain(0.0)
+
+    n = float(g.gain.entry["generation_parameters"]["n"])
+    C_l, _ = lvlh(p.y[0:3], p.y[3:6])
+    q, _ = fault.fault_attitude(jet, p._q_ref, C_l, gain, n, np.concatenate([r, v]), dt, t_end - tk,
+                                fault.TOLERANCE)
+    if np.array_equal(q, np.asarray(p._q_ref, float)):
+        return False
+    p._q_ref = tuple(float(x) for x in q)
+    p.C_ref = quat_to_dcm(q)
+    return True
 
 
 def success(row: dict, radius: float, clearance: float) -> bool:
@@ -629,6 +676,9 @@ def campaign(scenario: str, samples: int, out, *, seed: int = 2011, cc: Campaign
     D.check_spreads(cc, sc.mass)
     if cc.obstacle_keepout is not None and sc.obstacle_r is None:
         raise ConfigError(f"campaign.{table}.obstacle_keepout: {scenario} has no obstacle")
+    if cc.failed_jet_known and sc.kind != "lq":
+        raise ConfigError(f"campaign.{table}.failed_jet_known: the guidance of {scenario} has no answer to a failed "
+                          "jet (the final approach's has: a commanded attitude)")
     if cc.dt is not None and sc.kind in ("apf", "aapf"):
         sc = with_period(sc, cc.dt)  # the impulse bound follows the period: another cached generation
     sc = with_project(sc, project)

@@ -178,11 +178,14 @@ class FastPlant(Plant):
     def sync_actuators(self) -> None:
         """Copy into the C parameters what a caller may have replaced after construction (as the
         reference plant reads them at every derivative): the inertia the attitude hold assumes
-        (``_J``) and the wheels' per-wheel friction factors (``wheels.friction_scale``, default 1).
-        The jets' force matrix (``bank.matrix``, default L1) is read at every thrust segment."""
+        (``_J``), the attitude it holds (``_q_ref``) and the wheels' per-wheel friction factors
+        (``wheels.friction_scale``, default 1). The jets' force matrix (``bank.matrix``, default L1)
+        is read at every thrust segment."""
         p = self._p
         for k in range(9):
             p.Jh[k] = self._J[k // 3][k % 3]
+        for k in range(4):
+            p.qref[k] = self._q_ref[k]
         scale = getattr(self.wheels, "friction_scale", (1.0, 1.0, 1.0))
         for k in range(3):
             p.fw_scale[k] = float(scale[k])
