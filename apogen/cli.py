@@ -12,7 +12,8 @@ from apogen import __version__
 from apogen.errors import ApogenError, UsageError
 
 SCENARIOS = ("apf", "aapf", "apf_obstacle", "aapf_obstacle", "apf_margin", "aapf_margin", "apf_obstacle_margin",
-             "aapf_obstacle_margin", "planner", "final_approach", "all")
+             "aapf_obstacle_margin", "planner", "planner_obstacle",
+             "planner_obstacle_on_path", "final_approach", "all")
 # the commands that build and fly the C, and the modules they need beyond the core install
 HARNESS_COMMANDS = ("validate", "fuzz", "bench", "report", "simulate", "campaign")
 HARNESS_MODULES = ("cffi", "scipy", "casadi", "brahe", "matplotlib", "threadpoolctl")

@@ -202,10 +202,13 @@ class PlannerConfig:
     horizon_max: float = 6000.0
     #: the longest control period, s
     dt_max: float = 60.0
+    #: the keep-out planner (apo_cwh_plan_keepout): the plan's first intervals along which it keeps
+    #: out of the obstacle's sphere, continuously; 0: no keep-out planner
+    keepout_intervals: int = 8
 
 
 PLANNER_RANGES = {"enabled": None, "nodes": (12, 256), "hold_intervals": (2, 64), "iterations": (5, 60),
-                  "horizon_max": (10.0, 1.0e5), "dt_max": (1.0e-3, 600.0)}
+                  "horizon_max": (10.0, 1.0e5), "dt_max": (1.0e-3, 600.0), "keepout_intervals": (0, 32)}
 
 
 @dataclass(frozen=True)
@@ -371,9 +374,9 @@ def _planner(body: object) -> PlannerConfig:
         else:
             vals[k] = _in_range(f"planner.{k}", v, lo, hi, "s")
     pc = dataclasses.replace(PlannerConfig(), **vals)
-    if pc.hold_intervals > pc.nodes:
-        raise ConfigError(f"planner.hold_intervals: must be at most planner.nodes ({pc.nodes}), "
-                          f"got {pc.hold_intervals}")
+    for k in ("hold_intervals", "keepout_intervals"):
+        if getattr(pc, k) > pc.nodes:
+            raise ConfigError(f"planner.{k}: must be at most planner.nodes ({pc.nodes}), got {getattr(pc, k)}")
     return pc
 
 

@@ -471,11 +471,12 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
                 line(f"const {real} {sym.name} = {tag}_b[{i}];")
             continue
         if isinstance(step, Plan):
-            fname = plan_c.name(step.nodes, step.iterations)
+            fname = plan_c.name(step.nodes, step.iterations, step.keepout_intervals)
             tol = {"tol_residual": step.tol_residual, "tol_gap": step.tol_gap, "gap_floor": step.gap_floor,
                    "mu_floor": step.mu_floor, "gap_rounding": step.gap_rounding,
                    "regularization": step.regularization}
-            helpers[fname] = plan_c.solver(step.phi, step.gamma, step.nodes, step.iterations, real, tol)
+            helpers[fname] = plan_c.solver(step.phi, step.gamma, step.nodes, step.iterations, real, tol,
+                                           step.keepout_intervals)
             line(f"/* {step.doc} */")
             ins, pos, call = [], k, []
             for opname, es in step.operands():
@@ -490,7 +491,7 @@ def lower(kernel: Kernel, precision: str) -> CFunction:
             for lhs, e in ins:
                 assign(f"{real} {lhs}" if "[" not in lhs else lhs, e, False)
             line(f"{real} pl_out[{len(step.x)}];")
-            ops.update(plan_c.op_counts(step.nodes, step.iterations, step.phi, step.gamma))
+            ops.update(plan_c.op_counts(step.nodes, step.iterations, step.phi, step.gamma, step.keepout_intervals))
             fail_branch(f"{fname}({', '.join(call)}, pl_out) == 0", step.status)
             for i, sym in enumerate(step.x):
                 line(f"const {real} {sym.name} = pl_out[{i}];")

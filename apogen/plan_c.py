@@ -30,33 +30,45 @@ def column_pattern(phi: sp.Matrix, gamma: sp.Matrix) -> list[list[bool]]:
     return [[acc[r][i] for r in range(phi.rows)] for i in range(gamma.cols)]
 
 
-def op_counts(nodes: int, iterations: int, phi: sp.Matrix, gamma: sp.Matrix) -> dict[str, int]:
+def op_counts(nodes: int, iterations: int, phi: sp.Matrix, gamma: sp.Matrix, keepout: int = 0) -> dict[str, int]:
     """The operations of one call of the solver, counted from its structure (the loops' trip
-    counts times their bodies; the column products over their non-zeros)."""
+    counts times their bodies; the column products over their non-zeros; with ``keepout`` W the
+    window halves' keep-out coefficients and the slacks)."""
     n, m = phi.rows, gamma.cols
+    K = 2 * keepout
+    R = n + K
     nz_phi = sum(map(sum, _pattern(phi)))
     nz_col = sum(map(sum, column_pattern(phi, gamma)))
     halves = 2 * nodes * m
     dot = nz_col / m  # the mean non-zeros of a column
-    setup = nodes * (m * nz_phi + nz_phi + n * m) + 2 * halves
+    setup = nodes * (m * nz_phi + nz_phi + n * m) + 2 * halves + keepout * (nz_phi + m * K * 8)
     per_half = {"mul": 5 * dot + dot * (dot + 1) / 2 + 24, "add": 5 * dot + dot * (dot + 1) / 2 + 30,
                 "div": 12, "other": 6}
-    chol = {"mul": n**3 / 3 + 2 * n * n, "add": n**3 / 3 + 2 * n * n, "div": 2 * n + n * n, "other": n}
+    # the window's halves in the keep-out rows (H, rp, rhs twice, the products with y and dy) and the slacks
+    window = {"mul": keepout * m * K * (n + K + 12), "add": keepout * m * K * (n + K / 2 + 8),
+              "div": 12 * K, "other": 6 * K}
+    chol = {"mul": R**3 / 3 + 2 * R * R, "add": R**3 / 3 + 2 * R * R, "div": 2 * R + R * R, "other": R}
     out = {}
     for kind in ("mul", "add", "div", "other"):
-        out[kind] = int(iterations * (halves * per_half[kind] + chol[kind]) + (setup if kind in ("mul", "add") else 0))
-    out["sqrt"] = iterations * n
+        out[kind] = int(iterations * (halves * per_half[kind] + chol[kind] + window[kind])
+                        + (setup if kind in ("mul", "add") else 0))
+    out["sqrt"] = iterations * R
     return out
 
 
-def name(nodes: int, iterations: int) -> str:
-    return f"apo_plan_ipm_{nodes}_{iterations}"
+def name(nodes: int, iterations: int, keepout: int = 0) -> str:
+    return f"apo_plan_ipm_{nodes}_{iterations}" + (f"_ko{keepout}" if keepout else "")
 
 
-def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: str, tol: dict) -> str:
+def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: str, tol: dict,
+           keepout: int = 0) -> str:
     """The static C function; returns 0 with out = {first input (m), velocity change, gap, second
-    input (m)} or 1."""
+    input (m)} or 1. ``keepout`` W > 0: the keep-out rows of the first W intervals (two per interval,
+    derive/plan_solver.py ``_keepout_rows``), each with its slack variable."""
     n, m = phi.rows, gamma.cols
+    W = keepout
+    K = 2 * W  # the keep-out rows, after the n state rows
+    R = n + K  # the rows of the normal equations
     pp = _pattern(phi)
     cp = column_pattern(phi, gamma)
     f = "f" if real == "float" else ""
@@ -96,6 +108,89 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
             add("}", 3)
         add("}", 2)
 
+    def window(body, depth: int = 2) -> None:
+        """``for gi`` over the window's intervals (forward from now) that are active, the input axes
+        ``ii`` inside: j the half's array index, kc its keep-out coefficients (K per half)."""
+        add(f"for (gi = 0; gi < {W}; ++gi) {{", depth)
+        add("const int kk = jact - 1 - gi;", depth + 1)
+        add("if (kk >= 0) {", depth + 1)
+        add(f"for (ii = 0; ii < {m}; ++ii) {{", depth + 2)
+        add(f"const int j = kk * {m} + ii;", depth + 3)
+        add(f"const int o = (gi * {m} + ii) * {K};", depth + 3)
+        body(depth + 3)
+        add("}", depth + 2)
+        add("}", depth + 1)
+        add("}", depth)
+
+    def kdot(vec: str, depth: int = 2) -> None:
+        """kyp, kyq = the window halves' keep-out coefficients times vec's keep-out rows (0 elsewhere)."""
+        add(f"for (r = 0; r < {nm}; ++r) {{", depth)
+        add(f"kyp[r] = {lit(0.0)};", depth + 1)
+        add(f"kyq[r] = {lit(0.0)};", depth + 1)
+        add("}", depth)
+
+        def body(dp):
+            add(f"for (l = 0; l < {K}; ++l) {{", dp)
+            add(f"kyp[j] += kcp[o + l] * {vec}[{n} + l];", dp + 1)
+            add(f"kyq[j] += kcq[o + l] * {vec}[{n} + l];", dp + 1)
+            add("}", dp)
+        window(body, depth)
+
+    def keepout_setup() -> None:
+        add("/* keep-out rows (derive/plan_solver.py _keepout_rows): window interval f has rows 2 f (its start", 1)
+        add(" * node) and 2 f + 1 (its end node e): a_f . rho_e - h^2/8 out_f - slack = rhs_f, weighted like the", 1)
+        add(" * position rows; a row beyond the active intervals keeps only its slack, at its middle */", 1)
+        add(f"for (r = 0; r < {n}; ++r) {{", 1)
+        add("kdr[0][r] = ko_rel0[r];", 2)
+        add("}", 1)
+        add(f"for (l = 0; l < {W}; ++l) {{", 1)
+        matvec("tmp", "kdr[l]", 1, 2)
+        add(f"for (r = 0; r < {n}; ++r) {{", 2)
+        add("kdr[l + 1][r] = tmp[r];", 3)
+        add("}", 2)
+        add("}", 1)
+        add(f"for (r = 0; r < {W * m * K}; ++r) {{", 1)
+        add(f"kcp[r] = {lit(0.0)};", 2)
+        add(f"kcq[r] = {lit(0.0)};", 2)
+        add("}", 1)
+        add("{", 1)
+        add(f"const {real} bo = ko_weight * ko_slack / ref;", 2)
+        add(f"for (l = 0; l < {K}; ++l) {{", 2)
+        add("const int f = l / 2;", 3)
+        add("const int en = f + l % 2;", 3)
+        add(f"y[{n} + l] = {lit(0.0)};", 3)
+        add("bndo[l] = bo;", 3)
+        add(f"xo[l] = {lit(0.5)} * bo;", 3)
+        add("so[l] = bo - xo[l];", 3)
+        add(f"zo[l] = {lit(2.0)};", 3)
+        add(f"wo[l] = {lit(1.0)};", 3)
+        add("mu0 += xo[l] * zo[l] + so[l] * wo[l];", 3)
+        add("if (f < jact) {", 3)
+        add(f"d[{n} + l] = ko_weight * (ko_rhs[f] - (ko_a[3 * f] * kdr[en][0] + ko_a[3 * f + 1] * kdr[en][1] "
+            "+ ko_a[3 * f + 2] * kdr[en][2])) / ref;", 4)
+        add(f"for (gi = 0; gi < {W}; ++gi) {{", 4)
+        add("const int kk = jact - 1 - gi;", 5)
+        add("if (gi <= f && kk >= 0) {", 5)
+        add("const int qq = (gi < en) ? en - 1 - gi : 0;", 6)
+        for i in range(m):
+            add("{", 6)
+            add(f"const int j = kk * {m} + {i};", 7)
+            resp = " + ".join(f"ko_a[3 * f + {q}] * raw[qq][{q * m + i}]" for q in range(3))
+            add(f"const {real} resp = (gi < en) ? {resp} : {lit(0.0)};", 7)
+            add(f"const {real} own = (gi == f) ? h / {lit(8.0)} : {lit(0.0)};", 7)
+            add(f"kcp[(gi * {m} + {i}) * {K} + l] = sgp[j] * ko_weight * (resp - own * {fmax}(ko_a[3 * f + {i}], "
+                f"{lit(0.0)}));", 7)
+            add(f"kcq[(gi * {m} + {i}) * {K} + l] = sgq[j] * ko_weight * (-resp - own * {fmax}(-ko_a[3 * f + {i}], "
+                f"{lit(0.0)}));", 7)
+            add("}", 6)
+        add("}", 5)
+        add("}", 4)
+        add("} else {", 3)
+        add(f"d[{n} + l] = {lit(-0.5)} * bo;", 4)
+        add("}", 3)
+        add("}", 2)
+        add("}", 1)
+
     HALVES = (("p", "+"), ("q", "-"))
     arrays = ("bnd", "sg", "x", "s", "z", "w", "ix", "is", "iz", "iw", "dd", "ru", "rd", "t", "dx", "cxz", "csw")
     add(f"/* The minimum-fuel plan (docs/planner.md): Mehrotra's predictor-corrector interior-point method", 0)
@@ -104,22 +199,34 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
     add(f" * weak-duality gap). Returns 0 with out = (first interval's input[{m}], velocity change, gap, the second", 0)
     add(f" * interval's input[{m}]), else 1.", 0)
     add(" * Array j = k m + i is input axis i of interval k counted back from arrival; p and q its halves. */", 0)
-    add(f"static int {name(nodes, iterations)}(const {real} phi[{n * n}], const {real} gam[{n * m}], "
+    add(f"static int {name(nodes, iterations, W)}(const {real} phi[{n * n}], const {real} gam[{n * m}], "
         f"const {real} x0[{n}], const {real} xf[{n}], {real} h, {real} jreal, const {real} up[{m}], "
-        f"const {real} lo[{m}], const {real} sc[{n}], {real} out[{2 * m + 2}])", 0)
+        f"const {real} lo[{m}], const {real} sc[{n}], "
+        + (f"const {real} ko_rel0[{n}], const {real} ko_a[{3 * W}], const {real} ko_rhs[{W}], {real} ko_slack, "
+           f"{real} ko_weight, {real} ko_on, " if W else "")
+        + f"{real} out[{2 * m + 2}])", 0)
     add("{", 0)
     add(f"{real} g[{nodes}][{n * m}];")
     for a in arrays:
         add(f"{real} {a}p[{nm}], {a}q[{nm}];")
-    add(f"{real} cur[{n * m}], nxt[{n * m}], drift[{n}], tmp[{n}], d[{n}], y[{n}], rp[{n}], rhs[{n}], dy[{n}];")
-    add(f"{real} hm[{n * n}], h0[{n * n}], e[{n}], ddy[{n}];")
+    add(f"{real} cur[{n * m}], nxt[{n * m}], drift[{n}], tmp[{n}], d[{R}], y[{R}], rp[{R}], rhs[{R}], dy[{R}];")
+    add(f"{real} hm[{R * R}], h0[{R * R}], e[{R}], ddy[{R}];")
+    if W:
+        add("/* keep-out: the window's unscaled columns, the relative drift to its nodes, each window half's")
+        add(" * coefficients in the keep-out rows (kc, by forward interval), their products with y and dy, and")
+        add(" * the rows' slack variables (cost 0, column -1, bound ko) */")
+        add(f"{real} raw[{W}][{n * m}], kdr[{W + 1}][{n}], kcp[{W * m * K}], kcq[{W * m * K}];")
+        add(f"{real} kyp[{nm}], kyq[{nm}];")
+        for a in ("bnd", "x", "s", "z", "w", "ix", "is", "iz", "iw", "dd", "ru", "rd", "t", "dx", "cxz", "csw"):
+            add(f"{real} {a}o[{K}];")
+        add("int l, gi, ii;")
     add("const int jact = (int)jreal;")
     add(f"{real} big = {lit(0.0)}, mu0 = {lit(0.0)}, ap = {lit(1.0)}, ad = {lit(1.0)};")
     add("int k, it, r, c;")
     for i in range(m):
         add(f"big = {fmax}(big, {fmax}(up[{i}], -lo[{i}]));")
     add(f"const {real} ref = h * big;")
-    add(f"if (!(ref > {lit(0.0)})) {{")
+    add(f"if (!(ref > {lit(0.0)}){' || !(ko_on > ' + lit(0.0) + ')' if W else ''}) {{")
     add("return 1;", 2)
     add("}")
     add(f"for (r = 0; r < {n * m}; ++r) {{")
@@ -133,6 +240,12 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
     for i in range(m):
         for r in range(n):
             add(f"g[k][{i * n + r}] = {f'sc[{r}] * cur[{r * m + i}]' if cp[i][r] else lit(0.0)};", 2)
+    if W:
+        add(f"if (k < {W}) {{", 2)
+        add(f"for (r = 0; r < {n * m}; ++r) {{", 3)
+        add("raw[k][r] = cur[r];", 4)
+        add("}", 3)
+        add("}", 2)
     matvec("nxt", "cur", m, 2)
     add(f"for (r = 0; r < {n * m}; ++r) {{", 2)
     add("cur[r] = nxt[r];", 3)
@@ -164,22 +277,27 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
             add(f"mu0 += x{hv}[{j}] * z{hv}[{j}] + s{hv}[{j}] * w{hv}[{j}];", 3)
             add("}", 2)
     add("}")
-    add(f"mu0 = mu0 / {lit(4 * nm)};")
+    if W:
+        keepout_setup()
+    add(f"mu0 = mu0 / {lit(4 * nm + 2 * K)};")
     add(f"for (it = 0; it < {iterations}; ++it) {{")
     add(f"{real} mu = {lit(0.0)}, mua = {lit(0.0)}, api = {lit(1.0)}, adi = {lit(1.0)};", 2)
-    add(f"for (r = 0; r < {n}; ++r) {{", 2)
+    add(f"for (r = 0; r < {R}; ++r) {{", 2)
     add("rp[r] = d[r];", 3)
     add("}", 2)
-    add(f"for (r = 0; r < {n * n}; ++r) {{", 2)
+    add(f"for (r = 0; r < {R * R}; ++r) {{", 2)
     add(f"hm[r] = {lit(0.0)};", 3)
     add("}", 2)
+    if W:
+        kdot("y")
     add("/* residuals, the inverses, the scaling D = 1 / (z/x + w/s) and H = sum g g' (D_p + D_q) */", 2)
 
     def pass_a(i):
         add(f"const {real} gy = {dot(i, 'y')};", 4)
         for hv, sign in HALVES:
             add(f"ru{hv}[j] = bnd{hv}[j] - x{hv}[j] - s{hv}[j];", 4)
-            add(f"rd{hv}[j] = {lit(1.0)} {'-' if sign == '+' else '+'} sg{hv}[j] * gy - z{hv}[j] + w{hv}[j];", 4)
+            ky = f" - ky{hv}[j]" if W else ""
+            add(f"rd{hv}[j] = {lit(1.0)} {'-' if sign == '+' else '+'} sg{hv}[j] * gy{ky} - z{hv}[j] + w{hv}[j];", 4)
             for v in ("x", "s", "z", "w"):
                 add(f"i{v}{hv}[j] = {lit(1.0)} / {v}{hv}[j];", 4)
             add(f"dd{hv}[j] = {lit(1.0)} / (z{hv}[j] * ix{hv}[j] + w{hv}[j] * is{hv}[j]);", 4)
@@ -191,33 +309,60 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
         for a in rows[i]:
             for b in rows[i]:
                 if b <= a:
-                    add(f"hm[{a * n + b}] += ds * g[k][{i * n + a}] * g[k][{i * n + b}];", 4)
+                    add(f"hm[{a * R + b}] += ds * g[k][{i * n + a}] * g[k][{i * n + b}];", 4)
 
     per_column(pass_a)
-    add(f"mu = mu / {lit(4 * nm)};", 2)
+    if W:
+        add("/* the keep-out rows: the window halves' coefficients in rp and H (their products with the state", 2)
+        add(" * rows and among themselves), then the slacks (cost 0, column -1) */", 2)
+
+        def rows_h(dp):
+            add(f"for (l = 0; l < {K}; ++l) {{", dp)
+            add(f"const {real} cl = ddp[j] * kcp[o + l] - ddq[j] * kcq[o + l];", dp + 1)
+            add(f"rp[{n} + l] -= kcp[o + l] * xp[j] + kcq[o + l] * xq[j];", dp + 1)
+            add(f"for (r = 0; r < {n}; ++r) {{", dp + 1)
+            add(f"hm[({n} + l) * {R} + r] += cl * g[kk][ii * {n} + r];", dp + 2)
+            add("}", dp + 1)
+            add("for (c = 0; c <= l; ++c) {", dp + 1)
+            add(f"hm[({n} + l) * {R} + {n} + c] += ddp[j] * kcp[o + l] * kcp[o + c] + ddq[j] * kcq[o + l] * kcq[o + c];",
+                dp + 2)
+            add("}", dp + 1)
+            add("}", dp)
+        window(rows_h)
+        add(f"for (l = 0; l < {K}; ++l) {{", 2)
+        add("ruo[l] = bndo[l] - xo[l] - so[l];", 3)
+        add(f"rdo[l] = y[{n} + l] - zo[l] + wo[l];", 3)
+        for v in ("x", "s", "z", "w"):
+            add(f"i{v}o[l] = {lit(1.0)} / {v}o[l];", 3)
+        add(f"ddo[l] = {lit(1.0)} / (zo[l] * ixo[l] + wo[l] * iso[l]);", 3)
+        add("mu += xo[l] * zo[l] + so[l] * wo[l];", 3)
+        add(f"rp[{n} + l] += xo[l];", 3)
+        add(f"hm[({n} + l) * {R} + {n} + l] += ddo[l];", 3)
+        add("}", 2)
+    add(f"mu = mu / {lit(4 * nm + 2 * K)};", 2)
     add("/* Cholesky factor of H + delta diag(H) in place (lower triangle), each pivot tested: the relative", 2)
     add(" * regularisation keeps the factor defined where the programme is degenerate (fewer fractional", 2)
     add(" * inputs than rows: H tends to a singular matrix as the iterates converge) */", 2)
-    add(f"for (r = 0; r < {n * n}; ++r) {{", 2)
+    add(f"for (r = 0; r < {R * R}; ++r) {{", 2)
     add("h0[r] = hm[r];", 3)
     add("}", 2)
-    add(f"for (r = 0; r < {n}; ++r) {{", 2)
-    add(f"hm[r * {n} + r] = hm[r * {n} + r] * {lit(1.0 + tol['regularization'])};", 3)
+    add(f"for (r = 0; r < {R}; ++r) {{", 2)
+    add(f"hm[r * {R} + r] = hm[r * {R} + r] * {lit(1.0 + tol['regularization'])};", 3)
     add("}", 2)
-    add(f"for (r = 0; r < {n}; ++r) {{", 2)
+    add(f"for (r = 0; r < {R}; ++r) {{", 2)
     add("for (c = 0; c <= r; ++c) {", 3)
-    add(f"{real} v = hm[r * {n} + c];", 4)
+    add(f"{real} v = hm[r * {R} + c];", 4)
     add("int p;", 4)
     add("for (p = 0; p < c; ++p) {", 4)
-    add(f"v -= hm[r * {n} + p] * hm[c * {n} + p];", 5)
+    add(f"v -= hm[r * {R} + p] * hm[c * {R} + p];", 5)
     add("}", 4)
     add("if (r == c) {", 4)
     add(f"if (!(v > {lit(0.0)})) {{", 5)
     add("return 1;", 6)
     add("}", 5)
-    add(f"hm[r * {n} + r] = {sqrt}(v);", 5)
+    add(f"hm[r * {R} + r] = {sqrt}(v);", 5)
     add("} else {", 4)
-    add(f"hm[r * {n} + c] = v / hm[c * {n} + c];", 5)
+    add(f"hm[r * {R} + c] = v / hm[c * {R} + c];", 5)
     add("}", 4)
     add("}", 3)
     add("}", 2)
@@ -229,16 +374,20 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
 
     def chol_solve(dst: str, src: str) -> None:
         """dst = (L L')^-1 src with the factor in hm (forward, then back substitution)"""
-        for a in range(n):
-            terms = "".join(f" - hm[{a * n + b}] * {dst}[{b}]" for b in range(a))
-            add(f"{dst}[{a}] = ({src}[{a}]{terms}) / hm[{a * n + a}];", 2)
-        for a in reversed(range(n)):
-            terms = "".join(f" - hm[{b * n + a}] * {dst}[{b}]" for b in range(a + 1, n))
-            add(f"{dst}[{a}] = ({dst}[{a}]{terms}) / hm[{a * n + a}];", 2)
+        for a in range(R):
+            terms = "".join(f" - hm[{a * R + b}] * {dst}[{b}]" for b in range(a))
+            add(f"{dst}[{a}] = ({src}[{a}]{terms}) / hm[{a * R + a}];", 2)
+        for a in reversed(range(R)):
+            terms = "".join(f" - hm[{b * R + a}] * {dst}[{b}]" for b in range(a + 1, R))
+            add(f"{dst}[{a}] = ({dst}[{a}]{terms}) / hm[{a * R + a}];", 2)
+
+    def rxo(predictor: bool) -> tuple[str, str]:
+        """rx of the keep-out rows' slacks (index l)"""
+        return tuple(e.replace("[j]", "[l]") for e in rx("o", predictor))
 
     def direction(predictor: bool) -> None:
         add(f"/* the {'predictor' if predictor else 'corrector'}: rhs, dy = H^-1 rhs, dx and the longest steps */", 2)
-        add(f"for (r = 0; r < {n}; ++r) {{", 2)
+        add(f"for (r = 0; r < {R}; ++r) {{", 2)
         add("rhs[r] = rp[r];", 3)
         add("}", 2)
 
@@ -251,24 +400,38 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
                 add(f"rhs[{r}] -= g[k][{i * n + r}] * tn;", 4)
 
         per_column(pass_b)
+        if W:
+            def rows_b(dp):
+                add(f"for (l = 0; l < {K}; ++l) {{", dp)
+                add(f"rhs[{n} + l] -= kcp[o + l] * ddp[j] * tp[j] + kcq[o + l] * ddq[j] * tq[j];", dp + 1)
+                add("}", dp)
+            window(rows_b)
+            a, b = rxo(predictor)
+            add(f"for (l = 0; l < {K}; ++l) {{", 2)
+            add(f"to[l] = ({a}) * ixo[l] - (({b}) - wo[l] * ruo[l]) * iso[l] - rdo[l];", 3)
+            add(f"rhs[{n} + l] += ddo[l] * to[l];", 3)
+            add("}", 2)
         chol_solve("dy", "rhs")
         add(f"/* {REFINEMENTS} steps of iterative refinement against H itself (h0) */", 2)
         for _ in range(REFINEMENTS):
-            for a in range(n):
-                terms = "".join(f" - h0[{max(a, b) * n + min(a, b)}] * dy[{b}]" for b in range(n))
+            for a in range(R):
+                terms = "".join(f" - h0[{max(a, b) * R + min(a, b)}] * dy[{b}]" for b in range(R))
                 add(f"e[{a}] = rhs[{a}]{terms};", 2)
             chol_solve("ddy", "e")
-            for a in range(n):
+            for a in range(R):
                 add(f"dy[{a}] += ddy[{a}];", 2)
         add(f"api = {lit(1.0)};", 2)
         add(f"adi = {lit(1.0)};", 2)
+        if W:
+            kdot("dy")
 
         def pass_c(i):
             add(f"const {real} gd = {dot(i, 'dy')};", 4)
             for hv, sign in HALVES:
                 a, b = rx(hv, predictor)
                 add("{", 4)
-                add(f"const {real} dxh = dd{hv}[j] * ({'' if sign == '+' else '-'}sg{hv}[j] * gd + t{hv}[j]);", 5)
+                kd = f" + ky{hv}[j]" if W else ""
+                add(f"const {real} dxh = dd{hv}[j] * ({'' if sign == '+' else '-'}sg{hv}[j] * gd{kd} + t{hv}[j]);", 5)
                 add(f"const {real} dsh = ru{hv}[j] - dxh;", 5)
                 add(f"const {real} dzh = (({a}) - z{hv}[j] * dxh) * ix{hv}[j];", 5)
                 add(f"const {real} dwh = (({b}) - w{hv}[j] * ru{hv}[j] + w{hv}[j] * dxh) * is{hv}[j];", 5)
@@ -281,6 +444,20 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
                 add("}", 4)
 
         per_column(pass_c)
+        if W:
+            a, b = rxo(predictor)
+            add(f"for (l = 0; l < {K}; ++l) {{", 2)
+            add(f"const {real} dxh = ddo[l] * (-dy[{n} + l] + to[l]);", 3)
+            add(f"const {real} dsh = ruo[l] - dxh;", 3)
+            add(f"const {real} dzh = (({a}) - zo[l] * dxh) * ixo[l];", 3)
+            add(f"const {real} dwh = (({b}) - wo[l] * ruo[l] + wo[l] * dxh) * iso[l];", 3)
+            add("dxo[l] = dxh;", 3)
+            if predictor:
+                add("cxzo[l] = dxh * dzh;", 3)
+                add("csw" "o[l] = dsh * dwh;", 3)
+            add(f"api = {fmax}(api, {fmax}(-dxh * ixo[l], -dsh * iso[l]));", 3)
+            add(f"adi = {fmax}(adi, {fmax}(-dzh * izo[l], -dwh * iwo[l]));", 3)
+            add("}", 2)
 
     direction(True)
     add(f"ap = {lit(1.0)} / api;", 2)
@@ -298,7 +475,14 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
             add("}", 4)
 
     per_column(pass_d)
-    add(f"mua = mua / {lit(4 * nm)};", 2)
+    if W:
+        add(f"for (l = 0; l < {K}; ++l) {{", 2)
+        add(f"const {real} dxh = dxo[l];", 3)
+        add(f"const {real} dzh = (-xo[l] * zo[l] - zo[l] * dxh) * ixo[l];", 3)
+        add(f"const {real} dwh = (-so[l] * wo[l] - wo[l] * ruo[l] + wo[l] * dxh) * iso[l];", 3)
+        add("mua += (xo[l] + ap * dxh) * (zo[l] + ad * dzh) + (so[l] + ap * (ruo[l] - dxh)) * (wo[l] + ad * dwh);", 3)
+        add("}", 2)
+    add(f"mua = mua / {lit(4 * nm + 2 * K)};", 2)
     add(f"const {real} ratio = mua / mu;", 2)
     add(f"const {real} target = {fmax}(ratio * ratio * ratio * mu, {lit(tol['mu_floor'])} * mu0);", 2)
     direction(False)
@@ -319,7 +503,18 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
             add("}", 4)
 
     per_column(pass_g)
-    add(f"for (r = 0; r < {n}; ++r) {{", 2)
+    if W:
+        a, b = rxo(False)
+        add(f"for (l = 0; l < {K}; ++l) {{", 2)
+        add(f"const {real} dxh = dxo[l];", 3)
+        add(f"const {real} dzh = (({a}) - zo[l] * dxh) * ixo[l];", 3)
+        add(f"const {real} dwh = (({b}) - wo[l] * ruo[l] + wo[l] * dxh) * iso[l];", 3)
+        add("xo[l] = xo[l] + ap * dxh;", 3)
+        add("so[l] = so[l] + ap * (ruo[l] - dxh);", 3)
+        add("zo[l] = zo[l] + ad * dzh;", 3)
+        add("wo[l] = wo[l] + ad * dwh;", 3)
+        add("}", 2)
+    add(f"for (r = 0; r < {R}; ++r) {{", 2)
     add("y[r] = y[r] + ad * dy[r];", 3)
     add("}", 2)
     add("}")
@@ -329,10 +524,12 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
     add(f"{real} cost = {lit(0.0)}, gap = {lit(0.0)}, resid = {lit(0.0)}, dmax = {lit(1.0)};")
     for i in range(2 * m + 2):
         add(f"out[{i}] = {lit(0.0)};")
-    add(f"for (r = 0; r < {n}; ++r) {{")
+    add(f"for (r = 0; r < {R}; ++r) {{")
     add("rp[r] = d[r];", 2)
     add(f"dmax = {fmax}(dmax, {fabs}(d[r]));", 2)
     add("}")
+    if W:
+        kdot("y", 1)
     add(f"for (k = 0; k < {nodes}; ++k) {{")
     for i in range(m):
         add("{", 2)
@@ -342,7 +539,7 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
         for r in rows[i]:
             add(f"rp[{r}] -= g[k][{i * n + r}] * un;", 3)
         add("cost += sgp[j] * xp[j] + sgq[j] * xq[j];", 3)
-        for hv, c in (("p", "gy"), ("q", "-gy")):
+        for hv, c in ((("p", "gy + kyp[j]"), ("q", "-gy + kyq[j]")) if W else (("p", "gy"), ("q", "-gy"))):
             add(f"gap += sg{hv}[j] * (({c} <= {lit(1.0)}) ? x{hv}[j] * ({lit(1.0)} - ({c})) "
                 f": (bnd{hv}[j] - x{hv}[j]) * (({c}) - {lit(1.0)}));", 3)
         add("if (k == jact - 1) {", 3)
@@ -353,7 +550,20 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
         add("}", 3)
         add("}", 2)
     add("}")
-    add(f"for (r = 0; r < {n}; ++r) {{")
+    if W:
+        add("/* the keep-out rows' residuals, and their slacks' gap terms (cost 0, c = -y) */")
+
+        def rows_r(dp):
+            add(f"for (l = 0; l < {K}; ++l) {{", dp)
+            add(f"rp[{n} + l] -= kcp[o + l] * xp[j] + kcq[o + l] * xq[j];", dp + 1)
+            add("}", dp)
+        window(rows_r, 1)
+        add(f"for (l = 0; l < {K}; ++l) {{")
+        add(f"const {real} cs = -y[{n} + l];", 2)
+        add(f"rp[{n} + l] += xo[l];", 2)
+        add(f"gap += (cs <= {lit(0.0)}) ? xo[l] * (-cs) : (bndo[l] - xo[l]) * cs;", 2)
+        add("}")
+    add(f"for (r = 0; r < {R}; ++r) {{")
     add(f"resid = {fmax}(resid, {fabs}(rp[r]));", 2)
     add("gap -= rp[r] * y[r];", 2)
     add("}")

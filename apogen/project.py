@@ -85,7 +85,8 @@ _GUIDANCE_DOC = {
 
 #: the chapter 8.2 scenarios `apogen campaign` flies, one commented [campaign.NAME] table each
 CAMPAIGN_SCENARIOS = ("apf", "aapf", "apf_obstacle", "aapf_obstacle", "apf_margin", "aapf_margin", "apf_obstacle_margin",
-                      "aapf_obstacle_margin", "planner", "final_approach")
+                      "aapf_obstacle_margin", "planner", "planner_obstacle", "planner_obstacle_on_path",
+                      "final_approach")
 #: the dispersion set of docs/campaigns.md (key, value, what)
 CAMPAIGN_DISPERSIONS = (
     ("r0_std", 1.0, "m per LVLH axis, around the scenario's initial relative position"),

@@ -74,11 +74,17 @@ def run_plan(ev, step: Plan, env) -> tuple[bool, list]:
     nr, nc = step.gamma.shape
     phi = [vals["phi"][r * nr:(r + 1) * nr] for r in range(nr)]
     gam = [vals["gamma"][r * nc:(r + 1) * nc] for r in range(nr)]
+    keepout = None
+    if step.keepout_intervals:
+        nv = vals["ko_normals"]
+        keepout = {"rel0": vals["ko_rel0"], "normals": [nv[3 * f:3 * f + 3] for f in range(step.keepout_intervals)],
+                   "rhs": vals["ko_rhs"], "slack_bound": vals["ko_slack"][0], "weight": vals["ko_weight"][0],
+                   "on": vals["ko_on"][0]}
     ok, first, dv, gap, second = plan_solver.solve(
         phi, gam, vals["x0"], vals["xf"], vals["h"][0], vals["intervals"][0], vals["upper"], vals["lower"],
         vals["scale"], nodes=step.nodes, iterations=step.iterations, tol_residual=step.tol_residual,
         tol_gap=step.tol_gap, gap_floor=step.gap_floor, mu_floor=step.mu_floor, gap_rounding=step.gap_rounding,
-        regularization=step.regularization,
+        regularization=step.regularization, keepout=keepout,
         ar=plan_solver.Arith(sqrt=mpmath.sqrt, num=mpmath.mpf))
     return ok, list(first) + [dv, gap] + list(second)
 

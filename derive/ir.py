@@ -122,7 +122,14 @@ class Plan:
     normal equations are conditioned alike in every unit system.
 
     ``x`` receives the first interval's held input per axis, the plan's velocity change and the
-    certified gap (both in the units of ``h`` times the input), and the second interval's input."""
+    certified gap (both in the units of ``h`` times the input), and the second interval's input.
+
+    With ``keepout_intervals`` W > 0 the plan also keeps out of an obstacle's sphere along its
+    first W intervals, between nodes as well as at them (derive/plan_solver.py ``_keepout_rows``):
+    ``ko_rel0`` the state relative to the obstacle now, ``ko_normals`` (W x 3) one unit normal per
+    interval, ``ko_rhs`` (W) the least distance along it (the radius and the inter-node margin),
+    ``ko_slack`` a bound on the rows' slacks, ``ko_weight`` the rows' weight and ``ko_on`` (> 0, or
+    the plan is refused)."""
 
     phi: sp.Matrix  # n x n: the state transition over one interval
     gamma: sp.Matrix  # n x m: the held-input response over one interval, per unit of h u
@@ -150,14 +157,25 @@ class Plan:
     x: tuple[sp.Symbol, ...]
     doc: str
     status: str = "NO_PLAN"
+    keepout_intervals: int = 0
+    ko_rel0: sp.Matrix | None = None
+    ko_normals: sp.Matrix | None = None
+    ko_rhs: sp.Matrix | None = None
+    ko_slack: sp.Expr | None = None
+    ko_weight: sp.Expr | None = None
+    ko_on: sp.Expr | None = None
 
-    #: the operands in the order of the solver's arguments
+    #: the operands in the order of the solver's arguments (the keep-out ones with keepout_intervals > 0)
     OPERANDS = ("phi", "gamma", "x0", "xf", "h", "intervals", "upper", "lower", "scale")
+    KEEPOUT_OPERANDS = ("ko_rel0", "ko_normals", "ko_rhs", "ko_slack", "ko_weight", "ko_on")
+
+    def operand_names(self) -> tuple[str, ...]:
+        return self.OPERANDS + (self.KEEPOUT_OPERANDS if self.keepout_intervals else ())
 
     def operands(self) -> list[tuple[str, list]]:
         """(name, entries row-major) of every operand, in the solver's argument order."""
         out = []
-        for name in self.OPERANDS:
+        for name in self.operand_names():
             v = getattr(self, name)
             out.append((name, list(v) if isinstance(v, sp.MatrixBase) else [v]))
         return out
@@ -165,7 +183,7 @@ class Plan:
     def replace_operands(self, f) -> "Plan":
         """This step with ``f`` applied to every operand entry."""
         new = {}
-        for name in self.OPERANDS:
+        for name in self.operand_names():
             v = getattr(self, name)
             new[name] = v.applyfunc(f) if isinstance(v, sp.MatrixBase) else f(sp.sympify(v))
         return dataclasses.replace(self, **new)

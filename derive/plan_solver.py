@@ -45,88 +45,94 @@ class Arith:
 
 def solve(phi, gamma, x0, xf, h, intervals, upper, lower, scale, *, nodes: int, iterations: int,
           tol_residual: float, tol_gap: float, gap_floor: float, mu_floor: float, gap_rounding: float = 0.0,
-          regularization: float = 0.0, ar: Arith = Arith()):
+          regularization: float = 0.0, keepout: dict | None = None, ar: Arith = Arith()):
     """(ok, first input per axis, plan velocity change, certified gap, second input per axis), in
-    the units of the arguments (``phi`` n x n and ``gamma`` n x m as nested lists)."""
+    the units of the arguments (``phi`` n x n and ``gamma`` n x m as nested lists).
+
+    ``keepout`` (optional): the keep-out rows of the plan's first intervals (:func:`keepout_rows`),
+    {"rel0": the state now relative to the obstacle (n), "normals": one unit normal (3) per window
+    interval, "rhs": per window interval the least distance along its normal (radius plus the
+    inter-node margin, m), "slack_bound": a bound on every row's slack (m), "weight": the rows'
+    weight (1 / horizon), "on": 0 refuses the plan}."""
     num = ar.num
     n, m = len(x0), len(upper)
     zero, one = num(0), num(1)
+    fail = (False, [zero] * m, zero, zero, [zero] * m)
     jact = int(intervals)
     big = max([upper[i] for i in range(m)] + [-lower[i] for i in range(m)])
     ref = h * big
-    if not ref > zero:
-        return False, [zero] * m, zero, zero, [zero] * m
-    # columns phi^k gamma (k = 0: the interval that ends at arrival) and the free drift phi^jact x0
-    cols, g = [], [[gamma[r][i] for i in range(m)] for r in range(n)]
+    if not ref > zero or (keepout is not None and not keepout["on"] > zero):
+        return fail
+    window = len(keepout["normals"]) if keepout is not None else 0
+    # columns phi^k gamma (k = 0: the interval that ends at arrival) and the free drift phi^jact x0;
+    # the unscaled phi^k gamma of the window, for the keep-out rows
+    cols, raw, g = [], [], [[gamma[r][i] for i in range(m)] for r in range(n)]
     drift = list(x0)
     for k in range(nodes):
         cols.append([[scale[r] * g[r][i] for r in range(n)] for i in range(m)])
+        if k < window:
+            raw.append([row[:] for row in g])
         g = [[sum(phi[r][c] * g[c][i] for c in range(n)) for i in range(m)] for r in range(n)]
         if k < jact:
             drift = [sum(phi[r][c] * drift[c] for c in range(n)) for r in range(n)]
     d = [scale[r] * (xf[r] - drift[r]) / ref for r in range(n)]
-    # halves: (k, i, sign), bound, active
+    # halves: (k, i, sign, bound, active, cost, column as {row: coefficient})
     halves = []
     for k in range(nodes):
         for i in range(m):
             for sign, b in ((1, upper[i] * h / ref), (-1, -lower[i] * h / ref)):
                 act = k < jact and b > zero
-                halves.append((k, i, sign, b if act else one, act))
+                column = {r: sign * cols[k][i][r] for r in range(n)} if act else {}
+                halves.append([k, i, sign, b if act else one, act, one, column])
+    if keepout is not None:
+        _keepout_rows(keepout, phi, raw, jact, h, ref, n, m, halves, d, num)
+    rows = len(d)
     N = len(halves)
     x = [hv[3] / 2 for hv in halves]
     s = [hv[3] - xi for hv, xi in zip(halves, x)]
     z = [num(2)] * N
     w = [one] * N
-    y = [zero] * n
-
-    def col(j):
-        k, i, sign, _, act = halves[j]
-        return cols[k][i], (sign if act else 0)
+    y = [zero] * rows
 
     def gdot(j, v):
-        c, sg = col(j)
-        return sg * sum(c[r] * v[r] for r in range(n)) if sg else zero
+        return sum(c * v[r] for r, c in halves[j][6].items()) if halves[j][6] else zero
 
     mu0 = sum(x[j] * z[j] + s[j] * w[j] for j in range(N)) / (2 * N)
     for _ in range(iterations):
         rp = list(d)
         for j in range(N):
-            c, sg = col(j)
-            if sg:
-                for r in range(n):
-                    rp[r] -= sg * c[r] * x[j]
+            for r, c in halves[j][6].items():
+                rp[r] -= c * x[j]
         ru = [halves[j][3] - x[j] - s[j] for j in range(N)]
-        rd = [one - gdot(j, y) - z[j] + w[j] for j in range(N)]
+        rd = [halves[j][5] - gdot(j, y) - z[j] + w[j] for j in range(N)]
         ix, is_, iz, iw = ([one / v for v in vec] for vec in (x, s, z, w))
-        mu = sum(x[j] * z[j] + s[j] * w[j] for j in range(N)) / (2 * N)
         D = [one / (z[j] * ix[j] + w[j] * is_[j]) for j in range(N)]
-        H = [[zero] * n for _ in range(n)]
+        mu = sum(x[j] * z[j] + s[j] * w[j] for j in range(N)) / (2 * N)
+        H = [[zero] * rows for _ in range(rows)]
         for j in range(N):
-            c, sg = col(j)
-            if sg:
-                for a in range(n):
-                    for b in range(a + 1):
-                        H[a][b] += D[j] * c[a] * c[b]
+            col = halves[j][6]
+            for a, ca in col.items():
+                for b, cb in col.items():
+                    if b <= a:
+                        H[a][b] += D[j] * ca * cb
         H0 = [row[:] for row in H]
-        for a in range(n):
+        for a in range(rows):
             H[a][a] = H[a][a] * num(1.0 + regularization)
         L = _cholesky(H, ar)
         if L is None:
-            return False, [zero] * m, zero, zero, [zero] * m, [zero] * m
+            return fail
 
         def direction(rxz, rsw):
             t = [rxz[j] * ix[j] - (rsw[j] - w[j] * ru[j]) * is_[j] - rd[j] for j in range(N)]
             rhs = list(rp)
             for j in range(N):
-                c, sg = col(j)
-                if sg:
-                    for r in range(n):
-                        rhs[r] -= sg * c[r] * D[j] * t[j]
+                for r, c in halves[j][6].items():
+                    rhs[r] -= c * D[j] * t[j]
             dy = _chol_solve(L, rhs)
             for _r in range(REFINEMENTS):  # the regularised factor's error, refined away
-                e = [rhs[a] - sum(H0[max(a, b)][min(a, b)] * dy[b] for b in range(n)) for a in range(n)]
+                e = [rhs[a] - sum(H0[max(a, b)][min(a, b)] * dy[b] for b in range(rows)) for a in range(rows)]
                 ddy = _chol_solve(L, e)
-                dy = [dy[a] + ddy[a] for a in range(n)]
+                dy = [dy[a] + ddy[a] for a in range(rows)]
             dx = [D[j] * (gdot(j, dy) + t[j]) for j in range(N)]
             ds = [ru[j] - dx[j] for j in range(N)]
             dz = [(rxz[j] - z[j] * dx[j]) * ix[j] for j in range(N)]
@@ -149,26 +155,26 @@ def solve(phi, gamma, x0, xf, h, intervals, upper, lower, scale, *, nodes: int, 
         s = [s[j] + ap * ds[j] for j in range(N)]
         z = [z[j] + ad * dz[j] for j in range(N)]
         w = [w[j] + ad * dw[j] for j in range(N)]
-        y = [y[r] + ad * dy[r] for r in range(n)]
+        y = [y[r] + ad * dy[r] for r in range(rows)]
     # the certificate: the residual, and the gap as its non-negative terms less r'y
     res = list(d)
     cost, gap = zero, zero
     first, second = [zero] * m, [zero] * m
     for j in range(N):
-        k, i, sign, b, act = halves[j]
+        k, i, sign, b, act, cj, col = halves[j]
         if not act:
             continue
-        c, _ = col(j)
-        for r in range(n):
-            res[r] -= sign * c[r] * x[j]
-        cost += x[j]
-        if k == jact - 1:
-            first[i] += sign * x[j]
-        if k == jact - 2:
-            second[i] += sign * x[j]
-        cj = gdot(j, y)
-        gap += x[j] * (one - cj) if cj <= one else (b - x[j]) * (cj - one)
-    gap -= sum(res[r] * y[r] for r in range(n))
+        for r, c in col.items():
+            res[r] -= c * x[j]
+        if k is not None:
+            cost += x[j]
+            if k == jact - 1:
+                first[i] += sign * x[j]
+            if k == jact - 2:
+                second[i] += sign * x[j]
+        c = gdot(j, y)
+        gap += x[j] * (cj - c) if c <= cj else (b - x[j]) * (c - cj)
+    gap -= sum(res[r] * y[r] for r in range(rows))
     gap += num(gap_rounding) * cost  # the rounding of the programme's data
     resid = max(abs(v) for v in res)
     # a gap below -tolerance would be no certificate (the multipliers are not to be trusted)
@@ -176,6 +182,58 @@ def solve(phi, gamma, x0, xf, h, intervals, upper, lower, scale, *, nodes: int, 
           and abs(gap) <= max(tol_gap * cost, num(gap_floor)))
     return (bool(ok), [f * ref / h for f in first], cost * ref, max(gap, zero) * ref,
             [f * ref / h for f in second])
+
+
+def _keepout_rows(ko, phi, raw, jact, h, ref, n, m, halves, d, num):
+    """Appends the keep-out rows to ``d`` and their coefficients to the halves' columns, and one
+    slack half per row. Window interval f (forward from now, f < min(window, jact)) has two rows,
+    its start node f and its end node f + 1, both on the safe side of its normal a_f:
+
+        a_f . rho_e - h^2 / 8 out_f - slack = rhs_f,   slack >= 0,
+
+    rho_e the planned position relative to the obstacle at node e (its free drift phi^e rel0
+    plus the inputs of the intervals before e), out_f = sum_i (max(a_fi, 0) p_fi + max(-a_fi, 0)
+    q_fi) the interval's thrust away from the obstacle (an upper bound on max(0, a_f . u_f): the
+    acceleration that bends a_f . rho below its chord between the nodes; rhs_f carries the model's
+    own acceleration). The
+    rows are weighted by ``weight`` / ref like the position rows. A row beyond the active intervals
+    keeps only its slack, fixed at the middle of its bound."""
+    zero, one = num(0), num(1)
+    pos = n // 2
+    wgt = ko["weight"]
+    bound = wgt * ko["slack_bound"] / ref
+    window = len(ko["normals"])
+    rel = list(ko["rel0"])
+    drift = [rel]
+    for _ in range(window):
+        rel = [sum(phi[r][c] * rel[c] for c in range(n)) for r in range(n)]
+        drift.append(rel)
+    by_k = {}
+    for hv in halves:
+        by_k.setdefault((hv[0], hv[1], hv[2]), hv)
+    for f in range(window):
+        a = ko["normals"][f]
+        for e in (f, f + 1):
+            row = len(d)
+            if f >= jact:
+                d.append(-bound / 2)
+            else:
+                d.append(wgt * (ko["rhs"][f] - sum(a[q] * drift[e][q] for q in range(pos))) / ref)
+                # the intervals before node e (forward from now) move it; interval f's own thrust
+                # away from the obstacle bends the path between its two nodes
+                for g in range(min(f + 1, jact)):
+                    k = jact - 1 - g
+                    for i in range(m):
+                        resp = sum(a[q] * raw[e - 1 - g][q][i] for q in range(pos)) if g < e else zero
+                        for sign in (1, -1):
+                            hv = by_k[(k, i, sign)]
+                            if not hv[4]:
+                                continue
+                            c = sign * resp
+                            if g == f:  # the interval's own thrust away from the obstacle
+                                c -= h / 8 * (max(a[i], zero) if sign > 0 else max(-a[i], zero))
+                            hv[6][row] = wgt * c
+            halves.append([None, None, None, bound, True, zero, {row: -one}])
 
 
 def _cholesky(H, ar):

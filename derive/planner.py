@@ -38,6 +38,9 @@ from apogen.derive.ir import Arg, Kernel, Plan, let, let_matrix
 #: held about mu / z off its bound
 TOLERANCES = {"double": {"tol_residual": 1e-6, "tol_gap": 1e-7, "mu_floor": 1e-10},
               "float": {"tol_residual": 2e-3, "tol_gap": 1e-2, "mu_floor": 1e-6}}
+#: the keep-out planner's barrier floor: its slacks (bounded by the window's reach) raise the barrier's
+#: start, and with it the gap the floor leaves
+KEEPOUT_MU_FLOOR = {"double": 1e-11, "float": 1e-6}
 #: the normal equations' relative diagonal regularisation, per precision
 REGULARIZATION = {"double": 1e-14, "float": 1e-5}
 #: the largest thrust acceleration bound, m/s^2
@@ -113,13 +116,10 @@ def interval_response(n: sp.Expr, h: sp.Expr, order: int) -> tuple[sp.Matrix, sp
     return phi, gam
 
 
-def plan_kernel(cfg, precision: str) -> Kernel:
+def _args(cfg) -> list[Arg]:
     lo_n, hi_n = envelope.MEAN_MOTION
-    nodes, hold, iters = cfg.nodes, cfg.hold_intervals, cfg.iterations
-    h_max = max(cfg.horizon_max / nodes, cfg.dt_max * 1.5)  # round(t_go/dt) >= 1: h <= 1.5 dt
-    order = series_order(precision, hi_n * h_max)
     pos = envelope.POSITION_M
-    args = [
+    return [
         Arg("n", (), "rad/s", f"mean motion of the target's circular orbit, {lo_n:g} to {hi_n:g}", "parameter",
             bound=(lo_n, hi_n)),
         Arg("x", (6,), "[m, m/s]", f"navigated relative state [r; v] in LVLH, |x_i| <= {pos:g}",
@@ -134,6 +134,72 @@ def plan_kernel(cfg, precision: str) -> Kernel:
         Arg("f_min", (3,), "m/s^2", f"lower thrust acceleration bound per LVLH axis, -{THRUST_MAX:g} to 0",
             "parameter", bound=(-THRUST_MAX, 0.0)),
     ]
+
+
+#: the keep-out planner's inter-node margin needs (2 n + 3 n^2 t_w) t_w <= 3/4 over the window t_w
+WINDOW_BOUND = sp.Rational(1, 4)
+#: |perp| below this: the start and the arrival directions are collinear, the rotation's plane is chosen
+COLLINEAR = 1e-6
+
+
+def keepout_geometry(n, xs, goal, x_obs, radius, fmax, fmin, J, T, h, window: int) -> dict:
+    """The keep-out rows' data as expressions (docs/planner.md, "Keep-out"): the rotating
+    hyperplanes' unit normals ``a_f`` of the first ``window`` intervals, from the direction of the
+    chaser seen from the obstacle now, r0, turned towards that of the goal seen from the obstacle at
+    arrival, e, by the fraction (f + 1/2) / J of the angle between them (in the plane of r0 and e;
+    when they are collinear, the plane of r0 and the LVLH axis least aligned with it); the
+    inter-node margin delta = h^2 / 8 (3 n^2 rho_max + 2 n v_max) over sup bounds of the relative
+    position and speed over the window, t_w = min(window, J) h:
+    v_max = (|v0| + t_w F + 3 n^2 t_w |r0|) / D, rho_max = |r0| + t_w v_max,
+    D = 1 - 2 n t_w - 3 n^2 t_w^2 (refused, ``on`` = 0, when D < 1/4), F the largest thrust
+    acceleration's 2-norm."""
+    rel = xs - x_obs
+    pr, pv = rel[:3, 0], rel[3:, 0]
+    rn, vn = sp.sqrt(pr.dot(pr)), sp.sqrt(pv.dot(pv))
+    r0 = pr / rn
+    r_obs = (cwh.stm(n, T) * x_obs)[:3, 0]
+    eg = goal - r_obs
+    e = eg / sp.sqrt(eg.dot(eg))
+    c = r0.dot(e)
+    perp = e - c * r0
+    pn = sp.sqrt(perp.dot(perp))
+    # the fallback plane: the axis with the least |r0_i| (the first on ties)
+    ax = [sp.Abs(r0[i]) for i in range(3)]
+    pick = [sp.And(ax[0] <= ax[1], ax[0] <= ax[2]), ax[1] <= ax[2]]
+    w = sp.Matrix([sp.Piecewise((1, pick[0]), (0, True)),
+                   sp.Piecewise((0, pick[0]), (1, pick[1]), (0, True)),
+                   sp.Piecewise((0, pick[0]), (0, pick[1]), (1, True))])
+    alt = w - w.dot(r0) * r0
+    alt_n = sp.sqrt(alt.dot(alt))
+    u_perp = sp.Matrix([sp.Piecewise((perp[i] / pn, pn > COLLINEAR), (alt[i] / alt_n, True)) for i in range(3)])
+    theta = sp.atan2(pn, c)
+    normals = []
+    for f in range(window):
+        lam = (f + sp.Rational(1, 2)) / J
+        normals.append(sp.cos(lam * theta) * r0 + sp.sin(lam * theta) * u_perp)
+    t_w = sp.Min(window, J) * h
+    F = sp.sqrt(sum(sp.Max(fmax[i], -fmin[i]) ** 2 for i in range(3)))
+    D = 1 - 2 * n * t_w - 3 * n ** 2 * t_w ** 2
+    v_max = (vn + t_w * F + 3 * n ** 2 * t_w * rn) / sp.Max(D, WINDOW_BOUND)
+    rho_max = rn + t_w * v_max
+    delta = h ** 2 / 8 * (3 * n ** 2 * rho_max + 2 * n * v_max)
+    return {"rel0": rel, "normals": normals, "rhs": radius + delta, "slack": 2 * rho_max + radius,
+            "on": sp.Piecewise((1, D >= WINDOW_BOUND), (0, True)), "delta": delta}
+
+
+def plan_kernel(cfg, precision: str, keepout: bool = False) -> Kernel:
+    """``apo_cwh_plan``, or with ``keepout`` ``apo_cwh_plan_keepout`` (the same plan that also keeps out of
+    an obstacle's sphere along its first ``cfg.keepout_intervals`` intervals)."""
+    nodes, hold, iters = cfg.nodes, cfg.hold_intervals, cfg.iterations
+    h_max = max(cfg.horizon_max / nodes, cfg.dt_max * 1.5)  # round(t_go/dt) >= 1: h <= 1.5 dt
+    order = series_order(precision, envelope.MEAN_MOTION[1] * h_max)
+    pos = envelope.POSITION_M
+    args = _args(cfg)
+    if keepout:
+        args += [Arg("x_obs", (6,), "[m, m/s]", f"the obstacle's relative state [r; v] in LVLH (in free drift), "
+                     f"|x_i| <= {pos:g}", "state", bound=envelope.symmetric(pos)),
+                 Arg("radius", (), "m", f"the keep-out radius about the obstacle, 0 to {pos:g}", "parameter",
+                     bound=(0.0, pos))]
     n = args[0].symbols()[0]
     xs = args[1].matrix()
     goal = args[2].matrix()
@@ -148,41 +214,69 @@ def plan_kernel(cfg, precision: str) -> Kernel:
     phi_e, gam_e = interval_response(n, h, order)
     phi_step, phi = let_matrix("plan_phi", phi_e, f"Phi(h) = exp(A h), Taylor series of order {order}")
     gam_step, gam = let_matrix("plan_gam", gam_e, f"Gamma(h) / h, Taylor series of order {order}")
+    steps = [grid, phi_step, gam_step]
+    ko = {}
+    if keepout:
+        W = cfg.keepout_intervals
+        geo = keepout_geometry(n, xs, goal, args[7].matrix(), args[8].symbols()[0], fmax, fmin, J, T, h, W)
+        nrm_step, nrm = let_matrix("ko_a", sp.Matrix([list(a) for a in geo["normals"]]),
+                                   f"the rotating hyperplanes' unit normals of the first {W} intervals")
+        misc = sp.symbols("ko_rhs ko_slack ko_on", real=True)
+        steps += [nrm_step, let(list(zip(misc, (geo["rhs"], geo["slack"], geo["on"]))),
+                                "the least distance along each normal (radius + inter-node margin), the slacks' bound, "
+                                "and whether the window is short enough for the margin")]
+        ko = dict(keepout_intervals=W, ko_rel0=geo["rel0"], ko_normals=nrm, ko_rhs=sp.Matrix([misc[0]] * W),
+                  ko_slack=misc[1], ko_weight=1 / T, ko_on=misc[2])
     xf = sp.Matrix(list(goal) + [0, 0, 0])
     out = [sp.Symbol(f"plan_out_{i}", real=True) for i in range(8)]
-    tol = dict(TOLERANCES[precision])
+    tol = dict(TOLERANCES[precision], **({"mu_floor": KEEPOUT_MU_FLOOR[precision]} if keepout else {}))
     tol["gap_floor"] = 8 * 1.5 * tol["mu_floor"] * 2 * 3 * nodes
     plan = Plan(phi=phi, gamma=gam, x0=xs, xf=xf, h=h, intervals=J, upper=fmax, lower=fmin,
                 scale=sp.Matrix([1 / T] * 3 + [1] * 3), nodes=nodes, iterations=iters,
                 tol_residual=tol["tol_residual"], tol_gap=tol["tol_gap"], gap_floor=tol["gap_floor"],
                 mu_floor=tol["mu_floor"], gap_rounding=4 * nodes * _UNIT_ROUNDOFF[precision],
                 regularization=REGULARIZATION[precision], x=tuple(out),
-                doc=f"the minimum-fuel plan: {iters} interior-point iterations over {nodes} intervals")
+                doc=f"the minimum-fuel plan: {iters} interior-point iterations over {nodes} intervals"
+                    + (f", out of the keep-out along the first {cfg.keepout_intervals}" if keepout else ""), **ko)
     outputs = [Arg("f", (3,), "m/s^2", "thrust acceleration of the first interval, LVLH: fly it over the next period",
                    "output"),
                Arg("dv", (2,), "m/s", "the plan's velocity change sum h |u_i| (what the jets deliver), then the "
                    "certified bound on how far it is above the optimum's", "output"),
                Arg("f_next", (3,), "m/s^2", "thrust acceleration of the plan's second interval, LVLH (zero with one "
                    "interval left): what to fly next period if the next plan is refused", "output")]
+    witnesses = {"feasible": {"n": 0.0011, "x": [500.0, -300.0, 100.0, 0.5, -0.2, 0.1], "goal": [0.0, 0.0, 0.0],
+                              "t_go": 300.0, "dt": 1.0, "f_max": [1.0, 1.0, 1.0], "f_min": [-1.0, -1.0, -1.0]},
+                 "no_thrust": {"f_max": [0.0, 0.0, 0.0], "f_min": [0.0, 0.0, 0.0]}}
+    if keepout:
+        # an obstacle 130 m along the way in, its keep-out 100 m: the rows bind (a plan around it)
+        witnesses["feasible"].update(x_obs=[390.0, -234.0, 78.0, 0.0, 0.0, 0.0], radius=100.0)
+    name = "cwh_plan_keepout" if keepout else "cwh_plan"
+    equations = ("A-6", "x(T) = Phi(h)^J x + sum_k Phi(h)^k Gamma(h) u_(J-1-k)", "min sum h |u_i| (docs/planner.md)")
+    notes = (f"Fixed cost: {iters} iterations over {nodes} intervals whatever the inputs; the status says whether "
+             "the plan is certified (terminal residual and duality gap within the tolerances).",
+             "On APO_NO_PLAN the outputs are zero: the safe hold is to coast (free drift) and plan again "
+             "next period.")
+    if keepout:
+        equations += ("a_f . rho(t) >= radius on the first intervals (rotating hyperplanes, docs/planner.md)",)
+        notes += (f"Keep-out: along the plan's first {cfg.keepout_intervals} intervals the planned path stays outside "
+                  "the radius about the obstacle (in free drift) at every instant, the rest of the plan is not "
+                  "constrained; re-planned every period, the path flown is the first interval of each plan.",)
     return Kernel(
-        name="cwh_plan",
+        name=name,
         family="plan_cwh",
-        summary="Re-planner: bounded-thrust minimum-fuel plan to the goal at rest at a fixed arrival time.",
+        summary="Re-planner: bounded-thrust minimum-fuel plan to the goal at rest at a fixed arrival time"
+                + (", out of an obstacle's keep-out sphere." if keepout else "."),
         inputs=args,
         outputs=outputs,
-        steps=[grid, phi_step, gam_step, plan],
+        steps=steps + [plan],
         results={"f": sp.Matrix(out[:3]), "dv": sp.Matrix(out[3:5]), "f_next": sp.Matrix(out[5:8])},
-        equations=("A-6", "x(T) = Phi(h)^J x + sum_k Phi(h)^k Gamma(h) u_(J-1-k)", "min sum h |u_i| (docs/planner.md)"),
+        equations=equations,
         generation_parameters={"nodes": nodes, "hold_intervals": hold, "iterations": iters,
                                "horizon_max_s": cfg.horizon_max, "dt_max_s": cfg.dt_max, "series_order": order,
-                               "tolerances": dict(tol)},
-        notes=(f"Fixed cost: {iters} iterations over {nodes} intervals whatever the inputs; the status says whether "
-               "the plan is certified (terminal residual and duality gap within the tolerances).",
-               "On APO_NO_PLAN the outputs are zero: the safe hold is to coast (free drift) and plan again "
-               "next period."),
+                               "tolerances": dict(tol),
+                               **({"keepout_intervals": cfg.keepout_intervals} if keepout else {})},
+        notes=notes,
         result_check=True,
         # a feasible plan (the random draws over the envelope rarely are) and one without thrust
-        witnesses={"feasible": {"n": 0.0011, "x": [500.0, -300.0, 100.0, 0.5, -0.2, 0.1], "goal": [0.0, 0.0, 0.0],
-                                "t_go": 300.0, "dt": 1.0, "f_max": [1.0, 1.0, 1.0], "f_min": [-1.0, -1.0, -1.0]},
-                   "no_thrust": {"f_max": [0.0, 0.0, 0.0], "f_min": [0.0, 0.0, 0.0]}},
+        witnesses=witnesses,
     )

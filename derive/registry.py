@@ -41,7 +41,9 @@ _BUILDERS: dict[str, Callable] = {
     + guidance.aapf_kernels("cwh", cfg.guidance["cwh"], cfg.singular_tol),
     "guid_saa": lambda cfg: guidance.apf_kernels("saa", cfg.guidance["saa"], cfg.saa.inertia)
     + guidance.aapf_kernels("saa", cfg.guidance["saa"], cfg.singular_tol, cfg.saa.inertia),
-    "plan_cwh": lambda cfg: [planner.plan_kernel(cfg.planner, cfg.precision)] if cfg.planner.enabled else [],
+    "plan_cwh": lambda cfg: ([planner.plan_kernel(cfg.planner, cfg.precision)]
+                             + ([planner.plan_kernel(cfg.planner, cfg.precision, keepout=True)]
+                                if cfg.planner.keepout_intervals else [])) if cfg.planner.enabled else [],
 }
 
 #: the configuration each entry's builder reads besides the precision (which every entry reads):

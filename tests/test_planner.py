@@ -85,6 +85,7 @@ def test_planner_table_acts():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # the planner's generation (its golden vectors in mpmath) when the run's cache lacks it
 def test_generated_planner_against_highs():
     """The generated double C on 200 random planning problems: never certified where HiGHS finds the
     programme infeasible, certified on nearly all feasible ones, its velocity change within the

@@ -328,6 +328,7 @@ def planner_c():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # the planner's generation when the run's cache lacks it
 def test_generated_planner_validates(planner_c):
     r = pr.validate(planner_c, count=1000, seed=2)
     assert r["ok"], r["failures"][:3]
@@ -335,6 +336,7 @@ def test_generated_planner_validates(planner_c):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # the planner's generation when the run's cache lacks it
 def test_generated_planner_closed_loop(planner_c):
     """On the 103 gap cases at 2.06 times the minimum time, flown as the plant's guidance flies it
     (0.9 thrust margin, the full bound and the previous plan's next interval as fallbacks): every
@@ -345,6 +347,7 @@ def test_generated_planner_closed_loop(planner_c):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # the planner's generation when the run's cache lacks it
 def test_generated_planner_validates_float():
     """The float build against the same double-precision optimum, at float's tolerances: the
     inputs round to float, the plan's gap is certified at 1e-2 and its terminal residual at 2e-3,

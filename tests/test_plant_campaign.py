@@ -225,7 +225,8 @@ def test_cli_bad_input_is_one_line(tmp_path, capsys, lib):
 
     rc, e = err("campaign", "nope", "--samples", "2", "--out", str(tmp_path / "x"))
     assert rc == 2 and e == ["apogen: unknown scenario 'nope'; one of apf, aapf, apf_obstacle, aapf_obstacle, "
-                             "apf_margin, aapf_margin, apf_obstacle_margin, aapf_obstacle_margin, planner, final_approach"]
+                             "apf_margin, aapf_margin, apf_obstacle_margin, aapf_obstacle_margin, planner, "
+                             "planner_obstacle, planner_obstacle_on_path, final_approach"]
     bad = _toml(tmp_path, "[campaign.final_approach]\nr0_sdt = 1.0\n")
     rc, e = err("campaign", "final_approach", "--samples", "2", "--out", str(tmp_path / "x"), "--config", str(bad))
     assert rc == 2 and len(e) == 1 and "campaign.final_approach.r0_sdt: unknown key" in e[0]

@@ -21,6 +21,12 @@ multipliers HiGHS returns give a certified lower bound on the optimum (the Lagra
 a plan (one more LP): the problem is feasible when s <= 1, and the distance of s from 1 says how
 near the feasibility boundary a state lies.
 
+The keep-out variant (``keepout_rows``, ``keepout_reference``) adds to the LP the rows that keep the
+chaser outside a sphere about a freely drifting obstacle over the plan's first intervals: half-spaces
+whose normals turn from the obstacle-to-chaser direction towards the obstacle-to-goal direction at
+arrival, with a margin for the motion between the nodes. ``keepout_clearance`` measures a plan's
+least distance from the obstacle by integration, independently of the rows.
+
 ``validate`` checks a candidate ``plan_fn(n, x, goal, t_go, dt, f_max, f_min) -> (status, f, dv,
 gap)`` (dv, gap scalars or 1-element arrays; or ``(status, f, [dv, gap])``) on sampled states
 (``sample_states``).
@@ -399,3 +405,171 @@ def _validate(plan_fn, count, seed, states, nodes, hold_intervals, rtol, atol, g
                 max_bound_violation_m_s2=max_bv,
                 min_bound_scale_refused=None if math.isinf(min_scale_refused) else min_scale_refused,
                 by_kind=by_kind, n_failures=n_fail, failures=fails, ok=n_fail == 0)
+
+
+# -- the keep-out variant --------------------------------------------------------------------------
+KEEPOUT_INTERVALS = 8
+#: the least D = 1 - 2 n t_w - 3 n^2 t_w^2 of a window t_w [s] whose motion bounds are used
+_D_MIN = 0.25
+
+
+def _unit(v) -> np.ndarray:
+    """v / |v|, or zeros for the zero vector."""
+    nv = float(np.linalg.norm(v))
+    return np.asarray(v, float) / nv if nv > 0 else np.zeros(len(v))
+
+
+def keepout_normals(n, x, goal, J, h, x_obs, W) -> dict:
+    """The W normals of the keep-out half-spaces (unit, (W, 3)): from r0 = unit(x[:3] - x_obs[:3]) towards
+    e = unit(goal - r_obs(J h)) (r_obs the obstacle drifting freely on CWH), turning by lam theta about the
+    plane of r0 and u_perp, lam = (f + 1/2) / J at interval f. Returns the normals, r0, e, u_perp and
+    theta (rad)."""
+    r0 = _unit(np.asarray(x, float)[:3] - np.asarray(x_obs, float)[:3])
+    r_obs = (interval_matrices(n, J * h)[0] @ np.asarray(x_obs, float))[:3]
+    e = _unit(np.asarray(goal, float) - r_obs)
+    c = float(r0 @ e)
+    perp = e - c * r0
+    theta = math.atan2(float(np.linalg.norm(perp)), c)
+    if np.linalg.norm(perp) <= 1e-6:       # e (anti)parallel to r0: turn through the axis most normal to r0
+        w = np.eye(3)[int(np.argmin(np.abs(r0)))]
+        perp = w - (w @ r0) * r0
+    u_perp = _unit(perp)
+    lam = (np.arange(W) + 0.5) / J
+    normals = np.cos(lam * theta)[:, None] * r0 + np.sin(lam * theta)[:, None] * u_perp
+    return {"normals": normals, "r0": r0, "e": e, "u_perp": u_perp, "theta": theta}
+
+
+def keepout_rows(n, x, goal, t_go, dt, f_max, f_min, x_obs, radius, nodes=NODES, hold_intervals=HOLD_INTERVALS,
+                 keepout_intervals=KEEPOUT_INTERVALS, margin: bool = True) -> dict:
+    """The keep-out rows of the plan's first W = min(keepout_intervals, J_act) intervals: the chaser stays
+    outside the sphere of ``radius`` R (m) about the obstacle x_obs = [r; v] (m, m/s, drifting freely on
+    CWH) over [0, W h].
+
+    With rho_f the obstacle-relative position at node f (e0 = x - x_obs moved by the plan's held inputs,
+    the same CWH motion) and a_f the normals of :func:`keepout_normals`, every interval f < W gives two rows
+    ``a_f . rho_f - h^2/8 out_f >= R + delta`` and ``a_f . rho_{f+1} - h^2/8 out_f >= R + delta``:
+    * ``out_f = sum_i max(a_fi, 0) p_fi + max(-a_fi, 0) q_fi`` (m/s^2, u = p - q, p, q >= 0) bounds the
+      outward thrust max(0, a_f . u_f) from above. Outward thrust is what bends a_f . rho(t) convex, so
+      that it can dip between two ends that are outside; inward thrust bends it concave, above its chord.
+      With d^2/dt^2 (a_f . rho) <= out_f + 3 n^2 rho_max + 2 n v_max on the interval (the thrust and the
+      CWH terms), a_f . rho(t) there is at least the lesser of its ends less h^2/8 of that bound;
+    * ``delta = h^2/8 (3 n^2 rho_max + 2 n v_max)`` (m), from the sup bounds over the window
+      t_w = W h of the speed, ``v_max = (|e0_v| + t_w F + 3 n^2 t_w |e0_r|) / D``, and of the distance,
+      ``rho_max = |e0_r| + t_w v_max``, with F the norm of the largest thrust per axis and
+      ``D = 1 - 2 n t_w - 3 n^2 t_w^2``. The window is refused (``refused``, no rows) when D < 1/4.
+    Both ends of every interval in the half-space a_f . rho >= R + margin so put the whole interval
+    outside the sphere. ``margin=False`` gives the rows at the nodes only (no out_f, delta = 0), which
+    bound nothing between the nodes.
+
+    Returns a dict: ``A_ub`` (2 W, 6 J_act), ``b_ub`` (2 W,) m: the rows as ``A_ub [p; q] <= b_ub`` on the
+    split inputs of :func:`reference` (p = [p_0; ...; p_{J-1}], then q), interval f's rows at 2 f and
+    2 f + 1 (None when refused); ``normals`` (W, 3), ``delta`` (m), ``v_max`` (m/s), ``rho_max`` (m),
+    ``D``, ``W``, ``J_act``, ``h`` (s), ``refused``, and r0, e, u_perp, theta of the normals."""
+    J, h = grid(t_go, dt, nodes, hold_intervals)
+    W = min(int(keepout_intervals), J)
+    geo = keepout_normals(n, x, goal, J, h, x_obs, W)
+    e0 = np.asarray(x, float) - np.asarray(x_obs, float)
+    f_max, f_min = np.asarray(f_max, float), np.asarray(f_min, float)
+    t_w = W * h
+    D = 1.0 - 2.0 * n * t_w - 3.0 * n * n * t_w * t_w
+    out = dict(geo, W=W, J_act=J, h=h, D=D, refused=D < _D_MIN, A_ub=None, b_ub=None, delta=None, v_max=None,
+               rho_max=None)
+    if out["refused"]:
+        return out
+    F = float(np.linalg.norm(np.maximum(f_max, -f_min)))
+    r_n, v_n = float(np.linalg.norm(e0[:3])), float(np.linalg.norm(e0[3:]))
+    v_max = (v_n + t_w * F + 3.0 * n * n * t_w * r_n) / D
+    rho_max = r_n + t_w * v_max
+    delta = h * h / 8.0 * (3.0 * n * n * rho_max + 2.0 * n * v_max) if margin else 0.0
+    Phi, Gam = interval_matrices(n, h)
+    free, Hu = [e0[:3]], [np.zeros((3, 3 * J))]     # rho_f = free_f + Hu_f u, f = 0 .. W
+    s, H = e0.copy(), np.zeros((6, 3 * J))
+    for f in range(W):
+        s, H = Phi @ s, Phi @ H
+        H[:, 3 * f:3 * f + 3] += Gam
+        free.append(s[:3])
+        Hu.append(H[:3].copy())
+    A_ub = np.zeros((2 * W, 6 * J))
+    b_ub = np.zeros(2 * W)
+    for f, a in enumerate(geo["normals"]):
+        for row, node in ((2 * f, f), (2 * f + 1, f + 1)):
+            g = a @ Hu[node]            # -(a . rho) + h^2/8 out_f <= a . free - R - delta
+            A_ub[row, :3 * J], A_ub[row, 3 * J:] = -g, g
+            if margin:
+                A_ub[row, 3 * f:3 * f + 3] += h * h / 8.0 * np.maximum(a, 0.0)
+                A_ub[row, 3 * J + 3 * f:3 * J + 3 * f + 3] += h * h / 8.0 * np.maximum(-a, 0.0)
+            b_ub[row] = float(a @ free[node]) - radius - delta
+    return dict(out, A_ub=A_ub, b_ub=b_ub, delta=delta, v_max=v_max, rho_max=rho_max)
+
+
+def keepout_reference(n, x, goal, t_go, dt, f_max, f_min, x_obs, radius, nodes=NODES, hold_intervals=HOLD_INTERVALS,
+                      keepout_intervals=KEEPOUT_INTERVALS, margin: bool = True) -> dict:
+    """The LP optimum of the planning problem of :func:`reference` with the keep-out rows of
+    :func:`keepout_rows` (HiGHS, the rows scaled to unit max norm). Returns what :func:`reference`
+    returns (``dv_lower`` from the equality and row multipliers; no ``bound_scale``), with ``normals``,
+    ``delta`` (m), ``W`` and ``rows`` (the :func:`keepout_rows` dict); status "window too long" (not
+    feasible) when the rows are refused."""
+    tr = transcription(n, x, goal, t_go, dt, nodes, hold_intervals)
+    G, d, J, h = tr["G"], tr["d"], tr["J"], tr["h"]
+    f_max, f_min = np.asarray(f_max, float), np.asarray(f_min, float)
+    rows = keepout_rows(n, x, goal, t_go, dt, f_max, f_min, x_obs, radius, nodes, hold_intervals, keepout_intervals,
+                        margin)
+
+    def residual(u):
+        return G @ np.asarray(u, float).reshape(-1) - d
+
+    out = {"h": h, "J_act": J, "arrival_s": J * h, "residual": residual, "bound_scale": None,
+           "problem": dict(tr, f_max=f_max, f_min=f_min), "normals": rows["normals"], "delta": rows["delta"],
+           "W": rows["W"], "rows": rows, "feasible": False, "dv": None, "u": None, "u0": None, "dv_lower": None}
+    if rows["refused"]:
+        return dict(out, status="window too long")
+    Gs, ds = _row_scale(G, d)
+    A, ub = _split(Gs, f_max, f_min, J)
+    nrm = np.abs(rows["A_ub"]).max(axis=1)
+    s = np.where(nrm > 0, 1.0 / np.where(nrm > 0, nrm, 1.0), 1.0)     # a row of no input (margin=False, node 0)
+    A_ub, b_ub = rows["A_ub"] * s[:, None], rows["b_ub"] * s
+    c = np.full(A.shape[1], h)
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A, b_eq=ds, bounds=np.column_stack([np.zeros_like(ub), ub]),
+                  method="highs", options=_HIGHS)
+    if res.status != 0:
+        return dict(out, status="infeasible" if res.status == 2 else str(res.message))
+    z = res.x
+    u = (z[:3 * J] - z[3 * J:]).reshape(J, 3)
+    y = np.concatenate([res.eqlin.marginals, np.minimum(res.ineqlin.marginals, 0.0)])
+    return dict(out, feasible=True, status="optimal", dv=float(h * np.abs(u).sum()), u=u, u0=u[0].copy(),
+                dv_lower=lower_bound(c, np.vstack([A, A_ub]), np.concatenate([ds, b_ub]), ub, y))
+
+
+def keepout_clearance(n, x, x_obs, u, h, t_end=None, samples: int = 200) -> tuple[float, float]:
+    """(least |rho| m, its time s) over [0, t_end] (s; default the whole plan, len(u) h) of the
+    obstacle-relative position rho of the plan u ((J, 3) m/s^2, each held h s) from e0 = x - x_obs, the
+    CWH motion integrated interval by interval by DOP853 (rtol 1e-10), |rho| sampled ``samples`` times an
+    interval on the dense output, then minimised (bounded) about the least samples."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import minimize_scalar
+
+    A = cwh_matrix(n)
+    u = np.asarray(u, float).reshape(-1, 3)
+    t_end = len(u) * h if t_end is None else float(t_end)
+    s = np.asarray(x, float) - np.asarray(x_obs, float)
+    atol = 1e-12 * max(1.0, float(np.abs(s).max()))
+    best = (math.inf, 0.0)
+    for k, uk in enumerate(u):
+        t0 = k * h
+        if t0 >= t_end:
+            break
+        t1 = min(t0 + h, t_end)
+        b = np.concatenate([np.zeros(3), uk])
+        sol = solve_ivp(lambda _, y, b=b: A @ y + b, (t0, t0 + h), s, method="DOP853", rtol=1e-10, atol=atol,
+                        dense_output=True)
+        ts = np.linspace(t0, t1, samples + 1)
+        dist = np.linalg.norm(sol.sol(ts)[:3], axis=0)
+        for i in np.argsort(dist)[:3]:      # refine about the least samples
+            lo, hi = ts[max(i - 1, 0)], ts[min(i + 1, samples)]
+            m = minimize_scalar(lambda t, sol=sol: float(np.linalg.norm(sol.sol(t)[:3])), bounds=(lo, hi),
+                                method="bounded", options={"xatol": 1e-9 * max(h, 1.0)})
+            for d_, t_ in ((float(m.fun), float(m.x)), (float(dist[i]), float(ts[i]))):
+                if d_ < best[0]:
+                    best = (d_, t_)
+        s = sol.y[:, -1]
+    return best

@@ -32,10 +32,16 @@ def planner_bounds(f_jet: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 class PlannerLaw:
-    """One planner flight: ``command(tk, dt, r, v)`` -> (thrust acceleration, LVLH m/s^2; status)."""
+    """One planner flight: ``command(tk, dt, r, v)`` -> (thrust acceleration, LVLH m/s^2; status).
 
-    def __init__(self, plan_fn, n: float, arrival_s: float, goal, f_max, f_min, margin: float = 1.0):
+    ``keepout_radius`` (m): ``plan_fn`` is ``apo_cwh_plan_keepout`` and ``command`` is given the
+    obstacle's relative state ``x_obs`` (LVLH [r; v], m, m/s) every period; every plan then keeps
+    out of that radius about it along its first intervals."""
+
+    def __init__(self, plan_fn, n: float, arrival_s: float, goal, f_max, f_min, margin: float = 1.0,
+                 keepout_radius: float | None = None):
         self.fn, self.n, self.arrival = plan_fn, float(n), float(arrival_s)
+        self.keepout = None if keepout_radius is None else float(keepout_radius)
         self.goal = np.asarray(goal, float)
         self.full = (np.asarray(f_max, float), np.asarray(f_min, float))
         self.derated = (float(margin) * self.full[0], float(margin) * self.full[1])
@@ -47,12 +53,15 @@ class PlannerLaw:
         #: (time, thrust): the last certified plan's second interval and when it starts
         self.next = None
 
-    def command(self, tk: float, dt: float, r, v) -> tuple[np.ndarray, int]:
+    def command(self, tk: float, dt: float, r, v, x_obs=None) -> tuple[np.ndarray, int]:
         t_go = max(self.arrival - float(tk), 0.0)
         x = np.concatenate([np.asarray(r, float), np.asarray(v, float)])
-        status, f, dv, f_next = self.fn(self.n, x, self.goal, t_go, float(dt), *self.derated)
+        if (self.keepout is None) != (x_obs is None):
+            raise ValueError("the keep-out planner needs the obstacle's state every period, the plain one none")
+        extra = () if self.keepout is None else (np.asarray(x_obs, float), self.keepout)
+        status, f, dv, f_next = self.fn(self.n, x, self.goal, t_go, float(dt), *self.derated, *extra)
         if status == NO_PLAN and np.any(self.derated[0] != self.full[0]):
-            status, f, dv, f_next = self.fn(self.n, x, self.goal, t_go, float(dt), *self.full)
+            status, f, dv, f_next = self.fn(self.n, x, self.goal, t_go, float(dt), *self.full, *extra)
             self.full_bound += status == OK
         if status == OK:
             self.dv = (float(dv[0]), float(dv[1]))

@@ -66,8 +66,10 @@ class Guidance:
 
             lib = library(sc.gen_dir) if sc.gen_dir else library()
             n = mean_motion(plant.y[0:3], plant.y[3:6], plant.cfg.mu)
-            self.planner = PlannerLaw(lib.functions["cwh_plan"], n, sc.arrival, sc.rf,
-                                      *planner_bounds(ThrusterConfig().f_max), margin=sc.thrust_margin)
+            ko = sc.obstacle_r is not None and sc.plan_keepout is not None
+            self.planner = PlannerLaw(lib.functions["cwh_plan_keepout" if ko else "cwh_plan"], n, sc.arrival, sc.rf,
+                                      *planner_bounds(ThrusterConfig().f_max), margin=sc.thrust_margin,
+                                      keepout_radius=sc.plan_keepout if ko else None)
         elif sc.kind != "coast":
             raise ValueError(f"unknown scenario kind {sc.kind!r}")
         self.P = np.asarray(sc.P, float)
@@ -103,7 +105,8 @@ class Guidance:
                 raise RuntimeError(f"{sc.name}: guidance returned status {status} at t = {tk:g} s")
             return m * dv / dt, status
         if self.planner is not None:
-            f, status = self.planner.command(tk, dt, r, v)
+            x_obs = None if self.planner.keepout is None else np.concatenate([obs[0], obs_v[0]])
+            f, status = self.planner.command(tk, dt, r, v, x_obs)
             self.statuses[status] = self.statuses.get(status, 0) + 1
             return m * f, status
         if self.gain is not None:

@@ -89,6 +89,9 @@ class Scenario:
     #: planner: the fixed arrival time (s) and the plan's thrust bound as a fraction of the jets'
     arrival: float = 900.0
     thrust_margin: float = 0.9
+    #: planner with an obstacle: the radius its plans keep out of (m; the 100 m keep-out and a margin
+    #: for the navigation errors and what the plan does not model); None: the plain planner
+    plan_keepout: float | None = 120.0
     tf: float = 50.0  # LQ horizon, s
     #: "receding": K(tf) every period (time to go held at tf); "shrinking": K(max(tf - t, 0))
     lq_horizon: str = "receding"
@@ -109,6 +112,12 @@ class Scenario:
 _T83 = dict(target_r=(-1182.959348, 6817.396210, 904.495486), target_v=(0.175776, -0.963776, 7.494102))
 _T84 = dict(chaser_r=(-1182.339411, 6816.939420, 904.891745), chaser_v=(0.175776, -0.963776, 7.494102))
 _T87 = dict(obstacle_r=(-1182.649497, 6817.167778, 904.693252), obstacle_v=(0.175775, -0.963776, 7.494102))
+#: an obstacle on the path the planner flies without a keep-out: at t = 450 s it is (to the CWH model's
+#: accuracy, at rest relative to the target) where the planner scenario's chaser is then, LVLH
+#: (-94.7, 402.9, 326.0) m; its LVLH state at t0, (-127.8, 392.1, 288.0) m and (0.144, 0.072, 0.165) m/s,
+#: is that state moved back 450 s by the CWH transition matrix (n of the target's orbit)
+_ON_PATH = dict(obstacle_r=(-1182.644792822, 6817.270617954, 904.867374795),
+                obstacle_v=(0.175984902, -0.964013243, 7.493999262))
 
 _COMMON_NOTES = (
     "Navigation = truth. Control period 1 s (not in the dissertation). Chaser attitude held inertially at "
@@ -195,6 +204,19 @@ SCENARIOS = {
               "orbit normal (the attitude is held inertially), the full box when no plan is certified with them; "
               "APO_NO_PLAN: coast. Made with [planner] enabled = true, into a cache folder.",
         dissertation={"final_range": "not in the dissertation (the 866 m rendezvous of Table 8-5, re-planned)"}),
+    "planner_obstacle": Scenario(
+        name="planner_obstacle", kind="planner", **_T83, **_T84, **_T87,
+        notes=_COMMON_NOTES + "The generated keep-out re-planner apo_cwh_plan_keepout (docs/planner.md) every period, "
+              "as the planner scenario, given the obstacle's navigated relative state: every plan keeps 120 m from it "
+              "(the 100 m keep-out of section 8.2.7 and a margin) along its first intervals, continuously. The "
+              "Table 8-7 obstacle sits half-way along the line of sight. Made with [planner] enabled = true, into a "
+              "cache folder.",
+        dissertation={"min_obstacle_distance": "100 m is 8.2.7's path constraint"}),
+    "planner_obstacle_on_path": Scenario(
+        name="planner_obstacle_on_path", kind="planner", **_T83, **_T84, **_ON_PATH,
+        notes=_COMMON_NOTES + "As planner_obstacle, with an obstacle placed on the path the planner scenario flies "
+              "(there at t = 450 s): the keep-out re-planner must go around it.",
+        dissertation={"min_obstacle_distance": "not in the dissertation (100 m as 8.2.7's path constraint)"}),
     "final_approach": Scenario(
         name="final_approach", kind="lq",
         target_r=(-1005.448303, 5813.480084, 3725.077734), target_v=(0.697715, -3.976259, 6.387082),
@@ -278,6 +300,10 @@ def with_project(sc: Scenario, project=None) -> Scenario:
     if sc.kind in ("apf", "aapf") and sc.obstacle_r is not None and pc.config.guidance["cwh"].n_obstacles < 1:
         raise ConfigError(f"guidance.cwh.n_obstacles: {sc.name} passes its obstacle to the guidance, which needs "
                           f"at least 1 obstacle slot ({where} sets 0)")
+    if (sc.kind == "planner" and sc.obstacle_r is not None and sc.plan_keepout is not None
+            and pc.config.planner.keepout_intervals < 1):
+        raise ConfigError(f"planner.keepout_intervals: {sc.name} flies the keep-out planner, which needs at least 1 "
+                          f"interval ({where} sets 0)")
     sc = replace(sc, project=pc)
     if sc.kind == "lq":
         sc = replace(sc, tf=_lq_instance(sc).tf)
