@@ -373,7 +373,24 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
         return (f"target - x{hv}[j] * z{hv}[j] - cxz{hv}[j]", f"target - s{hv}[j] * w{hv}[j] - csw{hv}[j]")
 
     def chol_solve(dst: str, src: str) -> None:
-        """dst = (L L')^-1 src with the factor in hm (forward, then back substitution)"""
+        """dst = (L L')^-1 src with the factor in hm (forward, then back substitution); written out
+        for the 6 state rows, as loops with the keep-out rows (R^2 terms would be the bulk of the code)"""
+        if W:
+            add(f"for (r = 0; r < {R}; ++r) {{", 2)
+            add(f"{real} v = {src}[r];", 3)
+            add("for (c = 0; c < r; ++c) {", 3)
+            add(f"v -= hm[r * {R} + c] * {dst}[c];", 4)
+            add("}", 3)
+            add(f"{dst}[r] = v / hm[r * {R} + r];", 3)
+            add("}", 2)
+            add(f"for (r = {R - 1}; r >= 0; --r) {{", 2)
+            add(f"{real} v = {dst}[r];", 3)
+            add(f"for (c = r + 1; c < {R}; ++c) {{", 3)
+            add(f"v -= hm[c * {R} + r] * {dst}[c];", 4)
+            add("}", 3)
+            add(f"{dst}[r] = v / hm[r * {R} + r];", 3)
+            add("}", 2)
+            return
         for a in range(R):
             terms = "".join(f" - hm[{a * R + b}] * {dst}[{b}]" for b in range(a))
             add(f"{dst}[{a}] = ({src}[{a}]{terms}) / hm[{a * R + a}];", 2)
@@ -414,12 +431,26 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
         chol_solve("dy", "rhs")
         add(f"/* {REFINEMENTS} steps of iterative refinement against H itself (h0) */", 2)
         for _ in range(REFINEMENTS):
-            for a in range(R):
-                terms = "".join(f" - h0[{max(a, b) * R + min(a, b)}] * dy[{b}]" for b in range(R))
-                add(f"e[{a}] = rhs[{a}]{terms};", 2)
+            if W:
+                add(f"for (r = 0; r < {R}; ++r) {{", 2)
+                add(f"{real} v = rhs[r];", 3)
+                add(f"for (c = 0; c < {R}; ++c) {{", 3)
+                add(f"v -= h0[(r > c) ? r * {R} + c : c * {R} + r] * dy[c];", 4)
+                add("}", 3)
+                add("e[r] = v;", 3)
+                add("}", 2)
+            else:
+                for a in range(R):
+                    terms = "".join(f" - h0[{max(a, b) * R + min(a, b)}] * dy[{b}]" for b in range(R))
+                    add(f"e[{a}] = rhs[{a}]{terms};", 2)
             chol_solve("ddy", "e")
-            for a in range(R):
-                add(f"dy[{a}] += ddy[{a}];", 2)
+            if W:
+                add(f"for (r = 0; r < {R}; ++r) {{", 2)
+                add("dy[r] += ddy[r];", 3)
+                add("}", 2)
+            else:
+                for a in range(R):
+                    add(f"dy[{a}] += ddy[{a}];", 2)
         add(f"api = {lit(1.0)};", 2)
         add(f"adi = {lit(1.0)};", 2)
         if W:

@@ -163,15 +163,17 @@ def keepout_geometry(n, xs, goal, x_obs, radius, fmax, fmin, J, T, h, window: in
     c = r0.dot(e)
     perp = e - c * r0
     pn = sp.sqrt(perp.dot(perp))
-    # the fallback plane: the axis with the least |r0_i| (the first on ties)
+    # the fallback plane: the axis with the least |r0_i| (the first on ties); the choices are 0/1
+    # values of their own (``selectors``), so that no condition is shared between expressions
     ax = [sp.Abs(r0[i]) for i in range(3)]
-    pick = [sp.And(ax[0] <= ax[1], ax[0] <= ax[2]), ax[1] <= ax[2]]
-    w = sp.Matrix([sp.Piecewise((1, pick[0]), (0, True)),
-                   sp.Piecewise((0, pick[0]), (1, pick[1]), (0, True)),
-                   sp.Piecewise((0, pick[0]), (0, pick[1]), (1, True))])
+    s0, s1, sc = sp.symbols("ko_pick_x ko_pick_y ko_apart", real=True)
+    selectors = [(s0, sp.Piecewise((1, sp.And(ax[0] <= ax[1], ax[0] <= ax[2])), (0, True))),
+                 (s1, sp.Piecewise((1, ax[1] <= ax[2]), (0, True))),
+                 (sc, sp.Piecewise((1, pn > COLLINEAR), (0, True)))]
+    w = sp.Matrix([s0, (1 - s0) * s1, (1 - s0) * (1 - s1)])
     alt = w - w.dot(r0) * r0
-    alt_n = sp.sqrt(alt.dot(alt))
-    u_perp = sp.Matrix([sp.Piecewise((perp[i] / pn, pn > COLLINEAR), (alt[i] / alt_n, True)) for i in range(3)])
+    alt_n = sp.sqrt(alt.dot(alt))  # at least sqrt(2/3): w is the axis least aligned with r0
+    u_perp = sc * perp / sp.Max(pn, COLLINEAR) + (1 - sc) * alt / alt_n
     theta = sp.atan2(pn, c)
     normals = []
     for f in range(window):
@@ -184,7 +186,7 @@ def keepout_geometry(n, xs, goal, x_obs, radius, fmax, fmin, J, T, h, window: in
     rho_max = rn + t_w * v_max
     delta = h ** 2 / 8 * (3 * n ** 2 * rho_max + 2 * n * v_max)
     return {"rel0": rel, "normals": normals, "rhs": radius + delta, "slack": 2 * rho_max + radius,
-            "on": sp.Piecewise((1, D >= WINDOW_BOUND), (0, True)), "delta": delta}
+            "on": sp.Piecewise((1, D >= WINDOW_BOUND), (0, True)), "delta": delta, "selectors": selectors}
 
 
 def plan_kernel(cfg, precision: str, keepout: bool = False) -> Kernel:
@@ -222,7 +224,8 @@ def plan_kernel(cfg, precision: str, keepout: bool = False) -> Kernel:
         nrm_step, nrm = let_matrix("ko_a", sp.Matrix([list(a) for a in geo["normals"]]),
                                    f"the rotating hyperplanes' unit normals of the first {W} intervals")
         misc = sp.symbols("ko_rhs ko_slack ko_on", real=True)
-        steps += [nrm_step, let(list(zip(misc, (geo["rhs"], geo["slack"], geo["on"]))),
+        steps += [let(geo["selectors"], "the plane the normals turn in: whether the start and arrival directions are "
+                      "apart, else the LVLH axis least aligned with the start's"), nrm_step, let(list(zip(misc, (geo["rhs"], geo["slack"], geo["on"]))),
                                 "the least distance along each normal (radius + inter-node margin), the slacks' bound, "
                                 "and whether the window is short enough for the margin")]
         ko = dict(keepout_intervals=W, ko_rel0=geo["rel0"], ko_normals=nrm, ko_rhs=sp.Matrix([misc[0]] * W),

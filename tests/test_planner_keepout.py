@@ -164,3 +164,29 @@ def test_obstacle_scenarios_need_the_keepout_planner():
         with pytest.raises(ConfigError, match="planner.keepout_intervals: .* needs at least 1 interval"):
             with_project(SCENARIOS[name], Configured(cfg))
     assert with_project(SCENARIOS["planner"], Configured(cfg)).kind == "planner"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("x, x_obs", [
+    (X_LINE, OBS_LINE),                                              # turns in the plane of r0 and e
+    (np.array([0.0, 500.0, 0.0, 0.0, 0.0, 0.0]), np.array([0.0, 250.0, 0.0, 0.0, 0.0, 0.0])),  # collinear: fallback
+])
+def test_keepout_geometry_is_the_references(x, x_obs):
+    """The kernel's expressions for the normals and the margin (derive/planner.py) against the
+    reference's numpy (planner_ref.keepout_rows), the collinear fallback included."""
+    import sympy as sp
+
+    n = sp.Symbol("n")
+    X, XO = sp.Matrix(sp.symbols("x0:6")), sp.Matrix(sp.symbols("o0:6"))
+    fa, fb = sp.Matrix(sp.symbols("fa0:3")), sp.Matrix(sp.symbols("fb0:3"))
+    J, T, h = sp.symbols("J T h")
+    geo = planner.keepout_geometry(n, X, sp.zeros(3, 1), XO, R, fa, fb, J, T, h, 8)
+    rows = pr.keepout_rows(N, x, np.zeros(3), 200.0, 1.0, F07, -F07, x_obs, R)
+    Jv, hv = pr.grid(200.0, 1.0)
+    syms = [n, J, T, h, *X, *XO, *fa, *fb]
+    vals = [N, Jv, Jv * hv, hv, *x, *x_obs, *F07, *(-F07)]
+    sel = [s for s, _ in geo["selectors"]]
+    picks = sp.lambdify(syms, [e for _, e in geo["selectors"]])(*vals)
+    normals = np.array(sp.lambdify(syms + sel, [list(a) for a in geo["normals"]])(*vals, *picks), float)
+    assert np.abs(normals - rows["normals"]).max() <= 1e-12
+    assert float(sp.lambdify(syms, geo["delta"])(*vals)) == pytest.approx(rows["delta"], rel=1e-12)
