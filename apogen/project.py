@@ -109,7 +109,8 @@ def _campaign_tables() -> list[str]:
          "# the scenario's table (or that of --name NAME). Without one a campaign has no dispersion and every",
          "# sample flies the nominal scenario. The tables below hold the dispersion set of docs/campaigns.md;",
          "# remove the leading \"# \" of a table's lines to fly it. Each value is a standard deviation (one number:",
-         "# every axis); the campaigns with one jet failed add failed_jet = 1..6 or \"random\". Other keys: initial,",
+         "# every axis); the campaigns with one jet failed add failed_jet = 1..6 or \"random\" (and failed_jet_known",
+         "# = true: the guidance is told which). Other keys: initial,",
          "# nav_vel_bias_std, nav_att_noise_std, dt, t_end, ideal, undisturbed, wall_budget, success_radius,",
          "# min_clearance, obstacle_keepout, target_keepout (docs/campaigns.md)."]
     for name in CAMPAIGN_SCENARIOS:

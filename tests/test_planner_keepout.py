@@ -123,18 +123,23 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
+def _planner_generation(precision):
+    import apogen
+
+    return apogen.cached_generation(from_dict({"planner": {"enabled": True}}).with_precision(precision), ["plan_cwh"])
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(1200)  # the planner's generation (its golden vectors in mpmath) when the run's cache lacks it
-def test_generated_keepout_planner_against_highs():
-    """The generated double C on 150 random keep-out problems: never certified where HiGHS finds
-    the programme infeasible, certified on nearly all feasible ones, its velocity change within
-    the certificate's tolerance of the optimum, and the first interval it returns keeps out of the
-    sphere at every instant (DOP853)."""
-    import apogen
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_generated_keepout_planner_against_highs(precision):
+    """The generated C on 150 random keep-out problems: never certified where HiGHS finds the
+    programme infeasible, certified on nearly all feasible ones, its velocity change within the
+    certificate's tolerance of the optimum (float: 2 %), and the first interval it returns keeps
+    out of the sphere at every instant (DOP853)."""
     from apogen.harness.build.laws import library
 
-    gen = apogen.cached_generation(from_dict({"planner": {"enabled": True}}), ["plan_cwh"])
-    fn = library(str(gen)).functions["cwh_plan_keepout"]
+    fn = library(str(_planner_generation(precision))).functions["cwh_plan_keepout"]
     rng = np.random.default_rng(19)
     feasible = certified = binding = 0
     for i, (x, xo, t_go, f) in enumerate(_cases(rng, 150)):
@@ -146,13 +151,40 @@ def test_generated_keepout_planner_against_highs():
             assert list(u) == [0.0, 0.0, 0.0] and list(dv) == [0.0, 0.0]
             continue
         certified += 1
-        assert -1e-7 * ref["dv"] - 1e-9 <= dv[0] - ref["dv"] <= dv[1] + 1e-6 * ref["dv"] + 1e-9, (i, dv, ref["dv"])
-        assert all(-fi - 1e-12 <= v <= fi + 1e-12 for v, fi in zip(u, f))
+        if precision == "double":
+            assert -1e-7 * ref["dv"] - 1e-9 <= dv[0] - ref["dv"] <= dv[1] + 1e-6 * ref["dv"] + 1e-9, (i, dv, ref["dv"])
+        else:
+            assert abs(dv[0] - ref["dv"]) <= 2e-2 * ref["dv"] + 1e-6, (i, dv, ref["dv"])
+        assert all(-fi * (1 + 1e-6) <= v <= fi * (1 + 1e-6) for v, fi in zip(u, f))
         J, h = pr.grid(t_go, 1.0)
-        d, _ = pr.keepout_clearance(N, x, xo, np.array([u]), h, t_end=h)
+        d, _ = pr.keepout_clearance(N, x, xo, np.array([u], float), h, t_end=h)
         assert d >= R - 1e-6, (i, d)
         binding += ref["dv"] > pr.reference(N, x, np.zeros(3), t_go, 1.0, f, -f)["dv"] * (1 + 1e-6)
     assert feasible >= 40 and certified >= 0.95 * feasible and binding >= 10, (feasible, certified, binding)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+def test_planner_generation_self_test_passes(precision, cc, tmp_path):
+    """The planner generation's self-test (both planners' golden vectors), built with the strict
+    flags by gcc and by clang: 0 failed checks."""
+    import shutil
+    import subprocess
+
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} not installed")
+    gen = _planner_generation(precision)
+    (tmp_path / "main.c").write_text('#include "apo_selftest.h"\nint main(void)\n{\n    return apo_selftest() != 0;\n}\n')
+    strict = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion",
+              "-Wshadow"]
+    srcs = [*sorted(str(p) for p in gen.glob("apo_*.c")), str(tmp_path / "main.c")]
+    res = subprocess.run([cc, *strict, f"-I{gen}", *srcs, "-o", str(tmp_path / "st"), "-lm"], capture_output=True,
+                         text=True)
+    assert res.returncode == 0 and not res.stderr.strip(), res.stderr
+    assert "cwh_plan_keepout" in (gen / "apo_selftest.c").read_text()
+    assert subprocess.run([str(tmp_path / "st")], timeout=300).returncode == 0
 
 
 def test_obstacle_scenarios_need_the_keepout_planner():

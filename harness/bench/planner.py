@@ -836,6 +836,7 @@ class Variant:
     entry: dict | None = None  # the planner's manifest function
     margin: float = 1.0  # the planner's thrust margin (below 1: the law's step, a second plan on APO_NO_PLAN)
     no_plan: int = 0  # the planner's APO_NO_PLAN
+    size: dict | None = None  # its code and data (None: ``sizes`` of the objects)
 
 
 _BENCH_HEAD = """\
@@ -1071,9 +1072,10 @@ def _renamed(objs: list[Path], dest: Path, suffix: str, keep: str = "") -> list[
     return out
 
 
-def _compile(src: Path, obj: Path, includes) -> Path:
-    """``obj`` compiled from ``src`` with ``CFLAGS`` (a BenchError with gcc's messages on failure)."""
-    _gcc([*CFLAGS, *(f"-I{i}" for i in includes), "-c", str(src), "-o", str(obj)], obj.parent)
+def _compile(src: Path, obj: Path, includes, flags=()) -> Path:
+    """``obj`` compiled from ``src`` with ``CFLAGS`` and ``flags`` (a BenchError with gcc's messages
+    on failure)."""
+    _gcc([*CFLAGS, *flags, *(f"-I{i}" for i in includes), "-c", str(src), "-o", str(obj)], obj.parent)
     return obj
 
 
@@ -1094,12 +1096,14 @@ def variants(root: Path, gens: dict[str, Path], work: Path, margin: float, progr
     for precision, gen in gens.items():
         obj = _compile(gen / "apo_plan_cwh.c", work / f"apo_plan_cwh_{precision}.o", [gen])
         objs = [obj] if precision == "double" else _renamed([obj], work, "_f")
+        size = plan_size(_compile(gen / "apo_plan_cwh.c", work / f"apo_plan_cwh_{precision}_sections.o", [gen],
+                                  ["-ffunction-sections", "-fdata-sections"]))
         man = json.loads((gen / "manifest.json").read_text())
         entry = next(f for f in man["functions"] if f["name"] == "apo_cwh_plan")
         no_plan = man["statuses"]["APO_NO_PLAN"]["value"]
         for law in (False, True):
             out.append(Variant(planner_name(precision, law), precision, objs, entry=entry,
-                               margin=margin if law else 1.0, no_plan=no_plan))
+                               margin=margin if law else 1.0, no_plan=no_plan, size=size))
     for name in SOLVERS:
         objs = objects(root, name, progress)
         _, incs = solver_files(root, name)
@@ -1111,6 +1115,23 @@ def variants(root: Path, gens: dict[str, Path], work: Path, margin: float, progr
         out.append(Variant(name, "float" if name.endswith("_float") else "double", objs, peer=name,
                            max_states=int(ARRIVAL_S / DT) if name == "osqp_float" else 0))
     return out
+
+
+def plan_size(obj: Path) -> dict:
+    """text, data and bss bytes of apo_cwh_plan alone in an object compiled with a section per
+    function and per datum (``size -A``): the file also holds the keep-out planner when the
+    generation has it."""
+    res = subprocess.run(["size", "-A", str(obj)], capture_output=True, text=True, check=True)
+    tot = {"text": 0, "data": 0, "bss": 0}
+    for line in res.stdout.splitlines():
+        p = line.split()
+        if len(p) < 2 or not p[1].isdigit() or "keepout" in p[0] or "_ko" in p[0]:
+            continue
+        kind = ("text" if p[0].startswith((".text", ".rodata")) else "bss" if p[0].startswith(".bss")
+                else "data" if p[0].startswith(".data") else None)
+        if kind:
+            tot[kind] += int(p[1])
+    return tot
 
 
 def sizes(objs: list[Path]) -> dict:
@@ -1213,7 +1234,7 @@ def run(root: Path, cases, gens: dict[str, Path], progress=None, passes: int = P
         vs = variants(root, gens, Path(td), margin, progress)
         _say(progress, f"planner: timing {len(vs)} methods on {len(states)} states, {passes} passes")
         timing = time_steps(vs, states, Path(td), passes, batch)
-        size = {v.name: sizes(v.objects) for v in vs}
+        size = {v.name: v.size or sizes(v.objects) for v in vs}
     bases = {k: timing[k] for k in ("apo_cwh_plan", "apo_cwh_plan_law")}
     methods = {}
     for v in sorted(vs, key=lambda v: METHODS.index(v.name)):
