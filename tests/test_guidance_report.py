@@ -119,6 +119,7 @@ def test_tables_print(report):
     assert "dissertation" in text.splitlines()[1]
 
 
+@pytest.mark.slow  # the default tier's budget: a longer flight, report or build
 def test_main_writes_json_and_plots(report, tmp_path, monkeypatch, capsys):
     """main writes the JSON and the figures (through the folder's record); each figure passes
     the checks of figure_audit (no empty panel, nothing clipped, ...)."""

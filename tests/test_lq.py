@@ -45,6 +45,7 @@ def test_lti_gain_statuses(lib):
     assert st == lib.status["APO_ERR_NONFINITE"] and not S.any() and not K.any()
 
 
+@pytest.mark.slow  # the default tier's budget: a longer flight, report or build
 def test_report_reproduces_tables_7_2_7_5_7_6(lib):
     from apogen.harness.report import lq as lq_report
 

@@ -96,6 +96,7 @@ def test_one_impulse_force_tracking_ideal():
     assert fired.y[fired.i_e] == pytest.approx(np.abs(dv_body).sum(), rel=1e-3)
 
 
+@pytest.mark.slow  # the default tier's budget: a longer flight, report or build
 def test_short_apf_run_with_generated_c():
     """The Table 8-5 run for 200 s with the committed generation (its bound: ||dv|| <= 1 m/s)."""
     from dataclasses import replace

@@ -123,6 +123,7 @@ def test_the_self_test_passes_under_qemu_arm(precision, request, tmp_path):
     assert res.returncode == 0, (res.build_command, res.stderr)
 
 
+@pytest.mark.slow  # the default tier's budget: a longer flight, report or build
 def test_a_planted_error_is_caught(host_objects, tmp_path):
     """The first literal of apo_cwh_stm's outputs off by a relative 1e-6: some of its checks fail
     (those where that entry is not negligible in max|phi|), no other."""

@@ -128,6 +128,7 @@ def test_simulate_reads_apogen_toml_and_a_config_that_cannot_fly_is_one_line(tmp
     assert sorted(p.name for p in tmp_path.iterdir()) == ["apogen.toml"]
 
 
+@pytest.mark.slow  # the default tier's budget: a longer flight, report or build
 @pytest.mark.xdist_group("gen-apf-obstacle")
 def test_k_in_apogen_toml_changes_the_apf_flight(tmp_path, monkeypatch, capsys):
     """[guidance.cwh] k = 0.004 (with Table 8-8's potential) in apogen.toml: the first impulse of the
