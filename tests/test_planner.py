@@ -78,10 +78,12 @@ def test_planner_is_generated_only_when_enabled():
 def test_planner_table_acts():
     from apogen.derive import registry
 
-    cfg = from_dict({"planner": {"enabled": True, "nodes": 32, "iterations": 24}})
-    (k,) = registry.REGISTRY["plan_cwh"](cfg)
-    assert k.generation_parameters["nodes"] == 32 and k.generation_parameters["iterations"] == 24
-    assert k.steps[-1].nodes == 32 and k.steps[-1].iterations == 24
+    cfg = from_dict({"planner": {"enabled": True, "nodes": 32, "iterations": 24, "keepout_intervals": 6}})
+    plain, keepout = registry.REGISTRY["plan_cwh"](cfg)
+    for k in (plain, keepout):
+        assert k.generation_parameters["nodes"] == 32 and k.generation_parameters["iterations"] == 24
+        assert k.steps[-1].nodes == 32 and k.steps[-1].iterations == 24
+    assert keepout.steps[-1].keepout_intervals == 6 and plain.steps[-1].keepout_intervals == 0
 
 
 @pytest.mark.slow

@@ -11,20 +11,9 @@ from apogen.config import ConfigError, from_dict
 from apogen.derive import plan_solver, planner
 from apogen.harness.check import planner_ref as pr
 
-N = 1.1e-3
-R = 100.0
-F07 = np.full(3, 0.7)
-#: the chaser 866 m out at rest, the obstacle at the midpoint of the line of sight
-X_LINE = np.array([-500.0, -500.0, -500.0, 0.0, 0.0, 0.0])
-OBS_LINE = np.array([-250.0, -250.0, -250.0, 0.0, 0.0, 0.0])
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_blas_thread():
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1):
-        yield
+# the problem of the reference's tests: n (rad/s), the radius (m), the bound (m/s^2), the chaser 866 m out at
+# rest and the obstacle at the midpoint of the line of sight; one BLAS thread for the tiny matrices
+from test_planner_keepout_ref import F07, N, OBS_LINE, R, X_LINE, _one_blas_thread  # noqa: F401
 
 
 def _solve(x, x_obs, t_go, dt, f, nodes, window):
