@@ -207,8 +207,9 @@ SCENARIOS = {
     "planner_obstacle": Scenario(
         name="planner_obstacle", kind="planner", **_T83, **_T84, **_T87,
         notes=_COMMON_NOTES + "The generated keep-out re-planner apo_cwh_plan_keepout (docs/planner.md) every period, "
-              "as the planner scenario, given the obstacle's navigated relative state: every plan keeps 120 m from it "
-              "(the 100 m keep-out of section 8.2.7 and a margin) along its first intervals, continuously. The "
+              "as the planner scenario, given the obstacle's true relative state (the chaser's own is navigated): every "
+              "plan keeps 120 m from it (the 100 m keep-out of section 8.2.7 and a margin) along its first intervals, "
+              "continuously. The "
               "Table 8-7 obstacle sits half-way along the line of sight. Made with [planner] enabled = true, into a "
               "cache folder.",
         dissertation={"min_obstacle_distance": "100 m is 8.2.7's path constraint"}),
