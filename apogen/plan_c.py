@@ -367,10 +367,46 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
     add("}", 3)
     add("}", 2)
 
-    def rx(hv: str, predictor: bool) -> tuple[str, str]:
+    def rx(hv: str, predictor: bool, j: str = "j") -> tuple[str, str]:
+        """the complementarity right-hand sides of variable ``hv`` (a half p or q, or the slacks o) at index j"""
         if predictor:
-            return f"-x{hv}[j] * z{hv}[j]", f"-s{hv}[j] * w{hv}[j]"
-        return (f"target - x{hv}[j] * z{hv}[j] - cxz{hv}[j]", f"target - s{hv}[j] * w{hv}[j] - csw{hv}[j]")
+            return f"-x{hv}[{j}] * z{hv}[{j}]", f"-s{hv}[{j}] * w{hv}[{j}]"
+        return (f"target - x{hv}[{j}] * z{hv}[{j}] - cxz{hv}[{j}]", f"target - s{hv}[{j}] * w{hv}[{j}] - csw{hv}[{j}]")
+
+    def step_lengths(hv: str, j: str, dxh: str, predictor: bool, depth: int) -> None:
+        """dx of variable ``hv`` at index j from ``dxh``, its slack's and duals' steps, the predictor's
+        corrections, and the longest steps to the boundary"""
+        a, b = rx(hv, predictor, j)
+        add(f"const {real} dxh = {dxh};", depth)
+        add(f"const {real} dsh = ru{hv}[{j}] - dxh;", depth)
+        add(f"const {real} dzh = (({a}) - z{hv}[{j}] * dxh) * ix{hv}[{j}];", depth)
+        add(f"const {real} dwh = (({b}) - w{hv}[{j}] * ru{hv}[{j}] + w{hv}[{j}] * dxh) * is{hv}[{j}];", depth)
+        add(f"dx{hv}[{j}] = dxh;", depth)
+        if predictor:
+            add(f"cxz{hv}[{j}] = dxh * dzh;", depth)
+            add(f"csw{hv}[{j}] = dsh * dwh;", depth)
+        add(f"api = {fmax}(api, {fmax}(-dxh * ix{hv}[{j}], -dsh * is{hv}[{j}]));", depth)
+        add(f"adi = {fmax}(adi, {fmax}(-dzh * iz{hv}[{j}], -dwh * iw{hv}[{j}]));", depth)
+
+    def affine_complementarity(hv: str, j: str, depth: int) -> None:
+        """mua += the complementarity of variable ``hv`` at index j after the predictor's steps"""
+        add(f"const {real} dxh = dx{hv}[{j}];", depth)
+        add(f"const {real} dzh = (-x{hv}[{j}] * z{hv}[{j}] - z{hv}[{j}] * dxh) * ix{hv}[{j}];", depth)
+        add(f"const {real} dwh = (-s{hv}[{j}] * w{hv}[{j}] - w{hv}[{j}] * ru{hv}[{j}] + w{hv}[{j}] * dxh) * is{hv}[{j}];",
+            depth)
+        add(f"mua += (x{hv}[{j}] + ap * dxh) * (z{hv}[{j}] + ad * dzh) "
+            f"+ (s{hv}[{j}] + ap * (ru{hv}[{j}] - dxh)) * (w{hv}[{j}] + ad * dwh);", depth)
+
+    def update(hv: str, j: str, depth: int) -> None:
+        """variable ``hv`` at index j, its slack and duals moved by the corrector's steps"""
+        a, b = rx(hv, False, j)
+        add(f"const {real} dxh = dx{hv}[{j}];", depth)
+        add(f"const {real} dzh = (({a}) - z{hv}[{j}] * dxh) * ix{hv}[{j}];", depth)
+        add(f"const {real} dwh = (({b}) - w{hv}[{j}] * ru{hv}[{j}] + w{hv}[{j}] * dxh) * is{hv}[{j}];", depth)
+        add(f"x{hv}[{j}] = x{hv}[{j}] + ap * dxh;", depth)
+        add(f"s{hv}[{j}] = s{hv}[{j}] + ap * (ru{hv}[{j}] - dxh);", depth)
+        add(f"z{hv}[{j}] = z{hv}[{j}] + ad * dzh;", depth)
+        add(f"w{hv}[{j}] = w{hv}[{j}] + ad * dwh;", depth)
 
     def chol_solve(dst: str, src: str) -> None:
         """dst = (L L')^-1 src with the factor in hm (forward, then back substitution); written out
@@ -398,10 +434,6 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
             terms = "".join(f" - hm[{b * R + a}] * {dst}[{b}]" for b in range(a + 1, R))
             add(f"{dst}[{a}] = ({dst}[{a}]{terms}) / hm[{a * R + a}];", 2)
 
-    def rxo(predictor: bool) -> tuple[str, str]:
-        """rx of the keep-out rows' slacks (index l)"""
-        return tuple(e.replace("[j]", "[l]") for e in rx("o", predictor))
-
     def direction(predictor: bool) -> None:
         add(f"/* the {'predictor' if predictor else 'corrector'}: rhs, dy = H^-1 rhs, dx and the longest steps */", 2)
         add(f"for (r = 0; r < {R}; ++r) {{", 2)
@@ -423,7 +455,7 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
                 add(f"rhs[{n} + l] -= kcp[o + l] * ddp[j] * tp[j] + kcq[o + l] * ddq[j] * tq[j];", dp + 1)
                 add("}", dp)
             window(rows_b)
-            a, b = rxo(predictor)
+            a, b = rx("o", predictor, "l")
             add(f"for (l = 0; l < {K}; ++l) {{", 2)
             add(f"to[l] = ({a}) * ixo[l] - (({b}) - wo[l] * ruo[l]) * iso[l] - rdo[l];", 3)
             add(f"rhs[{n} + l] += ddo[l] * to[l];", 3)
@@ -459,35 +491,16 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
         def pass_c(i):
             add(f"const {real} gd = {dot(i, 'dy')};", 4)
             for hv, sign in HALVES:
-                a, b = rx(hv, predictor)
                 add("{", 4)
                 kd = f" + ky{hv}[j]" if W else ""
-                add(f"const {real} dxh = dd{hv}[j] * ({'' if sign == '+' else '-'}sg{hv}[j] * gd{kd} + t{hv}[j]);", 5)
-                add(f"const {real} dsh = ru{hv}[j] - dxh;", 5)
-                add(f"const {real} dzh = (({a}) - z{hv}[j] * dxh) * ix{hv}[j];", 5)
-                add(f"const {real} dwh = (({b}) - w{hv}[j] * ru{hv}[j] + w{hv}[j] * dxh) * is{hv}[j];", 5)
-                add(f"dx{hv}[j] = dxh;", 5)
-                if predictor:
-                    add(f"cxz{hv}[j] = dxh * dzh;", 5)
-                    add(f"csw{hv}[j] = dsh * dwh;", 5)
-                add(f"api = {fmax}(api, {fmax}(-dxh * ix{hv}[j], -dsh * is{hv}[j]));", 5)
-                add(f"adi = {fmax}(adi, {fmax}(-dzh * iz{hv}[j], -dwh * iw{hv}[j]));", 5)
+                step_lengths(hv, "j", f"dd{hv}[j] * ({'' if sign == '+' else '-'}sg{hv}[j] * gd{kd} + t{hv}[j])",
+                             predictor, 5)
                 add("}", 4)
 
         per_column(pass_c)
         if W:
-            a, b = rxo(predictor)
             add(f"for (l = 0; l < {K}; ++l) {{", 2)
-            add(f"const {real} dxh = ddo[l] * (-dy[{n} + l] + to[l]);", 3)
-            add(f"const {real} dsh = ruo[l] - dxh;", 3)
-            add(f"const {real} dzh = (({a}) - zo[l] * dxh) * ixo[l];", 3)
-            add(f"const {real} dwh = (({b}) - wo[l] * ruo[l] + wo[l] * dxh) * iso[l];", 3)
-            add("dxo[l] = dxh;", 3)
-            if predictor:
-                add("cxzo[l] = dxh * dzh;", 3)
-                add("csw" "o[l] = dsh * dwh;", 3)
-            add(f"api = {fmax}(api, {fmax}(-dxh * ixo[l], -dsh * iso[l]));", 3)
-            add(f"adi = {fmax}(adi, {fmax}(-dzh * izo[l], -dwh * iwo[l]));", 3)
+            step_lengths("o", "l", f"ddo[l] * (-dy[{n} + l] + to[l])", predictor, 3)
             add("}", 2)
 
     direction(True)
@@ -498,20 +511,13 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
     def pass_d(i):
         for hv, _ in HALVES:
             add("{", 4)
-            add(f"const {real} dxh = dx{hv}[j];", 5)
-            add(f"const {real} dzh = (-x{hv}[j] * z{hv}[j] - z{hv}[j] * dxh) * ix{hv}[j];", 5)
-            add(f"const {real} dwh = (-s{hv}[j] * w{hv}[j] - w{hv}[j] * ru{hv}[j] + w{hv}[j] * dxh) * is{hv}[j];", 5)
-            add(f"mua += (x{hv}[j] + ap * dxh) * (z{hv}[j] + ad * dzh) "
-                f"+ (s{hv}[j] + ap * (ru{hv}[j] - dxh)) * (w{hv}[j] + ad * dwh);", 5)
+            affine_complementarity(hv, "j", 5)
             add("}", 4)
 
     per_column(pass_d)
     if W:
         add(f"for (l = 0; l < {K}; ++l) {{", 2)
-        add(f"const {real} dxh = dxo[l];", 3)
-        add(f"const {real} dzh = (-xo[l] * zo[l] - zo[l] * dxh) * ixo[l];", 3)
-        add(f"const {real} dwh = (-so[l] * wo[l] - wo[l] * ruo[l] + wo[l] * dxh) * iso[l];", 3)
-        add("mua += (xo[l] + ap * dxh) * (zo[l] + ad * dzh) + (so[l] + ap * (ruo[l] - dxh)) * (wo[l] + ad * dwh);", 3)
+        affine_complementarity("o", "l", 3)
         add("}", 2)
     add(f"mua = mua / {lit(4 * nm + 2 * K)};", 2)
     add(f"const {real} ratio = mua / mu;", 2)
@@ -522,28 +528,14 @@ def solver(phi: sp.Matrix, gamma: sp.Matrix, nodes: int, iterations: int, real: 
 
     def pass_g(i):
         for hv, _ in HALVES:
-            a, b = rx(hv, False)
             add("{", 4)
-            add(f"const {real} dxh = dx{hv}[j];", 5)
-            add(f"const {real} dzh = (({a}) - z{hv}[j] * dxh) * ix{hv}[j];", 5)
-            add(f"const {real} dwh = (({b}) - w{hv}[j] * ru{hv}[j] + w{hv}[j] * dxh) * is{hv}[j];", 5)
-            add(f"x{hv}[j] = x{hv}[j] + ap * dxh;", 5)
-            add(f"s{hv}[j] = s{hv}[j] + ap * (ru{hv}[j] - dxh);", 5)
-            add(f"z{hv}[j] = z{hv}[j] + ad * dzh;", 5)
-            add(f"w{hv}[j] = w{hv}[j] + ad * dwh;", 5)
+            update(hv, "j", 5)
             add("}", 4)
 
     per_column(pass_g)
     if W:
-        a, b = rxo(False)
         add(f"for (l = 0; l < {K}; ++l) {{", 2)
-        add(f"const {real} dxh = dxo[l];", 3)
-        add(f"const {real} dzh = (({a}) - zo[l] * dxh) * ixo[l];", 3)
-        add(f"const {real} dwh = (({b}) - wo[l] * ruo[l] + wo[l] * dxh) * iso[l];", 3)
-        add("xo[l] = xo[l] + ap * dxh;", 3)
-        add("so[l] = so[l] + ap * (ruo[l] - dxh);", 3)
-        add("zo[l] = zo[l] + ad * dzh;", 3)
-        add("wo[l] = wo[l] + ad * dwh;", 3)
+        update("o", "l", 3)
         add("}", 2)
     add(f"for (r = 0; r < {R}; ++r) {{", 2)
     add("y[r] = y[r] + ad * dy[r];", 3)

@@ -10,6 +10,7 @@ import pytest
 from apogen.config import ConfigError, from_dict
 from apogen.derive import plan_solver, planner
 from apogen.harness.check import planner_ref as pr
+from apogen.harness.sim.planner_guidance import planner_generation
 
 # the problem of the reference's tests: n (rad/s), the radius (m), the bound (m/s^2), the chaser 866 m out at
 # rest and the obstacle at the midpoint of the line of sight; one BLAS thread for the tiny matrices
@@ -112,12 +113,6 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
-def _planner_generation(precision):
-    import apogen
-
-    return apogen.cached_generation(from_dict({"planner": {"enabled": True}}).with_precision(precision), ["plan_cwh"])
-
-
 @pytest.mark.slow
 @pytest.mark.timeout(1200)  # the planner's generation (its golden vectors in mpmath) when the run's cache lacks it
 @pytest.mark.parametrize("precision", ["double", "float"])
@@ -128,7 +123,7 @@ def test_generated_keepout_planner_against_highs(precision):
     out of the sphere at every instant (DOP853)."""
     from apogen.harness.build.laws import library
 
-    fn = library(str(_planner_generation(precision))).functions["cwh_plan_keepout"]
+    fn = library(str(planner_generation(precision))).functions["cwh_plan_keepout"]
     rng = np.random.default_rng(19)
     feasible = certified = binding = 0
     for i, (x, xo, t_go, f) in enumerate(_cases(rng, 150)):
@@ -164,12 +159,12 @@ def test_planner_generation_self_test_passes(precision, cc, tmp_path):
 
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} not installed")
-    gen = _planner_generation(precision)
-    (tmp_path / "main.c").write_text('#include "apo_selftest.h"\nint main(void)\n{\n    return apo_selftest() != 0;\n}\n')
-    strict = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion",
-              "-Wshadow"]
+    from test_selftest import MAIN, STRICT
+
+    gen = planner_generation(precision)
+    (tmp_path / "main.c").write_text(MAIN)
     srcs = [*sorted(str(p) for p in gen.glob("apo_*.c")), str(tmp_path / "main.c")]
-    res = subprocess.run([cc, *strict, f"-I{gen}", *srcs, "-o", str(tmp_path / "st"), "-lm"], capture_output=True,
+    res = subprocess.run([cc, *STRICT, f"-I{gen}", *srcs, "-o", str(tmp_path / "st"), "-lm"], capture_output=True,
                          text=True)
     assert res.returncode == 0 and not res.stderr.strip(), res.stderr
     assert "cwh_plan_keepout" in (gen / "apo_selftest.c").read_text()

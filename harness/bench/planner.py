@@ -77,6 +77,7 @@ import numpy as np
 from apogen.errors import UsageError
 from apogen.harness.bench.common import BenchError, _gcc
 from apogen.harness.ocp import planner_loop
+from apogen.harness.sim.planner_guidance import planner_generation
 
 #: intervals of the generated MPC problems (the fixed arrival over the period)
 N = 100
@@ -706,16 +707,6 @@ class Peer:
         self.iterations.append(int(info[1]))
         self.statuses[int(info[2])] = self.statuses.get(int(info[2]), 0) + 1
         return st, np.array(list(f)), float(info[0]), math.nan
-
-
-def planner_generation(precision: str, table: dict, progress=None) -> Path:
-    """apo_cwh_plan generated with ``[planner] enabled = true`` and ``table`` (empty: the defaults,
-    the generation ``apogen simulate planner`` flies) in the user's cache, made once."""
-    import apogen
-    from apogen import config
-
-    return apogen.cached_generation(config.from_dict({"precision": precision, "planner": {**table, "enabled": True}}),
-                                    ["plan_cwh"], progress=progress)
 
 
 #: the [planner] keys as the manifest's generation parameters of apo_cwh_plan name them

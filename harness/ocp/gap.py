@@ -300,13 +300,12 @@ def _fly_lq_one_n(X, n, dt, t_max, K, f_max):
 def planner_function(gen: str | None = None):
     """``apo_cwh_plan`` of the generated folder ``gen`` when it has it, else of the cached
     generation with ``[planner] enabled = true`` (the default tree does not contain it)."""
-    import apogen
-    from apogen.config import from_dict
     from apogen.harness.build.laws import library
+    from apogen.harness.sim.planner_guidance import planner_generation
 
     lib = library(gen)
     if "cwh_plan" not in lib.functions:
-        lib = library(str(apogen.cached_generation(from_dict({"planner": {"enabled": True}}), ["plan_cwh"])))
+        lib = library(str(planner_generation()))
     return lib.functions["cwh_plan"]
 
 

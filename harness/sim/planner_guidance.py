@@ -24,6 +24,18 @@ import numpy as np
 OK, NO_PLAN = 0, 7
 
 
+def planner_generation(precision: str = "double", table: dict | None = None, progress=None):
+    """The folder of the planners generated with ``[planner] enabled = true`` and ``table`` (None:
+    the defaults, the generation ``apogen simulate planner`` flies) in ``precision``, in the
+    user's cache, made once."""
+    import apogen
+    from apogen import config
+
+    return apogen.cached_generation(
+        config.from_dict({"precision": precision, "planner": {**(table or {}), "enabled": True}}), ["plan_cwh"],
+        progress=progress)
+
+
 def planner_bounds(f_jet: float) -> tuple[np.ndarray, np.ndarray]:
     """(f_max, f_min) per LVLH axis, m/s^2, inside the jets' box (``f_jet`` per body axis) at every
     rotation about the orbit normal."""
